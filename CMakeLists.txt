@@ -1,0 +1,40 @@
+cmake_minimum_required(VERSION 3.25)
+project(isocast VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(ISOCAST_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(ISOCAST_TESTS "Build the GoogleTest suite" ON)
+option(ISOCAST_BENCH "Build the benchmarks" ON)
+
+add_compile_options(-Wall -Wextra)
+if(ISOCAST_SANITIZE)
+  add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+
+# The real scanner data the tests read (never copied into the repo).
+set(ISOCAST_REAL_DATA "${CMAKE_SOURCE_DIR}/../shared/data/real" CACHE PATH
+    "Folder of real scanner data used by the tests")
+
+include(cmake/Dependencies.cmake)
+
+add_subdirectory(io)
+add_subdirectory(render)
+add_subdirectory(samples)
+add_subdirectory(server)
+add_subdirectory(cli)
+if(ISOCAST_BENCH)
+  add_subdirectory(bench)
+endif()
+if(ISOCAST_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

@@ -1,0 +1,7 @@
+# Benchmarks (Google Benchmark and `isocast bench`).
+file(GLOB _bench_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_bench.cpp)
+foreach(_src ${_bench_sources})
+  get_filename_component(_name ${_src} NAME_WE)
+  add_executable(${_name} ${_src})
+  target_link_libraries(${_name} PRIVATE isocast_render isocast_samples isocast_io benchmark::benchmark)
+endforeach()

@@ -1,0 +1,83 @@
+#include "io/load.h"
+
+#include <algorithm>
+#include <cctype>
+#include <fstream>
+
+#include "io/dicom.h"
+#include "io/error.h"
+#include "io/nifti.h"
+#include "io/nrrd.h"
+
+namespace isocast {
+namespace {
+
+std::string lower_name(const std::filesystem::path& p) {
+  std::string s = p.filename().string();
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return std::tolower(c); });
+  return s;
+}
+
+bool ends_with(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+SeriesInfo summarise(const Volume& v, std::optional<std::string> uid) {
+  SeriesInfo s;
+  s.uid = std::move(uid);
+  s.dims = v.dims;
+  s.spacing = v.spacing();
+  s.affine = v.affine;
+  s.modality = v.modality;
+  s.description = v.series_description;
+  s.type = v.type();
+  s.warnings = v.warnings;
+  return s;
+}
+
+}  // namespace
+
+Format detect_format(const std::filesystem::path& path) {
+  namespace fs = std::filesystem;
+  if (fs::is_directory(path)) return Format::Dicom;
+  const std::string n = lower_name(path);
+  if (ends_with(n, ".nii") || ends_with(n, ".nii.gz") || ends_with(n, ".hdr") ||
+      ends_with(n, ".img") || ends_with(n, ".hdr.gz") || ends_with(n, ".img.gz"))
+    return Format::Nifti;
+  if (ends_with(n, ".nrrd") || ends_with(n, ".nhdr")) return Format::Nrrd;
+  // A DICOM Part 10 file has "DICM" at offset 128; older files may not, so
+  // anything else that is a regular file is tried as DICOM.
+  if (fs::is_regular_file(path)) return Format::Dicom;
+  return Format::Unknown;
+}
+
+Volume load_volume(const std::filesystem::path& path, const LoadOptions& options) {
+  if (!std::filesystem::exists(path)) throw IoError(path.string(), "no such file or folder");
+  switch (detect_format(path)) {
+    case Format::Nifti: return load_nifti(path, options);
+    case Format::Nrrd: return load_nrrd(path, options);
+    case Format::Dicom: return load_dicom(path, options);
+    case Format::Unknown: break;
+  }
+  throw IoError(path.string(), "not a NIfTI, NRRD or DICOM file, nor a folder");
+}
+
+std::vector<SeriesInfo> describe(const std::filesystem::path& path, const LoadOptions& options) {
+  if (!std::filesystem::exists(path)) throw IoError(path.string(), "no such file or folder");
+  switch (detect_format(path)) {
+    case Format::Nifti: return {summarise(load_nifti(path, options), std::nullopt)};
+    case Format::Nrrd: return {summarise(load_nrrd(path, options), std::nullopt)};
+    case Format::Dicom: return describe_dicom(path, options);
+    case Format::Unknown: break;
+  }
+  throw IoError(path.string(), "not a NIfTI, NRRD or DICOM file, nor a folder");
+}
+
+void save_volume(const Volume& volume, const std::filesystem::path& path) {
+  const std::string n = lower_name(path);
+  if (ends_with(n, ".nii") || ends_with(n, ".nii.gz")) return save_nifti(volume, path);
+  if (ends_with(n, ".nrrd")) return save_nrrd(volume, path);
+  throw IoError(path.string(), "output must end in .nii, .nii.gz or .nrrd");
+}
+
+}  // namespace isocast

@@ -1,0 +1,59 @@
+// The binary shell (Bosma 2000, ch. 8.1, 8.3): one bit per cell, set when
+// the reconstructed field may reach an iso-value inside the cell, plus a
+// coarse min/max hierarchy of macro-cells for skipping empty space.
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "render/filter.h"
+#include "render/grid.h"
+
+namespace isocast {
+
+struct ShellStats {
+  double build_ms = 0;
+  std::int64_t bytes = 0;        // bit volume + hierarchy
+  std::int64_t cells = 0;        // (nx-1)(ny-1)(nz-1)
+  std::int64_t cells_in_shell = 0;
+};
+
+class Shell {
+ public:
+  // Macro-cell edge in cells.
+  static constexpr int kMacro = 8;
+
+  // A shell for one or several iso-values (sorted internally). Conservative
+  // for `filter`: a cell is left out only when the field reconstructed with
+  // it cannot equal any iso-value inside the cell.
+  static Shell build(const Grid& grid, const Filter& filter, std::vector<float> isos);
+
+  // Cell (i, j, k) spans [i, i+1] x [j, j+1] x [k, k+1] in index space.
+  int cells_x() const { return cx_; }
+  int cells_y() const { return cy_; }
+  int cells_z() const { return cz_; }
+  bool contains(int i, int j, int k) const {
+    const std::int64_t n = i + static_cast<std::int64_t>(cx_) * (j + static_cast<std::int64_t>(cy_) * k);
+    return (bits_[n >> 6] >> (n & 63)) & 1u;
+  }
+  // Macro-cell (mi, mj, mk) covers cells [mi*kMacro, (mi+1)*kMacro) etc.
+  int macro_x() const { return mx_; }
+  int macro_y() const { return my_; }
+  int macro_z() const { return mz_; }
+  bool macro_occupied(int mi, int mj, int mk) const {
+    return macro_[mi + static_cast<std::int64_t>(mx_) * (mj + static_cast<std::int64_t>(my_) * mk)] != 0;
+  }
+  const std::vector<float>& isos() const { return isos_; }
+  const ShellStats& stats() const { return stats_; }
+
+ private:
+  int cx_ = 0, cy_ = 0, cz_ = 0;
+  int mx_ = 0, my_ = 0, mz_ = 0;
+  std::vector<std::uint64_t> bits_;
+  std::vector<std::uint8_t> macro_;
+  std::vector<float> isos_;
+  ShellStats stats_;
+  friend class ShellBuilder;
+};
+
+}  // namespace isocast

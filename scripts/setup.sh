@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# isocast set-up: installs the Debian 12 packages the project needs (skipping
+# those already present), then configures and builds.
+#   scripts/setup.sh            install + release build in build/
+#   scripts/setup.sh --asan     also configure + build build-asan/ (ASan+UBSan)
+#   scripts/setup.sh --deps     install packages only
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PACKAGES=(
+  build-essential cmake ninja-build pkg-config git
+  libdcmtk-dev dcmtk libnifti2-dev zlib1g-dev libopenjp2-7-dev
+  libcpp-httplib-dev nlohmann-json3-dev libopenimageio-dev openimageio-tools python3-imath
+  libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libcli11-dev
+  dicom3tools dcm2niix
+)
+
+want_asan=0
+deps_only=0
+for a in "$@"; do
+  case "$a" in
+    --asan) want_asan=1 ;;
+    --deps) deps_only=1 ;;
+    *) echo "setup.sh: unknown option $a" >&2; exit 2 ;;
+  esac
+done
+
+missing=()
+for p in "${PACKAGES[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+if [ "${#missing[@]}" -gt 0 ]; then
+  echo "setup: installing ${missing[*]}" >&2
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  export DEBIAN_FRONTEND=noninteractive
+  $SUDO apt-get update -qq
+  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+else
+  echo "setup: all packages present" >&2
+fi
+[ "$deps_only" -eq 1 ] && exit 0
+
+JOBS=$(nproc)
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake --build build -j "$JOBS"
+if [ "$want_asan" -eq 1 ]; then
+  cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DISOCAST_SANITIZE=ON >/dev/null
+  cmake --build build-asan -j "$JOBS"
+fi

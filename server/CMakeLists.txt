@@ -1,0 +1,1 @@
+# The HTTP service (issue: rendering service). Empty until it lands.
