@@ -3,16 +3,21 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
+#include <vector>
 
 namespace isocast {
 
 // How a scene names a filter: "trilinear", "quadratic-bspline", "quartic3",
 // "cubic" (B, C), "cubic-bspline", "catmull-rom", "mitchell", "quartic" (a).
+// A parameter is set only when the scene gives it: "cubic" needs B and C,
+// "quartic" needs a, every other name takes none (make_filter rejects a
+// missing, unused or non-finite parameter).
 struct FilterSpec {
   std::string name = "trilinear";
-  double B = 0, C = 0;  // cubic family (eq. 2.6)
-  double a = 0;         // quartic family (eq. 2.9)
+  std::optional<double> B, C;  // cubic family (eq. 2.6)
+  std::optional<double> a;     // quartic family (eq. 2.9)
 };
 
 // The six shape-reconstruction conditions of section 2.3 a filter claims.
@@ -50,5 +55,10 @@ class Filter {
 
 // Throws std::invalid_argument naming the unknown filter or parameter.
 std::unique_ptr<Filter> make_filter(const FilterSpec& spec);
+// Shorthand for a parameterless name ("trilinear", "catmull-rom", ...).
+std::unique_ptr<Filter> make_filter(const std::string& name);
+// The parameterless names make_filter accepts (the families "cubic" and
+// "quartic" need parameters and are not listed).
+const std::vector<std::string>& filter_preset_names();
 
 }  // namespace isocast

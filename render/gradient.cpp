@@ -1,0 +1,98 @@
+// Central, intermediate and congruent gradients (Bosma 2000, ch. 2.4).
+#include "render/gradient.h"
+
+#include <stdexcept>
+
+#include "render/field.h"
+
+namespace isocast {
+
+namespace {
+
+int clamp_index(int i, int size) { return i < 0 ? 0 : (i >= size ? size - 1 : i); }
+
+// Central difference at sample (i, j, k) along `axis` (eq. 2.11), with
+// clamp to edge.
+double central_at(const Grid& g, int axis, int i, int j, int k) {
+  int lo[3] = {i, j, k}, hi[3] = {i, j, k};
+  lo[axis] -= 1;
+  hi[axis] += 1;
+  return 0.5 * (g.at_clamped(hi[0], hi[1], hi[2]) - g.at_clamped(lo[0], lo[1], lo[2]));
+}
+
+// Eq. 2.11 reconstructed: sum over the filter's taps of w_i w_j w_k G[n].
+Vec3 central(const Grid& g, const Filter& filter, const Vec3& p) {
+  AxisTaps tx, ty, tz;
+  axis_taps(filter, p.x, g.nx, &tx);
+  axis_taps(filter, p.y, g.ny, &ty);
+  axis_taps(filter, p.z, g.nz, &tz);
+  Vec3 r;
+  for (int c = 0; c < tz.count; ++c)
+    for (int b = 0; b < ty.count; ++b)
+      for (int a = 0; a < tx.count; ++a) {
+        const double w = tx.w[a] * ty.w[b] * tz.w[c];
+        const int i = tx.index[a], j = ty.index[b], k = tz.index[c];
+        r += Vec3{central_at(g, 0, i, j, k), central_at(g, 1, i, j, k), central_at(g, 2, i, j, k)} * w;
+      }
+  return r;
+}
+
+// One component of eq. 2.12: the staggered grid G[m] = D[m+1] - D[m] along
+// `axis` sits at m + 1/2 (m in [0, n-2]); reconstruct it at p with the
+// filter, shifting p by -1/2 on that axis.
+double intermediate_component(const Grid& g, const Filter& filter, int axis, const Vec3& p) {
+  const int size[3] = {g.nx, g.ny, g.nz};
+  if (size[axis] < 2) return 0.0;
+  AxisTaps t[3];
+  for (int a = 0; a < 3; ++a) {
+    const bool own = a == axis;
+    axis_taps(filter, own ? p[a] - 0.5 : p[a], own ? size[a] - 1 : size[a], &t[a]);
+  }
+  double r = 0;
+  for (int c = 0; c < t[2].count; ++c)
+    for (int b = 0; b < t[1].count; ++b)
+      for (int a = 0; a < t[0].count; ++a) {
+        int lo[3] = {t[0].index[a], t[1].index[b], t[2].index[c]};
+        int hi[3] = {lo[0], lo[1], lo[2]};
+        hi[axis] = clamp_index(hi[axis] + 1, size[axis]);
+        const double diff = g.at(hi[0], hi[1], hi[2]) - g.at(lo[0], lo[1], lo[2]);
+        r += t[0].w[a] * t[1].w[b] * t[2].w[c] * diff;
+      }
+  return r;
+}
+
+}  // namespace
+
+GradientKind parse_gradient(const std::string& name) {
+  if (name == "central") return GradientKind::Central;
+  if (name == "intermediate") return GradientKind::Intermediate;
+  if (name == "congruent") return GradientKind::Congruent;
+  if (name == "surface") return GradientKind::Surface;
+  throw std::invalid_argument("unknown gradient \"" + name +
+                              "\" (expected central, intermediate, congruent or surface)");
+}
+
+const char* to_string(GradientKind kind) {
+  switch (kind) {
+    case GradientKind::Central: return "central";
+    case GradientKind::Intermediate: return "intermediate";
+    case GradientKind::Congruent: return "congruent";
+    case GradientKind::Surface: return "surface";
+  }
+  return "unknown";
+}
+
+Vec3 volume_gradient(const Grid& grid, const Filter& filter, GradientKind kind, const Vec3& p) {
+  if (grid.v.empty()) throw std::invalid_argument("volume_gradient: empty grid");
+  switch (kind) {
+    case GradientKind::Central: return central(grid, filter, p);
+    case GradientKind::Intermediate:
+      return {intermediate_component(grid, filter, 0, p), intermediate_component(grid, filter, 1, p),
+              intermediate_component(grid, filter, 2, p)};
+    case GradientKind::Congruent: return Field(grid, filter).derivative(p);
+    case GradientKind::Surface: break;
+  }
+  throw std::invalid_argument("volume_gradient: the \"surface\" gradient is computed by the renderer from depth");
+}
+
+}  // namespace isocast

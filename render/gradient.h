@@ -1,0 +1,32 @@
+// Volume gradients (Bosma 2000, ch. 2.4), in index space, evaluated only
+// where asked: no gradient volume is precomputed.
+#pragma once
+
+#include <string>
+
+#include "io/geometry.h"
+#include "render/filter.h"
+#include "render/grid.h"
+
+namespace isocast {
+
+enum class GradientKind { Central, Intermediate, Congruent, Surface };
+
+// "central", "intermediate", "congruent", "surface"; anything else throws
+// std::invalid_argument naming it.
+GradientKind parse_gradient(const std::string& name);
+const char* to_string(GradientKind kind);
+
+// Index-space gradient at p:
+//  Central (eq. 2.11): (D[n+1] - D[n-1]) / 2 per axis at the samples,
+//    reconstructed with the filter.
+//  Intermediate (eq. 2.12): D[n+1] - D[n] on three grids, each shifted
+//    half a sample along its own axis, reconstructed with the filter.
+//  Congruent (eq. 2.14): the derivative of the reconstructed field.
+//  Surface: computed by the renderer from depth; throws
+//    std::invalid_argument here.
+// Samples past the edge repeat the edge sample (CONVENTIONS.md); a
+// staggered grid of Intermediate repeats its own edge difference.
+Vec3 volume_gradient(const Grid& grid, const Filter& filter, GradientKind kind, const Vec3& p);
+
+}  // namespace isocast
