@@ -1,0 +1,472 @@
+#include "render/traverse.h"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <type_traits>
+
+#include "render/field.h"
+#include "render/shell.h"
+
+namespace isocast {
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr int kMaxRefine = 64;  // bisections never needed past double precision
+
+int sign_of(double g) { return (g > 0) - (g < 0); }
+
+// The ray in index space: p(t) = a + t b, with per-ray constants.
+struct IndexRay {
+  double a[3], b[3], inv[3];
+};
+
+IndexRay to_index_ray(const Grid& grid, const Ray& ray) {
+  IndexRay r;
+  const Vec3 a = grid.to_index.transform_point(ray.origin);
+  const Vec3 b = grid.to_index.transform_vector(ray.dir);
+  for (int ax = 0; ax < 3; ++ax) {
+    r.a[ax] = a[ax];
+    r.b[ax] = b[ax];
+    r.inv[ax] = b[ax] != 0 ? 1.0 / b[ax] : kInf;
+  }
+  return r;
+}
+
+// Clip the ray to the grid box [0, n-1]^3 (slab test); a ray starting inside
+// starts at t0. False when the ray misses the box within [t0, t1].
+bool clip_to_box(const IndexRay& r, const int n[3], double t0, double t1, double* lo, double* hi) {
+  for (int ax = 0; ax < 3; ++ax) {
+    const double top = n[ax] - 1;
+    if (r.b[ax] == 0) {
+      if (r.a[ax] < 0 || r.a[ax] > top) return false;
+      continue;
+    }
+    double ta = (0 - r.a[ax]) * r.inv[ax], tb = (top - r.a[ax]) * r.inv[ax];
+    if (ta > tb) std::swap(ta, tb);
+    t0 = std::max(t0, ta);
+    t1 = std::min(t1, tb);
+  }
+  *lo = t0;
+  *hi = t1;
+  return t0 <= t1 && std::isfinite(t0);
+}
+
+// Trilinear coefficients of one cell: F = k0 + kx x + ky y + kz z + kxy xy
+// + kxz xz + kyz yz + kxyz xyz in local coordinates x, y, z in [0, 1]
+// (eq. 2.3: cubic along a general line), iso already subtracted.
+struct CellPoly {
+  double k0, kx, ky, kz, kxy, kxz, kyz, kxyz;
+
+  double eval(double x, double y, double z) const {
+    return k0 + x * (kx + y * kxy + z * (kxz + y * kxyz)) + y * (ky + z * kyz) + z * kz;
+  }
+};
+
+// The signed-sample state machine of the sign rule (traverse.h).
+enum class Feed { None, Bracket, Zero };
+
+struct SignState {
+  int last_sign = 0;  // sign of the last non-zero sample, 0 before any
+  bool zero_pending = false;
+  double zero_t = 0;  // first sample equal to iso after the last non-zero one
+
+  // fresh: the sample does not follow the previous one inside one cell, so a
+  // sign change against it cannot be refined (it is taken as a new start).
+  Feed feed(double t, double g, bool fresh = false) {
+    const int s = sign_of(g);
+    if (s == 0) {
+      if (last_sign != 0 && !zero_pending) {
+        zero_pending = true;
+        zero_t = t;
+      }
+      return Feed::None;
+    }
+    Feed out = Feed::None;
+    if (last_sign != 0 && s != last_sign) {
+      if (zero_pending) return Feed::Zero;
+      if (!fresh) return Feed::Bracket;
+    }
+    last_sign = s;
+    zero_pending = false;
+    return out;
+  }
+};
+
+// The trilinear sampler: a cell's eight corners as polynomial coefficients,
+// evaluated without a call per sample.
+class TrilinearSampler {
+ public:
+  using Cell = CellPoly;
+  TrilinearSampler(const Grid& grid, double iso) : grid_(grid), iso_(iso) {
+    // Corner offsets; a one-sample axis repeats its sample (clamp to edge).
+    off_[0] = grid.nx > 1 ? 1 : 0;
+    off_[1] = grid.ny > 1 ? grid.nx : 0;
+    off_[2] = grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0;
+  }
+  CellPoly load(const int c[3]) const {
+    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
+    const double c000 = v[0], c100 = v[off_[0]], c010 = v[off_[1]], c110 = v[off_[0] + off_[1]];
+    const double c001 = v[off_[2]], c101 = v[off_[0] + off_[2]], c011 = v[off_[1] + off_[2]],
+                 c111 = v[off_[0] + off_[1] + off_[2]];
+    CellPoly p;
+    p.k0 = c000 - iso_;
+    p.kx = c100 - c000;
+    p.ky = c010 - c000;
+    p.kz = c001 - c000;
+    p.kxy = c110 - c100 - c010 + c000;
+    p.kxz = c101 - c100 - c001 + c000;
+    p.kyz = c011 - c010 - c001 + c000;
+    p.kxyz = c111 - c110 - c101 - c011 + c100 + c010 + c001 - c000;
+    return p;
+  }
+  double eval(const CellPoly& p, const double f[3]) const { return p.eval(f[0], f[1], f[2]); }
+
+ private:
+  const Grid& grid_;
+  double iso_;
+  std::int64_t off_[3];
+};
+
+// Any other filter: the Field evaluated at the point (a virtual filter call
+// per tap, so slower; the shell keeps the number of samples small).
+class FieldSampler {
+ public:
+  struct Cell {
+    int c[3];
+  };
+  FieldSampler(const Field& field, double iso) : field_(field), iso_(iso) {}
+  Cell load(const int c[3]) const { return {{c[0], c[1], c[2]}}; }
+  double eval(const Cell& cell, const double f[3]) const {
+    return field_.value({cell.c[0] + f[0], cell.c[1] + f[1], cell.c[2] + f[2]}) - iso_;
+  }
+
+ private:
+  const Field& field_;
+  double iso_;
+};
+
+// Everything one traversal needs, set up once per ray.
+template <class Sampler>
+class Walk {
+ public:
+  using Cell = typename Sampler::Cell;
+  Walk(const Grid& grid, const TraversalOptions& opt, const Shell* shell, const Sampler& sampler,
+       RayCounters* counters)
+      : grid_(grid), opt_(opt), sampler_(sampler), counters_(counters) {
+    n_[0] = grid.nx;
+    n_[1] = grid.ny;
+    n_[2] = grid.nz;
+    for (int ax = 0; ax < 3; ++ax) cells_[ax] = std::max(n_[ax] - 1, 1);
+    if (shell && shell->cells_x() == cells_[0] && shell->cells_y() == cells_[1] &&
+        shell->cells_z() == cells_[2] && grid.nx > 1 && grid.ny > 1 && grid.nz > 1)
+      shell_ = shell;
+  }
+
+  bool run(const IndexRay& r, double t0, double t1, Hit* hit);
+
+ private:
+  // Local coordinate on one axis at t, clamped into the cell.
+  double local(const IndexRay& r, int ax, double t, const int c[3]) const {
+    return std::clamp(r.a[ax] + t * r.b[ax] - c[ax], 0.0, 1.0);
+  }
+  // F - iso at t inside cell c; face_axis >= 0 puts the point exactly on
+  // the exit face (a bilinear interpolation on the face, section 5.2).
+  double sample(const Cell& p, const IndexRay& r, double t, const int c[3], int face_axis) const {
+    double f[3];
+    for (int ax = 0; ax < 3; ++ax) f[ax] = local(r, ax, t, c);
+    if (face_axis >= 0) f[face_axis] = r.b[face_axis] > 0 ? 1.0 : 0.0;
+    return sampler_.eval(p, f);
+  }
+  // Bisection then one regula-falsi step (eq. 5.1, 5.2, 7.5) on a bracket
+  // inside one cell.
+  double refine(const Cell& p, const IndexRay& r, const int c[3], double ta, double ga,
+                double tb, double gb) const;
+  // Exact mode: the extrema of the cubic along the ray inside (t_in, t_out).
+  int extrema(const CellPoly& p, const IndexRay& r, const int c[3], double t_in, double t_out,
+              double out[2]) const;
+  // Index of the macro-cell holding cell c, and whether it is empty.
+  bool macro_empty(const int c[3]) const {
+    return !shell_->macro_occupied(c[0] / Shell::kMacro, c[1] / Shell::kMacro, c[2] / Shell::kMacro);
+  }
+  double macro_exit(const IndexRay& r, const int c[3], int* axis) const;
+  void finish(const IndexRay& r, double t, Hit* hit) const {
+    hit->t = t;
+    hit->index = {r.a[0] + t * r.b[0], r.a[1] + t * r.b[1], r.a[2] + t * r.b[2]};
+  }
+
+  const Grid& grid_;
+  const TraversalOptions& opt_;
+  const Shell* shell_ = nullptr;
+  const Sampler& sampler_;
+  RayCounters* counters_;
+  int n_[3], cells_[3];
+};
+
+template <class Sampler>
+double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], double ta,
+                             double ga, double tb, double gb) const {
+  const Accuracy& acc = opt_.accuracy;
+  int done = 0;
+  // Bisection: a fixed count, or until the bracket is shorter than epsilon (eq. 7.5).
+  while (done < kMaxRefine &&
+         (acc.bisections >= 0 ? done < acc.bisections : (tb - ta) >= acc.epsilon_mm)) {
+    const double tm = 0.5 * (ta + tb);
+    const double gm = sample(p, r, tm, c, -1);
+    ++done;
+    if (gm == 0) {
+      counters_->bisections += done;
+      return tm;
+    }
+    if ((gm < 0) == (ga < 0)) {
+      ta = tm;
+      ga = gm;
+    } else {
+      tb = tm;
+      gb = gm;
+    }
+  }
+  counters_->bisections += done;
+  // Regula falsi (eq. 5.1, 5.2): f = (iso - D1) / (D2 - D1), depth = k1 + (k2 - k1) f.
+  return ta + (tb - ta) * (ga / (ga - gb));
+}
+
+template <class Sampler>
+int Walk<Sampler>::extrema(const CellPoly& p, const IndexRay& r, const int c[3], double t_in,
+                           double t_out, double out[2]) const {
+  // Cubic along the ray in s = t - t_in: x = x0 + bx s, ... (eq. 2.3).
+  const double x0 = local(r, 0, t_in, c), y0 = local(r, 1, t_in, c), z0 = local(r, 2, t_in, c);
+  const double bx = r.b[0], by = r.b[1], bz = r.b[2];
+  const double c3 = p.kxyz * bx * by * bz;
+  const double c2 = p.kxy * bx * by + p.kxz * bx * bz + p.kyz * by * bz +
+                    p.kxyz * (x0 * by * bz + y0 * bx * bz + z0 * bx * by);
+  const double c1 = p.kx * bx + p.ky * by + p.kz * bz + p.kxy * (x0 * by + y0 * bx) +
+                    p.kxz * (x0 * bz + z0 * bx) + p.kyz * (y0 * bz + z0 * by) +
+                    p.kxyz * (x0 * y0 * bz + x0 * z0 * by + y0 * z0 * bx);
+  // Derivative 3 c3 s^2 + 2 c2 s + c1 = 0 (a quadratic), solved stably.
+  const double qa = 3 * c3, qb = 2 * c2, qc = c1;
+  double roots[2];
+  int nr = 0;
+  const double scale = std::abs(qa) + std::abs(qb) + std::abs(qc);
+  if (!(scale > 0)) return 0;
+  if (std::abs(qa) <= 1e-14 * scale) {
+    if (std::abs(qb) > 1e-14 * scale) roots[nr++] = -qc / qb;
+  } else {
+    const double disc = qb * qb - 4 * qa * qc;
+    if (disc >= 0) {
+      const double q = -0.5 * (qb + std::copysign(std::sqrt(disc), qb));
+      if (q != 0) roots[nr++] = q / qa;
+      roots[nr++] = q != 0 ? qc / q : -qb / (2 * qa);
+    }
+  }
+  const double len = t_out - t_in;
+  int k = 0;
+  for (int i = 0; i < nr; ++i)
+    if (roots[i] > 0 && roots[i] < len) out[k++] = t_in + roots[i];
+  if (k == 2 && out[0] > out[1]) std::swap(out[0], out[1]);
+  return k;
+}
+
+template <class Sampler>
+double Walk<Sampler>::macro_exit(const IndexRay& r, const int c[3], int* axis) const {
+  double best = kInf;
+  *axis = 0;
+  for (int ax = 0; ax < 3; ++ax) {
+    if (r.b[ax] == 0) continue;
+    const int m = c[ax] / Shell::kMacro;
+    const int bound = r.b[ax] > 0 ? std::min((m + 1) * Shell::kMacro, cells_[ax]) : m * Shell::kMacro;
+    const double t = (bound - r.a[ax]) * r.inv[ax];
+    if (t < best) {
+      best = t;
+      *axis = ax;
+    }
+  }
+  return best;
+}
+
+template <class Sampler>
+bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hit) {
+  // Set up the 3D DDA: the start cell (direction-aware floor, clamped) and
+  // the cell steps.
+  int c[3], step[3];
+  for (int ax = 0; ax < 3; ++ax) {
+    const double p = r.a[ax] + t_start * r.b[ax];
+    const double cell = r.b[ax] < 0 ? std::ceil(p) - 1 : std::floor(p);
+    c[ax] = static_cast<int>(std::clamp(cell, 0.0, static_cast<double>(cells_[ax] - 1)));
+    step[ax] = r.b[ax] > 0 ? 1 : (r.b[ax] < 0 ? -1 : 0);
+  }
+  SignState sign;
+  // Sample the start so the sign of a skipped region is known.
+  double g_in = sample(sampler_.load(c), r, t_start, c, -1);
+  ++counters_->samples;
+  sign.feed(t_start, g_in, true);
+  bool have_in = true;
+  double t_in = t_start;
+
+  for (;;) {
+    // Skip empty space: a whole macro-cell without shell cells at once.
+    if (shell_ && macro_empty(c)) {
+      int axis;
+      const double tm = std::min(macro_exit(r, c, &axis), t_end);
+      int last[3];
+      std::int64_t skipped = 1;
+      for (int ax = 0; ax < 3; ++ax) {
+        const int m0 = (c[ax] / Shell::kMacro) * Shell::kMacro;
+        const int m1 = std::min(m0 + Shell::kMacro, cells_[ax]) - 1;
+        const double p = r.a[ax] + tm * r.b[ax];
+        const double cell = r.b[ax] < 0 ? std::ceil(p) - 1 : std::floor(p);
+        last[ax] = static_cast<int>(std::clamp(cell, static_cast<double>(m0), static_cast<double>(m1)));
+        if (step[ax] > 0) last[ax] = std::max(last[ax], c[ax]);
+        if (step[ax] < 0) last[ax] = std::min(last[ax], c[ax]);
+        if (step[ax] == 0) last[ax] = c[ax];
+        skipped += std::abs(last[ax] - c[ax]);
+      }
+      counters_->cells_skipped += skipped;
+      have_in = false;
+      if (tm >= t_end) return false;
+      // Step out of the macro-cell across its exit face.
+      for (int ax = 0; ax < 3; ++ax) c[ax] = last[ax];
+      c[axis] += step[axis];
+      if (c[axis] < 0 || c[axis] >= cells_[axis]) return false;
+      t_in = std::max(t_in, tm);
+      continue;
+    }
+    // Exit of this cell: the nearest next cell face (DDA step).
+    int axis = -1;
+    double t_out = t_end;
+    for (int ax = 0; ax < 3; ++ax) {
+      if (step[ax] == 0) continue;
+      const double t = ((step[ax] > 0 ? c[ax] + 1 : c[ax]) - r.a[ax]) * r.inv[ax];
+      if (t < t_out) {
+        t_out = t;
+        axis = ax;
+      }
+    }
+    t_out = std::max(t_out, t_in);
+    const bool last_cell =
+        axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
+    if (shell_ && !shell_->contains(c[0], c[1], c[2])) {
+      // Skip a cell outside the shell: no iso crossing inside it.
+      ++counters_->cells_skipped;
+      have_in = false;
+    } else {
+      ++counters_->cells_visited;
+      const Cell p = sampler_.load(c);
+      if (!have_in) {
+        g_in = sample(p, r, t_in, c, -1);
+        ++counters_->samples;
+        if (sign.feed(t_in, g_in, true) == Feed::Zero) return finish(r, sign.zero_t, hit), true;
+      }
+      // Points to test in this cell: the extrema (exact mode), then the exit face.
+      double pts[3];
+      int np = 0;
+      if constexpr (std::is_same_v<Cell, CellPoly>)
+        if (opt_.exact) np = extrema(p, r, c, t_in, t_out, pts);
+      pts[np++] = t_out;
+      double ta = t_in, ga = g_in;
+      for (int i = 0; i < np; ++i) {
+        const bool face = i == np - 1 && axis >= 0 && t_out < t_end;
+        const double g = sample(p, r, pts[i], c, face ? axis : -1);
+        ++counters_->samples;
+        switch (sign.feed(pts[i], g)) {
+          case Feed::Zero: return finish(r, sign.zero_t, hit), true;
+          case Feed::Bracket: return finish(r, refine(p, r, c, ta, ga, pts[i], g), hit), true;
+          case Feed::None: break;
+        }
+        ta = pts[i];
+        ga = g;
+      }
+      g_in = ga;
+      have_in = true;
+    }
+    if (last_cell || t_out >= t_end) return false;
+    // DDA step into the neighbouring cell.
+    c[axis] += step[axis];
+    t_in = t_out;
+  }
+}
+
+// Fixed-step sampling (super-resolution volume rendering, section 4.3):
+// samples every step_voxels of index-space length, no empty-space
+// skipping, the crossing linearly interpolated between the last two samples.
+bool fixed_step(const Grid& grid, const TraversalOptions& opt, const IndexRay& r, float iso,
+                double t_start, double t_end, Hit* hit, RayCounters* counters) {
+  const double blen = std::sqrt(r.b[0] * r.b[0] + r.b[1] * r.b[1] + r.b[2] * r.b[2]);
+  const double dt = opt.step_voxels / blen;
+  const int cells[3] = {std::max(grid.nx - 1, 1), std::max(grid.ny - 1, 1), std::max(grid.nz - 1, 1)};
+  auto field = [&](double t) {
+    double f[3];
+    int c[3], c1[3];
+    for (int ax = 0; ax < 3; ++ax) {
+      const double p = r.a[ax] + t * r.b[ax];
+      c[ax] = static_cast<int>(std::clamp(std::floor(p), 0.0, cells[ax] - 1.0));
+      f[ax] = std::clamp(p - c[ax], 0.0, 1.0);
+      c1[ax] = std::min(c[ax] + 1, (ax == 0 ? grid.nx : ax == 1 ? grid.ny : grid.nz) - 1);
+    }
+    auto v = [&](int i, int j, int k) -> double { return grid.at(i ? c1[0] : c[0], j ? c1[1] : c[1], k ? c1[2] : c[2]); };
+    const double x0 = v(0, 0, 0) + f[0] * (v(1, 0, 0) - v(0, 0, 0));
+    const double x1 = v(0, 1, 0) + f[0] * (v(1, 1, 0) - v(0, 1, 0));
+    const double x2 = v(0, 0, 1) + f[0] * (v(1, 0, 1) - v(0, 0, 1));
+    const double x3 = v(0, 1, 1) + f[0] * (v(1, 1, 1) - v(0, 1, 1));
+    const double y0 = x0 + f[1] * (x1 - x0), y1 = x2 + f[1] * (x3 - x2);
+    return y0 + f[2] * (y1 - y0) - iso;
+  };
+  SignState sign;
+  double t_prev = t_start, g_prev = 0;
+  for (std::int64_t k = 0;; ++k) {
+    const double t = std::min(t_start + k * dt, t_end);
+    const double g = field(t);
+    ++counters->samples;
+    switch (sign.feed(t, g)) {
+      case Feed::Zero:
+        t_prev = sign.zero_t;
+        hit->t = t_prev;
+        break;
+      case Feed::Bracket:
+        // Linear interpolation between the last two samples.
+        hit->t = t_prev + (t - t_prev) * (g_prev / (g_prev - g));
+        break;
+      case Feed::None:
+        t_prev = t;
+        g_prev = g;
+        if (t >= t_end) return false;
+        continue;
+    }
+    hit->index = {r.a[0] + hit->t * r.b[0], r.a[1] + hit->t * r.b[1], r.a[2] + hit->t * r.b[2]};
+    return true;
+  }
+}
+
+}  // namespace
+
+Traverser::Traverser(const Grid& grid, const TraversalOptions& options, const Field* field)
+    : grid_(grid), options_(options), field_(field) {
+  // A linear filter takes the specialised trilinear path.
+  if (field_ && field_->filter().taps() == 2) field_ = nullptr;
+  if (options.exact && field_)
+    throw std::invalid_argument("exact: only available with the trilinear filter");
+  if (options.method == Method::FixedStep && !(options.step_voxels > 0))
+    throw std::invalid_argument("step_voxels: must be positive");
+  if (options.accuracy.bisections < 0 && !(options.accuracy.epsilon_mm > 0))
+    throw std::invalid_argument("accuracy.epsilon_mm: must be positive");
+}
+
+bool Traverser::first_hit(const Ray& ray, float iso, const Shell* shell, Hit* hit,
+                          RayCounters* counters, double t0, double t1) const {
+  RayCounters scratch;
+  if (!counters) counters = &scratch;
+  const IndexRay r = to_index_ray(grid_, ray);
+  const int n[3] = {grid_.nx, grid_.ny, grid_.nz};
+  double lo, hi;
+  if (!clip_to_box(r, n, std::max(t0, 0.0), t1, &lo, &hi)) return false;
+  if (options_.method == Method::FixedStep)
+    return fixed_step(grid_, options_, r, iso, lo, hi, hit, counters);
+  if (field_) {
+    const FieldSampler sampler(*field_, iso);
+    return Walk<FieldSampler>(grid_, options_, shell, sampler, counters).run(r, lo, hi, hit);
+  }
+  const TrilinearSampler sampler(grid_, iso);
+  return Walk<TrilinearSampler>(grid_, options_, shell, sampler, counters).run(r, lo, hi, hit);
+}
+
+}  // namespace isocast
