@@ -26,15 +26,24 @@ class Shell {
   // A shell for one or several iso-values (sorted internally). Conservative
   // for `filter`: a cell is left out only when the field reconstructed with
   // it cannot equal any iso-value inside the cell.
+  // A cell is in the shell when the bound of F over it, [lo, hi], has
+  // lo < iso < hi for some iso (a hit is a sign change of F - iso):
+  // trilinear takes the eight corners, bit-parallel; every other filter
+  // the samples i-1..i+2 per axis (clamped), c +- L r with c, r their
+  // mid-point and half-range and L the filter's Lebesgue constant.
+  // Throws std::invalid_argument for a non-finite iso-value.
   static Shell build(const Grid& grid, const Filter& filter, std::vector<float> isos);
 
   // Cell (i, j, k) spans [i, i+1] x [j, j+1] x [k, k+1] in index space.
   int cells_x() const { return cx_; }
   int cells_y() const { return cy_; }
   int cells_z() const { return cz_; }
-  bool contains(int i, int j, int k) const {
-    const std::int64_t n = i + static_cast<std::int64_t>(cx_) * (j + static_cast<std::int64_t>(cy_) * k);
-    return (bits_[n >> 6] >> (n & 63)) & 1u;
+  // Bits are packed 64 cells to a word along i; each row (j, k) of cells
+  // starts on a fresh word (words_per_row() of them, unused bits zero).
+  bool contains(int i, int j, int k) const { return (row(j, k)[i >> 6] >> (i & 63)) & 1u; }
+  int words_per_row() const { return wpr_; }
+  const std::uint64_t* row(int j, int k) const {
+    return bits_.data() + (j + static_cast<std::int64_t>(cy_) * k) * wpr_;
   }
   // Macro-cell (mi, mj, mk) covers cells [mi*kMacro, (mi+1)*kMacro) etc.
   int macro_x() const { return mx_; }
@@ -48,6 +57,7 @@ class Shell {
 
  private:
   int cx_ = 0, cy_ = 0, cz_ = 0;
+  int wpr_ = 0;
   int mx_ = 0, my_ = 0, mz_ = 0;
   std::vector<std::uint64_t> bits_;
   std::vector<std::uint8_t> macro_;

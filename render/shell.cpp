@@ -1,0 +1,312 @@
+// The binary shell (Bosma 2000, ch. 8.1, 8.3) and its macro-cell hierarchy.
+//
+// A hit is a sign change of F - iso (CONVENTIONS.md), so a cell is kept iff
+// the bound [lo, hi] of F over it has lo < iso < hi for some iso-value.
+//  - Trilinear: F is a convex combination of the cell's eight corners, so
+//    [lo, hi] is their range. Built word-parallel (ch. 8.1): threshold two
+//    bit planes per iso (v > iso, v < iso), OR each over the four sample
+//    rows and the two columns of a cell with 64-bit words, AND the two.
+//  - Any other filter: the samples i-1..i+2 per axis (clamped), whose
+//    range has mid-point c and half-range r, bound F by c +- L r, L the
+//    Lebesgue constant (F - c = sum w (D - c) with sum w = 1, sum |w| <= L).
+//    Their min/max is reduced separably, one slab of cells at a time.
+#include "render/shell.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <bit>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+namespace isocast {
+
+namespace {
+
+int words_for(int bits) { return (bits + 63) / 64; }
+int clamp_index(int i, int size) { return i < 0 ? 0 : (i >= size ? size - 1 : i); }
+
+// Threshold n <= 64 samples into two bit words: above (v > iso) and below
+// (v < iso). NaN samples are neither.
+void threshold_word(const float* p, int n, float iso, std::uint64_t* above, std::uint64_t* below) {
+  std::uint64_t a = 0, b = 0;
+  int t = 0;
+#if defined(__SSE2__)
+  const __m128 q = _mm_set1_ps(iso);
+  for (; t + 4 <= n; t += 4) {
+    const __m128 v = _mm_loadu_ps(p + t);
+    a |= static_cast<std::uint64_t>(_mm_movemask_ps(_mm_cmpgt_ps(v, q))) << t;
+    b |= static_cast<std::uint64_t>(_mm_movemask_ps(_mm_cmplt_ps(v, q))) << t;
+  }
+#endif
+  for (; t < n; ++t) {
+    a |= static_cast<std::uint64_t>(p[t] > iso) << t;
+    b |= static_cast<std::uint64_t>(p[t] < iso) << t;
+  }
+  *above = a;
+  *below = b;
+}
+
+// Mask of the valid cell bits in the last word of a row of `cells` cells.
+std::uint64_t last_word_mask(int cells) {
+  const int rem = cells & 63;
+  return rem == 0 ? ~std::uint64_t{0} : (std::uint64_t{1} << rem) - 1;
+}
+
+bool keeps_trilinear_bound(const Filter& filter) {
+  return filter.taps() == 2 && filter.lebesgue_constant() == 1.0 && filter.conditions().reproduces_constants;
+}
+
+}  // namespace
+
+class ShellBuilder {
+ public:
+  ShellBuilder(const Grid& grid, const Filter& filter, Shell* shell) : g_(grid), filter_(filter), s_(*shell) {}
+
+  void run(std::vector<float> isos) {
+    const auto start = std::chrono::steady_clock::now();
+    set_isos(std::move(isos));
+    allocate();
+    if (!s_.bits_.empty() && !s_.isos_.empty()) {
+      if (keeps_trilinear_bound(filter_))
+        build_trilinear();
+      else
+        build_bounded();
+    }
+    build_macro();
+    fill_stats(start);
+  }
+
+ private:
+  // Sort, de-duplicate, reject non-finite iso-values.
+  void set_isos(std::vector<float> isos) {
+    for (float q : isos)
+      if (!std::isfinite(q)) throw std::invalid_argument("shell: iso-value must be finite, got " + std::to_string(q));
+    std::sort(isos.begin(), isos.end());
+    isos.erase(std::unique(isos.begin(), isos.end()), isos.end());
+    s_.isos_ = std::move(isos);
+  }
+
+  // Cells per axis (zero on an axis of one sample), row-padded bit words
+  // and macro-cells.
+  void allocate() {
+    s_.cx_ = std::max(g_.nx - 1, 0);
+    s_.cy_ = std::max(g_.ny - 1, 0);
+    s_.cz_ = std::max(g_.nz - 1, 0);
+    s_.wpr_ = words_for(s_.cx_);
+    s_.bits_.assign(static_cast<std::size_t>(s_.wpr_) * s_.cy_ * s_.cz_, 0);
+    const int m = Shell::kMacro;
+    s_.mx_ = (s_.cx_ + m - 1) / m;
+    s_.my_ = (s_.cy_ + m - 1) / m;
+    s_.mz_ = (s_.cz_ + m - 1) / m;
+    s_.macro_.assign(static_cast<std::size_t>(s_.mx_) * s_.my_ * s_.mz_, 0);
+  }
+
+  std::uint64_t* cell_row(int j, int k) { return s_.bits_.data() + (j + static_cast<std::int64_t>(s_.cy_) * k) * s_.wpr_; }
+
+  // Trilinear, step 1: threshold every sample row into above/below planes
+  // for every iso (layout: row, iso, above/below, word).
+  void threshold_planes(std::vector<std::uint64_t>* planes, int swpr) {
+    const int nq = static_cast<int>(s_.isos_.size());
+    const std::int64_t rows = static_cast<std::int64_t>(g_.ny) * g_.nz;
+    planes->assign(static_cast<std::size_t>(rows) * nq * 2 * swpr, 0);
+    tbb::parallel_for(tbb::blocked_range<std::int64_t>(0, rows), [&](const tbb::blocked_range<std::int64_t>& r) {
+      for (std::int64_t row = r.begin(); row != r.end(); ++row) {
+        const float* v = g_.v.data() + row * g_.nx;
+        for (int q = 0; q < nq; ++q) {
+          std::uint64_t* above = planes->data() + (row * nq + q) * 2 * swpr;
+          std::uint64_t* below = above + swpr;
+          for (int w = 0; w < swpr; ++w)
+            threshold_word(v + 64 * w, std::min(64, g_.nx - 64 * w), s_.isos_[q], above + w, below + w);
+        }
+      }
+    });
+  }
+
+  // Trilinear, step 2: per cell row, OR the planes of its four sample rows,
+  // then each bit with its right neighbour (the carry comes from the next
+  // word); a cell is in when some corner is above AND some corner below.
+  void build_trilinear() {
+    const int swpr = words_for(g_.nx), nq = static_cast<int>(s_.isos_.size());
+    std::vector<std::uint64_t> planes;
+    threshold_planes(&planes, swpr);
+    auto plane = [&](int j, int k, int q, int side) {
+      return planes.data() + ((j + static_cast<std::int64_t>(g_.ny) * k) * nq + q) * 2 * swpr + side * swpr;
+    };
+    const std::uint64_t tail = last_word_mask(s_.cx_);
+    tbb::parallel_for(tbb::blocked_range<int>(0, s_.cz_), [&](const tbb::blocked_range<int>& r) {
+      for (int k = r.begin(); k != r.end(); ++k)
+        for (int j = 0; j < s_.cy_; ++j) {
+          std::uint64_t* out = cell_row(j, k);
+          for (int q = 0; q < nq; ++q) {
+            std::uint64_t reduced[2][2];  // [side][this word, next word]
+            for (int w = 0; w < s_.wpr_; ++w) {
+              for (int side = 0; side < 2; ++side)
+                for (int d = 0; d < 2; ++d) {
+                  const int ww = w + d;
+                  reduced[side][d] =
+                      ww < swpr ? plane(j, k, q, side)[ww] | plane(j + 1, k, q, side)[ww] |
+                                      plane(j, k + 1, q, side)[ww] | plane(j + 1, k + 1, q, side)[ww]
+                                : 0;
+                }
+              const std::uint64_t above = reduced[0][0] | (reduced[0][0] >> 1) | (reduced[0][1] << 63);
+              const std::uint64_t below = reduced[1][0] | (reduced[1][0] >> 1) | (reduced[1][1] << 63);
+              out[w] |= above & below;
+            }
+          }
+          out[s_.wpr_ - 1] &= tail;
+        }
+    });
+  }
+
+  // Other filters, step 1: the min/max over the filter's support window in
+  // i and j (clamped) of one sample slab, one entry per cell (i, j).
+  void xy_bounds(int slab, std::vector<float>* mn, std::vector<float>* mx, std::vector<float>* rmn,
+                 std::vector<float>* rmx) const {
+    const int a = filter_.taps() / 2 - 1, b = filter_.taps() / 2;
+    const int cx = s_.cx_, cy = s_.cy_;
+    rmn->resize(static_cast<std::size_t>(cx) * g_.ny);
+    rmx->resize(rmn->size());
+    // Along i, per sample row.
+    for (int j = 0; j < g_.ny; ++j) {
+      const float* v = g_.v.data() + g_.index(0, j, slab);
+      for (int i = 0; i < cx; ++i) {
+        float lo = v[clamp_index(i - a, g_.nx)], hi = lo;
+        for (int t = i - a + 1; t <= i + b; ++t) {
+          const float s = v[clamp_index(t, g_.nx)];
+          lo = std::min(lo, s);
+          hi = std::max(hi, s);
+        }
+        (*rmn)[static_cast<std::size_t>(j) * cx + i] = lo;
+        (*rmx)[static_cast<std::size_t>(j) * cx + i] = hi;
+      }
+    }
+    // Along j, over the row results.
+    mn->resize(static_cast<std::size_t>(cx) * cy);
+    mx->resize(mn->size());
+    for (int j = 0; j < cy; ++j)
+      for (int i = 0; i < cx; ++i) {
+        float lo = (*rmn)[static_cast<std::size_t>(clamp_index(j - a, g_.ny)) * cx + i];
+        float hi = (*rmx)[static_cast<std::size_t>(clamp_index(j - a, g_.ny)) * cx + i];
+        for (int t = j - a + 1; t <= j + b; ++t) {
+          const std::size_t n = static_cast<std::size_t>(clamp_index(t, g_.ny)) * cx + i;
+          lo = std::min(lo, (*rmn)[n]);
+          hi = std::max(hi, (*rmx)[n]);
+        }
+        (*mn)[static_cast<std::size_t>(j) * cx + i] = lo;
+        (*mx)[static_cast<std::size_t>(j) * cx + i] = hi;
+      }
+  }
+
+  // Other filters, step 2: per chunk of cell slabs, keep a ring of the
+  // taps() xy-bounds planes a slab needs, reduce them along k, widen by the
+  // Lebesgue constant and keep the cell if an iso-value lies strictly inside.
+  void build_bounded() {
+    const int taps = filter_.taps(), a = taps / 2 - 1;
+    const double L = filter_.lebesgue_constant();
+    const bool unity = filter_.conditions().reproduces_constants;
+    const std::size_t plane_size = static_cast<std::size_t>(s_.cx_) * s_.cy_;
+    tbb::parallel_for(tbb::blocked_range<int>(0, s_.cz_), [&](const tbb::blocked_range<int>& r) {
+      std::vector<float> ring_mn[Filter::kMaxTaps], ring_mx[Filter::kMaxTaps], rmn, rmx;
+      int ring_slab[Filter::kMaxTaps];
+      std::fill(ring_slab, ring_slab + taps, -1);
+      std::vector<float> mn(plane_size), mx(plane_size);
+      for (int k = r.begin(); k != r.end(); ++k) {
+        // Bring the planes of sample slabs k-a .. k-a+taps-1 into the ring.
+        for (int t = 0; t < taps; ++t) {
+          const int s = clamp_index(k - a + t, g_.nz), slot = (k - a + t + taps) % taps;
+          if (ring_slab[slot] != s) {
+            xy_bounds(s, &ring_mn[slot], &ring_mx[slot], &rmn, &rmx);
+            ring_slab[slot] = s;
+          }
+        }
+        // Reduce along k.
+        std::copy(ring_mn[0].begin(), ring_mn[0].end(), mn.begin());
+        std::copy(ring_mx[0].begin(), ring_mx[0].end(), mx.begin());
+        for (int t = 1; t < taps; ++t)
+          for (std::size_t n = 0; n < plane_size; ++n) {
+            mn[n] = std::min(mn[n], ring_mn[t][n]);
+            mx[n] = std::max(mx[n], ring_mx[t][n]);
+          }
+        set_bounded_bits(k, mn, mx, L, unity);
+      }
+    });
+  }
+
+  // The cell bound from its support range: c +- L r with a partition of
+  // unity, else +- L max|D|.
+  void set_bounded_bits(int k, const std::vector<float>& mn, const std::vector<float>& mx, double L, bool unity) {
+    for (int j = 0; j < s_.cy_; ++j) {
+      std::uint64_t* out = cell_row(j, k);
+      for (int i = 0; i < s_.cx_; ++i) {
+        const std::size_t n = static_cast<std::size_t>(j) * s_.cx_ + i;
+        const double c = 0.5 * (static_cast<double>(mn[n]) + mx[n]);
+        const double half = 0.5 * (static_cast<double>(mx[n]) - mn[n]);
+        double lo = c - L * half, hi = c + L * half;
+        if (!unity) {
+          const double m = std::max(std::abs(static_cast<double>(mn[n])), std::abs(static_cast<double>(mx[n])));
+          lo = -L * m;
+          hi = L * m;
+        }
+        const auto it = std::upper_bound(s_.isos_.begin(), s_.isos_.end(), lo,
+                                         [](double v, float q) { return v < q; });
+        if (it != s_.isos_.end() && *it < hi) out[i >> 6] |= std::uint64_t{1} << (i & 63);
+      }
+    }
+  }
+
+  // Macro-cells: OR the cell rows of each macro-cell row; with kMacro = 8,
+  // byte b of word w of that OR is macro-cell 8 w + b.
+  void build_macro() {
+    static_assert(64 % Shell::kMacro == 0, "macro-cells must tile a 64-bit word");
+    const int m = Shell::kMacro, per_word = 64 / m;
+    const std::uint64_t cell_mask = (m == 64) ? ~std::uint64_t{0} : (std::uint64_t{1} << m) - 1;
+    tbb::parallel_for(tbb::blocked_range<int>(0, s_.mz_), [&](const tbb::blocked_range<int>& r) {
+      std::vector<std::uint64_t> acc(s_.wpr_);
+      for (int mk = r.begin(); mk != r.end(); ++mk)
+        for (int mj = 0; mj < s_.my_; ++mj) {
+          std::fill(acc.begin(), acc.end(), 0);
+          for (int k = mk * m; k < std::min((mk + 1) * m, s_.cz_); ++k)
+            for (int j = mj * m; j < std::min((mj + 1) * m, s_.cy_); ++j) {
+              const std::uint64_t* row = cell_row(j, k);
+              for (int w = 0; w < s_.wpr_; ++w) acc[w] |= row[w];
+            }
+          for (int mi = 0; mi < s_.mx_; ++mi) {
+            const std::uint64_t bits = (acc[mi / per_word] >> (m * (mi % per_word))) & cell_mask;
+            s_.macro_[mi + static_cast<std::int64_t>(s_.mx_) * (mj + static_cast<std::int64_t>(s_.my_) * mk)] =
+                bits != 0;
+          }
+        }
+    });
+  }
+
+  void fill_stats(std::chrono::steady_clock::time_point start) {
+    ShellStats& st = s_.stats_;
+    st.cells = static_cast<std::int64_t>(s_.cx_) * s_.cy_ * s_.cz_;
+    st.cells_in_shell = 0;
+    for (std::uint64_t w : s_.bits_) st.cells_in_shell += std::popcount(w);
+    st.bytes = static_cast<std::int64_t>(s_.bits_.size() * sizeof(std::uint64_t) + s_.macro_.size());
+    st.build_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  }
+
+  const Grid& g_;
+  const Filter& filter_;
+  Shell& s_;
+};
+
+Shell Shell::build(const Grid& grid, const Filter& filter, std::vector<float> isos) {
+  if (grid.v.size() != static_cast<std::size_t>(std::max(grid.nx, 0)) * std::max(grid.ny, 0) * std::max(grid.nz, 0))
+    throw std::invalid_argument("shell: grid sample count does not match its dimensions");
+  Shell shell;
+  ShellBuilder(grid, filter, &shell).run(std::move(isos));
+  return shell;
+}
+
+}  // namespace isocast
