@@ -152,17 +152,16 @@ std::unique_ptr<Filter> make_quartic(double a) {
                                            kAllConditions);
 }
 
-// Parameter checks: a family needs its own parameters, finite; no filter
-// accepts another's.
-double require(const std::optional<double>& p, const char* param, const std::string& filter) {
-  if (!p) throw std::invalid_argument("filter \"" + filter + "\" needs parameter \"" + param + "\"");
-  if (!std::isfinite(*p))
+// Parameter checks: a family's parameters must be finite; a parameter of
+// another family must be left at zero (it would be silently unused).
+double require(double p, const char* param, const std::string& filter) {
+  if (!std::isfinite(p))
     throw std::invalid_argument("filter \"" + filter + "\": parameter \"" + param + "\" must be finite");
-  return *p;
+  return p;
 }
 
-void forbid(const std::optional<double>& p, const char* param, const std::string& filter) {
-  if (p) throw std::invalid_argument("filter \"" + filter + "\" takes no parameter \"" + param + "\"");
+void forbid(double p, const char* param, const std::string& filter) {
+  if (p != 0) throw std::invalid_argument("filter \"" + filter + "\" takes no parameter \"" + param + "\"");
 }
 
 }  // namespace

@@ -3,7 +3,6 @@
 #pragma once
 
 #include <memory>
-#include <optional>
 #include <string>
 #include <vector>
 
@@ -11,13 +10,12 @@ namespace isocast {
 
 // How a scene names a filter: "trilinear", "quadratic-bspline", "quartic3",
 // "cubic" (B, C), "cubic-bspline", "catmull-rom", "mitchell", "quartic" (a).
-// A parameter is set only when the scene gives it: "cubic" needs B and C,
-// "quartic" needs a, every other name takes none (make_filter rejects a
-// missing, unused or non-finite parameter).
+// Parameters belong to their family: make_filter rejects a non-zero
+// parameter on any other name (it cannot be used) and non-finite values.
 struct FilterSpec {
   std::string name = "trilinear";
-  std::optional<double> B, C;  // cubic family (eq. 2.6)
-  std::optional<double> a;     // quartic family (eq. 2.9)
+  double B = 0, C = 0;  // cubic family (eq. 2.6)
+  double a = 0;         // quartic family (eq. 2.9)
 };
 
 // The six shape-reconstruction conditions of section 2.3 a filter claims.
