@@ -39,6 +39,9 @@ class PiecewiseFilter : public Filter {
  public:
   PiecewiseFilter(std::string name, int taps, std::vector<Piece> pieces, FilterConditions conditions)
       : name_(std::move(name)), taps_(taps), pieces_(std::move(pieces)), conditions_(conditions) {
+    // A tight radius: drop outer pieces that vanish (cubic B = C = 0).
+    auto zero = [](const Piece& p) { return std::all_of(p.c.begin(), p.c.end(), [](double c) { return c == 0; }); };
+    while (pieces_.size() > 1 && zero(pieces_.back())) pieces_.pop_back();
     radius_ = pieces_.back().hi;
     lebesgue_ = compute_lebesgue();
   }

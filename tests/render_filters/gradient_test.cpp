@@ -1,0 +1,158 @@
+// Volume gradients (Bosma 2000, ch. 2.4) on closed-form fields. Fields
+// have integer coefficients so float samples hold them exactly.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+#include <stdexcept>
+
+#include "render/field.h"
+#include "render/gradient.h"
+#include "tests/render_filters/filter_list.h"
+
+namespace isocast {
+namespace {
+
+using testing::all_filters;
+
+template <class F>
+Grid function_grid(int n, F&& f) {
+  std::vector<float> v;
+  for (int k = 0; k < n; ++k)
+    for (int j = 0; j < n; ++j)
+      for (int i = 0; i < n; ++i) v.push_back(static_cast<float>(f(i, j, k)));
+  return Grid::make(n, n, n, std::move(v));
+}
+
+constexpr GradientKind kVolumeKinds[] = {GradientKind::Central, GradientKind::Intermediate, GradientKind::Congruent};
+
+// Points whose support (and the differences' neighbours) is inside an n = 14 grid.
+std::vector<Vec3> interior_points(unsigned seed, int count) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(3.0, 9.0);
+  std::vector<Vec3> p;
+  for (int s = 0; s < count; ++s) p.push_back({u(rng), u(rng), u(rng)});
+  return p;
+}
+
+double frac(double x) { return x - std::floor(x); }
+
+TEST(Gradient, LinearFieldIsExactForEveryKind) {
+  const Grid g = function_grid(14, [](int i, int j, int k) { return 5 + 3 * i - 2 * j + 4 * k; });
+  for (const auto& h : all_filters()) {
+    SCOPED_TRACE(h->name());
+    for (const Vec3& p : interior_points(1, 100))
+      for (GradientKind kind : kVolumeKinds) {
+        // Differences of a line are constant: exact for any partition of
+        // unity; the congruent gradient needs line reproduction.
+        if (kind == GradientKind::Congruent && !h->conditions().reproduces_lines) continue;
+        const Vec3 d = volume_gradient(g, *h, kind, p);
+        EXPECT_NEAR(d.x, 3, 1e-9) << to_string(kind);
+        EXPECT_NEAR(d.y, -2, 1e-9) << to_string(kind);
+        EXPECT_NEAR(d.z, 4, 1e-9) << to_string(kind);
+      }
+  }
+}
+
+// f = x^2 + 2 y^2 - z^2 + x y: the truncation terms of eq. 2.11 and 2.12
+// are h^2 f'''/6 and h^2 f'''/24, zero here, and the differences are linear,
+// so central and intermediate are exact with any line-reproducing filter.
+// The congruent gradient of trilinear is the cell's secant: along x,
+// 2 floor(x) + 1 + y_lerp, i.e. an error of 1 - 2 frac(x) (and likewise).
+TEST(Gradient, QuadraticFieldTruncationTerms) {
+  auto f = [](double x, double y, double z) { return x * x + 2 * y * y - z * z + x * y; };
+  const Grid g = function_grid(14, [&](int i, int j, int k) { return f(i, j, k); });
+  for (const auto& h : all_filters()) {
+    if (!h->conditions().reproduces_lines) continue;
+    SCOPED_TRACE(h->name());
+    for (const Vec3& p : interior_points(2, 100)) {
+      const Vec3 exact{2 * p.x + p.y, 4 * p.y + p.x, -2 * p.z};
+      for (GradientKind kind : {GradientKind::Central, GradientKind::Intermediate}) {
+        const Vec3 d = volume_gradient(g, *h, kind, p);
+        for (int a = 0; a < 3; ++a) EXPECT_NEAR(d[a], exact[a], 1e-9) << to_string(kind) << " axis " << a;
+      }
+    }
+  }
+  const auto tri = make_filter("trilinear");
+  for (const Vec3& p : interior_points(3, 100)) {
+    const Vec3 d = volume_gradient(g, *tri, GradientKind::Congruent, p);
+    EXPECT_NEAR(d.x, 2 * p.x + p.y + (1 - 2 * frac(p.x)), 1e-9);
+    EXPECT_NEAR(d.y, 4 * p.y + p.x + 2 * (1 - 2 * frac(p.y)), 1e-9);
+    EXPECT_NEAR(d.z, -2 * p.z - (1 - 2 * frac(p.z)), 1e-9);
+  }
+}
+
+// f = x^3 + 2 y^3 + z^3 (f''' = 6, 12, 6): at the samples the central
+// difference errs by h^2 f'''/6 (1, 2, 1); at the staggered points the
+// intermediate difference by h^2 f'''/24 (1/4, 1/2, 1/4). Trilinear adds
+// its own interpolation error of 3 x^2 between nodes, 3 t (1 - t).
+TEST(Gradient, CubicFieldTruncationTerms) {
+  const Grid g = function_grid(14, [](int i, int j, int k) { return i * i * i + 2 * j * j * j + k * k * k; });
+  const double scale[3] = {1, 2, 1};
+  // Interpolating filters at the nodes: exactly the truncation terms.
+  for (const auto& h : all_filters()) {
+    if (!h->conditions().interpolating) continue;
+    SCOPED_TRACE(h->name());
+    for (int n = 3; n <= 9; ++n) {
+      const Vec3 c = volume_gradient(g, *h, GradientKind::Central, {double(n), 5.0, double(n)});
+      const Vec3 m = volume_gradient(g, *h, GradientKind::Intermediate, {n + 0.5, 5.5, n + 0.5});
+      const double at_n[3] = {double(n), 5.0, double(n)}, at_m[3] = {n + 0.5, 5.5, n + 0.5};
+      for (int a = 0; a < 3; ++a) {
+        EXPECT_NEAR(c[a], scale[a] * (3 * at_n[a] * at_n[a] + 1), 1e-9);
+        EXPECT_NEAR(m[a], scale[a] * (3 * at_m[a] * at_m[a] + 0.25), 1e-9);
+      }
+    }
+  }
+  // Trilinear anywhere: truncation term plus 3 t (1 - t) per unit of f'''/6.
+  const auto tri = make_filter("trilinear");
+  for (const Vec3& p : interior_points(4, 200)) {
+    const Vec3 c = volume_gradient(g, *tri, GradientKind::Central, p);
+    const Vec3 m = volume_gradient(g, *tri, GradientKind::Intermediate, p);
+    for (int a = 0; a < 3; ++a) {
+      const double t = frac(p[a]), s = frac(p[a] - 0.5);
+      EXPECT_NEAR(c[a], scale[a] * (3 * p[a] * p[a] + 1 + 3 * t * (1 - t)), 1e-9);
+      EXPECT_NEAR(m[a], scale[a] * (3 * p[a] * p[a] + 0.25 + 3 * s * (1 - s)), 1e-9);
+    }
+  }
+}
+
+TEST(Gradient, CongruentIsFieldDerivative) {
+  const Grid g = function_grid(8, [](int i, int j, int k) { return (i * 7 + j * 13 + k * 5) % 11; });
+  for (const auto& h : all_filters()) {
+    const Field field(g, *h);
+    for (const Vec3& p : {Vec3{1.2, 3.4, 5.6}, Vec3{0, 7, 3.5}, Vec3{6.99, 0.01, 2}})
+      EXPECT_EQ(volume_gradient(g, *h, GradientKind::Congruent, p), field.derivative(p)) << h->name();
+  }
+}
+
+TEST(Gradient, IntermediateClampsItsStaggeredGrid) {
+  // A line along x: near the edges the staggered grid repeats its edge
+  // difference, so the intermediate gradient stays exact up to the faces.
+  const Grid g = function_grid(5, [](int i, int, int) { return 3 * i; });
+  const auto tri = make_filter("trilinear");
+  for (double x : {0.0, 0.2, 3.9, 4.0})
+    EXPECT_NEAR(volume_gradient(g, *tri, GradientKind::Intermediate, {x, 2, 2}).x, 3.0, 1e-12);
+  // Central repeats the edge sample: (D[1] - D[0]) / 2 at sample 0.
+  EXPECT_NEAR(volume_gradient(g, *tri, GradientKind::Central, {0, 2, 2}).x, 1.5, 1e-12);
+  // One sample along an axis: no difference, zero gradient.
+  const Grid flat = Grid::make(1, 1, 1, {2.f});
+  for (GradientKind kind : kVolumeKinds) EXPECT_EQ(volume_gradient(flat, *tri, kind, {0, 0, 0}), Vec3{});
+}
+
+TEST(Gradient, ParseAndSurface) {
+  for (GradientKind kind : {GradientKind::Central, GradientKind::Intermediate, GradientKind::Congruent,
+                            GradientKind::Surface})
+    EXPECT_EQ(parse_gradient(to_string(kind)), kind);
+  try {
+    parse_gradient("sobel");
+    FAIL() << "no error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("sobel"), std::string::npos);
+  }
+  const Grid g = Grid::make(2, 2, 2, std::vector<float>(8, 1.f));
+  EXPECT_THROW(volume_gradient(g, *make_filter("trilinear"), GradientKind::Surface, {0.5, 0.5, 0.5}),
+               std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace isocast
