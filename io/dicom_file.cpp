@@ -1,0 +1,530 @@
+// Reading one DICOM file with DCMTK: the header pass and frame decoding.
+#include "io/dicom_file.h"
+
+#include <dcmtk/config/osconfig.h>
+#include <dcmtk/dcmdata/dcdict.h>
+#include <dcmtk/dcmdata/dcdatset.h>
+#include <dcmtk/dcmdata/dcfilefo.h>
+#include <dcmtk/dcmdata/dcmetinf.h>
+#include <dcmtk/dcmdata/dcpixel.h>
+#include <dcmtk/dcmdata/dcpixseq.h>
+#include <dcmtk/dcmdata/dcpxitem.h>
+#include <dcmtk/dcmdata/dcrledrg.h>
+#include <dcmtk/dcmdata/dcuid.h>
+#include <dcmtk/dcmdata/dcxfer.h>
+#include <dcmtk/dcmjpeg/djdecode.h>
+#include <dcmtk/dcmjpls/djdecode.h>
+#include <dcmtk/oflog/oflog.h>
+#include <openjpeg.h>
+
+#include <algorithm>
+#include <cstring>
+#include <fstream>
+#include <mutex>
+
+#include "io/dicom_tags.h"
+#include "io/error.h"
+
+namespace isocast::dicom {
+namespace {
+
+// Elements longer than this stay on disk in the scan pass (pixel data).
+constexpr Uint32 kMaxReadLength = 4096;
+// The dictionary's place on Debian (package libdcmtk17), used only when
+// DCMTK did not find one through its own default or DCMDICTPATH.
+constexpr const char* kDebianDictionary = "/usr/share/libdcmtk17/dicom.dic";
+
+DcmTagKey key(Tag t) { return DcmTagKey(spec(t).group, spec(t).element); }
+
+bool has_dicm_magic(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  char buf[132] = {};
+  if (!in.read(buf, sizeof buf)) return false;
+  return std::memcmp(buf + 128, "DICM", 4) == 0;
+}
+
+std::string get_string(DcmItem* item, Tag t) {
+  OFString s;
+  if (item && item->findAndGetOFStringArray(key(t), s).good()) {
+    std::string r = s.c_str();
+    while (!r.empty() && (r.back() == ' ' || r.back() == '\0')) r.pop_back();
+    return r;
+  }
+  return {};
+}
+
+// Reads `n` numbers of a DS/IS/US/FD element. Absent: nullopt. Present but
+// with the wrong count or unparsable: nullopt and `problem` names the tag.
+template <std::size_t N>
+std::optional<std::array<double, N>> get_numbers(DcmItem* item, Tag t, std::string& problem) {
+  DcmElement* el = nullptr;
+  if (!item || !item->findAndGetElement(key(t), el).good() || !el) return std::nullopt;
+  if (el->getVM() == 0) return std::nullopt;
+  std::array<double, N> v{};
+  if (el->getVM() < N) {
+    if (problem.empty()) problem = describe_tag(t) + " has " + std::to_string(el->getVM()) +
+                                   " values, expected " + std::to_string(N);
+    return std::nullopt;
+  }
+  for (std::size_t k = 0; k < N; ++k) {
+    Float64 d = 0;
+    OFCondition c = item->findAndGetFloat64(key(t), d, static_cast<unsigned long>(k));
+    if (!c.good()) {
+      // Integer VRs (US, UL, IS) answer through getSint32 / getUint16.
+      Sint32 s = 0;
+      Uint16 u = 0;
+      if (el->getSint32(s, static_cast<unsigned long>(k)).good()) d = s;
+      else if (el->getUint16(u, static_cast<unsigned long>(k)).good()) d = u;
+      else {
+        if (problem.empty()) problem = describe_tag(t) + " is not a number";
+        return std::nullopt;
+      }
+    }
+    if (!std::isfinite(d)) {
+      if (problem.empty()) problem = describe_tag(t) + " is not finite";
+      return std::nullopt;
+    }
+    v[k] = d;
+  }
+  return v;
+}
+
+std::optional<double> get_number(DcmItem* item, Tag t, std::string& problem) {
+  auto v = get_numbers<1>(item, t, problem);
+  return v ? std::optional<double>((*v)[0]) : std::nullopt;
+}
+
+std::optional<std::uint16_t> get_us(DcmItem* item, Tag t) {
+  Uint16 v = 0;
+  if (item && item->findAndGetUint16(key(t), v).good()) return v;
+  return std::nullopt;
+}
+
+DcmItem* first_item(DcmItem* item, Tag sequence) {
+  DcmItem* r = nullptr;
+  if (item && item->findAndGetSequenceItem(key(sequence), r, 0).good()) return r;
+  return nullptr;
+}
+
+// The first n values of a multi-valued string ("A\\B\\C\\D", 3 -> "A\\B\\C").
+std::string first_values(const std::string& multi, int n) {
+  std::size_t pos = 0;
+  for (int i = 0; i < n; ++i) {
+    pos = multi.find('\\', pos);
+    if (pos == std::string::npos) return multi;
+    if (i < n - 1) ++pos;
+  }
+  return multi.substr(0, pos);
+}
+
+// Fields of the Image Plane and rescale modules found directly in `item`
+// (the dataset itself, or a functional-group macro item).
+void read_plane(DcmItem* item, FrameInfo& f, std::string& problem) {
+  if (!item) return;
+  if (auto v = get_numbers<3>(item, Tag::ImagePositionPatient, problem)) f.position = Vec3{(*v)[0], (*v)[1], (*v)[2]};
+  if (auto v = get_numbers<6>(item, Tag::ImageOrientationPatient, problem)) f.orientation = *v;
+  if (auto v = get_numbers<2>(item, Tag::PixelSpacing, problem)) f.pixel_spacing = *v;
+  if (auto v = get_number(item, Tag::SliceThickness, problem)) f.slice_thickness = *v;
+  if (auto v = get_number(item, Tag::SpacingBetweenSlices, problem)) f.spacing_between_slices = *v;
+  if (auto v = get_number(item, Tag::RescaleSlope, problem)) f.slope = *v;
+  if (auto v = get_number(item, Tag::RescaleIntercept, problem)) f.intercept = *v;
+  std::string ignored;  // a malformed window is not worth refusing a volume
+  auto c = get_numbers<1>(item, Tag::WindowCenter, ignored);
+  auto w = get_numbers<1>(item, Tag::WindowWidth, ignored);
+  if (c && w && (*w)[0] > 0) f.window = Window{(*c)[0], (*w)[0]};
+}
+
+// Applies one functional-groups item (shared or per-frame) to a frame.
+void read_functional_groups(DcmItem* groups, FrameInfo& f, std::string& problem) {
+  if (!groups) return;
+  read_plane(first_item(groups, Tag::PlanePositionSequence), f, problem);
+  read_plane(first_item(groups, Tag::PlaneOrientationSequence), f, problem);
+  read_plane(first_item(groups, Tag::PixelMeasuresSequence), f, problem);
+  read_plane(first_item(groups, Tag::PixelValueTransformationSequence), f, problem);
+  read_plane(first_item(groups, Tag::FrameVOILUTSequence), f, problem);
+  for (Tag t : {Tag::MRImageFrameTypeSequence, Tag::CTImageFrameTypeSequence})
+    if (DcmItem* ft = first_item(groups, t)) f.frame_type = get_string(ft, Tag::FrameType);
+  if (DcmItem* fc = first_item(groups, Tag::FrameContentSequence)) {
+    std::string ignored;
+    if (auto v = get_number(fc, Tag::TemporalPositionIndex, ignored)) f.temporal_index = static_cast<std::int64_t>(*v);
+  }
+}
+
+// ", stopped in or after PixelData (7FE0,0010)": where a broken file ends.
+std::string last_element(DcmFileFormat& ff) {
+  DcmDataset* ds = ff.getDataset();
+  if (!ds || ds->card() == 0) return {};
+  DcmElement* el = ds->getElement(ds->card() - 1);
+  if (!el) return {};
+  char buf[16];
+  std::snprintf(buf, sizeof buf, " (%04X,%04X)", el->getGTag(), el->getETag());
+  return std::string(", stopped in or after ") + el->getTag().getTagName() + buf;
+}
+
+void read_identity(DcmFileFormat& ff, FileInfo& f) {
+  DcmDataset* ds = ff.getDataset();
+  f.sop_class_uid = get_string(ds, Tag::SOPClassUID);
+  f.series_uid = get_string(ds, Tag::SeriesInstanceUID);
+  f.modality = get_string(ds, Tag::Modality);
+  f.description = get_string(ds, Tag::SeriesDescription);
+  f.image_type = get_string(ds, Tag::ImageType);
+  f.photometric = get_string(ds, Tag::PhotometricInterpretation);
+  f.transfer_syntax = get_string(ff.getMetaInfo(), Tag::TransferSyntaxUID);
+  if (f.transfer_syntax.empty()) f.transfer_syntax = DcmXfer(ds->getOriginalXfer()).getXferID();
+  std::string ignored;
+  if (auto v = get_number(ds, Tag::SeriesNumber, ignored)) f.series_number = static_cast<long>(*v);
+  if (auto v = get_number(ds, Tag::InstanceNumber, ignored)) {
+    f.instance_number = static_cast<long>(*v);
+    f.has_instance_number = true;
+  }
+  f.mosaic = f.image_type.find("MOSAIC") != std::string::npos;
+}
+
+// Image Pixel module fields; sets f.problem for missing or impossible ones.
+void read_pixel_module(DcmDataset* ds, FileInfo& f) {
+  auto need = [&](Tag t) -> std::uint16_t {
+    auto v = get_us(ds, t);
+    if (!v && f.problem.empty()) f.problem = "missing " + describe_tag(t);
+    return v.value_or(0);
+  };
+  f.rows = need(Tag::Rows);
+  f.columns = need(Tag::Columns);
+  f.bits_allocated = need(Tag::BitsAllocated);
+  f.bits_stored = get_us(ds, Tag::BitsStored).value_or(f.bits_allocated);
+  f.high_bit = get_us(ds, Tag::HighBit).value_or(static_cast<std::uint16_t>(f.bits_stored - 1));
+  f.pixel_representation = get_us(ds, Tag::PixelRepresentation).value_or(0);
+  f.samples_per_pixel = get_us(ds, Tag::SamplesPerPixel).value_or(1);
+  if (!f.problem.empty()) return;
+  if (f.rows == 0 || f.columns == 0)
+    f.problem = describe_tag(f.rows == 0 ? Tag::Rows : Tag::Columns) + " is 0";
+  else if (f.bits_allocated != 8 && f.bits_allocated != 16)
+    f.problem = describe_tag(Tag::BitsAllocated) + " is " + std::to_string(f.bits_allocated) +
+                " (only 8 and 16 are supported)";
+  else if (f.bits_stored == 0 || f.bits_stored > f.bits_allocated || f.high_bit >= f.bits_allocated ||
+           f.high_bit + 1 < f.bits_stored)
+    f.problem = describe_tag(Tag::BitsStored) + " / " + describe_tag(Tag::HighBit) + " (" +
+                std::to_string(f.bits_stored) + " / " + std::to_string(f.high_bit) +
+                ") do not fit BitsAllocated " + std::to_string(f.bits_allocated);
+  else if (f.samples_per_pixel != 1)
+    f.problem = describe_tag(Tag::SamplesPerPixel) + " is " + std::to_string(f.samples_per_pixel) +
+                ": colour images are not supported";
+}
+
+// NumberOfFrames, checked against the file size before anything is sized by it.
+void read_frame_count(DcmDataset* ds, FileInfo& f, std::uintmax_t file_size) {
+  std::string problem;
+  auto n = get_number(ds, Tag::NumberOfFrames, problem);
+  if (!problem.empty()) {
+    f.problem = problem;
+    return;
+  }
+  const double frames = n.value_or(1.0);
+  if (frames < 1 || frames != std::floor(frames) || frames > static_cast<double>(file_size))
+    f.problem = describe_tag(Tag::NumberOfFrames) + " is " + std::to_string(frames) +
+                ", impossible for a file of " + std::to_string(file_size) + " bytes";
+  else
+    f.frames = static_cast<std::int64_t>(frames);
+}
+
+// Native pixel data must hold Rows x Columns x frames samples, and the file
+// must be long enough to hold them.
+void check_pixel_length(DcmDataset* ds, FileInfo& f, std::uintmax_t file_size) {
+  DcmElement* el = nullptr;
+  if (!ds->findAndGetElement(key(Tag::PixelData), el).good() || !el) {
+    f.problem = "missing " + describe_tag(Tag::PixelData);
+    return;
+  }
+  if (DcmXfer(ds->getOriginalXfer()).isEncapsulated()) return;  // checked after decoding
+  const std::uintmax_t need = std::uintmax_t(f.rows) * f.columns * (f.bits_allocated / 8) *
+                              static_cast<std::uintmax_t>(f.frames);
+  const std::uintmax_t have = el->getLengthField();
+  if (have < need || need > file_size)
+    f.problem = describe_tag(Tag::PixelData) + " holds " + std::to_string(std::min(have, file_size)) +
+                " bytes, but Rows x Columns x NumberOfFrames x BitsAllocated/8 needs " + std::to_string(need);
+}
+
+// Per-frame geometry: top-level fields, then the shared functional groups,
+// then the frame's own (each later one overriding).
+void read_frames(DcmDataset* ds, FileInfo& f) {
+  FrameInfo base;
+  // Classic files split on ImageType values 1-3 (ORIGINAL\PRIMARY\AXIAL vs
+  // LOCALIZER); later values are vendor detail (GE's "ADD"). Enhanced
+  // files split on the whole FrameType (magnitude vs field map).
+  base.frame_type = first_values(f.image_type, 3);
+  std::string problem;
+  read_plane(ds, base, problem);
+  DcmItem* shared = first_item(ds, Tag::SharedFunctionalGroupsSequence);
+  DcmSequenceOfItems* per_frame = nullptr;
+  ds->findAndGetSequence(key(Tag::PerFrameFunctionalGroupsSequence), per_frame);
+  f.enhanced = shared || per_frame;
+  read_functional_groups(shared, base, problem);
+  if (per_frame && per_frame->card() != static_cast<unsigned long>(f.frames) && problem.empty())
+    problem = describe_tag(Tag::PerFrameFunctionalGroupsSequence) + " has " +
+              std::to_string(per_frame->card()) + " items for " + std::to_string(f.frames) + " frames";
+  f.frame.assign(static_cast<std::size_t>(f.frames), base);
+  for (std::int64_t i = 0; per_frame && i < f.frames && i < static_cast<std::int64_t>(per_frame->card()); ++i)
+    read_functional_groups(per_frame->getItem(static_cast<unsigned long>(i)), f.frame[i], problem);
+  if (f.problem.empty()) f.problem = problem;
+}
+
+void silent_opj(const char*, void*) {}
+
+// --- JPEG 2000 through OpenJPEG ------------------------------------------
+
+struct MemoryStream {
+  const std::uint8_t* data;
+  std::size_t size;
+  std::size_t pos = 0;
+};
+
+OPJ_SIZE_T opj_read(void* buffer, OPJ_SIZE_T n, void* user) {
+  auto* s = static_cast<MemoryStream*>(user);
+  if (s->pos >= s->size) return static_cast<OPJ_SIZE_T>(-1);
+  const std::size_t k = std::min<std::size_t>(n, s->size - s->pos);
+  std::memcpy(buffer, s->data + s->pos, k);
+  s->pos += k;
+  return k;
+}
+OPJ_OFF_T opj_skip(OPJ_OFF_T n, void* user) {
+  auto* s = static_cast<MemoryStream*>(user);
+  const auto target = std::clamp<OPJ_OFF_T>(static_cast<OPJ_OFF_T>(s->pos) + n, 0, static_cast<OPJ_OFF_T>(s->size));
+  const OPJ_OFF_T moved = target - static_cast<OPJ_OFF_T>(s->pos);
+  s->pos = static_cast<std::size_t>(target);
+  return moved;
+}
+OPJ_BOOL opj_seek(OPJ_OFF_T n, void* user) {
+  auto* s = static_cast<MemoryStream*>(user);
+  if (n < 0 || static_cast<std::size_t>(n) > s->size) return OPJ_FALSE;
+  s->pos = static_cast<std::size_t>(n);
+  return OPJ_TRUE;
+}
+
+bool is_j2k_syntax(const std::string& xfer) {
+  return xfer == "1.2.840.10008.1.2.4.90" || xfer == "1.2.840.10008.1.2.4.91";
+}
+
+bool starts_codestream(const std::vector<std::uint8_t>& frag) {
+  static constexpr std::uint8_t kSoc[4] = {0xFF, 0x4F, 0xFF, 0x51};
+  static constexpr std::uint8_t kJp2[6] = {0x00, 0x00, 0x00, 0x0C, 0x6A, 0x50};
+  return (frag.size() >= 4 && std::memcmp(frag.data(), kSoc, 4) == 0) ||
+         (frag.size() >= 6 && std::memcmp(frag.data(), kJp2, 6) == 0);
+}
+
+// Decodes one J2K or JP2 codestream into rows * columns stored values.
+void decode_j2k_frame(const FileInfo& f, const std::vector<std::uint8_t>& code, std::vector<std::int32_t>& out) {
+  const bool jp2 = code.size() >= 4 && code[0] == 0 && code[1] == 0 && code[2] == 0;
+  MemoryStream ms{code.data(), code.size()};
+  opj_stream_t* stream = opj_stream_create(OPJ_J2K_STREAM_CHUNK_SIZE, OPJ_TRUE);
+  opj_stream_set_user_data(stream, &ms, nullptr);
+  opj_stream_set_user_data_length(stream, code.size());
+  opj_stream_set_read_function(stream, opj_read);
+  opj_stream_set_skip_function(stream, opj_skip);
+  opj_stream_set_seek_function(stream, opj_seek);
+  opj_codec_t* codec = opj_create_decompress(jp2 ? OPJ_CODEC_JP2 : OPJ_CODEC_J2K);
+  opj_set_error_handler(codec, silent_opj, nullptr);
+  opj_set_warning_handler(codec, silent_opj, nullptr);
+  opj_set_info_handler(codec, silent_opj, nullptr);
+  opj_dparameters_t params;
+  opj_set_default_decoder_parameters(&params);
+  opj_image_t* image = nullptr;
+  const bool ok = opj_setup_decoder(codec, &params) && opj_read_header(stream, codec, &image) &&
+                  opj_decode(codec, stream, image) && opj_end_decompress(codec, stream);
+  std::string error;
+  if (!ok || !image || image->numcomps < 1 || !image->comps[0].data)
+    error = "JPEG 2000 codestream cannot be decoded";
+  else if (image->comps[0].w != f.columns || image->comps[0].h != f.rows)
+    error = "JPEG 2000 image is " + std::to_string(image->comps[0].w) + " x " + std::to_string(image->comps[0].h) +
+            ", but Columns x Rows is " + std::to_string(f.columns) + " x " + std::to_string(f.rows);
+  if (error.empty()) {
+    const opj_image_comp_t& c = image->comps[0];
+    out.assign(c.data, c.data + std::size_t(f.rows) * f.columns);
+    // An unsigned codestream of signed data: reinterpret at its precision.
+    if (!c.sgnd && f.pixel_representation == 1 && c.prec > 0 && c.prec < 32) {
+      const std::int32_t sign = std::int32_t(1) << (c.prec - 1);
+      for (auto& v : out)
+        if (v & sign) v -= sign << 1;
+    }
+  }
+  if (image) opj_image_destroy(image);
+  opj_destroy_codec(codec);
+  opj_stream_destroy(stream);
+  if (!error.empty()) throw IoError(f.path.string(), describe_tag(Tag::PixelData) + ": " + error);
+}
+
+// Splits the fragments of an encapsulated pixel sequence into frames.
+std::vector<std::vector<std::uint8_t>> j2k_frames(const FileInfo& f, DcmPixelSequence* seq) {
+  std::vector<std::vector<std::uint8_t>> frags;
+  for (unsigned long i = 1; i < seq->card(); ++i) {
+    DcmPixelItem* item = nullptr;
+    Uint8* data = nullptr;
+    if (!seq->getItem(item, i).good() || !item) continue;
+    const Uint32 len = item->getLength();
+    if (len > 0 && item->getUint8Array(data).good() && data) frags.emplace_back(data, data + len);
+  }
+  if (frags.empty()) throw IoError(f.path.string(), describe_tag(Tag::PixelData) + " has no fragments");
+  std::vector<std::vector<std::uint8_t>> frames;
+  auto append = [&](const std::vector<std::uint8_t>& frag) {
+    frames.back().insert(frames.back().end(), frag.begin(), frag.end());
+  };
+  if (f.frames == 1 || static_cast<std::int64_t>(frags.size()) == f.frames) {
+    // One frame per fragment, or every fragment belongs to the only frame.
+    for (std::size_t i = 0; i < frags.size(); ++i) {
+      if (i == 0 || f.frames > 1) frames.emplace_back();
+      append(frags[i]);
+    }
+  } else {
+    // Several fragments per frame: a frame starts with a codestream marker.
+    for (const auto& frag : frags) {
+      if (frames.empty() || starts_codestream(frag)) frames.emplace_back();
+      append(frag);
+    }
+  }
+  if (static_cast<std::int64_t>(frames.size()) != f.frames)
+    throw IoError(f.path.string(), describe_tag(Tag::PixelData) + " holds " + std::to_string(frames.size()) +
+                                       " JPEG 2000 frames, NumberOfFrames is " + std::to_string(f.frames));
+  return frames;
+}
+
+void decode_j2k(const FileInfo& f, DcmDataset* ds, DcmElement* el, std::span<const std::int64_t> wanted,
+                const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink) {
+  auto* pixel = dynamic_cast<DcmPixelData*>(el);
+  DcmPixelSequence* seq = nullptr;
+  if (!pixel || !pixel->getEncapsulatedRepresentation(ds->getOriginalXfer(), nullptr, seq).good() || !seq)
+    throw IoError(f.path.string(), describe_tag(Tag::PixelData) + " is not an encapsulated pixel sequence");
+  const auto frames = j2k_frames(f, seq);
+  std::vector<std::int32_t> values;
+  for (std::size_t n = 0; n < wanted.size(); ++n) {
+    decode_j2k_frame(f, frames[static_cast<std::size_t>(wanted[n])], values);
+    sink(n, values);
+  }
+}
+
+// --- Native (or DCMTK-decompressed) pixel data ---------------------------
+
+struct StoredBits {
+  unsigned shift, bits;
+  bool is_signed;
+  std::int32_t operator()(std::uint32_t raw) const {
+    raw = (raw >> shift) & ((std::uint32_t(1) << bits) - 1);
+    if (is_signed && (raw >> (bits - 1)) & 1u) return static_cast<std::int32_t>(raw) - (std::int32_t(1) << bits);
+    return static_cast<std::int32_t>(raw);
+  }
+};
+
+void decode_native(const FileInfo& f, DcmDataset* ds, DcmElement* el, std::span<const std::int64_t> wanted,
+                   const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink) {
+  // A decoder may rewrite the pixel module: read it again.
+  const std::uint16_t bits_stored = get_us(ds, Tag::BitsStored).value_or(f.bits_stored);
+  const std::uint16_t high_bit = get_us(ds, Tag::HighBit).value_or(f.high_bit);
+  const std::uint16_t bits_allocated = get_us(ds, Tag::BitsAllocated).value_or(f.bits_allocated);
+  if (bits_allocated != f.bits_allocated || bits_stored == 0 || bits_stored > bits_allocated ||
+      high_bit + 1 < bits_stored || high_bit >= bits_allocated)
+    throw IoError(f.path.string(), describe_tag(Tag::BitsStored) + " does not fit the decoded pixel data");
+  const StoredBits stored{static_cast<unsigned>(high_bit + 1 - bits_stored), bits_stored, f.pixel_representation == 1};
+  const std::size_t n = std::size_t(f.rows) * f.columns;
+  const std::size_t need = n * static_cast<std::size_t>(f.frames) * (bits_allocated / 8);
+  if (el->getLength() < need)
+    throw IoError(f.path.string(), describe_tag(Tag::PixelData) + " holds " + std::to_string(el->getLength()) +
+                                       " bytes, but Rows x Columns x NumberOfFrames needs " + std::to_string(need));
+  const Uint8* bytes = nullptr;
+  const Uint16* words = nullptr;
+  OFCondition c = bits_allocated == 8 ? el->getUint8Array(const_cast<Uint8*&>(bytes))
+                                      : el->getUint16Array(const_cast<Uint16*&>(words));
+  if (!c.good() || (!bytes && !words))
+    throw IoError(f.path.string(), describe_tag(Tag::PixelData) + " cannot be read: " + c.text());
+  std::vector<std::int32_t> values(n);
+  for (std::size_t w = 0; w < wanted.size(); ++w) {
+    const std::size_t base = static_cast<std::size_t>(wanted[w]) * n;
+    for (std::size_t p = 0; p < n; ++p) values[p] = stored(bytes ? bytes[base + p] : words[base + p]);
+    sink(w, values);
+  }
+}
+
+}  // namespace
+
+void initialise_dcmtk() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    OFLog::configure(OFLogger::FATAL_LOG_LEVEL);
+    if (!dcmDataDict.isDictionaryLoaded() && std::filesystem::exists(kDebianDictionary)) {
+      DcmDataDictionary& dict = dcmDataDict.wrlock();
+      dict.loadDictionary(kDebianDictionary);
+      dcmDataDict.wrunlock();
+    }
+    DJDecoderRegistration::registerCodecs();
+    DJLSDecoderRegistration::registerCodecs();
+    DcmRLEDecoderRegistration::registerCodecs();
+  });
+}
+
+bool can_decode(const std::string& xfer, std::string* name) {
+  DcmXfer x(xfer.c_str());
+  if (name) *name = x.getXfer() == EXS_Unknown ? "unknown transfer syntax" : x.getXferName();
+  if (x.getXfer() == EXS_Unknown) return false;
+  if (!x.isEncapsulated()) return true;
+  static constexpr const char* kDecodable[] = {
+      "1.2.840.10008.1.2.4.50", "1.2.840.10008.1.2.4.51", "1.2.840.10008.1.2.4.57",
+      "1.2.840.10008.1.2.4.70", "1.2.840.10008.1.2.4.80", "1.2.840.10008.1.2.4.81",
+      "1.2.840.10008.1.2.5",    "1.2.840.10008.1.2.4.90", "1.2.840.10008.1.2.4.91"};
+  return std::find(std::begin(kDecodable), std::end(kDecodable), xfer) != std::end(kDecodable);
+}
+
+std::optional<FileInfo> read_header(const std::filesystem::path& path) {
+  initialise_dcmtk();
+  std::error_code ec;
+  const std::uintmax_t file_size = std::filesystem::file_size(path, ec);
+  if (ec) return std::nullopt;
+  const bool part10 = has_dicm_magic(path);
+  DcmFileFormat ff;
+  const OFCondition c = ff.loadFile(OFFilename(path.c_str()), EXS_Unknown, EGL_noChange, kMaxReadLength, ERM_autoDetect);
+  FileInfo f;
+  f.path = path;
+  read_identity(ff, f);
+  if (!c.good()) {
+    if (!part10) return std::nullopt;  // not DICOM at all
+    f.problem = std::string("cannot be read as DICOM (truncated or corrupt): ") + c.text() + last_element(ff);
+    return f;
+  }
+  if (!part10 && f.sop_class_uid.empty()) return std::nullopt;
+  const std::string media = get_string(ff.getMetaInfo(), Tag::MediaStorageSOPClassUID);
+  if (media == UID_MediaStorageDirectoryStorage || f.sop_class_uid == UID_MediaStorageDirectoryStorage)
+    return std::nullopt;
+  DcmDataset* ds = ff.getDataset();
+  if (!ds->tagExists(key(Tag::PixelData)) && !ds->tagExists(key(Tag::Rows))) return std::nullopt;  // not an image
+  read_pixel_module(ds, f);
+  if (f.problem.empty()) read_frame_count(ds, f, file_size);
+  if (f.problem.empty()) check_pixel_length(ds, f, file_size);
+  if (f.problem.empty()) read_frames(ds, f);
+  if (auto t = get_number(ds, Tag::GantryDetectorTilt, f.problem)) f.gantry_tilt = *t;
+  return f;
+}
+
+void decode_frames(const FileInfo& f, std::span<const std::int64_t> frames,
+                   const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink) {
+  initialise_dcmtk();
+  for (std::int64_t k : frames)
+    if (k < 0 || k >= f.frames) throw IoError(f.path.string(), "frame " + std::to_string(k) + " does not exist");
+  DcmFileFormat ff;
+  const OFCondition c = ff.loadFile(OFFilename(f.path.c_str()), EXS_Unknown, EGL_noChange, DCM_MaxReadLength, ERM_autoDetect);
+  if (!c.good()) throw IoError(f.path.string(), std::string("cannot be read as DICOM (truncated or corrupt): ") + c.text() + last_element(ff));
+  DcmDataset* ds = ff.getDataset();
+  DcmElement* el = nullptr;
+  if (!ds->findAndGetElement(key(Tag::PixelData), el).good() || !el)
+    throw IoError(f.path.string(), "missing " + describe_tag(Tag::PixelData));
+  const DcmXfer xfer(ds->getOriginalXfer());
+  if (!xfer.isEncapsulated()) return decode_native(f, ds, el, frames, sink);
+  std::string name;
+  const std::string uid = xfer.getXferID();
+  if (!can_decode(uid, &name))
+    throw IoError(f.path.string(), "transfer syntax " + uid + " (" + name + ") cannot be decoded");
+  if (is_j2k_syntax(uid)) return decode_j2k(f, ds, el, frames, sink);
+  // JPEG, JPEG-LS and RLE: DCMTK's registered codecs decompress in place.
+  const OFCondition d = ds->chooseRepresentation(EXS_LittleEndianExplicit, nullptr);
+  if (!d.good() || !ds->canWriteXfer(EXS_LittleEndianExplicit))
+    throw IoError(f.path.string(), describe_tag(Tag::PixelData) + ": decoding " + name + " failed: " + d.text());
+  if (!ds->findAndGetElement(key(Tag::PixelData), el).good() || !el)
+    throw IoError(f.path.string(), "missing " + describe_tag(Tag::PixelData) + " after decoding");
+  decode_native(f, ds, el, frames, sink);
+}
+
+}  // namespace isocast::dicom
