@@ -158,7 +158,7 @@ std::string last_element(DcmFileFormat& ff) {
   if (!el) return {};
   char buf[16];
   std::snprintf(buf, sizeof buf, " (%04X,%04X)", el->getGTag(), el->getETag());
-  return std::string(", stopped in or after ") + el->getTag().getTagName() + buf;
+  return std::string(", stopped in or after ") + DcmTag(el->getTag()).getTagName() + buf;
 }
 
 void read_identity(DcmFileFormat& ff, FileInfo& f) {
