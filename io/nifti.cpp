@@ -1,13 +1,385 @@
-// Placeholder until the NIfTI reader lands (foundation issue).
+// NIfTI-1 / NIfTI-2 through niftilib (nifti2_io.h reads both versions).
+// Header bytes are checked here first so that a broken file gets an error
+// naming what is wrong; niftilib then reads the header and one volume.
 #include "io/nifti.h"
 
+#include <nifti2_io.h>
+#include <zlib.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <cstring>
+#include <memory>
+
 #include "io/error.h"
+#include "io/load_samples.h"
 
 namespace isocast {
-Volume load_nifti(const std::filesystem::path& path, const LoadOptions&) {
-  throw IoError(path.string(), "NIfTI reading is not built yet");
+namespace {
+
+namespace fs = std::filesystem;
+using detail::Scalar;
+
+// The fields of the raw header that decide whether niftilib may read it.
+struct RawHeader {
+  int version = 1;  // 1 or 2
+  bool swapped = false;
+  std::array<std::int64_t, 8> dim{};
+  int datatype = 0;
+  double vox_offset = 0;
+};
+
+template <typename T>
+T field(const unsigned char* bytes, std::size_t offset, bool swap) {
+  unsigned char b[sizeof(T)];
+  std::memcpy(b, bytes + offset, sizeof(T));
+  if (swap) std::reverse(b, b + sizeof(T));
+  T v;
+  std::memcpy(&v, b, sizeof(T));
+  return v;
 }
-void save_nifti(const Volume&, const std::filesystem::path& path) {
-  throw IoError(path.string(), "NIfTI writing is not built yet");
+
+// The header file of a .hdr/.img pair, or the .nii itself.
+std::string header_file(const fs::path& path) {
+  std::string name = path.filename().string();
+  std::transform(name.begin(), name.end(), name.begin(), ::tolower);
+  const bool img = name.ends_with(".img") || name.ends_with(".img.gz");
+  if (!img) return path.string();
+  std::unique_ptr<char, decltype(&std::free)> hdr(nifti_findhdrname(path.c_str()), &std::free);
+  if (!hdr) throw IoError(path.string(), "no .hdr header found next to this .img file");
+  return hdr.get();
 }
+
+// Reads up to 540 header bytes (zlib reads plain and gzip files alike).
+std::size_t read_header_bytes(const std::string& file, unsigned char* buf, std::size_t size) {
+  gzFile gz = gzopen(file.c_str(), "rb");
+  if (!gz) throw IoError(file, std::string("cannot open: ") + std::strerror(errno));
+  const int n = gzread(gz, buf, static_cast<unsigned>(size));
+  gzclose(gz);
+  if (n < 0) throw IoError(file, "cannot read the header (corrupt compressed data)");
+  return static_cast<std::size_t>(n);
+}
+
+// Step 1 of loading: sizeof_hdr tells NIfTI-1 (348) from NIfTI-2 (540) and
+// the byte order; then the magic, dim[] and datatype are checked.
+RawHeader check_raw_header(const std::string& file) {
+  unsigned char b[540] = {};
+  const std::size_t n = read_header_bytes(file, b, sizeof b);
+  if (n < 348) throw IoError(file, "file too short for a NIfTI header (" + std::to_string(n) + " bytes)");
+  RawHeader h;
+  const std::int32_t size = field<std::int32_t>(b, 0, false);
+  const std::int32_t size_swapped = field<std::int32_t>(b, 0, true);
+  if (size == 348 || size == 540) {
+    h.version = size == 348 ? 1 : 2;
+  } else if (size_swapped == 348 || size_swapped == 540) {
+    h.version = size_swapped == 348 ? 1 : 2;
+    h.swapped = true;
+  } else {
+    throw IoError(file, "wrong sizeof_hdr " + std::to_string(size) +
+                            " (348 for NIfTI-1 or 540 for NIfTI-2 expected)");
+  }
+  if (h.version == 2 && n < 540) throw IoError(file, "NIfTI-2 header is truncated");
+  const bool swap = h.swapped;
+  if (h.version == 1) {
+    const bool ok = std::memcmp(b + 344, "n+1\0", 4) == 0 || std::memcmp(b + 344, "ni1\0", 4) == 0;
+    if (!ok) throw IoError(file, "bad magic: not a NIfTI-1 header (expected \"n+1\" or \"ni1\")");
+    for (int a = 0; a < 8; ++a) h.dim[a] = field<std::int16_t>(b, 40 + 2 * a, swap);
+    h.datatype = field<std::int16_t>(b, 70, swap);
+    h.vox_offset = field<float>(b, 108, swap);
+  } else {
+    const bool ok = std::memcmp(b + 4, "n+2\0\r\n\032\n", 8) == 0 ||
+                    std::memcmp(b + 4, "ni2\0\r\n\032\n", 8) == 0;
+    if (!ok) throw IoError(file, "bad magic: not a NIfTI-2 header (expected \"n+2\" or \"ni2\")");
+    h.datatype = field<std::int16_t>(b, 12, swap);
+    for (int a = 0; a < 8; ++a) h.dim[a] = field<std::int64_t>(b, 16 + 8 * a, swap);
+    h.vox_offset = static_cast<double>(field<std::int64_t>(b, 168, swap));
+  }
+  if (h.dim[0] < 1 || h.dim[0] > 7)
+    throw IoError(file, "dim[0] is " + std::to_string(h.dim[0]) + " (must be 1 to 7)");
+  return h;
+}
+
+Scalar scalar_of(int datatype, const std::string& file) {
+  switch (datatype) {
+    case DT_UINT8: return Scalar::U8;
+    case DT_INT8: return Scalar::I8;
+    case DT_UINT16: return Scalar::U16;
+    case DT_INT16: return Scalar::I16;
+    case DT_UINT32: return Scalar::U32;
+    case DT_INT32: return Scalar::I32;
+    case DT_UINT64: return Scalar::U64;
+    case DT_INT64: return Scalar::I64;
+    case DT_FLOAT32: return Scalar::F32;
+    case DT_FLOAT64: return Scalar::F64;
+    default: break;
+  }
+  throw IoError(file, "datatype " + std::to_string(datatype) +
+                          " is not a supported scalar type (complex, RGB, binary and "
+                          "float128 data cannot be rendered)");
+}
+
+// Step 2: sizes. Every dim[1..dim[0]] at least 1, the product must not
+// overflow, and an uncompressed file must hold all the samples it promises.
+void check_sizes(const RawHeader& h, const std::string& file, const std::string& data_file) {
+  const std::vector<std::int64_t> dims(h.dim.begin() + 1, h.dim.begin() + 1 + h.dim[0]);
+  const int bytes = detail::scalar_size(scalar_of(h.datatype, file));
+  const std::int64_t total = detail::checked_voxel_count(file, dims, bytes) * bytes;
+  std::string lower = data_file;
+  std::transform(lower.begin(), lower.end(), lower.begin(), ::tolower);
+  if (lower.ends_with(".gz")) return;  // checked when the data is inflated
+  const double offset = data_file == file ? h.vox_offset : 0.0;
+  std::error_code ec;
+  const auto have = fs::file_size(data_file, ec);
+  if (ec) throw IoError(data_file, "cannot read the sample data: " + ec.message());
+  if (static_cast<double>(have) < offset + static_cast<double>(total))
+    throw IoError(data_file, "file is truncated: " + std::to_string(have) + " bytes, but the header "
+                             "promises " + std::to_string(total) + " bytes of samples from offset " +
+                             std::to_string(static_cast<std::int64_t>(offset)));
+}
+
+Mat4 to_mat4(const nifti_dmat44& a) {
+  Mat4 m;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) m(r, c) = a.m[r][c];
+  return m;
+}
+
+// RAS to LPS: negate the first two rows (CONVENTIONS.md).
+Mat4 flip_xy(Mat4 m) {
+  for (int c = 0; c < 4; ++c) {
+    m(0, c) = 0.0 - m(0, c);  // 0 - x: no negative zeros
+    m(1, c) = 0.0 - m(1, c);
+  }
+  return m;
+}
+
+// Largest distance between where two affines put the grid's corners.
+double corner_distance(const Mat4& a, const Mat4& b, const std::array<std::int64_t, 3>& dims) {
+  double worst = 0;
+  for (int corner = 0; corner < 8; ++corner) {
+    const Vec3 p{(corner & 1) ? double(dims[0] - 1) : 0.0, (corner & 2) ? double(dims[1] - 1) : 0.0,
+                 (corner & 4) ? double(dims[2] - 1) : 0.0};
+    worst = std::max(worst, length(a.transform_point(p) - b.transform_point(p)));
+  }
+  return worst;
+}
+
+// Step 3: the affine. sform when sform_code > 0, else qform when
+// qform_code > 0, else diag(pixdim) (CONVENTIONS.md); RAS to LPS; in mm.
+Mat4 choose_affine(const nifti_image& nim, const std::array<std::int64_t, 3>& dims,
+                   std::vector<std::string>& warnings) {
+  Mat4 ras;
+  if (nim.sform_code > 0) {
+    ras = to_mat4(nim.sto_xyz);
+    if (nim.qform_code > 0) {
+      const double d = corner_distance(ras, to_mat4(nim.qto_xyz), dims);
+      if (d > 1e-3)
+        warnings.push_back("sform and qform disagree (corners up to " + std::to_string(d) +
+                           " mm apart); using the sform");
+    }
+  } else if (nim.qform_code > 0) {
+    ras = to_mat4(nim.qto_xyz);
+  } else {
+    ras = Mat4::identity();
+    for (int a = 0; a < 3; ++a) {
+      const double p = nim.pixdim[a + 1];
+      ras(a, a) = std::isfinite(p) && p > 0 ? p : 1.0;
+    }
+    warnings.push_back("no sform or qform: affine is diag(pixdim), orientation unknown");
+  }
+  ras(3, 0) = ras(3, 1) = ras(3, 2) = 0;
+  ras(3, 3) = 1;
+  double to_mm = 1;
+  const int units = XYZT_TO_SPACE(nim.xyz_units);
+  if (units == NIFTI_UNITS_METER) to_mm = 1000;
+  if (units == NIFTI_UNITS_MICRON) to_mm = 1e-3;
+  if (to_mm != 1) {
+    warnings.push_back(std::string("spatial units are ") +
+                       (units == NIFTI_UNITS_METER ? "metres" : "microns") + ", scaled to mm");
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) ras(r, c) *= to_mm;
+  }
+  return flip_xy(ras);
+}
+
+struct NimDeleter {
+  void operator()(nifti_image* nim) const { nifti_image_free(nim); }
+};
+using NimPtr = std::unique_ptr<nifti_image, NimDeleter>;
+
+// Step 4: which volume of a 4D (or higher) file; warns when others exist.
+std::array<std::int64_t, 8> pick_volume(const nifti_image& nim, int volume_index,
+                                        const std::string& file,
+                                        std::vector<std::string>& warnings) {
+  std::array<std::int64_t, 8> pick{};
+  pick.fill(0);
+  pick[1] = pick[2] = pick[3] = -1;  // the whole 3D volume
+  const std::int64_t nt = nim.dim[0] >= 4 ? nim.dim[4] : 1;
+  if (volume_index < 0 || volume_index >= nt)
+    throw IoError(file, "volume index " + std::to_string(volume_index) + " out of range (file has " +
+                            std::to_string(nt) + " volume" + (nt == 1 ? ")" : "s)"));
+  pick[4] = volume_index;
+  if (nt > 1)
+    warnings.push_back("4D file with " + std::to_string(nt) + " volumes: loaded volume " +
+                       std::to_string(volume_index));
+  for (int a = 5; a <= 7; ++a)
+    if (nim.dim[0] >= a && nim.dim[a] > 1)
+      warnings.push_back("dimension " + std::to_string(a) + " has " + std::to_string(nim.dim[a]) +
+                         " entries: loaded the first");
+  return pick;
+}
+
+// scl_slope of 0 or non-finite means no scaling (NIfTI-1 spec, as nibabel).
+std::pair<double, double> rescale_of(const nifti_image& nim) {
+  const double slope = nim.scl_slope;
+  if (slope == 0 || !std::isfinite(slope)) return {1.0, 0.0};
+  return {slope, std::isfinite(nim.scl_inter) ? nim.scl_inter : 0.0};
+}
+
+}  // namespace
+
+Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options) {
+  const std::string file = path.string();
+  nifti_set_debug_level(0);  // errors are reported through IoError instead
+  report(options.progress, 0.0, "reading NIfTI header");
+  const std::string hdr_file = header_file(path);
+  const RawHeader raw = check_raw_header(hdr_file);
+  NimPtr nim(nifti_image_read(hdr_file.c_str(), 0));
+  if (!nim) throw IoError(file, "niftilib could not read the header");
+  check_sizes(raw, hdr_file, nim->iname ? nim->iname : hdr_file);
+  const Scalar type = scalar_of(nim->datatype, file);
+
+  std::vector<std::string> warnings;
+  const std::array<std::int64_t, 3> dims{nim->nx, nim->ny, nim->nz};
+  const Mat4 affine = choose_affine(*nim, dims, warnings);
+  const auto pick = pick_volume(*nim, options.volume_index, file, warnings);
+
+  // Step 5: read one volume (niftilib inflates and byte-swaps it).
+  report(options.progress, 0.1, "reading NIfTI samples");
+  void* data = nullptr;
+  const std::int64_t got = nifti_read_collapsed_image(nim.get(), pick.data(), &data);
+  std::unique_ptr<void, decltype(&std::free)> owned(data, &std::free);
+  const std::int64_t voxels = dims[0] * dims[1] * dims[2];
+  if (got < 0 || got != voxels * detail::scalar_size(type))
+    throw IoError(file, "sample data is truncated or corrupt (could not read " +
+                            std::to_string(voxels) + " samples)");
+
+  // Step 6: rescale, replace non-finite samples, store compactly.
+  report(options.progress, 0.8, "converting samples");
+  const auto [slope, inter] = rescale_of(*nim);
+  std::vector<float> samples(static_cast<std::size_t>(voxels));
+  detail::decode_samples(static_cast<const unsigned char*>(owned.get()), samples.size(), type,
+                         false, slope, inter, samples.data());
+  owned.reset();
+  Volume v = detail::make_volume(file, dims, std::move(samples), affine, options.non_finite,
+                                 std::move(warnings));
+  v.series_description = std::string(nim->descrip, strnlen(nim->descrip, sizeof nim->descrip));
+  report(options.progress, 1.0, "done");
+  return v;
+}
+
+namespace {
+
+bool float_exact(double x) { return static_cast<double>(static_cast<float>(x)) == x; }
+
+// True when the affine's first three columns are mutually orthogonal, so a
+// qform (rotation, spacing, qfac) can represent it.
+bool orthogonal_columns(const Mat4& m) {
+  for (int a = 0; a < 3; ++a)
+    for (int b = a + 1; b < 3; ++b) {
+      const Vec3 ca = m.column(a), cb = m.column(b);
+      if (std::abs(dot(ca, cb)) > 1e-9 * length(ca) * length(cb)) return false;
+    }
+  return true;
+}
+
+// NIfTI-1 when its float32 srow and int16 dims hold the volume exactly,
+// NIfTI-2 (double srow, int64 dims) otherwise.
+bool needs_nifti2(const Volume& v, const Mat4& ras) {
+  for (int a = 0; a < 3; ++a)
+    if (v.dims[a] > 32767) return true;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c)
+      if (!float_exact(ras(r, c))) return true;
+  return false;
+}
+
+// Fills the geometry of nim: sform (code 1, scanner) always; qform (code 1)
+// unless the affine is sheared, which only the sform can hold.
+void set_geometry(nifti_image& nim, const Mat4& ras, const Vec3& spacing) {
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) nim.sto_xyz.m[r][c] = ras(r, c);
+  nim.sform_code = NIFTI_XFORM_SCANNER_ANAT;
+  for (int a = 0; a < 3; ++a) nim.pixdim[a + 1] = spacing[a];
+  nim.dx = spacing.x, nim.dy = spacing.y, nim.dz = spacing.z;
+  nim.xyz_units = NIFTI_UNITS_MM;
+  if (!orthogonal_columns(ras)) {
+    nim.qform_code = NIFTI_XFORM_UNKNOWN;
+    return;
+  }
+  double dx = 0, dy = 0, dz = 0;
+  nifti_dmat44_to_quatern(nim.sto_xyz, &nim.quatern_b, &nim.quatern_c, &nim.quatern_d,
+                          &nim.qoffset_x, &nim.qoffset_y, &nim.qoffset_z, &dx, &dy, &dz, &nim.qfac);
+  nim.qform_code = NIFTI_XFORM_SCANNER_ANAT;
+  nim.qto_xyz = nifti_quatern_to_dmat44(nim.quatern_b, nim.quatern_c, nim.quatern_d, nim.qoffset_x,
+                                        nim.qoffset_y, nim.qoffset_z, dx, dy, dz, nim.qfac);
+  nim.pixdim[0] = nim.qfac;
+}
+
+// The header bytes niftilib makes from nim (NIfTI-1: 348, NIfTI-2: 540),
+// followed by the 4-byte "no extensions" flag.
+std::string header_bytes(const nifti_image& nim, bool nifti2, const std::string& file) {
+  std::string out;
+  if (nifti2) {
+    nifti_2_header h;
+    if (nifti_convert_nim2n2hdr(&nim, &h) != 0) throw IoError(file, "cannot build a NIfTI-2 header");
+    out.assign(reinterpret_cast<const char*>(&h), sizeof h);
+  } else {
+    nifti_1_header h;
+    if (nifti_convert_nim2n1hdr(&nim, &h) != 0) throw IoError(file, "cannot build a NIfTI-1 header");
+    out.assign(reinterpret_cast<const char*>(&h), sizeof h);
+  }
+  out.append(4, '\0');
+  return out;
+}
+
+}  // namespace
+
+void save_nifti(const Volume& volume, const std::filesystem::path& path) {
+  const std::string file = path.string();
+  try {
+    volume.validate();
+  } catch (const std::invalid_argument& e) {
+    throw IoError(file, std::string("cannot write an invalid volume: ") + e.what());
+  }
+  std::string lower = path.filename().string();
+  std::transform(lower.begin(), lower.end(), lower.begin(), ::tolower);
+  const bool gzip = lower.ends_with(".nii.gz");
+  if (!gzip && !lower.ends_with(".nii")) throw IoError(file, "NIfTI output must end in .nii or .nii.gz");
+
+  // LPS back to RAS: negate the first two rows again.
+  const Mat4 ras = flip_xy(volume.affine);
+  const bool nifti2 = needs_nifti2(volume, ras);
+  const std::int64_t dims[8] = {3, volume.dims[0], volume.dims[1], volume.dims[2], 1, 1, 1, 1};
+  const int datatype = volume.type() == SampleType::Int16 ? DT_INT16 : DT_FLOAT32;
+  NimPtr nim(nifti_make_new_nim(dims, datatype, 0));
+  if (!nim) throw IoError(file, "niftilib could not make a header");
+  nim->nifti_type = nifti2 ? NIFTI_FTYPE_NIFTI2_1 : NIFTI_FTYPE_NIFTI1_1;
+  nim->iname_offset = nifti2 ? 544 : 352;
+  nim->scl_slope = 1;
+  nim->scl_inter = 0;
+  set_geometry(*nim, ras, volume.spacing());
+  const std::string desc = volume.series_description.substr(0, sizeof nim->descrip - 1);
+  std::memcpy(nim->descrip, desc.c_str(), desc.size() + 1);
+  const std::string header = header_bytes(*nim, nifti2, file);
+
+  detail::write_atomically(path, [&](const fs::path& tmp) {
+    detail::OutputFile out(tmp, gzip, file);
+    out.write(header.data(), header.size());
+    out.write(detail::sample_bytes(volume), detail::sample_byte_count(volume));
+    out.close();
+  });
+}
+
 }  // namespace isocast

@@ -12,7 +12,7 @@ PACKAGES=(
   libdcmtk-dev dcmtk libnifti2-dev zlib1g-dev libopenjp2-7-dev
   libcpp-httplib-dev nlohmann-json3-dev libopenimageio-dev openimageio-tools python3-imath
   libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libcli11-dev
-  dicom3tools dcm2niix
+  dicom3tools dcm2niix python3-nibabel
 )
 
 want_asan=0

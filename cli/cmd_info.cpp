@@ -1,0 +1,113 @@
+// `isocast info PATH`: what a NIfTI / NRRD file or a DICOM folder holds.
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "cli/command.h"
+#include "io/load.h"
+
+namespace isocast::cli {
+namespace {
+
+struct InfoOptions {
+  std::string path;
+  bool json = false;
+  std::string series;
+  bool allow_nonuniform = false;
+  int volume_index = 0;
+};
+
+// The LPS direction each index axis points to most: "L", "P", "S" or the
+// opposites "R", "A", "I".
+std::string orientation(const Mat4& m) {
+  static const char* pos = "LPS";
+  static const char* neg = "RAI";
+  std::string s;
+  for (int c = 0; c < 3; ++c) {
+    const Vec3 v = m.column(c);
+    int best = 0;
+    for (int a = 1; a < 3; ++a)
+      if (std::abs(v[a]) > std::abs(v[best])) best = a;
+    s += v[best] >= 0 ? pos[best] : neg[best];
+  }
+  return s;
+}
+
+nlohmann::json to_json(const SeriesInfo& s) {
+  nlohmann::json affine = nlohmann::json::array();
+  for (int r = 0; r < 4; ++r)
+    affine.push_back({s.affine(r, 0), s.affine(r, 1), s.affine(r, 2), s.affine(r, 3)});
+  return {{"uid", s.uid ? nlohmann::json(*s.uid) : nlohmann::json(nullptr)},
+          {"dims", {s.dims[0], s.dims[1], s.dims[2]}},
+          {"spacing", {s.spacing.x, s.spacing.y, s.spacing.z}},
+          {"affine", affine},
+          {"modality", s.modality},
+          {"description", s.description},
+          {"type", to_string(s.type)},
+          {"files", s.files},
+          {"confidence", s.confidence},
+          {"warnings", s.warnings},
+          {"problems", s.problems}};
+}
+
+void print_text(const SeriesInfo& s, std::size_t n, std::size_t count) {
+  std::ostringstream o;
+  o << "series " << n + 1 << " of " << count << ": " << (s.uid ? *s.uid : "(no UID)") << "\n"
+    << "  dims:        " << s.dims[0] << " x " << s.dims[1] << " x " << s.dims[2] << "\n"
+    << "  spacing:     " << s.spacing.x << " x " << s.spacing.y << " x " << s.spacing.z << " mm\n"
+    << "  orientation: " << orientation(s.affine) << " (direction of +i, +j, +k in LPS)\n"
+    << "  affine:      (voxel -> LPS mm)\n";
+  for (int r = 0; r < 4; ++r) {
+    char row[160];
+    std::snprintf(row, sizeof row, "    %12.6f %12.6f %12.6f %12.6f\n", s.affine(r, 0), s.affine(r, 1),
+                  s.affine(r, 2), s.affine(r, 3));
+    o << row;
+  }
+  o << "  type:        " << to_string(s.type) << "\n"
+    << "  modality:    " << (s.modality.empty() ? "(unknown)" : s.modality) << "\n"
+    << "  description: " << s.description << "\n"
+    << "  files:       " << s.files << "\n"
+    << "  confidence:  " << s.confidence << "\n";
+  for (const auto& w : s.warnings) o << "  warning: " << w << "\n";
+  for (const auto& p : s.problems) o << "  problem: " << p << "\n";
+  std::cout << o.str();
+}
+
+void run_info(const InfoOptions& opt) {
+  LoadOptions load;
+  if (!opt.series.empty()) load.series_uid = opt.series;
+  load.allow_nonuniform = opt.allow_nonuniform;
+  load.volume_index = opt.volume_index;
+  const auto series = describe(opt.path, load);
+  if (opt.json) {
+    nlohmann::json out = {{"series", nlohmann::json::array()}};
+    for (const auto& s : series) out["series"].push_back(to_json(s));
+    std::cout << out.dump(2) << "\n";
+    return;
+  }
+  std::cout << opt.path << ": " << series.size() << " series\n";
+  for (std::size_t n = 0; n < series.size(); ++n) print_text(series[n], n, series.size());
+}
+
+void add_info_command(CLI::App& app) {
+  auto opt = std::make_shared<InfoOptions>();
+  CLI::App* cmd = app.add_subcommand("info", "Describe a NIfTI / NRRD file or a DICOM folder");
+  cmd->add_option("PATH", opt->path, "NIfTI (.nii, .nii.gz, .hdr), NRRD (.nrrd, .nhdr) or DICOM folder")
+      ->required();
+  cmd->add_flag("--json", opt->json, "Print one JSON object");
+  cmd->add_option("--series", opt->series, "DICOM SeriesInstanceUID to describe");
+  cmd->add_flag("--allow-nonuniform", opt->allow_nonuniform,
+                "Accept DICOM series with irregular slice spacing");
+  cmd->add_option("--volume-index", opt->volume_index, "Volume of a 4D file (from 0)")
+      ->check(CLI::NonNegativeNumber);
+  cmd->callback([opt] { run_info(*opt); });
+}
+
+}  // namespace
+
+ISOCAST_COMMAND("info", add_info_command);
+
+}  // namespace isocast::cli
