@@ -1,0 +1,1 @@
+isocast_test(test_render_shell SOURCES shell_test.cpp LIBS isocast_render TBB::tbb)
