@@ -1,0 +1,42 @@
+#include "render/scene.h"
+
+#include <algorithm>
+#include <limits>
+
+namespace isocast {
+
+float default_iso(const Grid& grid) {
+  const float lo = grid.min_value(), hi = grid.max_value();
+  if (lo < 400.f && hi > 400.f) return 400.f;
+  return 0.5f * (lo + hi);
+}
+
+Scene default_scene(const Grid& grid, float iso) {
+  // The grid box's world bounding box (any affine: all eight corners).
+  constexpr double kInf = std::numeric_limits<double>::infinity();
+  Vec3 lo{kInf, kInf, kInf}, hi{-kInf, -kInf, -kInf};
+  for (int corner = 0; corner < 8; ++corner) {
+    const Vec3 p = grid.to_world.transform_point(
+        {(corner & 1) ? grid.nx - 1.0 : 0.0, (corner & 2) ? grid.ny - 1.0 : 0.0,
+         (corner & 4) ? grid.nz - 1.0 : 0.0});
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::min(lo[a], p[a]);
+      hi[a] = std::max(hi[a], p[a]);
+    }
+  }
+  const Vec3 centre = (lo + hi) * 0.5;
+  const Vec3 size = hi - lo;
+  Scene s;
+  s.tissues.push_back({iso, "surface", {1, 1, 1}});
+  // Anterior view: forward +P (LPS y), up +S (LPS z), right = +L.
+  CameraSpec& cam = s.camera;
+  cam.projection = Projection::Orthographic;
+  cam.look_at = centre;
+  cam.position = centre - Vec3{0, 1, 0} * (size.y + std::max(size.x, size.z) + 10);
+  cam.up = {0, 0, 1};
+  const double aspect = static_cast<double>(s.width) / s.height;
+  cam.height_mm = 1.05 * std::max({size.z, size.x / aspect, 1.0});
+  return s;
+}
+
+}  // namespace isocast

@@ -1,0 +1,229 @@
+#include "render/scene_json.h"
+
+#include <cmath>
+#include <initializer_list>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+
+#include "render/gradient.h"
+
+namespace isocast {
+namespace {
+
+using nlohmann::json;
+
+[[noreturn]] void fail(const std::string& path, const std::string& what) {
+  throw std::invalid_argument(path + ": " + what);
+}
+
+// Every key of object j must be one of `allowed`.
+void only_keys(const json& j, const std::string& path, std::initializer_list<const char*> allowed) {
+  if (!j.is_object()) fail(path.empty() ? "scene" : path, "must be an object");
+  for (const auto& [key, value] : j.items()) {
+    bool ok = false;
+    for (const char* a : allowed) ok = ok || key == a;
+    if (!ok) fail(path.empty() ? key : path + "." + key, "unknown key");
+  }
+}
+
+double number(const json& j, const std::string& path) {
+  if (!j.is_number()) fail(path, "must be a number");
+  const double v = j.get<double>();
+  if (!std::isfinite(v)) fail(path, "must be finite");
+  return v;
+}
+
+long long integer(const json& j, const std::string& path, long long lo, long long hi) {
+  if (!j.is_number_integer()) fail(path, "must be an integer");
+  const long long v = j.get<long long>();
+  if (v < lo || v > hi) fail(path, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return v;
+}
+
+std::string string(const json& j, const std::string& path) {
+  if (!j.is_string()) fail(path, "must be a string");
+  return j.get<std::string>();
+}
+
+Vec3 vec3(const json& j, const std::string& path) {
+  if (!j.is_array() || j.size() != 3) fail(path, "must be an array of 3 numbers");
+  return {number(j[0], path + "[0]"), number(j[1], path + "[1]"), number(j[2], path + "[2]")};
+}
+
+void parse_camera(const json& j, CameraSpec* cam) {
+  only_keys(j, "camera", {"projection", "position", "look_at", "up", "height_mm", "fov_deg"});
+  if (j.contains("projection")) {
+    const std::string p = string(j["projection"], "camera.projection");
+    if (p == "orthographic") cam->projection = Projection::Orthographic;
+    else if (p == "perspective") cam->projection = Projection::Perspective;
+    else fail("camera.projection", "must be \"orthographic\" or \"perspective\"");
+  }
+  const bool ortho = cam->projection == Projection::Orthographic;
+  if (j.contains("position")) cam->position = vec3(j["position"], "camera.position");
+  if (j.contains("look_at")) cam->look_at = vec3(j["look_at"], "camera.look_at");
+  if (j.contains("up")) cam->up = vec3(j["up"], "camera.up");
+  if (j.contains("height_mm")) {
+    if (!ortho) fail("camera.height_mm", "only for the orthographic projection");
+    cam->height_mm = number(j["height_mm"], "camera.height_mm");
+    if (!(cam->height_mm > 0)) fail("camera.height_mm", "must be positive");
+  }
+  if (j.contains("fov_deg")) {
+    if (ortho) fail("camera.fov_deg", "only for the perspective projection");
+    cam->fov_deg = number(j["fov_deg"], "camera.fov_deg");
+    if (!(cam->fov_deg > 0 && cam->fov_deg < 180)) fail("camera.fov_deg", "must be in (0, 180)");
+  }
+}
+
+Tissue parse_tissue(const json& j, const std::string& path) {
+  only_keys(j, path, {"iso", "name", "color"});
+  Tissue t;
+  if (!j.contains("iso")) fail(path + ".iso", "required");
+  const double iso = number(j["iso"], path + ".iso");
+  if (std::abs(iso) > 3.4e38) fail(path + ".iso", "out of float range");
+  t.iso = static_cast<float>(iso);
+  if (j.contains("name")) t.name = string(j["name"], path + ".name");
+  if (j.contains("color")) {
+    const Vec3 c = vec3(j["color"], path + ".color");
+    for (int a = 0; a < 3; ++a) {
+      if (c[a] < 0 || c[a] > 1) fail(path + ".color", "components must be in [0, 1]");
+      t.color[a] = c[a];
+    }
+  }
+  return t;
+}
+
+FilterSpec parse_filter(const json& j) {
+  FilterSpec f;
+  if (j.is_string()) {
+    f.name = j.get<std::string>();
+  } else if (j.is_object()) {
+    if (!j.contains("name")) fail("filter.name", "required");
+    f.name = string(j["name"], "filter.name");
+    if (f.name == "cubic") {
+      only_keys(j, "filter", {"name", "B", "C"});
+      if (j.contains("B")) f.B = number(j["B"], "filter.B");
+      if (j.contains("C")) f.C = number(j["C"], "filter.C");
+    } else if (f.name == "quartic") {
+      only_keys(j, "filter", {"name", "a"});
+      if (j.contains("a")) f.a = number(j["a"], "filter.a");
+    } else {
+      only_keys(j, "filter", {"name"});
+    }
+  } else {
+    fail("filter", "must be a name or an object with \"name\"");
+  }
+  try {
+    make_filter(f);
+  } catch (const std::invalid_argument& e) {
+    fail("filter", e.what());
+  }
+  return f;
+}
+
+void parse_accuracy(const json& j, Accuracy* acc) {
+  only_keys(j, "accuracy", {"epsilon_mm", "bisections"});
+  if (j.contains("epsilon_mm") == j.contains("bisections"))
+    fail("accuracy", "give exactly one of \"epsilon_mm\" and \"bisections\"");
+  if (j.contains("epsilon_mm")) {
+    acc->bisections = -1;
+    acc->epsilon_mm = number(j["epsilon_mm"], "accuracy.epsilon_mm");
+    if (!(acc->epsilon_mm > 0)) fail("accuracy.epsilon_mm", "must be positive");
+  } else {
+    acc->bisections = static_cast<int>(integer(j["bisections"], "accuracy.bisections", 0, 60));
+  }
+}
+
+json vec_json(const Vec3& v) { return json::array({v.x, v.y, v.z}); }
+
+}  // namespace
+
+Scene parse_scene(const std::string& json_text, const Scene& base) {
+  json j;
+  try {
+    j = json::parse(json_text);
+  } catch (const json::parse_error& e) {
+    throw std::invalid_argument(std::string("scene: not valid JSON: ") + e.what());
+  }
+  only_keys(j, "", {"width", "height", "camera", "tissues", "filter", "gradient", "accuracy",
+                    "method", "step_voxels", "exact"});
+  Scene s = base;
+  if (j.contains("width")) s.width = static_cast<int>(integer(j["width"], "width", 1, 16384));
+  if (j.contains("height")) s.height = static_cast<int>(integer(j["height"], "height", 1, 16384));
+  if (j.contains("camera")) parse_camera(j["camera"], &s.camera);
+  if (j.contains("tissues")) {
+    const json& t = j["tissues"];
+    if (!t.is_array()) fail("tissues", "must be an array");
+    s.tissues.clear();
+    for (std::size_t i = 0; i < t.size(); ++i)
+      s.tissues.push_back(parse_tissue(t[i], "tissues[" + std::to_string(i) + "]"));
+  }
+  if (s.tissues.empty()) fail("tissues", "at least one tissue is required");
+  if (j.contains("filter")) s.filter = parse_filter(j["filter"]);
+  if (j.contains("gradient")) {
+    s.gradient = string(j["gradient"], "gradient");
+    try {
+      parse_gradient(s.gradient);
+    } catch (const std::invalid_argument& e) {
+      fail("gradient", e.what());
+    }
+  }
+  if (j.contains("accuracy")) parse_accuracy(j["accuracy"], &s.traversal.accuracy);
+  if (j.contains("method")) {
+    const std::string m = string(j["method"], "method");
+    if (m == "iso") s.traversal.method = Method::Iso;
+    else if (m == "fixed-step") s.traversal.method = Method::FixedStep;
+    else fail("method", "must be \"iso\" or \"fixed-step\"");
+  }
+  if (j.contains("step_voxels")) {
+    s.traversal.step_voxels = number(j["step_voxels"], "step_voxels");
+    if (!(s.traversal.step_voxels >= 1e-3 && s.traversal.step_voxels <= 1e3))
+      fail("step_voxels", "must be in [0.001, 1000]");
+  }
+  if (j.contains("exact")) {
+    if (!j["exact"].is_boolean()) fail("exact", "must be true or false");
+    s.traversal.exact = j["exact"].get<bool>();
+  }
+  if (s.traversal.exact && s.filter.name != "trilinear")
+    fail("exact", "only available with the trilinear filter");
+  // The camera as a whole (up parallel to the view, look_at == position).
+  (void)Camera(s.camera, s.width, s.height);
+  return s;
+}
+
+std::string scene_to_json(const Scene& s) {
+  json j;
+  j["width"] = s.width;
+  j["height"] = s.height;
+  json cam;
+  const bool ortho = s.camera.projection == Projection::Orthographic;
+  cam["projection"] = ortho ? "orthographic" : "perspective";
+  cam["position"] = vec_json(s.camera.position);
+  cam["look_at"] = vec_json(s.camera.look_at);
+  cam["up"] = vec_json(s.camera.up);
+  if (ortho) cam["height_mm"] = s.camera.height_mm;
+  else cam["fov_deg"] = s.camera.fov_deg;
+  j["camera"] = cam;
+  json tissues = json::array();
+  for (const Tissue& t : s.tissues) {
+    json tj{{"iso", t.iso}, {"color", {t.color[0], t.color[1], t.color[2]}}};
+    if (!t.name.empty()) tj["name"] = t.name;
+    tissues.push_back(tj);
+  }
+  j["tissues"] = tissues;
+  if (s.filter.name == "cubic")
+    j["filter"] = json{{"name", "cubic"}, {"B", s.filter.B}, {"C", s.filter.C}};
+  else if (s.filter.name == "quartic")
+    j["filter"] = json{{"name", "quartic"}, {"a", s.filter.a}};
+  else j["filter"] = s.filter.name;
+  j["gradient"] = s.gradient;
+  if (s.traversal.accuracy.bisections >= 0)
+    j["accuracy"] = json{{"bisections", s.traversal.accuracy.bisections}};
+  else
+    j["accuracy"] = json{{"epsilon_mm", s.traversal.accuracy.epsilon_mm}};
+  j["method"] = s.traversal.method == Method::Iso ? "iso" : "fixed-step";
+  j["step_voxels"] = s.traversal.step_voxels;
+  j["exact"] = s.traversal.exact;
+  return j.dump();
+}
+
+}  // namespace isocast
