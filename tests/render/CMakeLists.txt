@@ -1,0 +1,3 @@
+isocast_test(test_render
+  SOURCES linear_field_test.cpp
+  LIBS isocast_render)

@@ -1,0 +1,196 @@
+// A field linear in index space is reproduced exactly by trilinear
+// interpolation, so every depth must equal the analytic plane intersection
+// (within 1e-5 mm) for any camera and any affine.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+
+#include "render/renderer.h"
+#include "render/traverse.h"
+#include "tests/render/helpers.h"
+
+namespace isocast {
+namespace {
+
+using test::kInf;
+
+// F = g . (i, j, k) + c with dyadic coefficients: every sample is exact in float.
+const Vec3 kG{0.5, -0.25, 0.75};
+constexpr double kC = 3.0;
+
+Grid linear_grid(int nx, int ny, int nz, const Mat4& m) {
+  return test::grid_of(nx, ny, nz, [](int i, int j, int k) { return kG.x * i + kG.y * j + kG.z * k + kC; }, m);
+}
+
+// Analytic first hit of {F = iso} along the ray, or +inf; nullopt when the
+// ray is too close to a degenerate case (the root at a clip end) to judge.
+std::optional<double> analytic(const Grid& g, const Ray& ray, double iso) {
+  const test::IndexLine l = test::index_line(g, ray);
+  const auto span = test::clip(g, l);
+  if (!span) return kInf;
+  const double slope = dot(kG, l.b);
+  const double at0 = dot(kG, l.a) + kC - iso;
+  const double f_lo = at0 + slope * span->first, f_hi = at0 + slope * span->second;
+  if (std::abs(f_lo) < 1e-6 || std::abs(f_hi) < 1e-6) return std::nullopt;
+  if ((f_lo < 0) == (f_hi < 0)) return kInf;
+  return -at0 / slope;
+}
+
+// F at the grid's centre: a plane near it is seen from every side.
+double f_centre(const Grid& g) { return kG.x * (g.nx - 1) / 2 + kG.y * (g.ny - 1) / 2 + kG.z * (g.nz - 1) / 2 + kC; }
+
+// Renders every pixel through the Traverser and compares with the analytic
+// depth; returns the number of hits checked.
+int check_view(const Grid& g, const CameraSpec& cam, int w, int h, double iso) {
+  Scene scene;
+  scene.width = w;
+  scene.height = h;
+  scene.camera = cam;
+  scene.tissues = {{static_cast<float>(iso), "plane", {1, 1, 1}}};
+  scene.traversal.accuracy.epsilon_mm = 1e-6;
+  const Renderer renderer(g, scene);
+  const Frame frame = renderer.render(2);
+  const Traverser trav(g, scene.traversal);
+  const double iso_f = static_cast<float>(iso);
+  int hits = 0;
+  for (int py = 0; py < h; ++py)
+    for (int px = 0; px < w; ++px) {
+      const Ray ray = renderer.camera().ray(px, py);
+      const auto want = analytic(g, ray, iso_f);
+      if (!want) continue;
+      Hit hit;
+      const bool got = trav.first_hit(ray, static_cast<float>(iso), nullptr, &hit, nullptr);
+      const float depth = frame.tissues[0].depth[py * w + px];
+      if (*want == kInf) {
+        EXPECT_FALSE(got) << px << "," << py << " t=" << hit.t;
+        EXPECT_EQ(depth, std::numeric_limits<float>::infinity()) << px << "," << py;
+        continue;
+      }
+      ++hits;
+      EXPECT_TRUE(got) << px << "," << py;
+      EXPECT_NEAR(hit.t, *want, 1e-5) << px << "," << py;
+      // The float buffer: the same within float rounding of the depth.
+      EXPECT_NEAR(depth, *want, 1e-5 + 1e-7 * std::abs(*want)) << px << "," << py;
+      // The normal: the world gradient direction M^-T g, facing the viewer
+      // (central differences are exact for a line one sample from the edge).
+      const Vec3 p = hit.index;
+      if (p.x < 1 || p.y < 1 || p.z < 1 || p.x > g.nx - 2 || p.y > g.ny - 2 || p.z > g.nz - 2) continue;
+      const float* n = &frame.tissues[0].normal[3 * (py * w + px)];
+      const Vec3 nw = normalize(renderer.world_normal(kG, ray.dir));
+      EXPECT_NEAR(n[0], nw.x, 1e-4);
+      EXPECT_NEAR(n[1], nw.y, 1e-4);
+      EXPECT_NEAR(n[2], nw.z, 1e-4);
+    }
+  return hits;
+}
+
+Mat4 rotation_xyz(double ax, double ay, double az) {
+  const double cx = std::cos(ax), sx = std::sin(ax), cy = std::cos(ay), sy = std::sin(ay),
+               cz = std::cos(az), sz = std::sin(az);
+  Mat4 rx = Mat4::identity(), ry = Mat4::identity(), rz = Mat4::identity();
+  rx(1, 1) = cx; rx(1, 2) = -sx; rx(2, 1) = sx; rx(2, 2) = cx;
+  ry(0, 0) = cy; ry(0, 2) = sy; ry(2, 0) = -sy; ry(2, 2) = cy;
+  rz(0, 0) = cz; rz(0, 1) = -sz; rz(1, 0) = sz; rz(1, 1) = cz;
+  return rz * ry * rx;
+}
+
+Mat4 scale_translate(double sx, double sy, double sz, const Vec3& t) {
+  Mat4 m = Mat4::identity();
+  m(0, 0) = sx; m(1, 1) = sy; m(2, 2) = sz;
+  m(0, 3) = t.x; m(1, 3) = t.y; m(2, 3) = t.z;
+  return m;
+}
+
+// The world centre of the grid box.
+Vec3 centre(const Grid& g) {
+  return g.to_world.transform_point({(g.nx - 1) / 2.0, (g.ny - 1) / 2.0, (g.nz - 1) / 2.0});
+}
+
+CameraSpec ortho(const Vec3& look_at, const Vec3& from_dir, double dist, double height, const Vec3& up) {
+  CameraSpec c;
+  c.projection = Projection::Orthographic;
+  c.look_at = look_at;
+  c.position = look_at + normalize(from_dir) * dist;
+  c.up = up;
+  c.height_mm = height;
+  return c;
+}
+
+CameraSpec persp(const Vec3& look_at, const Vec3& position, double fov, const Vec3& up) {
+  CameraSpec c;
+  c.projection = Projection::Perspective;
+  c.look_at = look_at;
+  c.position = position;
+  c.up = up;
+  c.fov_deg = fov;
+  return c;
+}
+
+TEST(LinearField, OrthographicAxisAligned) {
+  const Grid g = linear_grid(12, 10, 9, Mat4::identity());
+  const Vec3 c = centre(g);
+  int total = 0;
+  total += check_view(g, ortho(c, {0, 0, -1}, 30, 16, {0, 1, 0}), 32, 32, 7.3);
+  total += check_view(g, ortho(c, {1, 0, 0}, 30, 16, {0, 0, 1}), 32, 32, 6.1);
+  // Enough hits that the comparison means something.
+  EXPECT_GT(total, 400);
+}
+
+TEST(LinearField, ObliqueViews) {
+  int total = 0;
+  const Grid g = linear_grid(12, 10, 9, Mat4::identity());
+  const Vec3 c = centre(g);
+  for (const Vec3& from : {Vec3{1, 2, -3}, Vec3{-0.3, 0.9, 0.4}, Vec3{2, -1, 1}}) {
+    total += check_view(g, ortho(c, from, 40, 20, {0.2, 1, 0.1}), 31, 27, f_centre(g) + 0.3);
+    total += check_view(g, persp(c, c + from * 12, 60, {0.2, 1, 0.1}), 31, 27, f_centre(g) + 0.3);
+  }
+  // Enough hits that the comparison means something.
+  EXPECT_GT(total, 400);
+}
+
+TEST(LinearField, AnisotropicSpacing) {
+  const Grid g = linear_grid(10, 12, 7, scale_translate(0.7, 0.45, 2.5, {-3, 5, 11}));
+  const Vec3 c = centre(g);
+  int total = 0;
+  total += check_view(g, ortho(c, {0.4, -1, 0.7}, 50, 20, {0, 0, 1}), 32, 32, f_centre(g) - 0.4);
+  total += check_view(g, persp(c, c + Vec3{10, -14, 9}, 50, {0, 0, 1}), 32, 32, f_centre(g) - 0.4);
+  // Enough hits that the comparison means something.
+  EXPECT_GT(total, 400);
+}
+
+TEST(LinearField, RotatedAndShearedAffines) {
+  int total = 0;
+  Mat4 rot = rotation_xyz(0.3, -0.7, 1.1) * scale_translate(0.9, 1.3, 2.0, {0, 0, 0});
+  rot(0, 3) = 20;
+  rot(1, 3) = -7;
+  rot(2, 3) = 3;
+  // A gantry tilt: slices shifted along j as k grows.
+  Mat4 shear = scale_translate(0.8, 0.8, 1.5, {1, 2, 3});
+  shear(1, 2) = 0.6;
+  shear(0, 2) = -0.25;
+  for (const Mat4& m : {rot, shear}) {
+    const Grid g = linear_grid(11, 9, 10, m);
+    const Vec3 c = centre(g);
+    total += check_view(g, ortho(c, {0.3, 0.5, -1}, 40, 25, {0, 1, 0}), 32, 32, f_centre(g) + 0.2);
+    total += check_view(g, persp(c, c + Vec3{-9, 6, -14}, 70, {0, 1, 0}), 32, 32, f_centre(g) + 0.2);
+  }
+  // Enough hits that the comparison means something.
+  EXPECT_GT(total, 400);
+}
+
+TEST(LinearField, CameraInsideTheVolume) {
+  int total = 0;
+  // Virtual endoscopy: rays start at t = 0 inside the box; entering is no hit.
+  const Grid g = linear_grid(16, 16, 16, scale_translate(1.1, 0.9, 1.3, {0, 0, 0}));
+  const Vec3 eye = g.to_world.transform_point({4.5, 7.2, 3.3});
+  for (const Vec3& look : {Vec3{1, 0, 0}, Vec3{0.3, -0.4, 1}, Vec3{-1, -1, -1}}) {
+    total += check_view(g, persp(eye + look, eye, 120, {0, 0.1, 1}), 33, 33, 7.0);
+    total += check_view(g, persp(eye + look, eye, 120, {0, 0.1, 1}), 33, 33, 5.0);
+  }
+  // Enough hits that the comparison means something.
+  EXPECT_GT(total, 400);
+}
+
+}  // namespace
+}  // namespace isocast
