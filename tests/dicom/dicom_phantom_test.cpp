@@ -1,0 +1,160 @@
+// Round trips through the phantom CT writer (samples/dicom_writer.h):
+// axial, oblique and gantry-tilted series, shuffled file names, reversed
+// InstanceNumbers and rescaled samples load to exactly the written samples
+// and affine; dcm2niix, run on the same files, agrees where it applies.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "io/dicom.h"
+#include "io/error.h"
+#include "samples/dicom_writer.h"
+#include "samples/phantoms.h"
+#include "tests/common/testing.h"
+#include "tests/dicom/reference_nifti.h"
+
+namespace isocast {
+namespace {
+
+namespace fs = std::filesystem;
+
+bool has_warning(const Volume& v, const std::string& needle) {
+  for (const auto& w : v.warnings)
+    if (w.find(needle) != std::string::npos) return true;
+  return false;
+}
+
+// A small int16 volume whose samples identify their voxel.
+Volume pattern(const Mat4& affine) {
+  const std::array<std::int64_t, 3> dims{24, 20, 16};
+  std::vector<std::int16_t> v(static_cast<std::size_t>(dims[0] * dims[1] * dims[2]));
+  for (std::int64_t k = 0; k < dims[2]; ++k)
+    for (std::int64_t j = 0; j < dims[1]; ++j)
+      for (std::int64_t i = 0; i < dims[0]; ++i)
+        v[static_cast<std::size_t>(i + dims[0] * (j + dims[1] * k))] =
+            static_cast<std::int16_t>((i * 37 + j * 101 + k * 211) % 3000 - 1000);
+  return Volume::from_int16(dims, std::move(v), affine);
+}
+
+// Image rows turned by a about z, the image plane tilted by b about them.
+struct Frame {
+  Vec3 x, y, n;
+};
+Frame oblique_frame(double a, double b) {
+  const Vec3 x{std::cos(a), std::sin(a), 0};
+  const Vec3 y{-std::sin(a) * std::cos(b), std::cos(a) * std::cos(b), std::sin(b)};
+  return {x, y, cross(x, y)};
+}
+
+Mat4 axial() { return Mat4::from_columns({0.8, 0, 0}, {0, 0.8, 0}, {0, 0, 1.5}, {-10, -8, -12}); }
+Mat4 oblique() {
+  const Frame f = oblique_frame(0.35, 0.2);
+  return Mat4::from_columns(f.x * 0.8, f.y * 0.6, f.n * 1.25, {3.5, -7.25, 40});
+}
+Mat4 tilted_oblique() {
+  const Frame f = oblique_frame(0.35, 0.2);
+  return Mat4::from_columns(f.x * 0.8, f.y * 0.6, f.n * 1.25 + f.y * 0.4, {3.5, -7.25, 40});
+}
+
+void expect_round_trip(const Volume& written, const Volume& read) {
+  EXPECT_EQ(read.dims, written.dims);
+  EXPECT_EQ(read.to_float(), written.to_float());
+  EXPECT_LE(read.affine.max_abs_diff(written.affine), 1e-6) << read.affine.to_string() << " vs "
+                                                            << written.affine.to_string();
+}
+
+struct Geometry {
+  const char* name;
+  Mat4 (*affine)();
+  bool tilted;
+};
+const Geometry kGeometries[] = {{"axial", axial, false}, {"oblique", oblique, false},
+                                {"tilted_oblique", tilted_oblique, true}};
+
+TEST(DicomPhantom, EveryGeometryShuffledAndReversedRoundTrips) {
+  for (const auto& g : kGeometries) {
+    for (int variant = 0; variant < 4; ++variant) {
+      const Volume v = pattern(g.affine());
+      const auto dir = testing::scratch_dir(std::string("dicom_phantom_") + g.name + std::to_string(variant));
+      DicomWriteOptions o;
+      o.shuffle_names = variant & 1;
+      o.reverse_instance_numbers = variant & 2;
+      write_dicom_series(v, dir, o);
+      const Volume r = load_dicom(dir, {});
+      SCOPED_TRACE(std::string(g.name) + " variant " + std::to_string(variant));
+      expect_round_trip(v, r);
+      EXPECT_EQ(r.type(), SampleType::Int16);
+      EXPECT_EQ(r.modality, "CT");
+      EXPECT_EQ(has_warning(r, "gantry tilt"), g.tilted);
+      const auto listed = describe_dicom(dir, {});
+      ASSERT_EQ(listed.size(), 1u);
+      EXPECT_EQ(listed[0].confidence, "high");
+      EXPECT_EQ(listed[0].files, 16);
+    }
+  }
+}
+
+TEST(DicomPhantom, RescaledSamplesRoundTrip) {
+  const Volume v = pattern(oblique());
+  for (auto [slope, intercept] : {std::pair{1.0, -1024.0}, std::pair{2.0, -3.0}}) {
+    std::vector<float> f = v.to_float();
+    for (auto& x : f) x = static_cast<float>(std::round((x - intercept) / slope) * slope + intercept);
+    const Volume exact = Volume::from_float_compact(v.dims, f, v.affine);
+    const auto dir = testing::scratch_dir("dicom_phantom_rescale");
+    DicomWriteOptions o;
+    o.rescale_slope = slope;
+    o.rescale_intercept = intercept;
+    write_dicom_series(exact, dir, o);
+    expect_round_trip(exact, load_dicom(dir, {}));
+  }
+  // A fractional slope gives float samples, still exact.
+  std::vector<float> half = v.to_float();
+  for (auto& x : half) x *= 0.5f;
+  const Volume hv = Volume::from_float(v.dims, half, v.affine);
+  const auto dir = testing::scratch_dir("dicom_phantom_half");
+  DicomWriteOptions o;
+  o.rescale_slope = 0.5;
+  write_dicom_series(hv, dir, o);
+  const Volume r = load_dicom(dir, {});
+  EXPECT_EQ(r.type(), SampleType::Float32);
+  expect_round_trip(hv, r);
+}
+
+TEST(DicomPhantom, HeadTiltedLoadsExactly) {
+  const Volume head = make_phantom("head-tilted");
+  const auto dir = testing::scratch_dir("dicom_phantom_head_tilted");
+  DicomWriteOptions o;
+  o.shuffle_names = true;
+  o.reverse_instance_numbers = true;
+  write_dicom_series(head, dir, o);
+  const Volume r = load_dicom(dir, {});
+  expect_round_trip(head, r);
+  EXPECT_TRUE(has_warning(r, "gantry tilt: slices step at 16.26 deg"));
+}
+
+// dcm2niix keeps an oblique, untilted series on its own grid: the same
+// world points must hold the same samples.
+TEST(DicomPhantom, AgreesWithDcm2niix) {
+  if (testing::run("command -v dcm2niix") != 0) GTEST_SKIP() << "dcm2niix not installed";
+  for (const auto& g : kGeometries) {
+    if (g.tilted) continue;  // dcm2niix resamples tilted series
+    const Volume v = pattern(g.affine());
+    const auto dir = testing::scratch_dir(std::string("dicom_dcm2niix_in_") + g.name);
+    const auto out = testing::scratch_dir(std::string("dicom_dcm2niix_out_") + g.name);
+    DicomWriteOptions o;
+    o.shuffle_names = true;
+    write_dicom_series(v, dir, o);
+    std::string log;
+    ASSERT_EQ(testing::run("dcm2niix -z n -b n -f ref -o '" + out.string() + "' '" + dir.string() + "'", &log), 0) << log;
+    const Volume ours = load_dicom(dir, {});
+    const auto ref = testing::read_reference_nifti(out / "ref.nii");
+    const auto a = testing::compare_with_reference(ours, ref, 0, [](double x, double y) { return x == y; });
+    ASSERT_TRUE(a.error.empty()) << a.error;
+    EXPECT_LE(a.max_corner_distance_mm, 0.05) << g.name;
+    EXPECT_EQ(a.compared, v.voxel_count());
+    EXPECT_EQ(a.differing, 0) << g.name;
+  }
+}
+
+}  // namespace
+}  // namespace isocast
