@@ -14,6 +14,7 @@
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/partitioner.h>
 
 #include <algorithm>
 #include <bit>
@@ -167,42 +168,75 @@ class ShellBuilder {
   }
 
   // Other filters, step 1: the min/max over the filter's support window in
-  // i and j (clamped) of one sample slab, one entry per cell (i, j).
+  // i and j (clamped) of one sample slab, one entry per cell (i, j):
+  // separable, along i per sample row, then along j over those rows.
   void xy_bounds(int slab, std::vector<float>* mn, std::vector<float>* mx, std::vector<float>* rmn,
                  std::vector<float>* rmx) const {
-    const int a = filter_.taps() / 2 - 1, b = filter_.taps() / 2;
+    const int taps = filter_.taps(), a = taps / 2 - 1;
     const int cx = s_.cx_, cy = s_.cy_;
     rmn->resize(static_cast<std::size_t>(cx) * g_.ny);
     rmx->resize(rmn->size());
-    // Along i, per sample row.
     for (int j = 0; j < g_.ny; ++j) {
-      const float* v = g_.v.data() + g_.index(0, j, slab);
-      for (int i = 0; i < cx; ++i) {
-        float lo = v[clamp_index(i - a, g_.nx)], hi = lo;
-        for (int t = i - a + 1; t <= i + b; ++t) {
-          const float s = v[clamp_index(t, g_.nx)];
-          lo = std::min(lo, s);
-          hi = std::max(hi, s);
-        }
-        (*rmn)[static_cast<std::size_t>(j) * cx + i] = lo;
-        (*rmx)[static_cast<std::size_t>(j) * cx + i] = hi;
-      }
+      const float* src = g_.v.data() + g_.index(0, j, slab);
+      float* omn = rmn->data() + std::size_t(j) * cx;
+      float* omx = rmx->data() + std::size_t(j) * cx;
+      if (taps == 4)
+        window_row<4>(src, g_.nx, cx, omn, omx);
+      else
+        window_row<2>(src, g_.nx, cx, omn, omx);
     }
-    // Along j, over the row results.
     mn->resize(static_cast<std::size_t>(cx) * cy);
     mx->resize(mn->size());
-    for (int j = 0; j < cy; ++j)
-      for (int i = 0; i < cx; ++i) {
-        float lo = (*rmn)[static_cast<std::size_t>(clamp_index(j - a, g_.ny)) * cx + i];
-        float hi = (*rmx)[static_cast<std::size_t>(clamp_index(j - a, g_.ny)) * cx + i];
-        for (int t = j - a + 1; t <= j + b; ++t) {
-          const std::size_t n = static_cast<std::size_t>(clamp_index(t, g_.ny)) * cx + i;
-          lo = std::min(lo, (*rmn)[n]);
-          hi = std::max(hi, (*rmx)[n]);
+    for (int j = 0; j < cy; ++j) {
+      float* omn = mn->data() + std::size_t(j) * cx;
+      float* omx = mx->data() + std::size_t(j) * cx;
+      for (int t = 0; t < taps; ++t) {
+        const std::size_t row = std::size_t(clamp_index(j - a + t, g_.ny)) * cx;
+        if (t == 0) {
+          std::copy_n(rmn->data() + row, cx, omn);
+          std::copy_n(rmx->data() + row, cx, omx);
+        } else {
+          combine(omn, omx, rmn->data() + row, rmx->data() + row, cx);
         }
-        (*mn)[static_cast<std::size_t>(j) * cx + i] = lo;
-        (*mx)[static_cast<std::size_t>(j) * cx + i] = hi;
       }
+    }
+  }
+
+  // out[i] = min/max of src[clamp(i - a + t)], t < taps, for i < n_out; the
+  // interior without clamping and with a fixed tap count, so it vectorises.
+  template <int kTaps>
+  static void window_row(const float* __restrict src, int n, int n_out, float* __restrict mn,
+                         float* __restrict mx) {
+    constexpr int a = kTaps / 2 - 1;
+    const int lo = std::min(a, n_out), hi = std::max(lo, std::min(n_out, n - kTaps + a + 1));
+    auto edge = [&](int i) {
+      float l = src[clamp_index(i - a, n)], h = l;
+      for (int t = 1; t < kTaps; ++t) {
+        l = std::min(l, src[clamp_index(i - a + t, n)]);
+        h = std::max(h, src[clamp_index(i - a + t, n)]);
+      }
+      mn[i] = l;
+      mx[i] = h;
+    };
+    for (int i = 0; i < lo; ++i) edge(i);
+    for (int i = lo; i < hi; ++i) {
+      float l = src[i - a], h = l;
+      for (int t = 1; t < kTaps; ++t) {
+        l = std::min(l, src[i - a + t]);
+        h = std::max(h, src[i - a + t]);
+      }
+      mn[i] = l;
+      mx[i] = h;
+    }
+    for (int i = hi; i < n_out; ++i) edge(i);
+  }
+
+  static void combine(float* __restrict mn, float* __restrict mx, const float* __restrict smn,
+                      const float* __restrict smx, std::size_t n) {
+    for (std::size_t i = 0; i < n; ++i) {
+      mn[i] = std::min(mn[i], smn[i]);
+      mx[i] = std::max(mx[i], smx[i]);
+    }
   }
 
   // Other filters, step 2: per chunk of cell slabs, keep a ring of the
@@ -210,14 +244,15 @@ class ShellBuilder {
   // Lebesgue constant and keep the cell if an iso-value lies strictly inside.
   void build_bounded() {
     const int taps = filter_.taps(), a = taps / 2 - 1;
-    const double L = filter_.lebesgue_constant();
-    const bool unity = filter_.conditions().reproduces_constants;
     const std::size_t plane_size = static_cast<std::size_t>(s_.cx_) * s_.cy_;
-    tbb::parallel_for(tbb::blocked_range<int>(0, s_.cz_), [&](const tbb::blocked_range<int>& r) {
+    // Chunks of at least 8 slabs: each chunk recomputes taps - 1 planes.
+    const int grain = std::max(8, s_.cz_ / 16);
+    tbb::parallel_for(tbb::blocked_range<int>(0, s_.cz_, grain), [&](const tbb::blocked_range<int>& r) {
       std::vector<float> ring_mn[Filter::kMaxTaps], ring_mx[Filter::kMaxTaps], rmn, rmx;
       int ring_slab[Filter::kMaxTaps];
       std::fill(ring_slab, ring_slab + taps, -1);
       std::vector<float> mn(plane_size), mx(plane_size);
+      std::vector<std::uint8_t> keep;
       for (int k = r.begin(); k != r.end(); ++k) {
         // Bring the planes of sample slabs k-a .. k-a+taps-1 into the ring.
         for (int t = 0; t < taps; ++t) {
@@ -230,35 +265,53 @@ class ShellBuilder {
         // Reduce along k.
         std::copy(ring_mn[0].begin(), ring_mn[0].end(), mn.begin());
         std::copy(ring_mx[0].begin(), ring_mx[0].end(), mx.begin());
-        for (int t = 1; t < taps; ++t)
-          for (std::size_t n = 0; n < plane_size; ++n) {
-            mn[n] = std::min(mn[n], ring_mn[t][n]);
-            mx[n] = std::max(mx[n], ring_mx[t][n]);
-          }
-        set_bounded_bits(k, mn, mx, L, unity);
+        for (int t = 1; t < taps; ++t) combine(mn.data(), mx.data(), ring_mn[t].data(), ring_mx[t].data(), plane_size);
+        for (int j = 0; j < s_.cy_; ++j)
+          set_bounded_row(cell_row(j, k), mn.data() + std::size_t(j) * s_.cx_, mx.data() + std::size_t(j) * s_.cx_,
+                          &keep);
       }
-    });
+    }, tbb::simple_partitioner());
   }
 
   // The cell bound from its support range: c +- L r with a partition of
-  // unity, else +- L max|D|.
-  void set_bounded_bits(int k, const std::vector<float>& mn, const std::vector<float>& mx, double L, bool unity) {
-    for (int j = 0; j < s_.cy_; ++j) {
-      std::uint64_t* out = cell_row(j, k);
-      for (int i = 0; i < s_.cx_; ++i) {
-        const std::size_t n = static_cast<std::size_t>(j) * s_.cx_ + i;
-        const double c = 0.5 * (static_cast<double>(mn[n]) + mx[n]);
-        const double half = 0.5 * (static_cast<double>(mx[n]) - mn[n]);
-        double lo = c - L * half, hi = c + L * half;
-        if (!unity) {
-          const double m = std::max(std::abs(static_cast<double>(mn[n])), std::abs(static_cast<double>(mx[n])));
-          lo = -L * m;
-          hi = L * m;
-        }
-        const auto it = std::upper_bound(s_.isos_.begin(), s_.isos_.end(), lo,
-                                         [](double v, float q) { return v < q; });
-        if (it != s_.isos_.end() && *it < hi) out[i >> 6] |= std::uint64_t{1} << (i & 63);
+  // unity, else +- L max|D|; kept when an iso-value lies strictly inside.
+  // First a branch-free pass (it vectorises): not all below the lowest nor
+  // all above the highest iso-value; then, with several, the candidates
+  // must not lie between two consecutive ones; then the bits are packed.
+  void set_bounded_row(std::uint64_t* out, const float* mn, const float* mx,
+                       std::vector<std::uint8_t>* keep_buf) const {
+    const double L = filter_.lebesgue_constant();
+    const bool unity = filter_.conditions().reproduces_constants;
+    const std::vector<float>& q = s_.isos_;
+    const double qmin = q.front(), qmax = q.back();
+    auto bound = [&](int i, double* lo, double* hi) {
+      const double c = 0.5 * (static_cast<double>(mn[i]) + mx[i]);
+      const double half = 0.5 * (static_cast<double>(mx[i]) - mn[i]);
+      const double m = L * std::max(std::abs(static_cast<double>(mn[i])), std::abs(static_cast<double>(mx[i])));
+      *lo = unity ? c - L * half : -m;
+      *hi = unity ? c + L * half : m;
+    };
+    const int n = s_.cx_;
+    keep_buf->resize(n);
+    std::uint8_t* keep = keep_buf->data();
+    for (int i = 0; i < n; ++i) {
+      double lo, hi;
+      bound(i, &lo, &hi);
+      keep[i] = (lo < qmax) & (hi > qmin);
+    }
+    if (q.size() > 1)
+      for (int i = 0; i < n; ++i) {
+        if (!keep[i]) continue;
+        double lo, hi;
+        bound(i, &lo, &hi);
+        // Some iso-value lies above lo (lo < qmax): the first of them must be below hi.
+        keep[i] = *std::upper_bound(q.begin(), q.end(), lo, [](double v, float x) { return v < x; }) < hi;
       }
+    for (int w = 0; w < s_.wpr_; ++w) {
+      std::uint64_t word = 0;
+      const int end = std::min(64, n - 64 * w);
+      for (int b = 0; b < end; ++b) word |= static_cast<std::uint64_t>(keep[64 * w + b]) << b;
+      out[w] = word;
     }
   }
 
