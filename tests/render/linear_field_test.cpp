@@ -189,7 +189,66 @@ TEST(LinearField, CameraInsideTheVolume) {
     total += check_view(g, persp(eye + look, eye, 120, {0, 0.1, 1}), 33, 33, 5.0);
   }
   // Enough hits that the comparison means something.
+  EXPECT_GT(total, 100);
+}
+
+}  // namespace
+}  // namespace isocast
+
+namespace isocast {
+namespace {
+
+// The extremes of the camera and the grid, still against the analytic plane.
+
+TEST(LinearFieldExtremes, OneVoxelOver500Pixels) {
+  const Grid g = linear_grid(6, 6, 6, Mat4::identity());
+  const Vec3 c{2.5, 2.5, 2.5};
+  // height_mm 1 over 500 pixels: one voxel fills the view.
+  const int hits = check_view(g, ortho(c, {0.3, -0.2, -1}, 20, 1.0, {0, 1, 0}), 500, 500, f_centre(g) + 0.05);
+  EXPECT_GT(hits, 100000);
+}
+
+TEST(LinearFieldExtremes, Anisotropy02x02x10) {
+  const Grid g = linear_grid(24, 24, 6, scale_translate(0.2, 0.2, 10, {0, 0, 0}));
+  const Vec3 c = centre(g);
+  int total = 0;
+  total += check_view(g, ortho(c, {0.5, 0.2, 1}, 80, 60, {0, 1, 0}), 40, 40, f_centre(g) + 0.3);
+  total += check_view(g, ortho(c, {1, 0.1, 0.05}, 80, 60, {0, 0, 1}), 40, 40, f_centre(g) - 0.2);
+  total += check_view(g, persp(c, c + Vec3{3, -2, 70}, 40, {0, 1, 0}), 40, 40, f_centre(g) + 0.1);
+  EXPECT_GT(total, 100);
+}
+
+TEST(LinearFieldExtremes, WorldCoordinatesNear1e5) {
+  Mat4 m = rotation_xyz(0.2, 0.1, -0.3) * scale_translate(0.8, 0.8, 1.2, {0, 0, 0});
+  m(0, 3) = 1e5;
+  m(1, 3) = -1e5;
+  m(2, 3) = 0.99e5;
+  const Grid g = linear_grid(12, 12, 10, m);
+  const Vec3 c = centre(g);
+  int total = 0;
+  total += check_view(g, ortho(c, {0.2, 0.3, -1}, 40, 16, {0, 1, 0}), 32, 32, f_centre(g) + 0.3);
+  total += check_view(g, persp(c, c + Vec3{-12, 5, -20}, 45, {0, 1, 0}), 32, 32, f_centre(g) - 0.3);
   EXPECT_GT(total, 400);
+}
+
+TEST(LinearFieldExtremes, Perspective170Degrees) {
+  const Grid g = linear_grid(16, 16, 16, Mat4::identity());
+  const Vec3 eye{7.3, 8.1, 7.7};
+  int total = 0;
+  total += check_view(g, persp(eye + Vec3{0.2, 0.1, 1}, eye, 170, {0, 1, 0}), 48, 48, 11.0);
+  total += check_view(g, persp(eye - Vec3{0.2, 0.1, 1}, eye, 170, {0, 1, 0}), 48, 48, 6.0);
+  // From outside, very close to the box.
+  total += check_view(g, persp({7.5, 7.5, 7.5}, {7.5, 7.5, -0.5}, 170, {0, 1, 0}), 48, 48, f_centre(g));
+  EXPECT_GT(total, 1500);
+}
+
+TEST(LinearFieldExtremes, TwoByTwoByTwo) {
+  const Grid g = linear_grid(2, 2, 2, scale_translate(3, 2, 4, {1, 1, 1}));
+  const Vec3 c = centre(g);
+  int total = 0;
+  total += check_view(g, ortho(c, {0.3, 0.4, -1}, 20, 6, {0, 1, 0}), 32, 32, f_centre(g) + 0.1);
+  total += check_view(g, persp(c, c + Vec3{-4, 5, 6}, 60, {0, 1, 0}), 32, 32, f_centre(g) - 0.1);
+  EXPECT_GT(total, 100);
 }
 
 }  // namespace
