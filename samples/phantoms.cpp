@@ -220,21 +220,21 @@ double ellipsoid_coverage(const Ellipsoid& e, const Vec3& p, double sigma) {
   if (g2 <= 0) return 1;  // the centre
   const double q = std::sqrt(q2);
   const double d = (q - 1) * q / std::sqrt(g2);
-  if (d > 6 * sigma) return 0;
-  if (d < -6 * sigma) return 1;
+  if (d >= 6 * sigma) return 0;
+  if (d <= -6 * sigma) return 1;
   return normal_cdf(-d / sigma);
 }
 
-// The index range [lo, hi] of row (j, k) where the ellipsoid with semi-axes
-// grown by `grow` (mm, may be negative) meets the row; empty when lo > hi.
-std::pair<std::int64_t, std::int64_t> row_span(const Ellipsoid& e, double y, double z, double grow) {
+// The index range [lo, hi] of row (j, k) inside the ellipsoid scaled by
+// `scale` about its centre (q < scale); empty when lo > hi.
+std::pair<std::int64_t, std::int64_t> row_span(const Ellipsoid& e, double y, double z, double scale) {
   const auto& h = kHead;
-  const double a = e.semi_axes[0] + grow, b = e.semi_axes[1] + grow, c = e.semi_axes[2] + grow;
-  if (a <= 0 || b <= 0 || c <= 0) return {1, 0};
-  const double dy = (y - e.centre[1]) / b, dz = (z - e.centre[2]) / c;
+  if (scale <= 0) return {1, 0};
+  const double dy = (y - e.centre[1]) / (e.semi_axes[1] * scale);
+  const double dz = (z - e.centre[2]) / (e.semi_axes[2] * scale);
   const double s2 = 1 - dy * dy - dz * dz;
   if (s2 <= 0) return {1, 0};
-  const double half = a * std::sqrt(s2);
+  const double half = e.semi_axes[0] * scale * std::sqrt(s2);
   const double lo = std::ceil((e.centre[0] - half - h.origin[0]) / h.spacing[0]);
   const double hi = std::floor((e.centre[0] + half - h.origin[0]) / h.spacing[0]);
   return {static_cast<std::int64_t>(std::max(lo, 0.0)),
@@ -242,22 +242,24 @@ std::pair<std::int64_t, std::int64_t> row_span(const Ellipsoid& e, double y, dou
 }
 
 // Paints one ellipsoid into slice k of the working buffer, each sample
-// moving towards the ellipsoid's value by its coverage. Per row: samples
-// deeper than 8 sigma inside take the value, samples further than 7 sigma
-// outside are untouched, the band between is evaluated (coverage clamped to
-// 0 / 1 beyond 6 sigma, where it is within 1e-9 of them).
+// moving towards the ellipsoid's value by its coverage. The first-order
+// distance obeys |d| >= |q - 1| a_min, so per row: where q <= 1 - 6 sigma /
+// a_min the coverage is 1 (the value is set), where q >= 1 + 6 sigma / a_min
+// it is 0 (untouched), and only the band between is evaluated.
 void paint_layer(const Ellipsoid& e, std::int64_t k, std::vector<float>& buf) {
   const auto& h = kHead;
   const double sigma = h.psf_sigma;
+  const double a_min = std::min({e.semi_axes[0], e.semi_axes[1], e.semi_axes[2]});
+  const double band = 6 * sigma / a_min;
   const double z = h.origin[2] + k * h.spacing[2];
   for (std::int64_t j = 0; j < h.dims[1]; ++j) {
     const double y = h.origin[1] + j * h.spacing[1];
-    const auto [lo, hi] = row_span(e, y, z, 7 * sigma);
+    const auto [lo, hi] = row_span(e, y, z, 1 + band);
     if (lo > hi) continue;
-    const auto [in_lo, in_hi] = row_span(e, y, z, -8 * sigma);
+    const auto [in_lo, in_hi] = row_span(e, y, z, 1 - band);
     float* row = &buf[h.dims[0] * (j + h.dims[1] * k)];
     for (std::int64_t i = lo; i <= hi; ++i) {
-      if (i >= in_lo && i <= in_hi) {
+      if (i > in_lo && i < in_hi) {
         row[i] = static_cast<float>(e.value);
         continue;
       }

@@ -75,8 +75,9 @@ inline constexpr ConeSpec kCone{};
 // (0, 0, 0). A ball of radius 50 mm centred there, 1000 HU inside, 0 HU
 // outside, blurred by an isotropic Gaussian PSF of sigma 1.5 mm in closed
 // form, rounded to integer HU. Its 50 % level (500 HU) lies sigma^2/R
-// (0.045 mm) inside the radius (curvature). For N < 44 the ball is cut by
-// the first and last slices.
+// (0.045 mm) inside the radius (curvature). With N >= 52 the blurred ball
+// (radius + 7 sigma) lies inside the grid; with N < 42 the ball itself is
+// cut by the end slices.
 struct SphereSpec {
   std::int64_t size_ij = 512;
   int default_slices = 64;
@@ -92,7 +93,8 @@ inline constexpr SphereSpec kSphere{};
 // (-114.75, -114.75, -112) so voxel (127.5, 127.5, 56) is world (0, 0, 0).
 // Nested axis-aligned ellipsoids (world mm), painted in this order, each
 // replacing what lies under it, with edges blurred by a Gaussian PSF of
-// sigma 1 mm (erf of the first-order distance to the ellipsoid surface):
+// sigma 1 mm (Phi of the first-order distance d = (q - 1) q / |grad q| to
+// the ellipsoid surface, q = |D^-1 (p - c)|; taken as 0 / 1 beyond 6 sigma):
 //   air           -1000 HU  everywhere outside the skin
 //   skin / soft      40 HU  centre (0, 0, 0),        semi-axes 75 x 95 x 100
 //   skull bone     1100 HU  centre (0, 0, 15),       semi-axes 69 x 89 x 80
