@@ -5,10 +5,12 @@
 // Also the cost of one Field evaluation.
 #include <benchmark/benchmark.h>
 #include <tbb/blocked_range.h>
+#include <tbb/global_control.h>
 #include <tbb/parallel_reduce.h>
 
 #include <algorithm>
 #include <chrono>
+#include <memory>
 #include <random>
 #include <utility>
 #include <vector>
@@ -87,11 +89,17 @@ void BM_MinMaxParallel(benchmark::State& state) {
   state.SetBytesProcessed(state.iterations() * head().v.size() * sizeof(float));
 }
 
-// Shell of `isos` with `filter`; counters: the median build time and its
-// ratio to the min/max floors, the fraction of cells in the shell.
+// Shell of `isos` with `filter` on state.range(0) threads (0: all);
+// counters: the median build time and its ratio to the min/max floors
+// (measured on all threads), the fraction of cells in the shell.
 void shell_bench(benchmark::State& state, const char* filter, std::vector<float> isos) {
   const Grid& g = head();
   const auto h = make_filter(filter);
+  floor_serial_ms();
+  floor_parallel_ms();
+  std::unique_ptr<tbb::global_control> threads;
+  if (state.range(0) > 0)
+    threads = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, state.range(0));
   std::vector<double> ms;
   double in_shell = 0;
   for (auto _ : state) {
@@ -139,11 +147,11 @@ BENCHMARK_CAPTURE(field_bench, catmull_rom_value_and_derivative, "catmull-rom", 
 // Skin at -500 HU, bone at 400 HU (samples/phantoms.h).
 BENCHMARK(BM_MinMaxSerial)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_MinMaxParallel)->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(shell_bench, trilinear_skin, "trilinear", {-500.f})->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(shell_bench, trilinear_bone, "trilinear", {400.f})->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(shell_bench, trilinear_3isos, "trilinear", {-500.f, 20.f, 400.f})->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(shell_bench, catmull_rom_skin, "catmull-rom", {-500.f})->Unit(benchmark::kMillisecond);
-BENCHMARK_CAPTURE(shell_bench, catmull_rom_bone, "catmull-rom", {400.f})->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(shell_bench, trilinear_skin, "trilinear", {-500.f})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(shell_bench, trilinear_bone, "trilinear", {400.f})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(shell_bench, trilinear_3isos, "trilinear", {-500.f, 20.f, 400.f})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(shell_bench, catmull_rom_skin, "catmull-rom", {-500.f})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(shell_bench, catmull_rom_bone, "catmull-rom", {400.f})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace isocast

@@ -294,10 +294,19 @@ class ShellBuilder {
     const int n = s_.cx_;
     keep_buf->resize(n);
     std::uint8_t* keep = keep_buf->data();
-    for (int i = 0; i < n; ++i) {
-      double lo, hi;
-      bound(i, &lo, &hi);
-      keep[i] = (lo < qmax) & (hi > qmin);
+    if (unity) {
+      // The common case, spelled out branch-free so that it vectorises.
+      for (int i = 0; i < n; ++i) {
+        const double c = 0.5 * (static_cast<double>(mn[i]) + mx[i]);
+        const double half = 0.5 * (static_cast<double>(mx[i]) - mn[i]);
+        keep[i] = static_cast<std::uint8_t>((c - L * half < qmax) & (c + L * half > qmin));
+      }
+    } else {
+      for (int i = 0; i < n; ++i) {
+        double lo, hi;
+        bound(i, &lo, &hi);
+        keep[i] = (lo < qmax) & (hi > qmin);
+      }
     }
     if (q.size() > 1)
       for (int i = 0; i < n; ++i) {
