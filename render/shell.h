@@ -1,6 +1,7 @@
 // The binary shell (Bosma 2000, ch. 8.1, 8.3): one bit per cell, set when
-// the reconstructed field may reach an iso-value inside the cell, plus a
-// coarse min/max hierarchy of macro-cells for skipping empty space.
+// the reconstructed field may cross an iso-value inside the cell, plus a
+// coarse level of macro-cells (occupied iff any of their cells is in the
+// shell) for skipping empty space in large steps.
 #pragma once
 
 #include <cstdint>
