@@ -24,9 +24,10 @@ class Shell {
   // Macro-cell edge in cells.
   static constexpr int kMacro = 8;
 
-  // A shell for one or several iso-values (sorted internally). Conservative
-  // for `filter`: a cell is left out only when the field reconstructed with
-  // it cannot equal any iso-value inside the cell.
+  // A shell for one or several iso-values (sorted and de-duplicated
+  // internally). Conservative for `filter`: a cell is left out only when
+  // F - iso, F reconstructed with it, cannot change sign inside the cell
+  // (F may still touch iso there, e.g. on a face where all samples = iso).
   // A cell is in the shell when the bound of F over it, [lo, hi], has
   // lo < iso < hi for some iso (a hit is a sign change of F - iso):
   // trilinear takes the eight corners, bit-parallel; every other filter
