@@ -13,6 +13,7 @@ PACKAGES=(
   libcpp-httplib-dev nlohmann-json3-dev libopenimageio-dev openimageio-tools python3-imath
   libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libcli11-dev
   dicom3tools dcm2niix python3-nibabel
+  chromium nodejs
 )
 
 want_asan=0
@@ -40,6 +41,14 @@ if [ "${#missing[@]}" -gt 0 ]; then
   $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
 else
   echo "setup: all packages present" >&2
+fi
+# The browser test's npm packages (playwright-core), from the committed lock file.
+if [ -f tests/browser/package-lock.json ]; then
+  if ! command -v npm >/dev/null; then
+    [ "$(id -u)" -ne 0 ] && NPM_SUDO="sudo" || NPM_SUDO=""
+    DEBIAN_FRONTEND=noninteractive $NPM_SUDO apt-get install -y -qq --no-install-recommends npm >/dev/null
+  fi
+  (cd tests/browser && npm ci --no-audit --no-fund --silent)
 fi
 [ "$deps_only" -eq 1 ] && exit 0
 
