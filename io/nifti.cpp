@@ -27,7 +27,6 @@ struct RawHeader {
   bool swapped = false;
   std::array<std::int64_t, 8> dim{};
   int datatype = 0;
-  double vox_offset = 0;
 };
 
 template <typename T>
@@ -86,17 +85,13 @@ RawHeader check_raw_header(const std::string& file) {
     if (!ok) throw IoError(file, "bad magic: not a NIfTI-1 header (expected \"n+1\" or \"ni1\")");
     for (int a = 0; a < 8; ++a) h.dim[a] = field<std::int16_t>(b, 40 + 2 * a, swap);
     h.datatype = field<std::int16_t>(b, 70, swap);
-    h.vox_offset = field<float>(b, 108, swap);
   } else {
-    const bool ok = std::memcmp(b + 4, "n+2\0\r\n\032\n", 8) == 0 ||
-                    std::memcmp(b + 4, "ni2\0\r\n\032\n", 8) == 0;
+    // Only the first 4 bytes: niftilib 3.0 writes zeros for "\r\n\032\n".
+    const bool ok = std::memcmp(b + 4, "n+2\0", 4) == 0 || std::memcmp(b + 4, "ni2\0", 4) == 0;
     if (!ok) throw IoError(file, "bad magic: not a NIfTI-2 header (expected \"n+2\" or \"ni2\")");
     h.datatype = field<std::int16_t>(b, 12, swap);
     for (int a = 0; a < 8; ++a) h.dim[a] = field<std::int64_t>(b, 16 + 8 * a, swap);
-    h.vox_offset = static_cast<double>(field<std::int64_t>(b, 168, swap));
   }
-  if (h.dim[0] < 1 || h.dim[0] > 7)
-    throw IoError(file, "dim[0] is " + std::to_string(h.dim[0]) + " (must be 1 to 7)");
   return h;
 }
 
@@ -119,16 +114,26 @@ Scalar scalar_of(int datatype, const std::string& file) {
                           "float128 data cannot be rendered)");
 }
 
+// Step 1b: the type is a renderable scalar; dim[] is sane.
+void check_dims_and_type(const RawHeader& h, const std::string& file) {
+  if (h.dim[0] < 1 || h.dim[0] > 7)
+    throw IoError(file, "dim[0] is " + std::to_string(h.dim[0]) + " (must be 1 to 7)");
+  const int bytes = detail::scalar_size(scalar_of(h.datatype, file));
+  const std::vector<std::int64_t> dims(h.dim.begin() + 1, h.dim.begin() + 1 + h.dim[0]);
+  detail::checked_voxel_count(file, dims, bytes);
+}
+
 // Step 2: sizes. Every dim[1..dim[0]] at least 1, the product must not
 // overflow, and an uncompressed file must hold all the samples it promises.
-void check_sizes(const RawHeader& h, const std::string& file, const std::string& data_file) {
+void check_sizes(const RawHeader& h, const std::string& file, const std::string& data_file,
+                 std::int64_t data_offset) {
   const std::vector<std::int64_t> dims(h.dim.begin() + 1, h.dim.begin() + 1 + h.dim[0]);
   const int bytes = detail::scalar_size(scalar_of(h.datatype, file));
   const std::int64_t total = detail::checked_voxel_count(file, dims, bytes) * bytes;
   std::string lower = data_file;
   std::transform(lower.begin(), lower.end(), lower.begin(), ::tolower);
   if (lower.ends_with(".gz")) return;  // checked when the data is inflated
-  const double offset = data_file == file ? h.vox_offset : 0.0;
+  const double offset = static_cast<double>(data_offset);
   std::error_code ec;
   const auto have = fs::file_size(data_file, ec);
   if (ec) throw IoError(data_file, "cannot read the sample data: " + ec.message());
@@ -209,17 +214,13 @@ struct NimDeleter {
 using NimPtr = std::unique_ptr<nifti_image, NimDeleter>;
 
 // Step 4: which volume of a 4D (or higher) file; warns when others exist.
-std::array<std::int64_t, 8> pick_volume(const nifti_image& nim, int volume_index,
+std::int64_t pick_volume(const nifti_image& nim, int volume_index,
                                         const std::string& file,
                                         std::vector<std::string>& warnings) {
-  std::array<std::int64_t, 8> pick{};
-  pick.fill(0);
-  pick[1] = pick[2] = pick[3] = -1;  // the whole 3D volume
   const std::int64_t nt = nim.dim[0] >= 4 ? nim.dim[4] : 1;
   if (volume_index < 0 || volume_index >= nt)
     throw IoError(file, "volume index " + std::to_string(volume_index) + " out of range (file has " +
                             std::to_string(nt) + " volume" + (nt == 1 ? ")" : "s)"));
-  pick[4] = volume_index;
   if (nt > 1)
     warnings.push_back("4D file with " + std::to_string(nt) + " volumes: loaded volume " +
                        std::to_string(volume_index));
@@ -227,7 +228,7 @@ std::array<std::int64_t, 8> pick_volume(const nifti_image& nim, int volume_index
     if (nim.dim[0] >= a && nim.dim[a] > 1)
       warnings.push_back("dimension " + std::to_string(a) + " has " + std::to_string(nim.dim[a]) +
                          " entries: loaded the first");
-  return pick;
+  return volume_index;
 }
 
 // scl_slope of 0 or non-finite means no scaling (NIfTI-1 spec, as nibabel).
@@ -235,6 +236,32 @@ std::pair<double, double> rescale_of(const nifti_image& nim) {
   const double slope = nim.scl_slope;
   if (slope == 0 || !std::isfinite(slope)) return {1.0, 0.0};
   return {slope, std::isfinite(nim.scl_inter) ? nim.scl_inter : 0.0};
+}
+
+// Reads volume `index` (of volume_bytes each) from offset of a plain or
+// gzip-compressed file.
+std::vector<unsigned char> read_volume_bytes(const std::string& file, std::int64_t offset,
+                                             std::int64_t volume_bytes, std::int64_t index) {
+  gzFile gz = gzopen(file.c_str(), "rb");
+  if (!gz) throw IoError(file, std::string("cannot open the sample data: ") + std::strerror(errno));
+  std::unique_ptr<gzFile_s, decltype(&gzclose)> closer(gz, &gzclose);
+  gzbuffer(gz, 1 << 17);
+  const std::int64_t start = offset + index * volume_bytes;
+  if (gzseek(gz, static_cast<z_off_t>(start), SEEK_SET) != start)
+    throw IoError(file, "sample data is truncated or corrupt (cannot reach offset " +
+                            std::to_string(start) + ")");
+  std::vector<unsigned char> bytes(static_cast<std::size_t>(volume_bytes));
+  std::size_t got = 0;
+  while (got < bytes.size()) {
+    const unsigned chunk = static_cast<unsigned>(std::min<std::size_t>(bytes.size() - got, 1u << 30));
+    const int n = gzread(gz, bytes.data() + got, chunk);
+    if (n <= 0) break;
+    got += static_cast<std::size_t>(n);
+  }
+  if (got < bytes.size())
+    throw IoError(file, "sample data is truncated or corrupt (read " + std::to_string(got) + " of " +
+                            std::to_string(bytes.size()) + " bytes)");
+  return bytes;
 }
 
 }  // namespace
@@ -245,33 +272,31 @@ Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options)
   report(options.progress, 0.0, "reading NIfTI header");
   const std::string hdr_file = header_file(path);
   const RawHeader raw = check_raw_header(hdr_file);
+  check_dims_and_type(raw, hdr_file);
   NimPtr nim(nifti_image_read(hdr_file.c_str(), 0));
   if (!nim) throw IoError(file, "niftilib could not read the header");
-  check_sizes(raw, hdr_file, nim->iname ? nim->iname : hdr_file);
+  check_sizes(raw, hdr_file, nim->iname ? nim->iname : hdr_file, nim->iname_offset);
   const Scalar type = scalar_of(nim->datatype, file);
 
   std::vector<std::string> warnings;
   const std::array<std::int64_t, 3> dims{nim->nx, nim->ny, nim->nz};
   const Mat4 affine = choose_affine(*nim, dims, warnings);
-  const auto pick = pick_volume(*nim, options.volume_index, file, warnings);
+  const std::int64_t pick = pick_volume(*nim, options.volume_index, file, warnings);
 
-  // Step 5: read one volume (niftilib inflates and byte-swaps it).
+  // Step 5: read one volume. Our own read (zlib reads plain and gzip
+  // alike): niftilib would silently turn NaN and infinite samples into 0.
   report(options.progress, 0.1, "reading NIfTI samples");
-  void* data = nullptr;
-  const std::int64_t got = nifti_read_collapsed_image(nim.get(), pick.data(), &data);
-  std::unique_ptr<void, decltype(&std::free)> owned(data, &std::free);
   const std::int64_t voxels = dims[0] * dims[1] * dims[2];
-  if (got < 0 || got != voxels * detail::scalar_size(type))
-    throw IoError(file, "sample data is truncated or corrupt (could not read " +
-                            std::to_string(voxels) + " samples)");
+  const std::string data_file = nim->iname ? nim->iname : hdr_file;
+  const std::vector<unsigned char> bytes =
+      read_volume_bytes(data_file, nim->iname_offset, voxels * detail::scalar_size(type), pick);
+  const bool swap = nim->byteorder != nifti_short_order();
 
   // Step 6: rescale, replace non-finite samples, store compactly.
   report(options.progress, 0.8, "converting samples");
   const auto [slope, inter] = rescale_of(*nim);
   std::vector<float> samples(static_cast<std::size_t>(voxels));
-  detail::decode_samples(static_cast<const unsigned char*>(owned.get()), samples.size(), type,
-                         false, slope, inter, samples.data());
-  owned.reset();
+  detail::decode_samples(bytes.data(), samples.size(), type, swap, slope, inter, samples.data());
   Volume v = detail::make_volume(file, dims, std::move(samples), affine, options.non_finite,
                                  std::move(warnings));
   v.series_description = std::string(nim->descrip, strnlen(nim->descrip, sizeof nim->descrip));
@@ -335,6 +360,7 @@ std::string header_bytes(const nifti_image& nim, bool nifti2, const std::string&
     nifti_2_header h;
     if (nifti_convert_nim2n2hdr(&nim, &h) != 0) throw IoError(file, "cannot build a NIfTI-2 header");
     out.assign(reinterpret_cast<const char*>(&h), sizeof h);
+    out.replace(8, 4, "\r\n\032\n", 4);  // the rest of the NIfTI-2 magic
   } else {
     nifti_1_header h;
     if (nifti_convert_nim2n1hdr(&nim, &h) != 0) throw IoError(file, "cannot build a NIfTI-1 header");
