@@ -476,8 +476,7 @@ Plan analyse(const Part& part, const LoadOptions& options) {
   });
   if (located) lay_out_in_space(part, options, plan);
   else lay_out_by_instance(part, plan);
-  if (f0.mosaic)
-    s.warnings.push_back("Siemens mosaic: each file is loaded as one 2D image of tiles (not un-tiled)");
+  for (const auto& note : f0.notes) s.warnings.push_back(note);
   s.dims = {f0.columns, f0.rows, static_cast<std::int64_t>(plan.slices.size())};
   s.spacing = {length(s.affine.column(0)), length(s.affine.column(1)), length(s.affine.column(2))};
   s.type = expected_type(part.frames);

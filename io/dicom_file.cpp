@@ -267,6 +267,85 @@ void read_frames(DcmDataset* ds, FileInfo& f) {
   if (f.problem.empty()) f.problem = problem;
 }
 
+// --- Siemens mosaic -------------------------------------------------------
+
+// One entry of a Siemens CSA2 ("SV10") header: its name and item strings.
+// Layout: "SV10" + 4 bytes, tag count (u32) + 4 bytes; per tag a 64-byte
+// name, vm, vr[4], syngodt, item count, 4 bytes; per item four i32 (the
+// second is the length) and the value padded to 4 bytes.
+std::optional<std::vector<std::string>> csa_items(const std::uint8_t* data, std::size_t size, std::string_view wanted) {
+  auto u32 = [&](std::size_t at) {
+    std::uint32_t v = 0;
+    std::memcpy(&v, data + at, 4);
+    return v;
+  };
+  if (size < 16 || std::memcmp(data, "SV10", 4) != 0) return std::nullopt;
+  const std::uint32_t tags = u32(8);
+  std::size_t pos = 16;
+  for (std::uint32_t t = 0; t < tags && t < 1000; ++t) {
+    if (pos + 84 > size) return std::nullopt;
+    const std::string name(reinterpret_cast<const char*>(data + pos), strnlen(reinterpret_cast<const char*>(data + pos), 64));
+    const std::uint32_t items = u32(pos + 76);
+    pos += 84;
+    std::vector<std::string> values;
+    for (std::uint32_t i = 0; i < items && i < 1000; ++i) {
+      if (pos + 16 > size) return std::nullopt;
+      const std::uint32_t len = u32(pos + 4);
+      pos += 16;
+      if (len > size - pos) return std::nullopt;
+      values.emplace_back(reinterpret_cast<const char*>(data + pos), strnlen(reinterpret_cast<const char*>(data + pos), len));
+      pos += (len + 3u) & ~3u;
+    }
+    if (name == wanted) return values;
+  }
+  return std::nullopt;
+}
+
+// Re-describes a mosaic file as a multi-frame file of its tiles, each with
+// its own position: IPP names the corner of the whole mosaic, so the first
+// tile sits (stored - tile) / 2 pixels further along rows and columns, and
+// tiles follow along the slice normal at SpacingBetweenSlices (nibabel's
+// MosaicWrapper; dcm2niix does the same).
+void untile_mosaic(DcmDataset* ds, FileInfo& f) {
+  auto keep_2d = [&](const std::string& why) {
+    f.notes.push_back("Siemens mosaic not un-tiled (" + why + "): loaded as one 2D image of tiles");
+  };
+  const Uint8* csa = nullptr;
+  DcmElement* el = nullptr;
+  if (!ds->findAndGetElement(key(Tag::CsaImageHeaderInfo), el).good() || !el ||
+      !el->getUint8Array(const_cast<Uint8*&>(csa)).good() || !csa)
+    return keep_2d("no " + describe_tag(Tag::CsaImageHeaderInfo));
+  const std::size_t size = el->getLength();
+  const auto count = csa_items(csa, size, "NumberOfImagesInMosaic");
+  const long n = count && !count->empty() ? std::strtol((*count)[0].c_str(), nullptr, 10) : 0;
+  const int per_row = static_cast<int>(std::ceil(std::sqrt(static_cast<double>(n))));
+  if (n < 1 || f.frames != 1 || f.frame.size() != 1 || per_row < 1 || f.rows % per_row || f.columns % per_row)
+    return keep_2d("NumberOfImagesInMosaic missing or not fitting Rows x Columns");
+  FrameInfo base = f.frame[0];
+  if (!base.position || !base.orientation || !base.pixel_spacing) return keep_2d("no image plane");
+  const Vec3 x{(*base.orientation)[0], (*base.orientation)[1], (*base.orientation)[2]};
+  const Vec3 y{(*base.orientation)[3], (*base.orientation)[4], (*base.orientation)[5]};
+  Vec3 normal = cross(x, y);
+  if (auto v = csa_items(csa, size, "SliceNormalVector"); v && v->size() == 3) {
+    const Vec3 csa_normal{std::atof((*v)[0].c_str()), std::atof((*v)[1].c_str()), std::atof((*v)[2].c_str())};
+    if (dot(csa_normal, normal) < 0) normal = -normal;
+  }
+  const double step = base.spacing_between_slices.value_or(base.slice_thickness.value_or(1.0));
+  f.stored_rows = f.rows;
+  f.stored_columns = f.columns;
+  f.tiles_per_row = per_row;
+  f.rows = static_cast<std::uint16_t>(f.rows / per_row);
+  f.columns = static_cast<std::uint16_t>(f.columns / per_row);
+  const auto& ps = *base.pixel_spacing;
+  const Vec3 first = *base.position + x * (ps[1] * (f.stored_columns - f.columns) / 2.0) +
+                     y * (ps[0] * (f.stored_rows - f.rows) / 2.0);
+  f.frames = n;
+  f.frame.assign(static_cast<std::size_t>(n), base);
+  for (long s = 0; s < n; ++s) f.frame[static_cast<std::size_t>(s)].position = first + normal * (step * static_cast<double>(s));
+  f.notes.push_back("Siemens mosaic: " + std::to_string(n) + " tiles of " + std::to_string(f.columns) + " x " +
+                    std::to_string(f.rows) + " un-tiled (NumberOfImagesInMosaic from the CSA header)");
+}
+
 void silent_opj(const char*, void*) {}
 
 // --- JPEG 2000 through OpenJPEG ------------------------------------------
@@ -495,15 +574,16 @@ std::optional<FileInfo> read_header(const std::filesystem::path& path) {
   if (f.problem.empty()) read_frame_count(ds, f, file_size);
   if (f.problem.empty()) check_pixel_length(ds, f, file_size);
   if (f.problem.empty()) read_frames(ds, f);
+  if (f.problem.empty() && f.mosaic) untile_mosaic(ds, f);
   if (auto t = get_number(ds, Tag::GantryDetectorTilt, f.problem)) f.gantry_tilt = *t;
   return f;
 }
 
-void decode_frames(const FileInfo& f, std::span<const std::int64_t> frames,
+namespace {
+
+// Decodes frames of the image as stored (a mosaic as one image).
+void decode_stored(const FileInfo& f, std::span<const std::int64_t> frames,
                    const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink) {
-  initialise_dcmtk();
-  for (std::int64_t k : frames)
-    if (k < 0 || k >= f.frames) throw IoError(f.path.string(), "frame " + std::to_string(k) + " does not exist");
   DcmFileFormat ff;
   const OFCondition c = ff.loadFile(OFFilename(f.path.c_str()), EXS_Unknown, EGL_noChange, DCM_MaxReadLength, ERM_autoDetect);
   if (!c.good()) throw IoError(f.path.string(), std::string("cannot be read as DICOM (truncated or corrupt): ") + c.text() + last_element(ff));
@@ -525,6 +605,38 @@ void decode_frames(const FileInfo& f, std::span<const std::int64_t> frames,
   if (!ds->findAndGetElement(key(Tag::PixelData), el).good() || !el)
     throw IoError(f.path.string(), "missing " + describe_tag(Tag::PixelData) + " after decoding");
   decode_native(f, ds, el, frames, sink);
+}
+
+// Cuts tile t out of a decoded mosaic (tiles row by row).
+void cut_tile(const FileInfo& f, std::span<const std::int32_t> mosaic, std::int64_t t, std::vector<std::int32_t>& tile) {
+  const std::size_t r0 = static_cast<std::size_t>(t / f.tiles_per_row) * f.rows;
+  const std::size_t c0 = static_cast<std::size_t>(t % f.tiles_per_row) * f.columns;
+  tile.resize(std::size_t(f.rows) * f.columns);
+  for (std::size_t r = 0; r < f.rows; ++r)
+    std::copy_n(mosaic.begin() + static_cast<std::ptrdiff_t>((r0 + r) * f.stored_columns + c0), f.columns,
+                tile.begin() + static_cast<std::ptrdiff_t>(r * f.columns));
+}
+
+}  // namespace
+
+void decode_frames(const FileInfo& f, std::span<const std::int64_t> frames,
+                   const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink) {
+  initialise_dcmtk();
+  for (std::int64_t k : frames)
+    if (k < 0 || k >= f.frames) throw IoError(f.path.string(), "frame " + std::to_string(k) + " does not exist");
+  if (f.tiles_per_row == 0) return decode_stored(f, frames, sink);
+  // A mosaic: decode the stored image once, then hand out its tiles.
+  FileInfo whole = f;
+  whole.rows = f.stored_rows;
+  whole.columns = f.stored_columns;
+  whole.frames = 1;
+  std::vector<std::int32_t> mosaic, tile;
+  const std::int64_t first = 0;
+  decode_stored(whole, {&first, 1}, [&](std::size_t, std::span<const std::int32_t> v) { mosaic.assign(v.begin(), v.end()); });
+  for (std::size_t n = 0; n < frames.size(); ++n) {
+    cut_tile(f, mosaic, frames[n], tile);
+    sink(n, tile);
+  }
 }
 
 }  // namespace isocast::dicom

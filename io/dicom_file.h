@@ -51,6 +51,11 @@ struct FileInfo {
   std::int64_t frames = 1;
   bool enhanced = false;  // geometry from functional groups
   bool mosaic = false;    // Siemens mosaic (ImageType contains MOSAIC)
+  // An un-tiled mosaic: rows/columns/frames describe the tiles, these the
+  // stored image (tiles_per_row x tiles_per_row tiles, row by row).
+  std::uint16_t stored_rows = 0, stored_columns = 0;
+  int tiles_per_row = 0;
+  std::vector<std::string> notes;  // warnings about this file
   std::optional<double> gantry_tilt;
   std::vector<FrameInfo> frame;  // one per frame
 };

@@ -53,6 +53,7 @@ enum class Tag : std::uint8_t {
   PixelValueTransformationSequence,
   SharedFunctionalGroupsSequence,
   PerFrameFunctionalGroupsSequence,
+  CsaImageHeaderInfo,
   PixelData,
   Count_
 };
@@ -107,6 +108,7 @@ inline constexpr std::array<TagSpec, static_cast<std::size_t>(Tag::Count_)> kTag
     {Tag::PixelValueTransformationSequence, 0x0028, 0x9145, "PixelValueTransformationSequence"},
     {Tag::SharedFunctionalGroupsSequence, 0x5200, 0x9229, "SharedFunctionalGroupsSequence"},
     {Tag::PerFrameFunctionalGroupsSequence, 0x5200, 0x9230, "PerFrameFunctionalGroupsSequence"},
+    {Tag::CsaImageHeaderInfo, 0x0029, 0x1010, "CSAImageHeaderInfo"},  // Siemens private
     {Tag::PixelData, 0x7FE0, 0x0010, "PixelData"},
 }};
 

@@ -241,21 +241,25 @@ TEST(DicomReal, IbsiFolderListsThreeSeriesAndLoadsTheOneAsked) {
                            "ibsi-sts001/ibsi_validation/nifti/STS_001/MR_T1_image.nii.gz");
 }
 
-// Nine transfer syntaxes of one mosaic image decode to the same samples.
-TEST(DicomReal, EveryTransferSyntaxOfDcmQaTsDecodesAlike) {
+// Nine transfer syntaxes of one Siemens mosaic decode to the same samples;
+// un-tiled, each equals dcm2niix's reference at the same world points.
+TEST(DicomReal, EveryTransferSyntaxOfDcmQaTsDecodesAlikeAndMatchesDcm2niix) {
   REQUIRE_REAL("dcm_qa_ts/In/1.dcm");
   const Volume ref = load_dicom(real_data("dcm_qa_ts/In/1.dcm"), {});
-  EXPECT_EQ(ref.dims, (std::array<std::int64_t, 3>{384, 384, 1}));
-  EXPECT_TRUE(contains(ref.warnings, "mosaic"));
-  for (int n = 2; n <= 9; ++n) {
-    const Volume v = load_dicom(real_data("dcm_qa_ts/In/" + std::to_string(n) + ".dcm"), {});
-    EXPECT_EQ(v.samples, ref.samples) << n << ".dcm";
-    EXPECT_EQ(v.affine, ref.affine) << n << ".dcm";
+  EXPECT_EQ(ref.dims, (std::array<std::int64_t, 3>{64, 64, 35}));
+  EXPECT_TRUE(contains(ref.warnings, "35 tiles of 64 x 64 un-tiled"));
+  EXPECT_NEAR(ref.spacing().z, 3.6, 1e-6);  // SpacingBetweenSlices, not SliceThickness 3
+  for (int n = 1; n <= 9; ++n) {
+    const std::string name = std::to_string(n);
+    const Volume v = load_dicom(real_data("dcm_qa_ts/In/" + name + ".dcm"), {});
+    EXPECT_EQ(v.samples, ref.samples) << name << ".dcm";
+    EXPECT_EQ(v.affine, ref.affine) << name << ".dcm";
+    expect_matches_reference(v, "dcm_qa_ts/Ref/" + name + ".nii");
   }
-  // The folder: one SeriesInstanceUID, nine SeriesNumbers, never a 9-slice stack.
+  // The folder: one SeriesInstanceUID, nine SeriesNumbers, never stacked together.
   const auto listed = describe_dicom(real_data("dcm_qa_ts/In"), {});
   ASSERT_EQ(listed.size(), 9u);
-  for (const auto& s : listed) EXPECT_EQ(s.dims[2], 1);
+  for (const auto& s : listed) EXPECT_EQ(s.dims, ref.dims);
 }
 
 TEST(DicomReal, PydicomCompressedTwinsDecodeAlike) {
