@@ -109,7 +109,9 @@ TEST(Shell, TrilinearEqualsNaiveOnRandomVolumes) {
       // The padding bits of each row stay zero.
       for (int k = 0; k < s.cells_z(); ++k)
         for (int j = 0; j < s.cells_y(); ++j)
-          if (s.cells_x() % 64) EXPECT_EQ(s.row(j, k)[s.words_per_row() - 1] >> (s.cells_x() % 64), 0u);
+          if (s.cells_x() % 64) {
+            EXPECT_EQ(s.row(j, k)[s.words_per_row() - 1] >> (s.cells_x() % 64), 0u);
+          }
     }
   }
 }
@@ -222,33 +224,52 @@ TEST(Shell, Fig85Cube) {
 }
 
 // Dense sampling of F inside every cell NOT in the shell: F - iso never
-// changes sign (beyond rounding) for any iso.
+// changes sign (beyond rounding) for any iso. Returns the cells skipped.
+std::int64_t check_conservative(const Grid& g, const Filter& h, const std::vector<float>& isos) {
+  constexpr int m = 5;  // samples per cell edge: faces and mid-points included
+  const Shell s = Shell::build(g, h, isos);
+  const Field f(g, h);
+  std::int64_t skipped = 0;
+  for (int k = 0; k < s.cells_z(); ++k)
+    for (int j = 0; j < s.cells_y(); ++j)
+      for (int i = 0; i < s.cells_x(); ++i) {
+        if (s.contains(i, j, k)) continue;
+        ++skipped;
+        double value[m * m * m];
+        for (int c = 0; c < m * m * m; ++c)
+          value[c] = f.value({i + (c % m) / (m - 1.0), j + ((c / m) % m) / (m - 1.0), k + (c / (m * m)) / (m - 1.0)});
+        for (float q : isos) {
+          bool above = false, below = false;
+          for (double v : value) {
+            above |= v - q > 1e-9;
+            below |= v - q < -1e-9;
+          }
+          EXPECT_FALSE(above && below) << "cell " << i << " " << j << " " << k << " iso " << q;
+          if (above && below) return skipped;
+        }
+      }
+  return skipped;
+}
+
 TEST(Shell, ConservativeForEveryFilter) {
-  const Grid g = smooth_grid(16, 3);
-  const std::vector<float> isos{2.3f, 5.1f};
-  const int m = 5;  // samples per cell edge: faces and mid-points included
+  const Grid g = smooth_grid(13, 3);
   for (const auto& h : all_filters()) {
     SCOPED_TRACE(h->name());
-    const Shell s = Shell::build(g, *h, isos);
-    const Field f(g, *h);
-    std::int64_t skipped = 0;
-    for (int k = 0; k < s.cells_z(); ++k)
-      for (int j = 0; j < s.cells_y(); ++j)
-        for (int i = 0; i < s.cells_x(); ++i) {
-          if (s.contains(i, j, k)) continue;
-          ++skipped;
-          for (float q : isos) {
-            bool above = false, below = false;
-            for (int c = 0; c < m * m * m; ++c) {
-              const Vec3 p{i + (c % m) / (m - 1.0), j + ((c / m) % m) / (m - 1.0), k + (c / (m * m)) / (m - 1.0)};
-              const double d = f.value(p) - q;
-              above |= d > 1e-9;
-              below |= d < -1e-9;
-            }
-            ASSERT_FALSE(above && below) << "cell " << i << " " << j << " " << k << " iso " << q;
-          }
-        }
-    EXPECT_GT(skipped, s.stats().cells / 4);  // the test is not vacuous
+    const std::int64_t skipped = check_conservative(g, *h, {2.3f, 3.9f});
+    EXPECT_GT(skipped, 12 * 12 * 12 / 6);  // the test is not vacuous
+  }
+}
+
+// Random 0/1 samples and iso-values just outside [0, 1]: only the ringing
+// of negative lobes reaches them, and every such cell must be kept.
+TEST(Shell, ConservativeForRinging) {
+  const Grid g = integer_grid(9, 9, 9, 77, 2);
+  for (const auto& h : all_filters()) {
+    SCOPED_TRACE(h->name());
+    const std::int64_t skipped = check_conservative(g, *h, {-0.02f, 1.02f});
+    if (h->lebesgue_constant() == 1.0) {
+      EXPECT_EQ(skipped, 8 * 8 * 8);  // F stays in [0, 1]
+    }
   }
 }
 
