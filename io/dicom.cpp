@@ -428,16 +428,14 @@ void lay_out_by_instance(const Part& part, Plan& plan) {
   s.affine = Mat4::from_columns(x * ps[1], y * ps[0], cross(x, y) * single_slice_step(f), f.position.value_or(Vec3{}));
 }
 
-// Int16 when every frame's rescale maps its possible stored range to int16.
+// The sample type describe() expects from the header alone: Float32 when
+// a rescale is fractional, else Int16. load_dicom decides from the decoded
+// values (Int16 only when every value is an exact int16), so an integral
+// rescale of values beyond int16 (rare) describes as Int16, loads as Float32.
 SampleType expected_type(const std::vector<FrameRef>& frames) {
   for (const auto& f : frames) {
     const FrameInfo& i = f.info();
     if (i.slope != std::floor(i.slope) || i.intercept != std::floor(i.intercept)) return SampleType::Float32;
-    const int bits = f.file->bits_stored;
-    const double lo = f.file->pixel_representation ? -std::ldexp(1.0, bits - 1) : 0.0;
-    const double hi = f.file->pixel_representation ? std::ldexp(1.0, bits - 1) - 1 : std::ldexp(1.0, bits) - 1;
-    for (double v : {lo * i.slope + i.intercept, hi * i.slope + i.intercept})
-      if (v < -32768 || v > 32767) return SampleType::Float32;
   }
   return SampleType::Int16;
 }

@@ -34,6 +34,12 @@ constexpr Uint32 kMaxReadLength = 4096;
 // DCMTK did not find one through its own default or DCMDICTPATH.
 constexpr const char* kDebianDictionary = "/usr/share/libdcmtk17/dicom.dic";
 
+// Compressed pixel data may decode to at most this many times the file's
+// size (plus a little): hostile Rows/Columns/NumberOfFrames are refused
+// before a decoder allocates for them.
+constexpr std::uintmax_t kMaxCompressionRatio = 4096;
+constexpr std::uintmax_t kAlwaysAllowedBytes = 1u << 20;
+
 DcmTagKey key(Tag t) { return DcmTagKey(spec(t).group, spec(t).element); }
 
 bool has_dicm_magic(const std::filesystem::path& path) {
@@ -234,9 +240,18 @@ void check_pixel_length(DcmDataset* ds, FileInfo& f, std::uintmax_t file_size) {
     f.problem = "missing " + describe_tag(Tag::PixelData);
     return;
   }
-  if (DcmXfer(ds->getOriginalXfer()).isEncapsulated()) return;  // checked after decoding
   const std::uintmax_t need = std::uintmax_t(f.rows) * f.columns * (f.bits_allocated / 8) *
                               static_cast<std::uintmax_t>(f.frames);
+  if (DcmXfer(ds->getOriginalXfer()).isEncapsulated()) {
+    // Compressed: the exact length is known only after decoding, so bound
+    // the decoded size by the file's before any decoder allocates it.
+    if (need > kMaxCompressionRatio * file_size + kAlwaysAllowedBytes)
+      f.problem = "Rows x Columns x NumberOfFrames (" + std::to_string(f.rows) + " x " + std::to_string(f.columns) +
+                  " x " + std::to_string(f.frames) + ") would decode to " + std::to_string(need) +
+                  " bytes from a file of " + std::to_string(file_size) + " (more than " +
+                  std::to_string(kMaxCompressionRatio) + ":1): refused as implausible";
+    return;
+  }
   const std::uintmax_t have = el->getLengthField();
   if (have < need || need > file_size)
     f.problem = describe_tag(Tag::PixelData) + " holds " + std::to_string(std::min(have, file_size)) +

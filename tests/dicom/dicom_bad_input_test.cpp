@@ -5,7 +5,9 @@
 #include <dcmtk/dcmdata/dctk.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
+#include <map>
 #include <string>
 
 #include "io/dicom.h"
@@ -99,6 +101,46 @@ TEST_F(DicomBadInput, HostileRowsColumnsAndFramesAreCheckedBeforeAllocating) {
   } catch (const IoError& e) {
     EXPECT_TRUE(has(e.what(), "NumberOfFrames (0028,0008)")) << e.what();
   }
+}
+
+TEST_F(DicomBadInput, HostileRowsColumnsOfCompressedDataAreRefusedBeforeDecoding) {
+  const auto src = testing::real_data("pydicom-data/data_store/data/693_J2KR.dcm");
+  if (!fs::exists(src)) GTEST_SKIP();
+  const auto one = testing::scratch_dir("dicom_hostile_j2k");
+  fs::copy_file(src, one / "j.dcm");
+  testing::edit_dicom(one / "j.dcm", [](DcmDataset& d) {
+    d.putAndInsertUint16(DCM_Rows, 65535);
+    d.putAndInsertUint16(DCM_Columns, 65535);
+  });
+  try {
+    load_dicom(one / "j.dcm", {});
+    FAIL();
+  } catch (const IoError& e) {
+    EXPECT_TRUE(has(e.what(), "j.dcm") && has(e.what(), "implausible")) << e.what();
+  }
+}
+
+// Without ImagePositionPatient the slices are ordered by InstanceNumber,
+// reported as low confidence.
+TEST_F(DicomBadInput, NoPositionsFallsBackToInstanceNumber) {
+  std::vector<std::pair<long, std::size_t>> by_instance;  // (InstanceNumber, z rank)
+  for (std::size_t z = 0; z < files_.size(); ++z)
+    testing::edit_dicom(files_[z], [&](DcmDataset& d) {
+      Sint32 n = 0;
+      ASSERT_TRUE(d.findAndGetSint32(DCM_InstanceNumber, n).good());
+      by_instance.emplace_back(n, z);
+      delete d.remove(DCM_ImagePositionPatient);
+    });
+  std::sort(by_instance.begin(), by_instance.end());
+  const auto listed = describe_dicom(dir_, {});
+  ASSERT_EQ(listed.size(), 1u);
+  EXPECT_EQ(listed[0].confidence, "low");
+  const Volume v = load_dicom(dir_, {});
+  const Volume o = original();
+  ASSERT_EQ(v.dims, o.dims);
+  for (std::int64_t k = 0; k < v.dims[2]; ++k)
+    for (std::int64_t i = 0; i < v.dims[0]; i += 7)
+      ASSERT_EQ(v.value(i, 101, k), o.value(i, 101, static_cast<std::int64_t>(by_instance[k].second))) << k;
 }
 
 TEST_F(DicomBadInput, EmptyFolder) {

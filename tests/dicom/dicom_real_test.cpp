@@ -332,6 +332,8 @@ TEST(DicomReal, EveryRealSeriesLoadsOrFailsAsDocumented) {
       const Volume v = load_dicom(real_data(folder), o);
       EXPECT_EQ(v.dims, s.dims) << folder << " " << *s.uid;
       EXPECT_EQ(v.affine, s.affine) << folder << " " << *s.uid;
+      EXPECT_EQ(v.type(), s.type) << folder << " " << *s.uid;
+      EXPECT_EQ(v.warnings, s.warnings) << folder << " " << *s.uid;
     }
   }
 }
