@@ -1,1 +1,27 @@
-# The HTTP service (issue: rendering service). Empty until it lands.
+# isocast_server: the HTTP rendering service (`isocast serve`), its caches and
+# the web viewer, whose static files are embedded into the library at build
+# time so the binary finds them wherever it runs.
+file(GLOB ISOCAST_WEB_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/web/*)
+set(ISOCAST_WEB_CPP ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cpp)
+string(REPLACE ";" "|" _web_files "${ISOCAST_WEB_FILES}")
+add_custom_command(
+  OUTPUT ${ISOCAST_WEB_CPP}
+  COMMAND ${CMAKE_COMMAND} -DOUT=${ISOCAST_WEB_CPP} "-DFILES=${_web_files}"
+          -P ${CMAKE_CURRENT_SOURCE_DIR}/embed_web.cmake
+  DEPENDS ${ISOCAST_WEB_FILES} ${CMAKE_CURRENT_SOURCE_DIR}/embed_web.cmake
+  COMMENT "Embedding the web viewer"
+  VERBATIM)
+
+add_library(isocast_server STATIC
+  config.cpp paths.cpp volume_store.cpp render_queue.cpp composite.cpp server.cpp
+  ${ISOCAST_WEB_CPP})
+target_link_libraries(isocast_server PUBLIC isocast_core
+  PRIVATE isocast_io isocast_render isocast_samples isocast_image
+          PkgConfig::HTTPLIB nlohmann_json::nlohmann_json TBB::tbb Threads::Threads)
+
+# A small load benchmark: requests/s and latency percentiles over loopback.
+if(ISOCAST_BENCH)
+  add_executable(server_bench bench/server_bench.cpp)
+  target_link_libraries(server_bench PRIVATE isocast_server PkgConfig::HTTPLIB
+    nlohmann_json::nlohmann_json Threads::Threads)
+endif()

@@ -1,0 +1,58 @@
+// `isocast serve`: the rendering service and web viewer (server/README.md).
+#include <atomic>
+#include <chrono>
+#include <csignal>
+#include <cstdio>
+#include <memory>
+#include <thread>
+
+#include "cli/command.h"
+#include "server/config.h"
+#include "server/server.h"
+
+namespace isocast::cli {
+namespace {
+
+struct ServeOptions {
+  std::string data, bind, config, token;
+  int port = 8080;
+};
+
+std::atomic<bool> g_stop{false};
+extern "C" void on_signal(int) { g_stop = true; }
+
+void run_serve(const ServeOptions& opt, const CLI::App& cmd) {
+  server::ServerConfig config;
+  // The configuration file first; options given on the command line win.
+  if (!opt.config.empty()) server::apply_config_file(opt.config, &config);
+  if (cmd.count("--data")) config.data = opt.data;
+  if (cmd.count("--bind")) config.bind = opt.bind;
+  if (cmd.count("--port")) config.port = opt.port;
+  if (cmd.count("--token")) config.token = opt.token;
+  server::Server srv(config);
+  srv.start();
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  const std::string fragment = config.token.empty() ? "" : "#token=" + config.token;
+  std::printf("isocast serve: viewer at %s%s\n", srv.url().c_str(), fragment.c_str());
+  std::fflush(stdout);
+  while (!g_stop && srv.running()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  srv.stop();
+}
+
+void add_serve_command(CLI::App& app) {
+  auto opt = std::make_shared<ServeOptions>();
+  CLI::App* cmd = app.add_subcommand("serve", "Serve renders over HTTP (JSON API under /v1) and the web viewer");
+  cmd->add_option("--data", opt->data, "Folder volumes may be loaded from (never written)");
+  cmd->add_option("--port", opt->port, "TCP port (0: any free port; default 8080)")->check(CLI::Range(0, 65535));
+  cmd->add_option("--bind", opt->bind, "Address to listen on (default 127.0.0.1)");
+  cmd->add_option("--config", opt->config, "JSON configuration file (server/README.md)");
+  cmd->add_option("--token", opt->token, "Require 'Authorization: Bearer TOKEN' on /v1");
+  cmd->callback([opt, cmd] { run_serve(*opt, *cmd); });
+}
+
+}  // namespace
+
+ISOCAST_COMMAND("serve", add_serve_command);
+
+}  // namespace isocast::cli

@@ -1,0 +1,39 @@
+// The service's configuration: command-line options and/or a JSON file
+// (server/README.md documents every key).
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <string>
+
+namespace isocast::server {
+
+struct ServerConfig {
+  std::string bind = "127.0.0.1";          // loopback unless told otherwise
+  int port = 8080;                          // 0: any free port
+  std::optional<std::filesystem::path> data;  // volumes only from here
+  std::string token;                        // non-empty: bearer token required on /v1
+  bool phantoms = true;                     // list the built-in phantoms
+  std::int64_t render_cache_bytes = 512ll << 20;
+  std::int64_t shell_cache_bytes = 256ll << 20;
+  std::int64_t max_body_bytes = 1ll << 20;  // larger request bodies: 413
+  int max_image = 4096;                     // width and height at most this
+  int max_tissues = 8;
+  int max_queue = 8;                        // pending renders past this: 503
+  int render_workers = 1;                   // render jobs at once
+  int render_threads = 0;                   // TBB threads per render (0: all)
+  int http_threads = 8;
+  double render_timeout_s = 60;             // a request waits this long, then 503
+};
+
+// Applies the keys of a JSON object over `config` (strict: unknown keys,
+// wrong types and out-of-range values throw std::invalid_argument naming
+// the key). `origin` names the file in messages.
+void apply_config_json(const std::string& text, ServerConfig* config, const std::string& origin);
+// Reads FILE.json and applies it; IoError when the file cannot be read.
+void apply_config_file(const std::filesystem::path& file, ServerConfig* config);
+// Range checks of the whole configuration (std::invalid_argument).
+void validate(const ServerConfig& config);
+
+}  // namespace isocast::server

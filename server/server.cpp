@@ -1,0 +1,801 @@
+#include "server/server.h"
+
+#include <httplib.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <future>
+#include <limits>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <stdexcept>
+#include <thread>
+
+#include "io/error.h"
+#include "io/image_io.h"
+#include "render/renderer.h"
+#include "render/scene_json.h"
+#include "render/shading.h"
+#include "render/shell.h"
+#include "samples/phantoms.h"
+#include "server/composite.h"
+#include "server/lru_cache.h"
+#include "server/paths.h"
+#include "server/render_queue.h"
+#include "server/volume_store.h"
+#include "server/web_assets.h"
+
+namespace isocast::server {
+namespace {
+
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+namespace fs = std::filesystem;
+
+double ms_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(Clock::now() - t0).count();
+}
+
+// ---------------------------------------------------------------------------
+// Errors: every refusal is {"error": message, "field": name or null}.
+
+struct HttpError : std::runtime_error {
+  HttpError(int s, const std::string& msg, std::string f = "")
+      : std::runtime_error(msg), status(s), field(std::move(f)) {}
+  int status;
+  std::string field;
+};
+
+void send_json(httplib::Response& res, const json& j, int status = 200) {
+  res.status = status;
+  res.set_content(j.dump(), "application/json");
+}
+
+void send_error(httplib::Response& res, int status, const std::string& msg, const std::string& field) {
+  send_json(res, {{"error", msg}, {"field", field.empty() ? json(nullptr) : json(field)}}, status);
+}
+
+// The field a parser named at the start of its message ("camera.fov_deg: ...").
+std::string field_of(const std::string& message) {
+  const auto colon = message.find(": ");
+  if (colon == std::string::npos || colon == 0) return "";
+  const std::string head = message.substr(0, colon);
+  if (head.find(' ') != std::string::npos) return "";
+  return head;
+}
+
+using Handler = std::function<void(const httplib::Request&, httplib::Response&)>;
+
+// Turns exceptions into JSON errors: HttpError as given, invalid_argument a
+// 400 naming its field, IoError a 422, anything else a 500.
+Handler guarded(Handler h) {
+  return [h = std::move(h)](const httplib::Request& req, httplib::Response& res) {
+    try {
+      h(req, res);
+    } catch (const HttpError& e) {
+      if (e.status == 503) res.set_header("Retry-After", "1");
+      send_error(res, e.status, e.what(), e.field);
+    } catch (const std::invalid_argument& e) {
+      send_error(res, 400, e.what(), field_of(e.what()));
+    } catch (const IoError& e) {
+      send_error(res, 422, e.what(), "");
+    } catch (const std::exception& e) {
+      send_error(res, 500, e.what(), "");
+    }
+  };
+}
+
+json parse_body(const httplib::Request& req) {
+  try {
+    json j = json::parse(req.body);
+    if (!j.is_object()) throw HttpError(400, "the request body must be a JSON object", "body");
+    return j;
+  } catch (const json::parse_error& e) {
+    throw HttpError(400, std::string("the request body is not valid JSON: ") + e.what(), "body");
+  }
+}
+
+void only_keys(const json& j, const std::string& path, std::initializer_list<const char*> allowed) {
+  for (const auto& [key, value] : j.items())
+    if (std::none_of(allowed.begin(), allowed.end(), [&](const char* a) { return key == a; }))
+      throw HttpError(400, (path.empty() ? key : path + "." + key) + ": unknown key",
+                      path.empty() ? key : path + "." + key);
+}
+
+std::string get_string(const json& j, const char* key, bool required) {
+  if (!j.contains(key)) {
+    if (required) throw HttpError(400, std::string(key) + ": required", key);
+    return "";
+  }
+  if (!j[key].is_string()) throw HttpError(400, std::string(key) + ": must be a string", key);
+  return j[key].get<std::string>();
+}
+
+double get_number(const json& j, const std::string& path) {
+  if (!j.is_number() || !std::isfinite(j.get<double>()))
+    throw HttpError(400, path + ": must be a finite number", path);
+  return j.get<double>();
+}
+
+json mat_json(const Mat4& m) {
+  json rows = json::array();
+  for (int r = 0; r < 4; ++r) rows.push_back({m(r, 0), m(r, 1), m(r, 2), m(r, 3)});
+  return rows;
+}
+
+json cache_json(const CacheCounters& c) {
+  return {{"hits", c.hits},       {"misses", c.misses}, {"evictions", c.evictions},
+          {"insertions", c.insertions}, {"bytes", c.bytes}, {"entries", c.entries},
+          {"budget_bytes", c.budget}};
+}
+
+std::string quote_etag(std::uint64_t h) {
+  std::string tag(1, '"');
+  tag += hex64(h);
+  tag += '"';
+  return tag;
+}
+
+// True (and a 304 sent) when the client already holds this ETag.
+bool not_modified(const httplib::Request& req, httplib::Response& res, const std::string& etag) {
+  res.set_header("ETag", etag);
+  if (!req.has_header("If-None-Match")) return false;
+  const std::string inm = req.get_header_value("If-None-Match");
+  if (inm != etag && inm != "*" && inm.find(etag) == std::string::npos) return false;
+  res.status = 304;
+  return true;
+}
+
+// ---------------------------------------------------------------------------
+// Stored renders: everything re-compositing needs, under the render id.
+
+struct RenderEntry {
+  std::string id, volume, quality;
+  Scene scene;
+  Frame frame;
+  std::vector<std::uint8_t> png;
+  std::string etag;
+  double shell_ms = 0, encode_ms = 0;
+
+  std::int64_t bytes() const {
+    std::int64_t b = static_cast<std::int64_t>(png.size() + sizeof(*this));
+    for (const TissueBuffers& t : frame.tissues)
+      b += static_cast<std::int64_t>((t.depth.size() + t.normal.size()) * sizeof(float));
+    return b;
+  }
+};
+using RenderPtr = std::shared_ptr<const RenderEntry>;
+using ShellPtr = std::shared_ptr<const Shell>;
+
+struct Superseded : std::runtime_error {
+  Superseded() : std::runtime_error("superseded by a newer request of the same client") {}
+};
+
+struct Metrics {
+  std::atomic<std::int64_t> requests{0}, renders{0}, composites{0}, rays{0}, shells_built{0};
+  std::atomic<std::int64_t> timeouts{0};
+  std::mutex mutex;
+  double render_ms_total = 0, render_ms_max = 0, composite_ms_total = 0;
+};
+
+}  // namespace
+
+// ---------------------------------------------------------------------------
+
+struct Server::Impl {
+  explicit Impl(ServerConfig c)
+      : config(std::move(c)),
+        render_cache(config.render_cache_bytes),
+        shell_cache(config.shell_cache_bytes),
+        queue(config.render_workers, config.max_queue) {}
+
+  ServerConfig config;
+  VolumeStore volumes;
+  LruCache<RenderPtr> render_cache;
+  LruCache<ShellPtr> shell_cache;
+  Metrics metrics;
+  httplib::Server http;
+  std::thread thread;
+  int bound_port = -1;
+  RenderQueue queue;  // last: destroyed first, while everything it uses lives
+
+  void routes();
+  bool authorised(const httplib::Request& req, httplib::Response& res) const;
+
+  // Runs `job` on the render pool and waits for it (bounded): 503 when the
+  // queue is full or the wait times out, 409 when superseded.
+  template <class T>
+  T run_on_pool(const std::string& client, std::function<T()> job);
+
+  VolumeSnapshot ready_volume(const std::string& id);
+  RenderPtr render(const std::string& volume, Scene scene, const std::string& quality,
+                   const std::string& client, bool* cache_hit);
+  RenderPtr stored(const std::string& id);
+
+  void get_volumes(const httplib::Request&, httplib::Response&);
+  void get_volume(const httplib::Request&, httplib::Response&);
+  void post_volume(const httplib::Request&, httplib::Response&);
+  void post_render(const httplib::Request&, httplib::Response&);
+  void get_render(const httplib::Request&, httplib::Response&);
+  void get_render_png(const httplib::Request&, httplib::Response&);
+  void get_depth_exr(const httplib::Request&, httplib::Response&);
+  void get_depth_pixel(const httplib::Request&, httplib::Response&);
+  void post_composite(const httplib::Request&, httplib::Response&);
+  void post_shell(const httplib::Request&, httplib::Response&);
+  void get_metrics(const httplib::Request&, httplib::Response&);
+};
+
+template <class T>
+T Server::Impl::run_on_pool(const std::string& client, std::function<T()> job) {
+  auto promise = std::make_shared<std::promise<T>>();
+  std::future<T> result = promise->get_future();
+  const bool queued = queue.submit(
+      client,
+      [promise, job = std::move(job)] {
+        try {
+          promise->set_value(job());
+        } catch (...) {
+          promise->set_exception(std::current_exception());
+        }
+      },
+      [promise] { promise->set_exception(std::make_exception_ptr(Superseded())); });
+  if (!queued) throw HttpError(503, "the render queue is full; retry later", "");
+  if (result.wait_for(std::chrono::duration<double>(config.render_timeout_s)) !=
+      std::future_status::ready) {
+    ++metrics.timeouts;
+    throw HttpError(503, "the render did not finish within render_timeout_s", "");
+  }
+  try {
+    return result.get();
+  } catch (const Superseded& e) {
+    throw HttpError(409, e.what(), "client");
+  }
+}
+
+bool Server::Impl::authorised(const httplib::Request& req, httplib::Response& res) const {
+  if (config.token.empty() || req.path.rfind("/v1", 0) != 0) return true;
+  const std::string want = "Bearer " + config.token;
+  const std::string got = req.get_header_value("Authorization");
+  // Compare every byte, whatever the first difference.
+  bool same = got.size() == want.size();
+  unsigned diff = 0;
+  for (std::size_t i = 0; i < std::min(got.size(), want.size()); ++i)
+    diff |= static_cast<unsigned char>(got[i] ^ want[i]);
+  if (same && diff == 0) return true;
+  res.set_header("WWW-Authenticate", "Bearer");
+  send_error(res, 401, "a bearer token is required (Authorization: Bearer <token>)", "Authorization");
+  return false;
+}
+
+// ---------------------------------------------------------------------------
+// Volumes
+
+json volume_summary(const VolumeSnapshot& v) {
+  json j{{"id", v.id},       {"name", v.name},         {"source", v.source},
+         {"status", to_string(v.state)}, {"progress", v.progress}, {"stage", v.stage}};
+  if (v.state == LoadState::Failed) j["error"] = v.error;
+  return j;
+}
+
+void Server::Impl::get_volumes(const httplib::Request&, httplib::Response& res) {
+  json list = json::array();
+  for (const VolumeSnapshot& v : volumes.list()) list.push_back(volume_summary(v));
+  send_json(res, list);
+}
+
+void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& res) {
+  const std::string id = req.matches[1];
+  volumes.request_load(id);
+  VolumeSnapshot v;
+  if (!volumes.find(id, &v)) throw HttpError(404, "no volume with id \"" + id + "\"", "id");
+  json j = volume_summary(v);
+  if (v.info) {
+    const VolumeInfo& info = *v.info;
+    j["dims"] = info.dims;
+    j["spacing"] = {info.spacing.x, info.spacing.y, info.spacing.z};
+    j["affine"] = mat_json(info.affine);
+    j["modality"] = info.modality;
+    j["description"] = info.description;
+    j["sample_type"] = info.sample_type;
+    j["warnings"] = info.warnings;
+    j["default_iso"] = info.default_iso;
+    j["histogram"] = {{"min", info.histogram.min}, {"max", info.histogram.max},
+                      {"bins", info.histogram.bins}};
+    if (info.has_window) j["window"] = {{"center", info.window_center}, {"width", info.window_width}};
+  }
+  send_json(res, j);
+}
+
+void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& res) {
+  const json j = parse_body(req);
+  only_keys(j, "", {"path", "orthanc"});
+  if (j.contains("orthanc"))
+    throw HttpError(501, "orthanc: loading from Orthanc is not implemented yet", "orthanc");
+  const std::string rel = get_string(j, "path", true);
+  if (!config.data) throw HttpError(403, "path: the server has no data folder (--data)", "path");
+  std::filesystem::path resolved;
+  switch (confine(*config.data, rel, &resolved)) {
+    case PathCheck::Invalid:
+      throw HttpError(400, "path: must be a relative path inside the data folder", "path");
+    case PathCheck::Outside:
+      throw HttpError(403, "path: leads outside the data folder", "path");
+    case PathCheck::Missing:
+      throw HttpError(404, "path: no such file or folder in the data folder", "path");
+    case PathCheck::Ok:
+      break;
+  }
+  // One id per file, however the path was spelled.
+  const fs::path root = fs::weakly_canonical(*config.data);
+  const std::string id = volumes.add_file(resolved, resolved.lexically_relative(root).generic_string());
+  VolumeSnapshot v;
+  volumes.find(id, &v);
+  send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
+}
+
+VolumeSnapshot Server::Impl::ready_volume(const std::string& id) {
+  VolumeSnapshot v;
+  if (!volumes.find(id, &v)) throw HttpError(404, "volume: no volume with id \"" + id + "\"", "volume");
+  if (v.state == LoadState::Unloaded) volumes.request_load(id);
+  if (v.state == LoadState::Failed) throw HttpError(422, "volume: failed to load: " + v.error, "volume");
+  if (v.state != LoadState::Ready)
+    throw HttpError(409, "volume: still loading (GET /v1/volumes/" + id + " reports progress)", "volume");
+  return v;
+}
+
+// ---------------------------------------------------------------------------
+// Renders
+
+// The request's scene: server keys taken out, the rest parsed strictly over
+// the volume's default scene, then bounded.
+struct RenderRequest {
+  std::string volume, quality = "still", client;
+  Scene scene;
+};
+
+RenderRequest parse_render_request(const json& body, const Grid& grid, const ServerConfig& config) {
+  RenderRequest r;
+  json scene = body;
+  r.volume = get_string(body, "volume", true);
+  if (body.contains("quality")) {
+    r.quality = get_string(body, "quality", false);
+    if (r.quality != "interactive" && r.quality != "still")
+      throw HttpError(400, "quality: must be \"interactive\" or \"still\"", "quality");
+  }
+  r.client = get_string(body, "client", false);
+  if (r.client.empty()) r.client = get_string(body, "session", false);
+  if (body.contains("viewport")) {
+    const json& vp = body["viewport"];
+    if (!vp.is_array() || vp.size() != 2 || !vp[0].is_number_integer() || !vp[1].is_number_integer())
+      throw HttpError(400, "viewport: must be [width, height]", "viewport");
+    scene["width"] = vp[0];
+    scene["height"] = vp[1];
+  }
+  for (const char* k : {"volume", "quality", "client", "session", "viewport"}) scene.erase(k);
+  r.scene = parse_scene(scene.dump(), default_scene(grid, default_iso(grid)));
+  if (r.scene.width > config.max_image)
+    throw HttpError(400, "width: at most " + std::to_string(config.max_image), "width");
+  if (r.scene.height > config.max_image)
+    throw HttpError(400, "height: at most " + std::to_string(config.max_image), "height");
+  if (static_cast<int>(r.scene.tissues.size()) > config.max_tissues)
+    throw HttpError(400, "tissues: at most " + std::to_string(config.max_tissues), "tissues");
+  return r;
+}
+
+// "interactive": half the resolution (same view); "still": as asked.
+Scene effective_scene(Scene s, const std::string& quality) {
+  if (quality == "interactive") {
+    s.width = std::max(1, (s.width + 1) / 2);
+    s.height = std::max(1, (s.height + 1) / 2);
+  }
+  return s;
+}
+
+RenderPtr Server::Impl::render(const std::string& volume, Scene scene, const std::string& quality,
+                               const std::string& client, bool* cache_hit) {
+  const VolumeSnapshot v = ready_volume(volume);
+  scene = effective_scene(std::move(scene), quality);
+  const std::string key = volume + "\n" + quality + "\n" + scene_to_json(scene);
+  const std::string id = hex64(fnv1a(key));
+  RenderPtr hit;
+  if (render_cache.get(id, &hit)) {
+    *cache_hit = true;
+    return hit;
+  }
+  *cache_hit = false;
+  const int level = quality == "interactive" ? 1 : 6;
+  const int threads = config.render_threads;
+  std::shared_ptr<const Grid> grid = v.grid;
+  RenderPtr entry = run_on_pool<RenderPtr>(client, [=, this]() -> RenderPtr {
+    auto e = std::make_shared<RenderEntry>();
+    e->id = id;
+    e->volume = volume;
+    e->quality = quality;
+    e->scene = scene;
+    const Renderer renderer(*grid, scene);
+    e->shell_ms = renderer.shell_ms();
+    e->frame = renderer.render(threads);
+    const auto t0 = Clock::now();
+    e->png = encode_png(shade(e->frame, renderer), level);
+    e->encode_ms = ms_since(t0);
+    e->etag = quote_etag(fnv1a(e->png.data(), e->png.size()));
+    metrics.rays += e->frame.stats.rays;
+    ++metrics.renders;
+    {
+      std::lock_guard lock(metrics.mutex);
+      metrics.render_ms_total += e->frame.stats.render_ms;
+      metrics.render_ms_max = std::max(metrics.render_ms_max, e->frame.stats.render_ms);
+    }
+    render_cache.put(id, e, e->bytes());
+    return e;
+  });
+  return entry;
+}
+
+void send_png(const httplib::Request& req, httplib::Response& res, const RenderEntry& e,
+              const std::vector<std::uint8_t>& png, const std::string& etag) {
+  res.set_header("X-Render-Id", e.id);
+  res.set_header("Cache-Control", "private, no-cache");
+  if (not_modified(req, res, etag)) return;
+  res.set_content(std::string(png.begin(), png.end()), "image/png");
+}
+
+void Server::Impl::post_render(const httplib::Request& req, httplib::Response& res) {
+  const json body = parse_body(req);
+  const VolumeSnapshot v = ready_volume(get_string(body, "volume", true));
+  const RenderRequest r = parse_render_request(body, *v.grid, config);
+  bool hit = false;
+  const RenderPtr e = render(r.volume, r.scene, r.quality, r.client, &hit);
+  res.set_header("X-Cache", hit ? "hit" : "miss");
+  res.set_header("X-Render-Ms", std::to_string(e->frame.stats.render_ms));
+  send_png(req, res, *e, e->png, e->etag);
+}
+
+RenderPtr Server::Impl::stored(const std::string& id) {
+  RenderPtr e;
+  if (!render_cache.peek(id, &e))
+    throw HttpError(404, "no stored render with id " + id + " (never made, or evicted)", "id");
+  return e;
+}
+
+void Server::Impl::get_render(const httplib::Request& req, httplib::Response& res) {
+  const RenderPtr e = stored(req.matches[1]);
+  const RenderStats& st = e->frame.stats;
+  json tissues = json::array();
+  for (std::size_t t = 0; t < e->scene.tissues.size(); ++t) {
+    const Tissue& ts = e->scene.tissues[t];
+    const auto& d = e->frame.tissues[t].depth;
+    const auto hits = std::count_if(d.begin(), d.end(), [](float x) { return std::isfinite(x); });
+    tissues.push_back({{"name", ts.name}, {"iso", ts.iso}, {"color", ts.color}, {"hits", hits}});
+  }
+  send_json(res, {{"id", e->id},
+                  {"volume", e->volume},
+                  {"quality", e->quality},
+                  {"width", e->frame.width},
+                  {"height", e->frame.height},
+                  {"etag", e->etag},
+                  {"png_bytes", e->png.size()},
+                  {"scene", json::parse(scene_to_json(e->scene))},
+                  {"tissues", tissues},
+                  {"stats",
+                   {{"rays", st.rays},
+                    {"hits", st.hits},
+                    {"render_ms", st.render_ms},
+                    {"shell_ms", e->shell_ms},
+                    {"encode_ms", e->encode_ms},
+                    {"cells_visited", st.counters.cells_visited},
+                    {"cells_skipped", st.counters.cells_skipped},
+                    {"samples", st.counters.samples},
+                    {"bisections", st.counters.bisections}}}});
+}
+
+void Server::Impl::get_render_png(const httplib::Request& req, httplib::Response& res) {
+  const RenderPtr e = stored(req.matches[1]);
+  send_png(req, res, *e, e->png, e->etag);
+}
+
+// The nearest depth over all tissues, or one tissue's (?tissue=i).
+std::vector<float> depth_layer(const httplib::Request& req, const RenderEntry& e) {
+  const auto& tissues = e.frame.tissues;
+  if (req.has_param("tissue")) {
+    const std::string s = req.get_param_value("tissue");
+    std::size_t t = 0;
+    try {
+      t = std::stoul(s);
+    } catch (const std::exception&) {
+      throw HttpError(400, "tissue: must be a tissue index", "tissue");
+    }
+    if (t >= tissues.size()) throw HttpError(400, "tissue: no such tissue in this render", "tissue");
+    return tissues[t].depth;
+  }
+  std::vector<float> d(tissues.at(0).depth);
+  for (const TissueBuffers& t : tissues)
+    for (std::size_t i = 0; i < d.size(); ++i) d[i] = std::min(d[i], t.depth[i]);
+  return d;
+}
+
+void Server::Impl::get_depth_exr(const httplib::Request& req, httplib::Response& res) {
+  const RenderPtr e = stored(req.matches[1]);
+  const std::vector<std::uint8_t> exr = encode_depth_exr(depth_layer(req, *e), e->frame.width, e->frame.height);
+  res.set_header("X-Render-Id", e->id);
+  if (not_modified(req, res, quote_etag(fnv1a(exr.data(), exr.size())))) return;
+  res.set_content(std::string(exr.begin(), exr.end()), "image/x-exr");
+}
+
+int pixel_param(const httplib::Request& req, const char* name, int size) {
+  if (!req.has_param(name)) throw HttpError(400, std::string(name) + ": required", name);
+  try {
+    std::size_t used = 0;
+    const std::string s = req.get_param_value(name);
+    const int v = std::stoi(s, &used);
+    if (used == s.size() && v >= 0 && v < size) return v;
+  } catch (const std::exception&) {
+  }
+  throw HttpError(400, std::string(name) + ": must be a pixel index in [0, " + std::to_string(size) + ")", name);
+}
+
+// Depth (mm) and world point (LPS mm) of the nearest tissue under a pixel.
+void Server::Impl::get_depth_pixel(const httplib::Request& req, httplib::Response& res) {
+  const RenderPtr e = stored(req.matches[1]);
+  const int x = pixel_param(req, "x", e->frame.width), y = pixel_param(req, "y", e->frame.height);
+  const std::size_t pix = static_cast<std::size_t>(y) * e->frame.width + x;
+  int best = -1;
+  float depth = std::numeric_limits<float>::infinity();
+  for (std::size_t t = 0; t < e->frame.tissues.size(); ++t)
+    if (e->frame.tissues[t].depth[pix] < depth) {
+      depth = e->frame.tissues[t].depth[pix];
+      best = static_cast<int>(t);
+    }
+  json j{{"x", x}, {"y", y}, {"depth_mm", nullptr}, {"tissue", nullptr}, {"point", nullptr}};
+  if (best >= 0) {
+    const Ray ray = Camera(e->scene.camera, e->frame.width, e->frame.height).ray(x, y);
+    const Vec3 p = ray.origin + ray.dir * static_cast<double>(depth);
+    j["depth_mm"] = depth;
+    j["tissue"] = best;
+    j["point"] = {p.x, p.y, p.z};
+  }
+  send_json(res, j);
+}
+
+// {"tissues": [{"color": [r, g, b], "visible": b}], "light": [x, y, z] | null,
+//  "phong": {"ambient", "diffuse", "specular", "shininess"}, "quality": ...}
+CompositeParams parse_composite(const json& j, const RenderEntry& e, int* level) {
+  only_keys(j, "", {"tissues", "light", "phong", "quality", "client", "session"});
+  CompositeParams p = default_composite(e.scene);
+  const std::string quality = j.contains("quality") ? get_string(j, "quality", false) : e.quality;
+  if (quality != "interactive" && quality != "still")
+    throw HttpError(400, "quality: must be \"interactive\" or \"still\"", "quality");
+  *level = quality == "interactive" ? 1 : 6;
+  if (j.contains("tissues")) {
+    const json& ts = j["tissues"];
+    if (!ts.is_array() || ts.size() != p.tissues.size())
+      throw HttpError(400, "tissues: must be an array of " + std::to_string(p.tissues.size()) + " objects", "tissues");
+    for (std::size_t i = 0; i < ts.size(); ++i) {
+      const std::string path = "tissues[" + std::to_string(i) + "]";
+      if (!ts[i].is_object()) throw HttpError(400, path + ": must be an object", path);
+      only_keys(ts[i], path, {"color", "visible"});
+      if (ts[i].contains("color")) {
+        const json& c = ts[i]["color"];
+        if (!c.is_array() || c.size() != 3) throw HttpError(400, path + ".color: must be [r, g, b]", path + ".color");
+        for (int k = 0; k < 3; ++k) {
+          const double v = get_number(c[k], path + ".color");
+          if (v < 0 || v > 1) throw HttpError(400, path + ".color: must be in [0, 1]", path + ".color");
+          p.tissues[i].color[k] = v;
+        }
+      }
+      if (ts[i].contains("visible")) {
+        if (!ts[i]["visible"].is_boolean()) throw HttpError(400, path + ".visible: must be true or false", path + ".visible");
+        p.tissues[i].visible = ts[i]["visible"].get<bool>();
+      }
+    }
+  }
+  if (j.contains("light") && !j["light"].is_null()) {
+    const json& l = j["light"];
+    if (!l.is_array() || l.size() != 3) throw HttpError(400, "light: must be [x, y, z] or null", "light");
+    std::array<double, 3> d{get_number(l[0], "light"), get_number(l[1], "light"), get_number(l[2], "light")};
+    const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    if (!(len > 1e-9)) throw HttpError(400, "light: must not be zero", "light");
+    for (double& x : d) x /= len;
+    p.light = d;
+  }
+  if (j.contains("phong")) {
+    const json& ph = j["phong"];
+    if (!ph.is_object()) throw HttpError(400, "phong: must be an object", "phong");
+    only_keys(ph, "phong", {"ambient", "diffuse", "specular", "shininess"});
+    auto coef = [&](const char* k, double* out, double hi) {
+      if (!ph.contains(k)) return;
+      const std::string path = std::string("phong.") + k;
+      const double v = get_number(ph[k], path);
+      if (v < 0 || v > hi) throw HttpError(400, path + ": must be in [0, " + std::to_string(hi) + "]", path);
+      *out = v;
+    };
+    coef("ambient", &p.phong.ambient, 1);
+    coef("diffuse", &p.phong.diffuse, 1);
+    coef("specular", &p.phong.specular, 1);
+    coef("shininess", &p.phong.shininess, 1000);
+  }
+  return p;
+}
+
+void Server::Impl::post_composite(const httplib::Request& req, httplib::Response& res) {
+  const RenderPtr e = stored(req.matches[1]);
+  int level = 6;
+  const CompositeParams params = parse_composite(parse_body(req), *e, &level);
+  const auto t0 = Clock::now();
+  // Re-shading only: the stored depth and normal layers, no ray cast.
+  const std::vector<std::uint8_t> png = encode_png(composite(e->frame, e->scene, params), level);
+  ++metrics.composites;
+  {
+    std::lock_guard lock(metrics.mutex);
+    metrics.composite_ms_total += ms_since(t0);
+  }
+  res.set_header("X-Rays-Cast", "0");
+  send_png(req, res, *e, png, quote_etag(fnv1a(png.data(), png.size())));
+}
+
+// ---------------------------------------------------------------------------
+// Shells: built (or reused) for (volume, iso, filter), statistics returned.
+
+void Server::Impl::post_shell(const httplib::Request& req, httplib::Response& res) {
+  const json body = parse_body(req);
+  only_keys(body, "", {"volume", "iso", "filter"});
+  const std::string volume = get_string(body, "volume", true);
+  if (!body.contains("iso")) throw HttpError(400, "iso: required", "iso");
+  const double iso = get_number(body["iso"], "iso");
+  // The filter goes through the scene parser, so it is checked the same way.
+  json probe{{"tissues", json::array({{{"iso", iso}}})}};
+  if (body.contains("filter")) probe["filter"] = body["filter"];
+  const Scene s = parse_scene(probe.dump());
+  const FilterSpec spec = s.filter;
+  const json canon = json::parse(scene_to_json(s));
+  const VolumeSnapshot v = ready_volume(volume);
+  const std::string key = volume + "\n" + canon["tissues"][0]["iso"].dump() + "\n" + canon["filter"].dump();
+  ShellPtr shell;
+  const bool cached = shell_cache.get(key, &shell);
+  if (!cached) {
+    std::shared_ptr<const Grid> grid = v.grid;
+    const auto iso_f = static_cast<float>(iso);
+    shell = run_on_pool<ShellPtr>("", [=, this] {
+      auto sh = std::make_shared<const Shell>(Shell::build(*grid, *make_filter(spec), {iso_f}));
+      ++metrics.shells_built;
+      shell_cache.put(key, sh, sh->stats().bytes);
+      return ShellPtr(sh);
+    });
+  }
+  const ShellStats& st = shell->stats();
+  send_json(res, {{"key", hex64(fnv1a(key))},
+                  {"volume", volume},
+                  {"iso", canon["tissues"][0]["iso"]},
+                  {"filter", canon["filter"]},
+                  {"cached", cached},
+                  {"build_ms", st.build_ms},
+                  {"bytes", st.bytes},
+                  {"cells", st.cells},
+                  {"cells_in_shell", st.cells_in_shell},
+                  {"fraction", st.cells > 0 ? static_cast<double>(st.cells_in_shell) / st.cells : 0.0}});
+}
+
+void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) {
+  const QueueCounters q = queue.counters();
+  json j{{"requests_total", metrics.requests.load()},
+         {"renders_total", metrics.renders.load()},
+         {"composites_total", metrics.composites.load()},
+         {"rays_cast_total", metrics.rays.load()},
+         {"shells_built_total", metrics.shells_built.load()},
+         {"render_timeouts_total", metrics.timeouts.load()},
+         {"render_cache", cache_json(render_cache.counters())},
+         {"shell_cache", cache_json(shell_cache.counters())},
+         {"queue",
+          {{"pending", q.pending},
+           {"running", q.running},
+           {"completed", q.completed},
+           {"superseded", q.superseded},
+           {"rejected", q.rejected},
+           {"max_pending", config.max_queue}}}};
+  {
+    std::lock_guard lock(metrics.mutex);
+    j["render_ms_total"] = metrics.render_ms_total;
+    j["render_ms_max"] = metrics.render_ms_max;
+    j["composite_ms_total"] = metrics.composite_ms_total;
+  }
+  send_json(res, j);
+}
+
+// ---------------------------------------------------------------------------
+
+void Server::Impl::routes() {
+  using Method = void (Impl::*)(const httplib::Request&, httplib::Response&);
+  auto bind = [this](Method m) {
+    return guarded([this, m](const httplib::Request& q, httplib::Response& r) { (this->*m)(q, r); });
+  };
+  const std::string id = "([0-9a-f]{16})";
+  http.Get("/v1/volumes", bind(&Impl::get_volumes));
+  http.Get(R"(/v1/volumes/([A-Za-z0-9_.\-]+))", bind(&Impl::get_volume));
+  http.Post("/v1/volumes", bind(&Impl::post_volume));
+  http.Post("/v1/renders", bind(&Impl::post_render));
+  http.Get("/v1/renders/" + id, bind(&Impl::get_render));
+  http.Get("/v1/renders/" + id + "/image.png", bind(&Impl::get_render_png));
+  http.Get("/v1/renders/" + id + "/depth.exr", bind(&Impl::get_depth_exr));
+  http.Get("/v1/renders/" + id + "/depth", bind(&Impl::get_depth_pixel));
+  http.Post("/v1/renders/" + id + "/composite", bind(&Impl::post_composite));
+  http.Post("/v1/shells", bind(&Impl::post_shell));
+  http.Get("/v1/metrics", bind(&Impl::get_metrics));
+  // The viewer's static files, from the binary.
+  for (const WebAsset& a : web_assets()) {
+    const std::string body(reinterpret_cast<const char*>(a.data), a.size);
+    const std::string mime = a.mime;
+    auto serve = [body, mime](const httplib::Request&, httplib::Response& res) {
+      res.set_content(body, mime);
+    };
+    std::string route(1, '/');
+    route += a.name;
+    http.Get(route, serve);
+    if (std::string(a.name) == "index.html") http.Get("/", serve);
+  }
+}
+
+Server::Server(ServerConfig config) {
+  validate(config);
+  impl_ = std::make_unique<Impl>(std::move(config));
+  Impl& im = *impl_;
+  if (im.config.phantoms)
+    for (const PhantomInfo& p : phantom_list()) im.volumes.add_phantom(p.name);
+  const int threads = im.config.http_threads;
+  im.http.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+  im.http.set_payload_max_length(static_cast<std::size_t>(im.config.max_body_bytes));
+  im.http.set_pre_routing_handler([&im](const httplib::Request& req, httplib::Response& res) {
+    ++im.metrics.requests;
+    return im.authorised(req, res) ? httplib::Server::HandlerResponse::Unhandled
+                                   : httplib::Server::HandlerResponse::Handled;
+  });
+  // Refusals httplib makes itself (413, 404 of unknown paths) get a JSON body too.
+  im.http.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req, httplib::Response& res) {
+    if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
+    if (res.status == 413) send_error(res, 413, "the request body is too large (max_body_bytes)", "body");
+    else if (res.status == 404) send_error(res, 404, "no such resource: " + req.path, "");
+    else send_error(res, res.status, "HTTP error " + std::to_string(res.status), "");
+    return httplib::Server::HandlerResponse::Handled;
+  }));
+  im.routes();
+}
+
+Server::~Server() { stop(); }
+
+void Server::start() {
+  Impl& im = *impl_;
+  if (im.thread.joinable()) throw std::runtime_error("the server is already running");
+  if (im.config.port == 0) {
+    im.bound_port = im.http.bind_to_any_port(im.config.bind);
+  } else {
+    im.bound_port = im.http.bind_to_port(im.config.bind, im.config.port) ? im.config.port : -1;
+  }
+  if (im.bound_port <= 0)
+    throw std::runtime_error("cannot listen on " + im.config.bind + ":" + std::to_string(im.config.port));
+  im.thread = std::thread([&im] { im.http.listen_after_bind(); });
+  // httplib has no wait_until_ready: poll, bounded.
+  for (int i = 0; i < 500 && !im.http.is_running(); ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  if (!im.http.is_running()) {
+    stop();
+    throw std::runtime_error("the HTTP server did not start");
+  }
+}
+
+void Server::stop() {
+  if (!impl_) return;
+  impl_->http.stop();
+  if (impl_->thread.joinable()) impl_->thread.join();
+}
+
+bool Server::running() const { return impl_->http.is_running(); }
+int Server::port() const { return impl_->bound_port; }
+
+std::string Server::url() const {
+  const std::string& host = impl_->config.bind;
+  const bool any = host == "0.0.0.0" || host == "::";
+  const std::string shown = any ? "127.0.0.1" : (host.find(':') != std::string::npos ? "[" + host + "]" : host);
+  return "http://" + shown + ":" + std::to_string(port()) + "/";
+}
+
+}  // namespace isocast::server

@@ -1,0 +1,37 @@
+// `isocast serve`: JSON over HTTP (cpp-httplib), versioned under /v1, plus
+// the web viewer at /. Rendering runs on its own worker pool; shells and
+// renders are cached by content within a memory budget (server/README.md).
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "server/config.h"
+
+namespace isocast::server {
+
+class Server {
+ public:
+  // Validates the configuration (std::invalid_argument / IoError).
+  explicit Server(ServerConfig config);
+  ~Server();  // stops serving and finishes running renders
+  Server(const Server&) = delete;
+  Server& operator=(const Server&) = delete;
+
+  // Binds config.bind:config.port (0: any free port), then serves on a
+  // background thread; returns once listening. Throws std::runtime_error
+  // when the address cannot be bound.
+  void start();
+  // Stops listening and waits for the serving thread.
+  void stop();
+  bool running() const;
+  int port() const;
+  // The viewer's address, e.g. "http://127.0.0.1:8080/".
+  std::string url() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace isocast::server

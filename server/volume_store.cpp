@@ -1,0 +1,228 @@
+#include "server/volume_store.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <stdexcept>
+
+#include "io/load.h"
+#include "io/progress.h"
+#include "render/scene.h"
+#include "samples/phantoms.h"
+
+namespace isocast::server {
+
+const char* to_string(LoadState s) {
+  switch (s) {
+    case LoadState::Unloaded: return "unloaded";
+    case LoadState::Loading: return "loading";
+    case LoadState::Ready: return "ready";
+    case LoadState::Failed: return "failed";
+  }
+  return "unknown";
+}
+
+struct VolumeStore::Entry {
+  VolumeSnapshot snap;
+  std::filesystem::path path;  // files only
+};
+
+namespace {
+
+// Forwards loader progress into the entry; aborts the load when stopping.
+class EntryProgress : public Progress {
+ public:
+  EntryProgress(std::mutex* m, VolumeSnapshot* snap, const std::atomic<bool>* stop)
+      : mutex_(m), snap_(snap), stop_(stop) {}
+  void update(double fraction, std::string_view stage) override {
+    if (stop_->load()) throw std::runtime_error("the server is stopping");
+    std::lock_guard lock(*mutex_);
+    snap_->progress = std::clamp(fraction, 0.0, 1.0);
+    snap_->stage = std::string(stage);
+  }
+
+ private:
+  std::mutex* mutex_;
+  VolumeSnapshot* snap_;
+  const std::atomic<bool>* stop_;
+};
+
+// A short, URL-safe id for a relative path: its slug plus a hash.
+std::string file_id(const std::string& relative) {
+  std::string slug;
+  for (char c : relative) {
+    const bool ok = std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.';
+    slug += ok ? c : '-';
+  }
+  if (slug.size() > 40) slug = slug.substr(slug.size() - 40);
+  std::uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : relative) h = (h ^ c) * 1099511628211ull;
+  char buf[9];
+  std::snprintf(buf, sizeof buf, "%08llx", static_cast<unsigned long long>(h & 0xffffffffull));
+  return "f-" + slug + "-" + buf;
+}
+
+VolumeInfo describe_volume(const Volume& v, const Grid& grid) {
+  VolumeInfo info;
+  info.dims = v.dims;
+  info.spacing = v.spacing();
+  info.affine = v.affine;
+  info.modality = v.modality;
+  info.description = v.series_description;
+  info.sample_type = to_string(v.type());
+  info.warnings = v.warnings;
+  info.histogram = histogram(grid, 128);
+  info.default_iso = default_iso(grid);
+  if (v.window) {
+    info.has_window = true;
+    info.window_center = v.window->center;
+    info.window_width = v.window->width;
+  }
+  return info;
+}
+
+}  // namespace
+
+Histogram histogram(const Grid& grid, int bins) {
+  Histogram h;
+  h.bins.assign(std::max(bins, 1), 0);
+  if (grid.v.empty()) return h;
+  h.min = grid.min_value();
+  h.max = grid.max_value();
+  const double width = h.max > h.min ? (static_cast<double>(h.max) - h.min) / h.bins.size() : 1.0;
+  const auto last = static_cast<std::int64_t>(h.bins.size()) - 1;
+  for (float x : grid.v) {
+    const auto b = static_cast<std::int64_t>((x - h.min) / width);
+    ++h.bins[std::clamp<std::int64_t>(b, 0, last)];
+  }
+  return h;
+}
+
+VolumeStore::VolumeStore() : loader_([this] { loader_loop(); }) {}
+
+VolumeStore::~VolumeStore() {
+  {
+    std::lock_guard lock(mutex_);
+    stop_ = true;
+  }
+  cv_.notify_all();
+  loader_.join();
+}
+
+void VolumeStore::add_phantom(const std::string& name) {
+  std::lock_guard lock(mutex_);
+  if (entries_.count(name)) return;
+  auto e = std::make_unique<Entry>();
+  e->snap.id = e->snap.name = name;
+  e->snap.source = "phantom";
+  entries_[name] = std::move(e);
+  order_.push_back(name);
+}
+
+std::string VolumeStore::add_file(const std::filesystem::path& resolved, const std::string& relative) {
+  const std::string id = file_id(relative);
+  {
+    std::lock_guard lock(mutex_);
+    if (!entries_.count(id)) {
+      auto e = std::make_unique<Entry>();
+      e->snap.id = id;
+      e->snap.name = relative;
+      e->snap.source = "file";
+      e->path = resolved;
+      entries_[id] = std::move(e);
+      order_.push_back(id);
+    }
+  }
+  request_load(id);
+  return id;
+}
+
+std::vector<VolumeSnapshot> VolumeStore::list() const {
+  std::lock_guard lock(mutex_);
+  std::vector<VolumeSnapshot> out;
+  for (const std::string& id : order_) out.push_back(entries_.at(id)->snap);
+  return out;
+}
+
+bool VolumeStore::find(const std::string& id, VolumeSnapshot* out) const {
+  std::lock_guard lock(mutex_);
+  auto it = entries_.find(id);
+  if (it == entries_.end()) return false;
+  *out = it->second->snap;
+  return true;
+}
+
+void VolumeStore::request_load(const std::string& id) {
+  {
+    std::lock_guard lock(mutex_);
+    auto it = entries_.find(id);
+    if (it == entries_.end() || it->second->snap.state != LoadState::Unloaded) return;
+    it->second->snap.state = LoadState::Loading;
+    it->second->snap.stage = "queued";
+    queue_.push_back(id);
+  }
+  cv_.notify_all();
+}
+
+bool VolumeStore::wait_loaded(const std::string& id, double seconds) {
+  std::unique_lock lock(mutex_);
+  auto it = entries_.find(id);
+  if (it == entries_.end()) return false;
+  const Entry* e = it->second.get();
+  return cv_.wait_for(lock, std::chrono::duration<double>(seconds), [e] {
+    return e->snap.state == LoadState::Ready || e->snap.state == LoadState::Failed;
+  });
+}
+
+void VolumeStore::loader_loop() {
+  for (;;) {
+    Entry* e = nullptr;
+    {
+      std::unique_lock lock(mutex_);
+      cv_.wait(lock, [this] { return stop_ || !queue_.empty(); });
+      if (stop_) return;
+      e = entries_.at(queue_.front()).get();
+      queue_.pop_front();
+    }
+    load(e);
+    cv_.notify_all();
+  }
+}
+
+// Loads one volume (outside the lock: entries are never removed) and
+// publishes its grid and description.
+void VolumeStore::load(Entry* e) {
+  EntryProgress progress(&mutex_, &e->snap, &stop_);
+  try {
+    Volume v;
+    std::string source;
+    {
+      std::lock_guard lock(mutex_);
+      source = e->snap.source;
+    }
+    progress.update(0, "loading");
+    if (source == "phantom") {
+      v = make_phantom(e->snap.name);
+    } else {
+      LoadOptions options;
+      options.progress = &progress;
+      v = load_volume(e->path, options);
+    }
+    progress.update(1, "preparing");
+    auto grid = std::make_shared<const Grid>(Grid::from_volume(v));
+    auto info = std::make_shared<const VolumeInfo>(describe_volume(v, *grid));
+    std::lock_guard lock(mutex_);
+    e->snap.grid = std::move(grid);
+    e->snap.info = std::move(info);
+    e->snap.state = LoadState::Ready;
+    e->snap.progress = 1;
+    e->snap.stage = "ready";
+  } catch (const std::exception& ex) {
+    std::lock_guard lock(mutex_);
+    e->snap.state = LoadState::Failed;
+    e->snap.error = ex.what();
+    e->snap.stage = "failed";
+  }
+}
+
+}  // namespace isocast::server

@@ -1,0 +1,14 @@
+# The viewer in a real browser: headless Debian chromium driven by
+# playwright-core (npm ci here, done by scripts/setup.sh). Fails with a clear
+# message when node, chromium or playwright-core is missing.
+find_program(ISOCAST_NODE node)
+if(ISOCAST_NODE)
+  add_test(NAME browser_viewer
+           COMMAND ${ISOCAST_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer_test.mjs
+                   $<TARGET_FILE:isocast> ${CMAKE_CURRENT_BINARY_DIR}/artefacts
+           WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
+else()
+  add_test(NAME browser_viewer
+           COMMAND sh -c "echo 'browser_viewer: node not found (scripts/setup.sh installs nodejs)' >&2; exit 1")
+endif()
+set_tests_properties(browser_viewer PROPERTIES TIMEOUT 600)
