@@ -16,6 +16,7 @@
 #include <cstring>
 #include <ctime>
 #include <numeric>
+#include <variant>
 
 #include "io/error.h"
 
@@ -99,23 +100,26 @@ Rescale parsed(double slope, double intercept) {
           std::strtod(format_decimal_string(intercept).c_str(), nullptr)};
 }
 
-// True when every value is an integer in int16 range under r.
-bool exact_under(const std::vector<float>& v, const Rescale& r) {
-  for (float x : v) {
-    const double s = (x - r.intercept) / r.slope;
-    if (!(s >= -32768 && s <= 32767) || s != std::nearbyint(s) ||
-        static_cast<float>(s * r.slope + r.intercept) != x)
-      return false;
-  }
-  return true;
+// True when every sample is an integer in int16 range under r.
+bool exact_under(const Volume& volume, const Rescale& r) {
+  return std::visit(
+      [&r](const auto& samples) {
+        for (const auto x : samples) {
+          const double s = (x - r.intercept) / r.slope;
+          if (!(s >= -32768 && s <= 32767) || s != std::nearbyint(s) ||
+              static_cast<float>(s * r.slope + r.intercept) != static_cast<float>(x))
+            return false;
+        }
+        return true;
+      },
+      volume.samples);
 }
 
 Rescale choose_rescale(const Volume& volume, const DicomWriteOptions& o, const std::string& dir) {
   if (!(std::isfinite(o.rescale_slope) && o.rescale_slope != 0 && std::isfinite(o.rescale_intercept)))
     throw std::invalid_argument("rescale_slope: must be finite and non-zero, intercept finite");
   const Rescale given = parsed(o.rescale_slope, o.rescale_intercept);
-  const std::vector<float> v = volume.to_float();
-  if (exact_under(v, given)) return given;
+  if (exact_under(volume, given)) return given;
   if (volume.type() == SampleType::Int16 || !o.quantize_float)
     throw IoError(dir, "samples are not integers in int16 range under RescaleSlope " +
                            format_decimal_string(given.slope) + ", RescaleIntercept " +

@@ -277,10 +277,25 @@ void expect_dciodvfy_clean(const fs::path& file) {
   EXPECT_NE(out.find("CTImage"), std::string::npos) << out;  // it did check the CT IOD
 }
 
+// Slices [k0, k0 + n) of a volume, same geometry.
+Volume slab(const Volume& v, std::int64_t k0, std::int64_t n) {
+  const std::int64_t plane = v.dims[0] * v.dims[1];
+  const auto& s = std::get<std::vector<std::int16_t>>(v.samples);
+  Mat4 m = v.affine;
+  const Vec3 origin = m.transform_point({0, 0, double(k0)});
+  for (int a = 0; a < 3; ++a) m(a, 3) = origin[a];
+  Volume out = Volume::from_int16({v.dims[0], v.dims[1], n},
+                                  {s.begin() + k0 * plane, s.begin() + (k0 + n) * plane}, m);
+  out.modality = v.modality;
+  out.window = v.window;
+  return out;
+}
+
 TEST(DicomWriter, DciodvfyReportsNoErrors) {
   const fs::path dir = testing::scratch_dir("dicom_writer_dciodvfy");
-  expect_dciodvfy_clean(write_dicom_series(make_phantom("head"), dir / "head")[56]);
-  expect_dciodvfy_clean(write_dicom_series(make_phantom("head-tilted"), dir / "tilted")[0]);
+  expect_dciodvfy_clean(write_dicom_series(slab(make_phantom("head"), 55, 3), dir / "head")[1]);
+  expect_dciodvfy_clean(
+      write_dicom_series(slab(make_phantom("head-tilted"), 0, 2), dir / "tilted")[0]);
   expect_dciodvfy_clean(write_dicom_series(make_phantom("cone"), dir / "cone")[16]);
   expect_dciodvfy_clean(write_dicom_series(small_volume(), dir / "small")[1]);
 }
