@@ -94,23 +94,26 @@ std::string load_error(const fs::path& path, const LoadOptions& options) {
 
 std::string nifti1_header(const Nifti1Fields& f) {
   std::string h(352, '\0');
-  put<std::int32_t>(h, 0, 348);
-  put<std::int16_t>(h, 40, static_cast<std::int16_t>(f.dims.size()));
-  for (std::size_t a = 0; a < 7; ++a)
-    put<std::int16_t>(h, 42 + 2 * a, a < f.dims.size() ? f.dims[a] : 1);
-  put<std::int16_t>(h, 70, f.datatype);
-  put<std::int16_t>(h, 72, f.bitpix);
-  for (int a = 0; a < 4; ++a) put<float>(h, 76 + 4 * a, f.pixdim[a]);
-  put<float>(h, 108, 352.0f);  // vox_offset
-  put<float>(h, 112, f.scl_slope);
-  put<float>(h, 116, f.scl_inter);
-  put<std::int16_t>(h, 252, f.qform_code);
-  put<std::int16_t>(h, 254, f.sform_code);
-  for (int a = 0; a < 3; ++a) put<float>(h, 256 + 4 * a, f.quatern[a]);
-  for (int a = 0; a < 3; ++a) put<float>(h, 268 + 4 * a, f.qoffset[a]);
+  auto w = [&](std::size_t offset, auto value) {
+    put(h, offset, value);
+    if (f.big_endian) std::reverse(h.begin() + offset, h.begin() + offset + sizeof value);
+  };
+  w(0, std::int32_t{348});
+  w(40, static_cast<std::int16_t>(f.dims.size()));
+  for (std::size_t a = 0; a < 7; ++a) w(42 + 2 * a, std::int16_t(a < f.dims.size() ? f.dims[a] : 1));
+  w(70, f.datatype);
+  w(72, f.bitpix);
+  for (int a = 0; a < 4; ++a) w(76 + 4 * a, f.pixdim[a]);
+  w(108, f.vox_offset);
+  w(112, f.scl_slope);
+  w(116, f.scl_inter);
+  w(252, f.qform_code);
+  w(254, f.sform_code);
+  for (int a = 0; a < 3; ++a) w(256 + 4 * a, f.quatern[a]);
+  for (int a = 0; a < 3; ++a) w(268 + 4 * a, f.qoffset[a]);
   for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 4; ++c) put<float>(h, 280 + 16 * r + 4 * c, f.srow[r][c]);
-  std::memcpy(h.data() + 344, "n+1\0", 4);
+    for (int c = 0; c < 4; ++c) w(280 + 16 * r + 4 * c, f.srow[r][c]);
+  std::memcpy(h.data() + 344, f.magic, 4);
   return h;
 }
 

@@ -60,6 +60,9 @@ struct Nifti1Fields {
   std::int16_t qform_code = 0, sform_code = 0;
   float quatern[3] = {0, 0, 0}, qoffset[3] = {0, 0, 0};
   float srow[3][4] = {{1, 0, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 0}};
+  bool big_endian = false;   // every field byte-swapped (on this little-endian host)
+  const char* magic = "n+1";  // "ni1" for a .hdr/.img pair
+  float vox_offset = 352;
 };
 std::string nifti1_header(const Nifti1Fields& f);
 

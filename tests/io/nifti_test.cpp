@@ -108,6 +108,8 @@ TEST(NiftiWrite, NibabelReadsWhatWeWrite) {
   EXPECT_NE(out.find(std::to_string(v.value(3, 2, 1)).substr(0, 6)), std::string::npos) << out;
 }
 
+void expect_error(const fs::path& p, const std::string& problem, const LoadOptions& opt = {});
+
 // Writes a hand-made NIfTI-1 file with samples of type T.
 template <typename T>
 fs::path write_nifti1(const fs::path& dir, const std::string& name, Nifti1Fields f,
@@ -213,6 +215,47 @@ TEST(NiftiRead, AffinePrecedence) {
   EXPECT_NE(v.warnings[0].find("disagree"), std::string::npos) << v.warnings[0];
 }
 
+TEST(NiftiRead, BigEndianHeaderAndData) {
+  const auto dir = testing::scratch_dir("nifti_big_endian");
+  Nifti1Fields f = small(4);
+  f.big_endian = true;
+  f.scl_slope = 1;
+  f.scl_inter = -1000;
+  f.sform_code = 1;
+  f.srow[0][3] = 5;
+  std::string bytes = nifti1_header(f);
+  for (int n = 0; n < 12; ++n) {
+    bytes += static_cast<char>((n * 300) >> 8);
+    bytes += static_cast<char>((n * 300) & 0xff);
+  }
+  write_file(dir / "be.nii", bytes);
+  const Volume v = load_volume(dir / "be.nii");
+  for (int n = 0; n < 12; ++n) EXPECT_EQ(v.value(n), n * 300 - 1000);
+  EXPECT_EQ(v.affine, Mat4::from_columns({-1, 0, 0}, {0, -1, 0}, {0, 0, 1}, {-5, 0, 0}));
+}
+
+TEST(NiftiRead, HeaderAndImagePair) {
+  const auto dir = testing::scratch_dir("nifti_pair");
+  Nifti1Fields f = small(512);  // uint16
+  f.magic = "ni1";
+  f.vox_offset = 0;
+  f.qform_code = 1;
+  f.pixdim[1] = 0.5, f.pixdim[2] = 0.5, f.pixdim[3] = 1.25;
+  std::string hdr = nifti1_header(f);
+  write_file(dir / "p.hdr", hdr.substr(0, 348));
+  std::vector<std::uint16_t> raw(12);
+  for (int n = 0; n < 12; ++n) raw[n] = static_cast<std::uint16_t>(n * 3000);
+  write_file(dir / "p.img", std::string(reinterpret_cast<const char*>(raw.data()), 24));
+  for (const char* name : {"p.hdr", "p.img"}) {
+    const Volume v = load_volume(dir / name);
+    EXPECT_EQ(v.type(), SampleType::Float32) << name;  // 33000 is past int16
+    for (int n = 0; n < 12; ++n) EXPECT_EQ(v.value(n), n * 3000) << name;
+    EXPECT_EQ(v.affine, Mat4::from_columns({-0.5, 0, 0}, {0, -0.5, 0}, {0, 0, 1.25}, {0, 0, 0}));
+  }
+  write_file(dir / "p.img", std::string(reinterpret_cast<const char*>(raw.data()), 20));
+  expect_error(dir / "p.img", "truncated");
+}
+
 TEST(NiftiRead, FourDimensionalPicksVolume) {
   const auto dir = testing::scratch_dir("nifti_4d");
   Nifti1Fields f = small(4);
@@ -250,7 +293,7 @@ fs::path good_nii(const std::string& test) {
   return dir / "good.nii";
 }
 
-void expect_error(const fs::path& p, const std::string& problem, const LoadOptions& opt = {}) {
+void expect_error(const fs::path& p, const std::string& problem, const LoadOptions& opt) {
   const std::string msg = load_error(p, opt);
   EXPECT_NE(msg.find(p.filename().string()), std::string::npos) << msg;
   EXPECT_NE(msg.find(problem), std::string::npos) << msg;

@@ -82,9 +82,9 @@ TEST(RealNifti, AffinesMatchNibabel) {
       EXPECT_NEAR(v.value(s[0].get<int>(), s[1].get<int>(), s[2].get<int>()), x, 1e-6 * std::abs(x) + 1e-6);
     }
     const bool four_d = shape.size() > 3 && shape[3] > 1;
-    const bool warned = std::any_of(v.warnings.begin(), v.warnings.end(),
-                                    [](const std::string& w) { return w.find("4D") != std::string::npos; });
-    EXPECT_EQ(warned, four_d);
+    // The only warning is the 4D one (sform and qform agree in all of them).
+    ASSERT_EQ(v.warnings.size(), four_d ? 1u : 0u);
+    if (four_d) EXPECT_NE(v.warnings[0].find("4D file with " + std::to_string(shape[3])), std::string::npos);
   }
 }
 
