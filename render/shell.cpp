@@ -113,9 +113,9 @@ class ShellBuilder {
   std::uint64_t* cell_row(int j, int k) { return s_.bits_.data() + (j + static_cast<std::int64_t>(s_.cy_) * k) * s_.wpr_; }
 
   // Trilinear, step 1: threshold every sample row into above/below planes
-  // for every iso (layout: row, iso, above/below, word).
-  void threshold_planes(std::vector<std::uint64_t>* planes, int swpr) {
-    const int nq = static_cast<int>(s_.isos_.size());
+  // for the iso-values [q0, q1) (layout: row, iso, above/below, word).
+  void threshold_planes(int q0, int q1, int swpr, std::vector<std::uint64_t>* planes) const {
+    const int nq = q1 - q0;
     const std::int64_t rows = static_cast<std::int64_t>(g_.ny) * g_.nz;
     planes->assign(static_cast<std::size_t>(rows) * nq * 2 * swpr, 0);
     tbb::parallel_for(tbb::blocked_range<std::int64_t>(0, rows), [&](const tbb::blocked_range<std::int64_t>& r) {
@@ -125,19 +125,29 @@ class ShellBuilder {
           std::uint64_t* above = planes->data() + (row * nq + q) * 2 * swpr;
           std::uint64_t* below = above + swpr;
           for (int w = 0; w < swpr; ++w)
-            threshold_word(v + 64 * w, std::min(64, g_.nx - 64 * w), s_.isos_[q], above + w, below + w);
+            threshold_word(v + 64 * w, std::min(64, g_.nx - 64 * w), s_.isos_[q0 + q], above + w, below + w);
         }
       }
     });
   }
 
+  // Trilinear: iso-values in batches whose planes fit in about 64 MB.
+  void build_trilinear() {
+    const int swpr = words_for(g_.nx), nq = static_cast<int>(s_.isos_.size());
+    const double plane_bytes = 2.0 * sizeof(std::uint64_t) * swpr * g_.ny * g_.nz;
+    const int batch = std::clamp(static_cast<int>((64 << 20) / plane_bytes), 1, nq);
+    std::vector<std::uint64_t> planes;
+    for (int q0 = 0; q0 < nq; q0 += batch) {
+      const int q1 = std::min(nq, q0 + batch);
+      threshold_planes(q0, q1, swpr, &planes);
+      combine_planes(q1 - q0, swpr, planes);
+    }
+  }
+
   // Trilinear, step 2: per cell row, OR the planes of its four sample rows,
   // then each bit with its right neighbour (the carry comes from the next
   // word); a cell is in when some corner is above AND some corner below.
-  void build_trilinear() {
-    const int swpr = words_for(g_.nx), nq = static_cast<int>(s_.isos_.size());
-    std::vector<std::uint64_t> planes;
-    threshold_planes(&planes, swpr);
+  void combine_planes(int nq, int swpr, const std::vector<std::uint64_t>& planes) {
     auto plane = [&](int j, int k, int q, int side) {
       return planes.data() + ((j + static_cast<std::int64_t>(g_.ny) * k) * nq + q) * 2 * swpr + side * swpr;
     };
@@ -147,19 +157,24 @@ class ShellBuilder {
         for (int j = 0; j < s_.cy_; ++j) {
           std::uint64_t* out = cell_row(j, k);
           for (int q = 0; q < nq; ++q) {
-            std::uint64_t reduced[2][2];  // [side][this word, next word]
+            const std::uint64_t* p[2][4];  // [above/below][the four sample rows]
+            for (int side = 0; side < 2; ++side) {
+              p[side][0] = plane(j, k, q, side);
+              p[side][1] = plane(j + 1, k, q, side);
+              p[side][2] = plane(j, k + 1, q, side);
+              p[side][3] = plane(j + 1, k + 1, q, side);
+            }
+            auto rows_or = [&](int side, int w) {
+              return w < swpr ? p[side][0][w] | p[side][1][w] | p[side][2][w] | p[side][3][w] : 0;
+            };
+            std::uint64_t cur[2] = {rows_or(0, 0), rows_or(1, 0)};
             for (int w = 0; w < s_.wpr_; ++w) {
-              for (int side = 0; side < 2; ++side)
-                for (int d = 0; d < 2; ++d) {
-                  const int ww = w + d;
-                  reduced[side][d] =
-                      ww < swpr ? plane(j, k, q, side)[ww] | plane(j + 1, k, q, side)[ww] |
-                                      plane(j, k + 1, q, side)[ww] | plane(j + 1, k + 1, q, side)[ww]
-                                : 0;
-                }
-              const std::uint64_t above = reduced[0][0] | (reduced[0][0] >> 1) | (reduced[0][1] << 63);
-              const std::uint64_t below = reduced[1][0] | (reduced[1][0] >> 1) | (reduced[1][1] << 63);
+              const std::uint64_t next[2] = {rows_or(0, w + 1), rows_or(1, w + 1)};
+              const std::uint64_t above = cur[0] | (cur[0] >> 1) | (next[0] << 63);
+              const std::uint64_t below = cur[1] | (cur[1] >> 1) | (next[1] << 63);
               out[w] |= above & below;
+              cur[0] = next[0];
+              cur[1] = next[1];
             }
           }
           out[s_.wpr_ - 1] &= tail;
