@@ -14,7 +14,7 @@ namespace isocast::cli {
 namespace {
 
 struct ServeOptions {
-  std::string data, bind, config, token;
+  std::string data, bind, config, token, orthanc;
   int port = 8080;
 };
 
@@ -29,6 +29,7 @@ void run_serve(const ServeOptions& opt, const CLI::App& cmd) {
   if (cmd.count("--bind")) config.bind = opt.bind;
   if (cmd.count("--port")) config.port = opt.port;
   if (cmd.count("--token")) config.token = opt.token;
+  if (cmd.count("--orthanc")) config.orthanc = opt.orthanc;
   server::Server srv(config);
   srv.start();
   std::signal(SIGINT, on_signal);
@@ -45,6 +46,7 @@ void add_serve_command(CLI::App& app) {
   CLI::App* cmd = app.add_subcommand("serve", "Serve renders over HTTP (JSON API under /v1) and the web viewer");
   cmd->add_option("--data", opt->data, "Folder volumes may be loaded from (never written)");
   cmd->add_option("--port", opt->port, "TCP port (0: any free port; default 8080)")->check(CLI::Range(0, 65535));
+  cmd->add_option("--orthanc", opt->orthanc, "Orthanc server to load series from (http://host:port)");
   cmd->add_option("--bind", opt->bind, "Address to listen on (default 127.0.0.1)");
   cmd->add_option("--config", opt->config, "JSON configuration file (server/README.md)");
   cmd->add_option("--token", opt->token, "Require 'Authorization: Bearer TOKEN' on /v1");

@@ -46,6 +46,7 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
     else if (key == "port") c->port = static_cast<int>(integer(v, origin, key, 0, 65535));
     else if (key == "data") c->data = std::filesystem::path(text(v, origin, key));
     else if (key == "token") c->token = text(v, origin, key);
+    else if (key == "orthanc") c->orthanc = text(v, origin, key);
     else if (key == "phantoms") {
       if (!v.is_boolean()) fail(origin, key, "must be true or false");
       c->phantoms = v.get<bool>();
@@ -78,6 +79,8 @@ void validate(const ServerConfig& c) {
   if (c.port < 0 || c.port > 65535) throw std::invalid_argument("port: must be in [0, 65535]");
   if (c.bind.empty()) throw std::invalid_argument("bind: must not be empty");
   if (c.max_image < 1 || c.max_image > 4096) throw std::invalid_argument("max_image: must be in [1, 4096]");
+  if (!c.orthanc.empty() && c.orthanc.rfind("http://", 0) != 0 && c.orthanc.rfind("https://", 0) != 0)
+    throw std::invalid_argument("orthanc: must be an http:// or https:// URL");
   if (c.data && !std::filesystem::is_directory(*c.data))
     throw IoError(c.data->string(), "the data folder does not exist or is not a folder");
 }

@@ -14,6 +14,7 @@ struct ServerConfig {
   int port = 8080;                          // 0: any free port
   std::optional<std::filesystem::path> data;  // volumes only from here
   std::string token;                        // non-empty: bearer token required on /v1
+  std::string orthanc;                      // "http://host:port": the one Orthanc server to load from
   bool phantoms = true;                     // list the built-in phantoms
   std::int64_t render_cache_bytes = 512ll << 20;
   std::int64_t shell_cache_bytes = 256ll << 20;

@@ -22,6 +22,7 @@
 #include "samples/phantoms.h"
 #include "server/composite.h"
 #include "server/lru_cache.h"
+#include "server/orthanc.h"
 #include "server/paths.h"
 #include "server/render_queue.h"
 #include "server/volume_store.h"
@@ -47,6 +48,9 @@ struct HttpError : std::runtime_error {
   int status;
   std::string field;
 };
+
+// A superseded request is not a failure: answered 204 with X-Superseded.
+struct SupersededAnswer {};
 
 void send_json(httplib::Response& res, const json& j, int status = 200) {
   res.status = status;
@@ -74,6 +78,9 @@ Handler guarded(Handler h) {
   return [h = std::move(h)](const httplib::Request& req, httplib::Response& res) {
     try {
       h(req, res);
+    } catch (const SupersededAnswer&) {
+      res.status = 204;
+      res.set_header("X-Superseded", "true");
     } catch (const HttpError& e) {
       if (e.status == 503) res.set_header("Retry-After", "1");
       send_error(res, e.status, e.what(), e.field);
@@ -217,6 +224,7 @@ struct Server::Impl {
   void get_volumes(const httplib::Request&, httplib::Response&);
   void get_volume(const httplib::Request&, httplib::Response&);
   void post_volume(const httplib::Request&, httplib::Response&);
+  void post_orthanc_volume(const json& orthanc, httplib::Response& res);
   void post_render(const httplib::Request&, httplib::Response&);
   void get_render(const httplib::Request&, httplib::Response&);
   void get_render_png(const httplib::Request&, httplib::Response&);
@@ -249,8 +257,8 @@ T Server::Impl::run_on_pool(const std::string& client, std::function<T()> job) {
   }
   try {
     return result.get();
-  } catch (const Superseded& e) {
-    throw HttpError(409, e.what(), "client");
+  } catch (const Superseded&) {
+    throw SupersededAnswer();
   }
 }
 
@@ -311,8 +319,9 @@ void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& re
 void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& res) {
   const json j = parse_body(req);
   only_keys(j, "", {"path", "orthanc"});
-  if (j.contains("orthanc"))
-    throw HttpError(501, "orthanc: loading from Orthanc is not implemented yet", "orthanc");
+  if (j.contains("orthanc") && j.contains("path"))
+    throw HttpError(400, "orthanc: give either \"path\" or \"orthanc\"", "orthanc");
+  if (j.contains("orthanc")) return post_orthanc_volume(j["orthanc"], res);
   const std::string rel = get_string(j, "path", true);
   if (!config.data) throw HttpError(403, "path: the server has no data folder (--data)", "path");
   std::filesystem::path resolved;
@@ -329,6 +338,30 @@ void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& r
   // One id per file, however the path was spelled.
   const fs::path root = fs::weakly_canonical(*config.data);
   const std::string id = volumes.add_file(resolved, resolved.lexically_relative(root).generic_string());
+  VolumeSnapshot v;
+  volumes.find(id, &v);
+  send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
+}
+
+// {"orthanc": {"url": ..., "series": UID}}: only from the configured server.
+void Server::Impl::post_orthanc_volume(const json& o, httplib::Response& res) {
+  if (!o.is_object()) throw HttpError(400, "orthanc: must be an object", "orthanc");
+  only_keys(o, "orthanc", {"url", "series"});
+  if (config.orthanc.empty())
+    throw HttpError(403, "orthanc: the server has no Orthanc source (--orthanc)", "orthanc");
+  std::string url = config.orthanc;
+  while (url.size() > 1 && url.back() == '/') url.pop_back();
+  if (o.contains("url")) {
+    std::string asked = get_string(o, "url", false);
+    while (asked.size() > 1 && asked.back() == '/') asked.pop_back();
+    if (asked != url) throw HttpError(403, "orthanc.url: only the configured Orthanc server", "orthanc.url");
+  }
+  if (!o.contains("series") || !o["series"].is_string() || o["series"].get<std::string>().empty())
+    throw HttpError(400, "orthanc.series: a SeriesInstanceUID is required", "orthanc.series");
+  const std::string uid = o["series"];
+  const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid)).substr(0, 12);
+  volumes.add_source(id, "Orthanc series " + uid, "orthanc",
+                     [url, uid](Progress* p) { return load_orthanc_series(url, uid, p); });
   VolumeSnapshot v;
   volumes.find(id, &v);
   send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);

@@ -1,6 +1,7 @@
 #include "server/volume_store.h"
 
 #include <algorithm>
+#include <cctype>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -24,7 +25,7 @@ const char* to_string(LoadState s) {
 
 struct VolumeStore::Entry {
   VolumeSnapshot snap;
-  std::filesystem::path path;  // files only
+  std::function<Volume(Progress*)> loader;  // null for phantoms
 };
 
 namespace {
@@ -120,15 +121,23 @@ void VolumeStore::add_phantom(const std::string& name) {
 }
 
 std::string VolumeStore::add_file(const std::filesystem::path& resolved, const std::string& relative) {
-  const std::string id = file_id(relative);
+  return add_source(file_id(relative), relative, "file", [resolved](Progress* progress) {
+    LoadOptions options;
+    options.progress = progress;
+    return load_volume(resolved, options);
+  });
+}
+
+std::string VolumeStore::add_source(const std::string& id, const std::string& name,
+                                    const std::string& source, std::function<Volume(Progress*)> loader) {
   {
     std::lock_guard lock(mutex_);
     if (!entries_.count(id)) {
       auto e = std::make_unique<Entry>();
       e->snap.id = id;
-      e->snap.name = relative;
-      e->snap.source = "file";
-      e->path = resolved;
+      e->snap.name = name;
+      e->snap.source = source;
+      e->loader = std::move(loader);
       entries_[id] = std::move(e);
       order_.push_back(id);
     }
@@ -194,20 +203,8 @@ void VolumeStore::loader_loop() {
 void VolumeStore::load(Entry* e) {
   EntryProgress progress(&mutex_, &e->snap, &stop_);
   try {
-    Volume v;
-    std::string source;
-    {
-      std::lock_guard lock(mutex_);
-      source = e->snap.source;
-    }
     progress.update(0, "loading");
-    if (source == "phantom") {
-      v = make_phantom(e->snap.name);
-    } else {
-      LoadOptions options;
-      options.progress = &progress;
-      v = load_volume(e->path, options);
-    }
+    Volume v = e->loader ? e->loader(&progress) : make_phantom(e->snap.name);
     progress.update(1, "preparing");
     auto grid = std::make_shared<const Grid>(Grid::from_volume(v));
     auto info = std::make_shared<const VolumeInfo>(describe_volume(v, *grid));

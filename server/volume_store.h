@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <deque>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -16,6 +17,8 @@
 #include <vector>
 
 #include "io/geometry.h"
+#include "io/progress.h"
+#include "io/volume.h"
 #include "render/grid.h"
 
 namespace isocast::server {
@@ -42,7 +45,7 @@ struct VolumeInfo {
 };
 
 struct VolumeSnapshot {
-  std::string id, name, source;  // source: "phantom" or "file"
+  std::string id, name, source;  // source: "phantom", "file" or "orthanc"
   LoadState state = LoadState::Unloaded;
   double progress = 0;
   std::string stage, error;
@@ -63,6 +66,10 @@ class VolumeStore {
   // relative to the data folder, queues its load and returns the id (the
   // same id again for the same path).
   std::string add_file(const std::filesystem::path& resolved, const std::string& relative);
+  // Registers a volume made by `loader` (run on the loader thread) under
+  // `id`, queues its load and returns the id.
+  std::string add_source(const std::string& id, const std::string& name, const std::string& source,
+                         std::function<Volume(Progress*)> loader);
 
   std::vector<VolumeSnapshot> list() const;
   bool find(const std::string& id, VolumeSnapshot* out) const;

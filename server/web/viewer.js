@@ -160,7 +160,7 @@ async function requestRender(quality) {
   state.busy++;
   try {
     const r = await api('/renders', { method: 'POST', body: JSON.stringify(scene(quality)) });
-    if (r.status === 409) return;  // superseded by our own newer request
+    if (r.status === 204) return;  // superseded by our own newer request
     if (!r.ok) { fail((await r.json()).error); return; }
     const id = r.headers.get('X-Render-Id');
     const ms = r.headers.get('X-Render-Ms');

@@ -3,3 +3,9 @@ isocast_test(test_server
   LIBS isocast_server isocast_render isocast_samples isocast_io isocast_image
        PkgConfig::HTTPLIB nlohmann_json::nlohmann_json Threads::Threads
   TIMEOUT 600)
+
+# Needs Debian's orthanc (scripts/setup.sh); starts it on loopback.
+isocast_test(test_server_orthanc
+  SOURCES orthanc_test.cpp
+  LIBS isocast_server isocast_samples isocast_io PkgConfig::HTTPLIB nlohmann_json::nlohmann_json
+  TIMEOUT 300)

@@ -1,0 +1,97 @@
+#include "server/orthanc.h"
+
+#include <httplib.h>
+#include <stdlib.h>
+
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <system_error>
+
+#include "io/error.h"
+#include "io/load.h"
+
+namespace isocast::server {
+namespace {
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+// A fresh private folder under the system temporary folder, removed on scope exit.
+class TempDir {
+ public:
+  TempDir() {
+    std::string templ = (fs::temp_directory_path() / "isocast-orthanc-XXXXXX").string();
+    if (!mkdtemp(templ.data())) throw IoError(templ, "cannot create a temporary folder");
+    path_ = templ;
+  }
+  ~TempDir() {
+    std::error_code ec;
+    fs::remove_all(path_, ec);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+  const fs::path& path() const { return path_; }
+
+ private:
+  fs::path path_;
+};
+
+std::string fetch(httplib::Client& cli, const std::string& url, const std::string& path,
+                  const std::string* post_body = nullptr) {
+  auto r = post_body ? cli.Post(path.c_str(), *post_body, "text/plain") : cli.Get(path.c_str());
+  if (!r) throw IoError(url + path, "Orthanc did not answer (" + httplib::to_string(r.error()) + ")");
+  if (r->status != 200) throw IoError(url + path, "Orthanc answered HTTP " + std::to_string(r->status));
+  return r->body;
+}
+
+json fetch_json(httplib::Client& cli, const std::string& url, const std::string& path,
+                const std::string* post_body = nullptr) {
+  try {
+    return json::parse(fetch(cli, url, path, post_body));
+  } catch (const json::parse_error&) {
+    throw IoError(url + path, "Orthanc's answer is not JSON");
+  }
+}
+
+// Orthanc's own id of the series with this SeriesInstanceUID.
+std::string series_id(httplib::Client& cli, const std::string& url, const std::string& uid) {
+  const json hits = fetch_json(cli, url, "/tools/lookup", &uid);
+  if (hits.is_array())
+    for (const json& h : hits)
+      if (h.value("Type", "") == "Series" && h.contains("ID") && h["ID"].is_string()) return h["ID"];
+  throw IoError(url, "Orthanc has no series with SeriesInstanceUID " + uid);
+}
+
+}  // namespace
+
+Volume load_orthanc_series(const std::string& url, const std::string& uid, Progress* progress) {
+  httplib::Client cli(url);
+  if (!cli.is_valid()) throw IoError(url, "not a valid Orthanc URL");
+  cli.set_connection_timeout(10, 0);
+  cli.set_read_timeout(120, 0);
+  report(progress, 0, "looking up the series");
+  const std::string id = series_id(cli, url, uid);
+  const json series = fetch_json(cli, url, "/series/" + id);
+  if (!series.contains("Instances") || !series["Instances"].is_array() || series["Instances"].empty())
+    throw IoError(url + "/series/" + id, "the series lists no instances");
+  // Download every instance, then load the folder like a local series.
+  TempDir dir;
+  const json& instances = series["Instances"];
+  for (std::size_t i = 0; i < instances.size(); ++i) {
+    if (!instances[i].is_string()) throw IoError(url + "/series/" + id, "bad instance list");
+    const std::string iid = instances[i];
+    const std::string body = fetch(cli, url, "/instances/" + iid + "/file");
+    std::ofstream out(dir.path() / ("i" + std::to_string(i) + ".dcm"), std::ios::binary);
+    out.write(body.data(), static_cast<std::streamsize>(body.size()));
+    if (!out) throw IoError((dir.path() / "").string(), "cannot write a downloaded instance");
+    report(progress, 0.8 * (i + 1) / instances.size(), "downloading instances");
+  }
+  LoadOptions options;
+  options.series_uid = uid;
+  Volume v = load_volume(dir.path(), options);
+  report(progress, 1, "loaded");
+  return v;
+}
+
+}  // namespace isocast::server

@@ -1,0 +1,227 @@
+// Loading a series from a real Orthanc (Debian's package, scripts/setup.sh):
+// Orthanc runs on 127.0.0.1 with its storage in a temporary folder; a
+// phantom CT series written by samples/dicom_writer.h is uploaded, loaded
+// through isocast from Orthanc and from disk, and the two must agree.
+#include <arpa/inet.h>
+#include <fcntl.h>
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <netinet/in.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include "samples/dicom_writer.h"
+#include "server/server.h"
+#include "tests/common/testing.h"
+
+namespace isocast::server {
+namespace {
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+constexpr const char* kOrthanc = "/usr/sbin/Orthanc";
+constexpr const char* kSeriesUid = "2.25.301766871449375061466210389826447382185";
+
+int free_port() {
+  const int s = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  a.sin_port = 0;
+  socklen_t len = sizeof a;
+  const bool ok = bind(s, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0 &&
+                  getsockname(s, reinterpret_cast<sockaddr*>(&a), &len) == 0;
+  close(s);
+  return ok ? ntohs(a.sin_port) : -1;
+}
+
+std::set<std::string> temp_entries(const std::string& prefix) {
+  std::set<std::string> out;
+  for (const auto& e : fs::directory_iterator(fs::temp_directory_path()))
+    if (e.path().filename().string().rfind(prefix, 0) == 0) out.insert(e.path().string());
+  return out;
+}
+
+// Orthanc on loopback, storage and index in a fresh temporary folder.
+class OrthancProcess {
+ public:
+  OrthancProcess() {
+    std::string templ = (fs::temp_directory_path() / "isocast-orthanc-test-XXXXXX").string();
+    if (!mkdtemp(templ.data())) return;
+    dir_ = templ;
+    port_ = free_port();
+    fs::permissions(dir_, fs::perms::all);  // Orthanc runs as nobody
+    const json cfg{{"Name", "isocast-test"},
+                   {"StorageDirectory", (dir_ / "storage").string()},
+                   {"IndexDirectory", (dir_ / "index").string()},
+                   {"HttpPort", port_},
+                   {"DicomServerEnabled", false},
+                   {"RemoteAccessAllowed", false},
+                   {"AuthenticationEnabled", false},
+                   {"HttpServerEnabled", true},
+                   {"Plugins", json::array()}};
+    std::ofstream(dir_ / "orthanc.json") << cfg.dump(2);
+    const std::string log = (dir_ / "orthanc.log").string(), conf = (dir_ / "orthanc.json").string();
+    pid_ = fork();
+    if (pid_ == 0) {
+      setpgid(0, 0);
+      const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      if (fd >= 0) {
+        dup2(fd, 1);
+        dup2(fd, 2);
+      }
+      if (geteuid() == 0)
+        execl("/usr/sbin/runuser", "runuser", "-u", "nobody", "--", kOrthanc, conf.c_str(), nullptr);
+      else
+        execl(kOrthanc, kOrthanc, conf.c_str(), nullptr);
+      _exit(127);
+    }
+    setpgid(pid_, pid_);
+  }
+  ~OrthancProcess() {
+    if (pid_ > 0) {
+      kill(-pid_, SIGTERM);
+      int status = 0;
+      waitpid(pid_, &status, 0);
+    }
+    std::error_code ec;
+    if (!dir_.empty()) fs::remove_all(dir_, ec);
+  }
+  // Waits (bounded) until /system answers.
+  bool ready() const {
+    httplib::Client cli("127.0.0.1", port_);
+    cli.set_connection_timeout(1, 0);
+    for (int i = 0; i < 300; ++i) {
+      if (auto r = cli.Get("/system"); r && r->status == 200) return true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return false;
+  }
+  std::string log() const {
+    std::ifstream in(dir_ / "orthanc.log");
+    std::ostringstream s;
+    s << in.rdbuf();
+    return s.str();
+  }
+  int port() const { return port_; }
+  std::string url() const { return "http://127.0.0.1:" + std::to_string(port_); }
+
+ private:
+  fs::path dir_;
+  int port_ = -1;
+  pid_t pid_ = -1;
+};
+
+// A small int16 CT volume with structure on every axis and a non-trivial affine.
+Volume test_volume() {
+  const std::array<std::int64_t, 3> dims{24, 20, 12};
+  std::vector<std::int16_t> v(dims[0] * dims[1] * dims[2]);
+  for (std::int64_t k = 0; k < dims[2]; ++k)
+    for (std::int64_t j = 0; j < dims[1]; ++j)
+      for (std::int64_t i = 0; i < dims[0]; ++i) {
+        const double r2 = (i - 11.5) * (i - 11.5) + (j - 9.5) * (j - 9.5) + 4.0 * (k - 5.5) * (k - 5.5);
+        v[i + dims[0] * (j + dims[1] * k)] = static_cast<std::int16_t>(r2 < 60 ? 900 - 3 * r2 + i : -800 + j);
+      }
+  Mat4 m = Mat4::identity();
+  m(0, 0) = 0.75;
+  m(1, 1) = 0.75;
+  m(2, 2) = 2.5;
+  m(0, 3) = -9;
+  m(1, 3) = -7.5;
+  m(2, 3) = 30;
+  Volume vol = Volume::from_int16(dims, std::move(v), m);
+  vol.modality = "CT";
+  return vol;
+}
+
+json wait_ready(httplib::Client& cli, const std::string& id) {
+  for (int i = 0; i < 600; ++i) {
+    auto r = cli.Get("/v1/volumes/" + id);
+    if (!r) break;
+    const json j = json::parse(r->body);
+    if (j["status"] != "loading" && j["status"] != "unloaded") return j;
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return {};
+}
+
+TEST(ServerOrthanc, SeriesFromOrthancEqualsTheSeriesOnDisk) {
+  ASSERT_TRUE(fs::exists(kOrthanc)) << kOrthanc << " is missing: install Debian's orthanc (scripts/setup.sh)";
+  const auto temp_before = temp_entries("isocast-orthanc-");
+  const fs::path data = testing::scratch_dir("server_orthanc");
+  DicomWriteOptions opt;
+  opt.series_uid = kSeriesUid;
+  const std::vector<fs::path> files = write_dicom_series(test_volume(), data / "series", opt);
+  {
+    OrthancProcess orthanc;
+    ASSERT_GT(orthanc.port(), 0);
+    ASSERT_TRUE(orthanc.ready()) << "Orthanc did not start:\n" << orthanc.log();
+    // Upload the series.
+    httplib::Client up("127.0.0.1", orthanc.port());
+    for (const fs::path& f : files) {
+      std::ifstream in(f, std::ios::binary);
+      std::ostringstream s;
+      s << in.rdbuf();
+      auto r = up.Post("/instances", s.str(), "application/dicom");
+      ASSERT_TRUE(r);
+      ASSERT_EQ(r->status, 200) << r->body;
+    }
+    ServerConfig c;
+    c.port = 0;
+    c.phantoms = false;
+    c.data = data;
+    c.orthanc = orthanc.url();
+    Server server(c);
+    server.start();
+    httplib::Client cli("127.0.0.1", server.port());
+    cli.set_read_timeout(60, 0);
+    auto post = [&](const json& body) { return cli.Post("/v1/volumes", body.dump(), "application/json"); };
+    auto from_orthanc = post({{"orthanc", {{"url", orthanc.url() + "/"}, {"series", kSeriesUid}}}});
+    ASSERT_TRUE(from_orthanc->status == 202 || from_orthanc->status == 200) << from_orthanc->body;
+    auto from_disk = post({{"path", "series"}});
+    ASSERT_TRUE(from_disk->status == 202 || from_disk->status == 200) << from_disk->body;
+    const std::string oid = json::parse(from_orthanc->body)["id"], did = json::parse(from_disk->body)["id"];
+    json a = wait_ready(cli, oid), b = wait_ready(cli, did);
+    ASSERT_EQ(a["status"], "ready") << a.dump();
+    ASSERT_EQ(b["status"], "ready") << b.dump();
+    EXPECT_EQ(a["dims"], json({24, 20, 12}));
+    for (const char* k : {"dims", "spacing", "affine", "histogram", "modality", "sample_type", "default_iso"})
+      EXPECT_EQ(a[k], b[k]) << k;
+    EXPECT_EQ(a["affine"][0], json({0.75, 0.0, 0.0, -9.0}));
+    // The same scene renders to the same bytes from either volume.
+    const json scene = {{"width", 40}, {"height", 30}, {"tissues", {{{"iso", 300}}}}};
+    json sa = scene, sb = scene;
+    sa["volume"] = oid;
+    sb["volume"] = did;
+    auto ra = cli.Post("/v1/renders", sa.dump(), "application/json");
+    auto rb = cli.Post("/v1/renders", sb.dump(), "application/json");
+    ASSERT_EQ(ra->status, 200) << ra->body;
+    ASSERT_EQ(rb->status, 200) << rb->body;
+    EXPECT_EQ(ra->body, rb->body);
+    // Another server's URL is refused; an unknown series fails to load, by name.
+    auto other = post({{"orthanc", {{"url", "http://127.0.0.1:1"}, {"series", kSeriesUid}}}});
+    EXPECT_EQ(other->status, 403);
+    EXPECT_EQ(json::parse(other->body)["field"], "orthanc.url");
+    auto unknown = post({{"orthanc", {{"series", "2.25.1"}}}});
+    const json u = wait_ready(cli, json::parse(unknown->body)["id"]);
+    EXPECT_EQ(u["status"], "failed");
+    EXPECT_NE(u["error"].get<std::string>().find("2.25.1"), std::string::npos) << u.dump();
+    auto missing = post({{"orthanc", json::object()}});
+    EXPECT_EQ(json::parse(missing->body)["field"], "orthanc.series");
+  }
+  // No temporary folder left behind, by the server or by this test.
+  EXPECT_EQ(temp_entries("isocast-orthanc-"), temp_before);
+}
+
+}  // namespace
+}  // namespace isocast::server
