@@ -56,6 +56,7 @@ Renderer::Renderer(const Grid& grid, const Scene& scene)
       const float above = std::nextafter(t.iso, std::numeric_limits<float>::infinity());
       shells_.push_back(Shell::build(grid, *filter_, {below, above}));
     }
+  for (const Shell& shell : shells_) skips_.emplace_back(shell);
   shell_ms_ = ms_since(t0);
 }
 
@@ -82,7 +83,7 @@ void Renderer::render_tile(int tile, Frame* frame, RayCounters* counters, std::i
       const std::size_t pix = static_cast<std::size_t>(py) * frame->width + px;
       for (std::size_t t = 0; t < scene_.tissues.size(); ++t) {
         Hit hit;
-        const Shell* shell = shells_.empty() ? nullptr : &shells_[t];
+        const ShellSkip* shell = skips_.empty() ? nullptr : &skips_[t];
         if (!traverser_->first_hit(ray, scene_.tissues[t].iso, shell, &hit, counters)) continue;
         ++*hits;
         TissueBuffers& buf = frame->tissues[t];

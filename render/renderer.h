@@ -69,6 +69,7 @@ class Renderer {
   std::unique_ptr<Filter> filter_;
   std::unique_ptr<Field> field_;
   std::vector<Shell> shells_;
+  std::vector<ShellSkip> skips_;  // one per shell, pointing into shells_
   std::unique_ptr<Traverser> traverser_;
   int gradient_kind_ = 0;  // GradientKind
   double shell_ms_ = 0;

@@ -151,16 +151,19 @@ template <class Sampler>
 class Walk {
  public:
   using Cell = typename Sampler::Cell;
-  Walk(const Grid& grid, const TraversalOptions& opt, const Shell* shell, const Sampler& sampler,
+  Walk(const Grid& grid, const TraversalOptions& opt, const ShellSkip* skip, const Sampler& sampler,
        RayCounters* counters)
       : grid_(grid), opt_(opt), sampler_(sampler), counters_(counters) {
     n_[0] = grid.nx;
     n_[1] = grid.ny;
     n_[2] = grid.nz;
     for (int ax = 0; ax < 3; ++ax) cells_[ax] = std::max(n_[ax] - 1, 1);
+    const Shell* shell = skip ? &skip->shell() : nullptr;
     if (shell && shell->cells_x() == cells_[0] && shell->cells_y() == cells_[1] &&
-        shell->cells_z() == cells_[2] && grid.nx > 1 && grid.ny > 1 && grid.nz > 1)
+        shell->cells_z() == cells_[2] && grid.nx > 1 && grid.ny > 1 && grid.nz > 1) {
       shell_ = shell;
+      skip_ = skip;
+    }
   }
 
   bool run(const IndexRay& r, double t0, double t1, Hit* hit);
@@ -185,11 +188,31 @@ class Walk {
   // Exact mode: the extrema of the cubic along the ray inside (t_in, t_out).
   int extrema(const CellPoly& p, const IndexRay& r, const int c[3], double t_in, double t_out,
               double out[2]) const;
-  // Index of the macro-cell holding cell c, and whether it is empty.
   bool macro_empty(const int c[3]) const {
     return !shell_->macro_occupied(c[0] / Shell::kMacro, c[1] / Shell::kMacro, c[2] / Shell::kMacro);
   }
-  double macro_exit(const IndexRay& r, const int c[3], int* axis) const;
+  // The face of macro-cell m the ray leaves it by, along one axis.
+  double macro_exit(const IndexRay& r, int ax, int m, int step) const {
+    if (step == 0) return kInf;
+    const int bound = step > 0 ? std::min((m + 1) * Shell::kMacro, cells_[ax]) : m * Shell::kMacro;
+    return (bound - r.a[ax]) * r.inv[ax];
+  }
+  // The cell holding the ray at t, entering (or leaving) along step.
+  int cell_at(const IndexRay& r, int ax, double t, bool leaving, int lo, int hi) const {
+    const double p = r.a[ax] + t * r.b[ax];
+    const bool down = (r.b[ax] < 0) != leaving;
+    const double cell = down ? std::ceil(p) - 1 : std::floor(p);
+    return static_cast<int>(std::clamp(cell, static_cast<double>(lo), static_cast<double>(hi)));
+  }
+  bool skip_macros(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
+  // Counters at the end of a ray: every cell the DDA passed from start to
+  // c_end was either visited or skipped (one axis changes per DDA step).
+  void count_skipped(const int c_start[3], const int c_end[3], std::int64_t visited) const {
+    std::int64_t crossed = 1;
+    for (int ax = 0; ax < 3; ++ax) crossed += std::abs(c_end[ax] - c_start[ax]);
+    counters_->cells_visited += visited;
+    counters_->cells_skipped += crossed - visited;
+  }
   void finish(const IndexRay& r, double t, Hit* hit) const {
     hit->t = t;
     hit->index = {r.a[0] + t * r.b[0], r.a[1] + t * r.b[1], r.a[2] + t * r.b[2]};
@@ -198,6 +221,7 @@ class Walk {
   const Grid& grid_;
   const TraversalOptions& opt_;
   const Shell* shell_ = nullptr;
+  const ShellSkip* skip_ = nullptr;
   const Sampler& sampler_;
   RayCounters* counters_;
   int n_[3], cells_[3];
@@ -267,21 +291,50 @@ int Walk<Sampler>::extrema(const CellPoly& p, const IndexRay& r, const int c[3],
   return k;
 }
 
+// Empty-space skipping over macro-cells (ch. 8.1): from an empty macro-cell
+// m at chessboard distance d from any occupied one, every macro-cell within
+// d - 1 of m is empty, so the ray jumps to where it leaves that cube. False
+// when the ray ends first; on true, c is the first cell of the occupied
+// macro-cell the ray enters and t_in where it does.
 template <class Sampler>
-double Walk<Sampler>::macro_exit(const IndexRay& r, const int c[3], int* axis) const {
-  double best = kInf;
-  *axis = 0;
-  for (int ax = 0; ax < 3; ++ax) {
-    if (r.b[ax] == 0) continue;
-    const int m = c[ax] / Shell::kMacro;
-    const int bound = r.b[ax] > 0 ? std::min((m + 1) * Shell::kMacro, cells_[ax]) : m * Shell::kMacro;
-    const double t = (bound - r.a[ax]) * r.inv[ax];
-    if (t < best) {
-      best = t;
-      *axis = ax;
+bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_end, int c[3],
+                                double* t_in) {
+  constexpr int K = Shell::kMacro;
+  const int macros[3] = {shell_->macro_x(), shell_->macro_y(), shell_->macro_z()};
+  int m[3] = {c[0] / K, c[1] / K, c[2] / K};
+  for (;;) {
+    const int d = skip_->distance(m[0], m[1], m[2]);
+    if (d == 0) break;
+    // Leave the cube of empty macro-cells [m - (d-1), m + (d-1)].
+    int axis = -1;
+    double t = kInf;
+    for (int ax = 0; ax < 3; ++ax) {
+      if (step[ax] == 0) continue;
+      const int bound = step[ax] > 0 ? std::min((m[ax] + d) * K, cells_[ax]) : (m[ax] - d + 1) * K;
+      const double ta = (bound - r.a[ax]) * r.inv[ax];
+      if (ta < t) {
+        t = ta;
+        axis = ax;
+      }
+    }
+    if (axis < 0 || t >= t_end) return false;
+    // The macro-cell past the exit face; on the other axes where the ray is.
+    for (int ax = 0; ax < 3; ++ax) {
+      if (ax == axis) continue;
+      const int mp = cell_at(r, ax, t, false, 0, cells_[ax] - 1) / K;
+      m[ax] = std::clamp(mp, std::max(m[ax] - d + 1, 0), std::min(m[ax] + d - 1, macros[ax] - 1));
+    }
+    m[axis] += step[axis] > 0 ? d : -d;
+    if (m[axis] < 0 || m[axis] >= macros[axis]) return false;
+    *t_in = std::max(*t_in, t);
+    // Enter it: its face cell on the stepped axis, the cell at t on the others.
+    for (int ax = 0; ax < 3; ++ax) {
+      const int lo = m[ax] * K, hi = std::min(lo + K, cells_[ax]) - 1;
+      if (ax == axis) c[ax] = step[ax] > 0 ? lo : hi;
+      else c[ax] = cell_at(r, ax, t, false, lo, hi);
     }
   }
-  return best;
+  return true;
 }
 
 template <class Sampler>
@@ -290,12 +343,57 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   // the cell steps.
   int c[3], step[3];
   for (int ax = 0; ax < 3; ++ax) {
-    const double p = r.a[ax] + t_start * r.b[ax];
-    const double cell = r.b[ax] < 0 ? std::ceil(p) - 1 : std::floor(p);
-    c[ax] = static_cast<int>(std::clamp(cell, 0.0, static_cast<double>(cells_[ax] - 1)));
+    c[ax] = cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
     step[ax] = r.b[ax] > 0 ? 1 : (r.b[ax] < 0 ? -1 : 0);
   }
+  const int c_start[3] = {c[0], c[1], c[2]};
+  std::int64_t visited = 0;
+  // The end of the ray: count what was skipped, report the hit if any.
+  auto end_at_cell = [&](const int* ce) { count_skipped(c_start, ce, visited); };
+  const double t_box_end = t_end;
+  auto end_of_ray = [&]() {
+    int ce[3];
+    for (int ax = 0; ax < 3; ++ax) {
+      ce[ax] = cell_at(r, ax, t_box_end, true, 0, cells_[ax] - 1);
+      // Never behind the start (rounding at a face).
+      if (step[ax] > 0) ce[ax] = std::max(ce[ax], c_start[ax]);
+      if (step[ax] < 0) ce[ax] = std::min(ce[ax], c_start[ax]);
+      if (step[ax] == 0) ce[ax] = c_start[ax];
+    }
+    end_at_cell(ce);
+    return false;
+  };
+  // Skip empty space before and after the occupied box of the shell.
+  if (skip_) {
+    if (skip_->empty()) return end_of_ray();
+    double lo = t_start, hi = t_end;
+    for (int ax = 0; ax < 3; ++ax) {
+      if (r.b[ax] == 0) {
+        if (r.a[ax] < skip_->lo()[ax] || r.a[ax] > skip_->hi()[ax]) return end_of_ray();
+        continue;
+      }
+      double ta = (skip_->lo()[ax] - r.a[ax]) * r.inv[ax], tb = (skip_->hi()[ax] - r.a[ax]) * r.inv[ax];
+      if (ta > tb) std::swap(ta, tb);
+      lo = std::max(lo, ta);
+      hi = std::min(hi, tb);
+    }
+    if (lo > hi) return end_of_ray();
+    if (lo > t_start) {
+      t_start = lo;
+      for (int ax = 0; ax < 3; ++ax) {
+        c[ax] = cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
+        if (step[ax] > 0) c[ax] = std::max(c[ax], c_start[ax]);
+        if (step[ax] < 0) c[ax] = std::min(c[ax], c_start[ax]);
+      }
+    }
+    t_end = hi;
+  }
   SignState sign;
+  auto hit_at = [&](double t) {
+    end_at_cell(c);
+    finish(r, t, hit);
+    return true;
+  };
   // Sample the start so the sign of a skipped region is known.
   double g_in = sample(sampler_.load(c), r, t_start, c, -1);
   ++counters_->samples;
@@ -304,32 +402,10 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   double t_in = t_start;
 
   for (;;) {
-    // Skip empty space: a whole macro-cell without shell cells at once.
+    // Skip empty space: whole macro-cells without shell cells.
     if (shell_ && macro_empty(c)) {
-      int axis;
-      const double tm = std::min(macro_exit(r, c, &axis), t_end);
-      int last[3];
-      std::int64_t skipped = 1;
-      for (int ax = 0; ax < 3; ++ax) {
-        const int m0 = (c[ax] / Shell::kMacro) * Shell::kMacro;
-        const int m1 = std::min(m0 + Shell::kMacro, cells_[ax]) - 1;
-        const double p = r.a[ax] + tm * r.b[ax];
-        const double cell = r.b[ax] < 0 ? std::ceil(p) - 1 : std::floor(p);
-        last[ax] = static_cast<int>(std::clamp(cell, static_cast<double>(m0), static_cast<double>(m1)));
-        if (step[ax] > 0) last[ax] = std::max(last[ax], c[ax]);
-        if (step[ax] < 0) last[ax] = std::min(last[ax], c[ax]);
-        if (step[ax] == 0) last[ax] = c[ax];
-        skipped += std::abs(last[ax] - c[ax]);
-      }
-      counters_->cells_skipped += skipped;
+      if (!skip_macros(r, step, t_end, c, &t_in)) return end_of_ray();
       have_in = false;
-      if (tm >= t_end) return false;
-      // Step out of the macro-cell across its exit face.
-      for (int ax = 0; ax < 3; ++ax) c[ax] = last[ax];
-      c[axis] += step[axis];
-      if (c[axis] < 0 || c[axis] >= cells_[axis]) return false;
-      t_in = std::max(t_in, tm);
-      continue;
     }
     // Exit of this cell: the nearest next cell face (DDA step).
     int axis = -1;
@@ -347,15 +423,14 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
         axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
     if (shell_ && !shell_->contains(c[0], c[1], c[2])) {
       // Skip a cell outside the shell: no iso crossing inside it.
-      ++counters_->cells_skipped;
       have_in = false;
     } else {
-      ++counters_->cells_visited;
+      ++visited;
       const Cell p = sampler_.load(c);
       if (!have_in) {
         g_in = sample(p, r, t_in, c, -1);
         ++counters_->samples;
-        if (sign.feed(t_in, g_in, true) == Feed::Zero) return finish(r, sign.zero_t, hit), true;
+        if (sign.feed(t_in, g_in, true) == Feed::Zero) return hit_at(sign.zero_t);
       }
       // Points to test in this cell: the extrema (exact mode), then the exit face.
       double pts[3];
@@ -369,8 +444,8 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
         const double g = sample(p, r, pts[i], c, face ? axis : -1);
         ++counters_->samples;
         switch (sign.feed(pts[i], g)) {
-          case Feed::Zero: return finish(r, sign.zero_t, hit), true;
-          case Feed::Bracket: return finish(r, refine(p, r, c, ta, ga, pts[i], g), hit), true;
+          case Feed::Zero: return hit_at(sign.zero_t);
+          case Feed::Bracket: return hit_at(refine(p, r, c, ta, ga, pts[i], g));
           case Feed::None: break;
         }
         ta = pts[i];
@@ -379,7 +454,7 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
       g_in = ga;
       have_in = true;
     }
-    if (last_cell || t_out >= t_end) return false;
+    if (last_cell || t_out >= t_end) return end_of_ray();
     // DDA step into the neighbouring cell.
     c[axis] += step[axis];
     t_in = t_out;
@@ -451,7 +526,69 @@ Traverser::Traverser(const Grid& grid, const TraversalOptions& options, const Fi
     throw std::invalid_argument("accuracy.epsilon_mm: must be positive");
 }
 
+ShellSkip::ShellSkip(const Shell& shell) : shell_(&shell) {
+  // The box of the occupied macro-cells, in index coordinates.
+  int lo[3] = {shell.macro_x(), shell.macro_y(), shell.macro_z()}, hi[3] = {-1, -1, -1};
+  for (int k = 0; k < shell.macro_z(); ++k)
+    for (int j = 0; j < shell.macro_y(); ++j)
+      for (int i = 0; i < shell.macro_x(); ++i) {
+        if (!shell.macro_occupied(i, j, k)) continue;
+        const int m[3] = {i, j, k};
+        for (int ax = 0; ax < 3; ++ax) {
+          lo[ax] = std::min(lo[ax], m[ax]);
+          hi[ax] = std::max(hi[ax], m[ax]);
+        }
+      }
+  const int cells[3] = {shell.cells_x(), shell.cells_y(), shell.cells_z()};
+  empty_ = hi[0] < 0;
+  // Chessboard distance transform over the macro-cells: two raster passes
+  // over the 26-neighbourhood (exact for this metric), capped at 255.
+  mx_ = shell.macro_x();
+  my_ = shell.macro_y();
+  const int mz = shell.macro_z();
+  dist_.assign(static_cast<std::size_t>(mx_) * my_ * mz, 255);
+  auto at = [&](int i, int j, int k) -> std::uint8_t& {
+    return dist_[i + static_cast<std::size_t>(mx_) * (j + static_cast<std::size_t>(my_) * k)];
+  };
+  for (int k = 0; k < mz; ++k)
+    for (int j = 0; j < my_; ++j)
+      for (int i = 0; i < mx_; ++i)
+        if (shell.macro_occupied(i, j, k)) at(i, j, k) = 0;
+  auto pass = [&](int dir) {
+    for (int kk = 0; kk < mz; ++kk)
+      for (int jj = 0; jj < my_; ++jj)
+        for (int ii = 0; ii < mx_; ++ii) {
+          const int i = dir > 0 ? ii : mx_ - 1 - ii, j = dir > 0 ? jj : my_ - 1 - jj,
+                    k = dir > 0 ? kk : mz - 1 - kk;
+          int best = at(i, j, k);
+          // The 13 neighbours already visited in this scan order.
+          for (int dk = -1; dk <= 0; ++dk)
+            for (int dj = -1; dj <= 1; ++dj)
+              for (int di = -1; di <= 1; ++di) {
+                if (dk == 0 && (dj > 0 || (dj == 0 && di >= 0))) continue;
+                const int ni = i + dir * di, nj = j + dir * dj, nk = k + dir * dk;
+                if (ni < 0 || nj < 0 || nk < 0 || ni >= mx_ || nj >= my_ || nk >= mz) continue;
+                best = std::min(best, at(ni, nj, nk) + 1);
+              }
+          at(i, j, k) = static_cast<std::uint8_t>(std::min(best, 255));
+        }
+  };
+  pass(1);
+  pass(-1);
+  for (int ax = 0; ax < 3 && !empty_; ++ax) {
+    lo_[ax] = lo[ax] * Shell::kMacro;
+    hi_[ax] = std::min((hi[ax] + 1) * Shell::kMacro, cells[ax]);
+  }
+}
+
 bool Traverser::first_hit(const Ray& ray, float iso, const Shell* shell, Hit* hit,
+                          RayCounters* counters, double t0, double t1) const {
+  if (!shell) return first_hit(ray, iso, nullptr, hit, counters, t0, t1);
+  const ShellSkip skip(*shell);
+  return first_hit(ray, iso, &skip, hit, counters, t0, t1);
+}
+
+bool Traverser::first_hit(const Ray& ray, float iso, const ShellSkip* shell, Hit* hit,
                           RayCounters* counters, double t0, double t1) const {
   RayCounters scratch;
   if (!counters) counters = &scratch;

@@ -15,8 +15,10 @@
 // touches iso without crossing gives no hit (CONVENTIONS.md).
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <vector>
 
 #include "io/geometry.h"
 #include "render/camera.h"
@@ -69,6 +71,30 @@ struct Hit {
   Vec3 index;                                          // hit point, index space
 };
 
+// What the traversal keeps of a shell, built once per shell: the shell, the
+// index-space box around its occupied macro-cells (rays are clipped to it
+// before the DDA starts) and, per macro-cell, the chessboard distance in
+// macro-cells to the nearest occupied one (0: occupied), so a ray leaves a
+// whole cube of empty macro-cells in one step.
+class ShellSkip {
+ public:
+  explicit ShellSkip(const Shell& shell);
+  const Shell& shell() const { return *shell_; }
+  bool empty() const { return empty_; }
+  const double* lo() const { return lo_; }
+  const double* hi() const { return hi_; }
+  int distance(int mi, int mj, int mk) const {
+    return dist_[mi + static_cast<std::size_t>(mx_) * (mj + static_cast<std::size_t>(my_) * mk)];
+  }
+
+ private:
+  const Shell* shell_;
+  bool empty_ = true;
+  double lo_[3] = {0, 0, 0}, hi_[3] = {0, 0, 0};
+  int mx_ = 0, my_ = 0;
+  std::vector<std::uint8_t> dist_;
+};
+
 class Traverser {
  public:
   // field: the reconstruction to sample; null means trilinear, which uses a
@@ -78,8 +104,16 @@ class Traverser {
   // First hit of `iso` along the world ray with t in [t0, t1]. shell may be
   // null (every cell is sampled); when given it must be built for this iso
   // (or a set containing it) and the traverser's filter.
+  bool first_hit(const Ray& ray, float iso, const ShellSkip* skip, Hit* hit,
+                 RayCounters* counters, double t0 = 0,
+                 double t1 = std::numeric_limits<double>::infinity()) const;
+  // The same with a bare shell (builds its ShellSkip per call: O(macro-cells)).
   bool first_hit(const Ray& ray, float iso, const Shell* shell, Hit* hit, RayCounters* counters,
                  double t0 = 0, double t1 = std::numeric_limits<double>::infinity()) const;
+  bool first_hit(const Ray& ray, float iso, std::nullptr_t, Hit* hit, RayCounters* counters,
+                 double t0 = 0, double t1 = std::numeric_limits<double>::infinity()) const {
+    return first_hit(ray, iso, static_cast<const ShellSkip*>(nullptr), hit, counters, t0, t1);
+  }
 
   const Grid& grid() const { return grid_; }
   const TraversalOptions& options() const { return options_; }
