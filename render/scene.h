@@ -13,10 +13,54 @@
 
 namespace isocast {
 
+// Phong coefficients of a tissue: I = A + D (N.L) + S cos(beta)^n
+// (Bosma 2000, eq. 4.1, ch. 8.4).
+struct Shading {
+  double ambient = 0.12;
+  double diffuse = 0.75;
+  double specular = 0.35;
+  double exponent = 40;
+};
+
 struct Tissue {
   float iso = 0;
   std::string name;
   std::array<double, 3> color{1, 1, 1};  // linear RGB in [0, 1]
+  // The deferred pipeline (ch. 8.4 to 8.7, render/composite.h).
+  bool has_iso_high = false;  // an interval [iso, iso_high] (ch. 8.3)
+  float iso_high = 0;
+  bool use_hls = false;       // colour by HLS (ch. 8.5.2) instead of color
+  double hue = 0;             // degrees, [0, 360)
+  double saturation = 0;      // [0, 1]
+  double opacity = 1;         // [0, 1]
+  bool visible = true;
+  Shading shading{};
+};
+
+// The light of the re-compositor. Head: along the view direction from the
+// eye (L = O = -forward); directional: travelling along `direction` (world,
+// unit); point at the eye (endoscopy): per pixel L = -ray direction.
+enum class LightType { Head, Directional, PointAtEye };
+struct Light {
+  LightType type = LightType::Head;
+  Vec3 direction{0, 0, 1};
+};
+
+// A cut plane removes the half-space its normal points into (ch. 8.7). Where
+// it passes through a tissue's interior the cut face is drawn: "mpr" maps
+// the field on the plane through window [lo, hi] and the plane's colour
+// (color, or HLS hue/saturation), "flat" flat-shades it in the tissue's
+// colour, "none" leaves it open.
+enum class CutFace { Mpr, Flat, None };
+struct CutPlane {
+  Vec3 point;
+  Vec3 normal{0, 0, 1};  // unit
+  CutFace face = CutFace::Mpr;
+  bool has_window = false;  // default window: the grid's data range
+  double window_lo = 0, window_hi = 1;
+  std::array<double, 3> color{1, 1, 1};
+  bool use_hls = false;
+  double hue = 0, saturation = 0;
 };
 
 struct Scene {
@@ -28,6 +72,11 @@ struct Scene {
   // "central" (default, eq. 2.11), "intermediate", "congruent" or "surface".
   std::string gradient = "central";
   TraversalOptions traversal;   // accuracy, method, step_voxels, exact
+  // The deferred pipeline (render/layers.h, render/composite.h).
+  Light light;
+  std::vector<CutPlane> cut_planes;
+  int layers = 1;  // depth layers kept per tissue, [1, kMaxLayers]
+  static constexpr int kMaxLayers = 8;
 };
 
 // The default scene for a grid: an anterior view (the camera in front of

@@ -74,21 +74,78 @@ void parse_camera(const json& j, CameraSpec* cam) {
   }
 }
 
+double unit_number(const json& j, const std::string& path) {
+  const double v = number(j, path);
+  if (v < 0 || v > 1) fail(path, "must be in [0, 1]");
+  return v;
+}
+
+// "hls": {"hue": degrees in [0, 360), "saturation": [0, 1]} (ch. 8.5.2).
+void parse_hls(const json& j, const std::string& path, double* hue, double* saturation) {
+  only_keys(j, path, {"hue", "saturation"});
+  if (!j.contains("hue")) fail(path + ".hue", "required");
+  *hue = number(j["hue"], path + ".hue");
+  if (*hue < 0 || *hue >= 360) fail(path + ".hue", "must be in [0, 360)");
+  *saturation = j.contains("saturation") ? unit_number(j["saturation"], path + ".saturation") : 1.0;
+}
+
+void parse_shading(const json& j, const std::string& path, Shading* sh) {
+  only_keys(j, path, {"ambient", "diffuse", "specular", "exponent"});
+  if (j.contains("ambient")) sh->ambient = unit_number(j["ambient"], path + ".ambient");
+  if (j.contains("diffuse")) sh->diffuse = unit_number(j["diffuse"], path + ".diffuse");
+  if (j.contains("specular")) sh->specular = unit_number(j["specular"], path + ".specular");
+  if (j.contains("exponent")) {
+    sh->exponent = number(j["exponent"], path + ".exponent");
+    if (sh->exponent < 0 || sh->exponent > 1000) fail(path + ".exponent", "must be in [0, 1000]");
+  }
+}
+
+Vec3 unit_vec3(const json& j, const std::string& path) {
+  const Vec3 v = vec3(j, path);
+  if (!(length(v) > 0)) fail(path, "must not be zero");
+  return normalize(v);
+}
+
+// The compositing fields of a tissue; also applies a partial tissue (the
+// changes of `isocast composite`).
+void parse_tissue_look(const json& j, const std::string& path, Tissue* t) {
+  if (j.contains("color") && j.contains("hls")) fail(path, "give at most one of \"color\" and \"hls\"");
+  if (j.contains("color")) {
+    const Vec3 c = vec3(j["color"], path + ".color");
+    for (int a = 0; a < 3; ++a) {
+      if (c[a] < 0 || c[a] > 1) fail(path + ".color", "components must be in [0, 1]");
+      t->color[a] = c[a];
+    }
+    t->use_hls = false;
+  }
+  if (j.contains("hls")) {
+    parse_hls(j["hls"], path + ".hls", &t->hue, &t->saturation);
+    t->use_hls = true;
+  }
+  if (j.contains("opacity")) t->opacity = unit_number(j["opacity"], path + ".opacity");
+  if (j.contains("visible")) {
+    if (!j["visible"].is_boolean()) fail(path + ".visible", "must be true or false");
+    t->visible = j["visible"].get<bool>();
+  }
+  if (j.contains("shading")) parse_shading(j["shading"], path + ".shading", &t->shading);
+}
+
 Tissue parse_tissue(const json& j, const std::string& path) {
-  only_keys(j, path, {"iso", "name", "color"});
+  only_keys(j, path, {"iso", "name", "color", "iso_high", "hls", "opacity", "visible", "shading"});
   Tissue t;
   if (!j.contains("iso")) fail(path + ".iso", "required");
   const double iso = number(j["iso"], path + ".iso");
   if (std::abs(iso) > 3.4e38) fail(path + ".iso", "out of float range");
   t.iso = static_cast<float>(iso);
   if (j.contains("name")) t.name = string(j["name"], path + ".name");
-  if (j.contains("color")) {
-    const Vec3 c = vec3(j["color"], path + ".color");
-    for (int a = 0; a < 3; ++a) {
-      if (c[a] < 0 || c[a] > 1) fail(path + ".color", "components must be in [0, 1]");
-      t.color[a] = c[a];
-    }
+  if (j.contains("iso_high")) {
+    const double hi = number(j["iso_high"], path + ".iso_high");
+    if (std::abs(hi) > 3.4e38) fail(path + ".iso_high", "out of float range");
+    if (!(hi > t.iso)) fail(path + ".iso_high", "must be greater than iso");
+    t.has_iso_high = true;
+    t.iso_high = static_cast<float>(hi);
   }
+  parse_tissue_look(j, path, &t);
   return t;
 }
 
@@ -135,6 +192,90 @@ void parse_accuracy(const json& j, Accuracy* acc) {
 
 json vec_json(const Vec3& v) { return json::array({v.x, v.y, v.z}); }
 
+// "light": {"type": "head"} | {"type": "directional", "direction": [x, y, z]}
+// | {"type": "point_at_eye"}.
+Light parse_light(const json& j, const std::string& path) {
+  if (!j.is_object() || !j.contains("type")) fail(path + ".type", "required");
+  const std::string type = string(j["type"], path + ".type");
+  Light l;
+  if (type == "directional") {
+    only_keys(j, path, {"type", "direction"});
+    if (!j.contains("direction")) fail(path + ".direction", "required");
+    l.type = LightType::Directional;
+    l.direction = unit_vec3(j["direction"], path + ".direction");
+  } else if (type == "head" || type == "point_at_eye") {
+    only_keys(j, path, {"type"});
+    l.type = type == "head" ? LightType::Head : LightType::PointAtEye;
+  } else {
+    fail(path + ".type", "must be \"head\", \"directional\" or \"point_at_eye\"");
+  }
+  return l;
+}
+
+// "cut_planes": [{"point", "normal", "face", "window", "color" | "hls"}].
+std::vector<CutPlane> parse_cut_planes(const json& j, const std::string& path) {
+  if (!j.is_array()) fail(path, "must be an array");
+  if (j.size() > 16) fail(path, "at most 16 cut planes");
+  std::vector<CutPlane> planes;
+  for (std::size_t i = 0; i < j.size(); ++i) {
+    const std::string p = path + "[" + std::to_string(i) + "]";
+    const json& c = j[i];
+    only_keys(c, p, {"point", "normal", "face", "window", "color", "hls"});
+    CutPlane cp;
+    if (!c.contains("point")) fail(p + ".point", "required");
+    if (!c.contains("normal")) fail(p + ".normal", "required");
+    cp.point = vec3(c["point"], p + ".point");
+    cp.normal = unit_vec3(c["normal"], p + ".normal");
+    if (c.contains("face")) {
+      const std::string f = string(c["face"], p + ".face");
+      if (f == "mpr") cp.face = CutFace::Mpr;
+      else if (f == "flat") cp.face = CutFace::Flat;
+      else if (f == "none") cp.face = CutFace::None;
+      else fail(p + ".face", "must be \"mpr\", \"flat\" or \"none\"");
+    }
+    if (c.contains("window")) {
+      const json& w = c["window"];
+      if (!w.is_array() || w.size() != 2) fail(p + ".window", "must be [lo, hi]");
+      cp.window_lo = number(w[0], p + ".window[0]");
+      cp.window_hi = number(w[1], p + ".window[1]");
+      if (!(cp.window_hi > cp.window_lo)) fail(p + ".window", "hi must be greater than lo");
+      cp.has_window = true;
+    }
+    if (c.contains("color") && c.contains("hls")) fail(p, "give at most one of \"color\" and \"hls\"");
+    if (c.contains("color")) {
+      const Vec3 col = vec3(c["color"], p + ".color");
+      for (int a = 0; a < 3; ++a) {
+        if (col[a] < 0 || col[a] > 1) fail(p + ".color", "components must be in [0, 1]");
+        cp.color[a] = col[a];
+      }
+    }
+    if (c.contains("hls")) {
+      parse_hls(c["hls"], p + ".hls", &cp.hue, &cp.saturation);
+      cp.use_hls = true;
+    }
+    planes.push_back(cp);
+  }
+  return planes;
+}
+
+json light_json(const Light& l) {
+  if (l.type == LightType::Directional) return json{{"type", "directional"}, {"direction", vec_json(l.direction)}};
+  return json{{"type", l.type == LightType::Head ? "head" : "point_at_eye"}};
+}
+
+json cut_planes_json(const std::vector<CutPlane>& planes) {
+  json a = json::array();
+  for (const CutPlane& c : planes) {
+    json cj{{"point", vec_json(c.point)}, {"normal", vec_json(c.normal)},
+            {"face", c.face == CutFace::Mpr ? "mpr" : (c.face == CutFace::Flat ? "flat" : "none")}};
+    if (c.has_window) cj["window"] = json::array({c.window_lo, c.window_hi});
+    if (c.use_hls) cj["hls"] = json{{"hue", c.hue}, {"saturation", c.saturation}};
+    else cj["color"] = json::array({c.color[0], c.color[1], c.color[2]});
+    a.push_back(cj);
+  }
+  return a;
+}
+
 }  // namespace
 
 Scene parse_scene(const std::string& json_text, const Scene& base) {
@@ -145,7 +286,7 @@ Scene parse_scene(const std::string& json_text, const Scene& base) {
     throw std::invalid_argument(std::string("scene: not valid JSON: ") + e.what());
   }
   only_keys(j, "", {"width", "height", "camera", "tissues", "filter", "gradient", "accuracy",
-                    "method", "step_voxels", "exact"});
+                    "method", "step_voxels", "exact", "light", "cut_planes", "layers"});
   Scene s = base;
   if (j.contains("width")) s.width = static_cast<int>(integer(j["width"], "width", 1, 16384));
   if (j.contains("height")) s.height = static_cast<int>(integer(j["height"], "height", 1, 16384));
@@ -183,10 +324,37 @@ Scene parse_scene(const std::string& json_text, const Scene& base) {
     if (!j["exact"].is_boolean()) fail("exact", "must be true or false");
     s.traversal.exact = j["exact"].get<bool>();
   }
+  if (j.contains("light")) s.light = parse_light(j["light"], "light");
+  if (j.contains("cut_planes")) s.cut_planes = parse_cut_planes(j["cut_planes"], "cut_planes");
+  if (j.contains("layers")) s.layers = static_cast<int>(integer(j["layers"], "layers", 1, Scene::kMaxLayers));
   if (s.traversal.exact && s.filter.name != "trilinear")
     fail("exact", "only available with the trilinear filter");
   // The camera as a whole (up parallel to the view, look_at == position).
   (void)Camera(s.camera, s.width, s.height);
+  return s;
+}
+
+Scene apply_changes(const Scene& base, const std::string& changes_text) {
+  json j;
+  try {
+    j = json::parse(changes_text);
+  } catch (const json::parse_error& e) {
+    throw std::invalid_argument(std::string("changes: not valid JSON: ") + e.what());
+  }
+  only_keys(j, "changes", {"tissues", "cut_planes", "light"});
+  Scene s = base;
+  if (j.contains("tissues")) {
+    const json& t = j["tissues"];
+    if (!t.is_array()) fail("changes.tissues", "must be an array");
+    if (t.size() > s.tissues.size()) fail("changes.tissues", "more entries than the scene has tissues");
+    for (std::size_t i = 0; i < t.size(); ++i) {
+      const std::string path = "changes.tissues[" + std::to_string(i) + "]";
+      only_keys(t[i], path, {"color", "hls", "opacity", "visible", "shading"});
+      parse_tissue_look(t[i], path, &s.tissues[i]);
+    }
+  }
+  if (j.contains("cut_planes")) s.cut_planes = parse_cut_planes(j["cut_planes"], "changes.cut_planes");
+  if (j.contains("light")) s.light = parse_light(j["light"], "changes.light");
   return s;
 }
 
@@ -207,6 +375,15 @@ std::string scene_to_json(const Scene& s) {
   for (const Tissue& t : s.tissues) {
     json tj{{"iso", t.iso}, {"color", {t.color[0], t.color[1], t.color[2]}}};
     if (!t.name.empty()) tj["name"] = t.name;
+    if (t.has_iso_high) tj["iso_high"] = t.iso_high;
+    if (t.use_hls) {
+      tj.erase("color");
+      tj["hls"] = json{{"hue", t.hue}, {"saturation", t.saturation}};
+    }
+    tj["opacity"] = t.opacity;
+    tj["visible"] = t.visible;
+    tj["shading"] = json{{"ambient", t.shading.ambient}, {"diffuse", t.shading.diffuse},
+                         {"specular", t.shading.specular}, {"exponent", t.shading.exponent}};
     tissues.push_back(tj);
   }
   j["tissues"] = tissues;
@@ -223,6 +400,9 @@ std::string scene_to_json(const Scene& s) {
   j["method"] = s.traversal.method == Method::Iso ? "iso" : "fixed-step";
   j["step_voxels"] = s.traversal.step_voxels;
   j["exact"] = s.traversal.exact;
+  j["light"] = light_json(s.light);
+  j["cut_planes"] = cut_planes_json(s.cut_planes);
+  j["layers"] = s.layers;
   return j.dump();
 }
 

@@ -28,4 +28,12 @@ namespace isocast {
 Scene parse_scene(const std::string& json_text, const Scene& base = Scene{});
 std::string scene_to_json(const Scene& scene);
 
+// Re-compositing changes (render/composite.h) applied to a scene, as strict:
+// {"tissues": [partial tissues matched by index: "color" | "hls", "opacity",
+//  "visible", "shading"], "cut_planes": [...] (replaces the list),
+//  "light": {...}}. Per tissue the scene also takes "iso_high", "hls",
+// "opacity", "visible", "shading"; per scene "light", "cut_planes",
+// "layers" (render/scene.h).
+Scene apply_changes(const Scene& base, const std::string& changes_json);
+
 }  // namespace isocast
