@@ -528,6 +528,18 @@ std::vector<FileJob> jobs_for(const std::vector<FrameRef>& slices) {
 // false when T is int16 and a value is not exactly an int16.
 template <class T>
 bool rescale_into(std::span<const std::int32_t> stored, const FrameInfo& f, T* out) {
+  if constexpr (std::is_same_v<T, std::int16_t>) {
+    // Fast path: slope 1 and an integral intercept need no floating point.
+    if (f.slope == 1 && f.intercept == std::floor(f.intercept) && std::abs(f.intercept) < 65536) {
+      const auto shift = static_cast<std::int32_t>(f.intercept);
+      for (std::size_t p = 0; p < stored.size(); ++p) {
+        const std::int32_t v = stored[p] + shift;
+        if (v < -32768 || v > 32767) return false;
+        out[p] = static_cast<std::int16_t>(v);
+      }
+      return true;
+    }
+  }
   for (std::size_t p = 0; p < stored.size(); ++p) {
     const double v = stored[p] * f.slope + f.intercept;
     if constexpr (std::is_same_v<T, std::int16_t>) {

@@ -2,6 +2,7 @@
 // set loads, or fails the way its SOURCE.md leads one to expect, and agrees
 // with the dcm2niix / NIfTI references beside it.
 #include <gtest/gtest.h>
+#include <tbb/global_control.h>
 
 #include <cmath>
 #include <map>
@@ -312,6 +313,29 @@ TEST(DicomReal, EmriWithoutGeometryIsLowConfidence) {
   ASSERT_EQ(listed.size(), 1u);
   EXPECT_EQ(listed[0].confidence, "low");
   EXPECT_TRUE(contains(listed[0].warnings, "InstanceNumber"));
+}
+
+// Parallel decoding gives the same volume with one worker or several.
+TEST(DicomReal, ResultDoesNotDependOnThreadCount) {
+  REQUIRE_REAL("dcm_qa_frag/In/6001_anat-T1w_acq-tfl");
+  const auto dir = real_data("dcm_qa_frag/In/6001_anat-T1w_acq-tfl");
+  const Volume many = load_dicom(dir, {});
+  tbb::global_control one(tbb::global_control::max_allowed_parallelism, 1);
+  const Volume single = load_dicom(dir, {});
+  EXPECT_EQ(single.samples, many.samples);
+  EXPECT_EQ(single.affine, many.affine);
+  EXPECT_EQ(single.warnings, many.warnings);
+}
+
+// isocast::load_volume / describe dispatch folders and files here.
+TEST(DicomReal, LoadVolumeDispatchesToDicom) {
+  REQUIRE_REAL("dcm_qa_sag/In/XA30/enhanced/5_Product_EPI_Sag_Ascending/0063.dcm");
+  const auto file = real_data("dcm_qa_sag/In/XA30/enhanced/5_Product_EPI_Sag_Ascending/0063.dcm");
+  EXPECT_EQ(load_volume(file).samples, load_dicom(file, {}).samples);
+  const auto dir = real_data("dcm_qa_sag/In/XA30/classic");
+  EXPECT_EQ(load_volume(dir).samples, load_dicom(dir, {}).samples);
+  ASSERT_EQ(describe(dir).size(), 1u);
+  EXPECT_EQ(describe(dir)[0].dims, (std::array<std::int64_t, 3>{86, 86, 63}));
 }
 
 // Every real DICOM folder: describe never throws, and every series listed
