@@ -27,7 +27,10 @@ Scene default_scene(const Grid& grid, float iso) {
   const Vec3 centre = (lo + hi) * 0.5;
   const Vec3 size = hi - lo;
   Scene s;
-  s.tissues.push_back({iso, "surface", {1, 1, 1}});
+  Tissue surface;
+  surface.iso = iso;
+  surface.name = "surface";
+  s.tissues.push_back(surface);
   // Anterior view: forward +P (LPS y), up +S (LPS z), right = +L.
   CameraSpec& cam = s.camera;
   cam.projection = Projection::Orthographic;

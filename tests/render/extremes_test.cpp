@@ -47,7 +47,7 @@ Scene ortho_scene(const Vec3& look_at, const Vec3& dir, double height_mm, float 
   s.camera.position = look_at - normalize(dir) * 50;
   s.camera.up = std::abs(normalize(dir).z) > 0.9 ? Vec3{0, 1, 0} : Vec3{0, 0, 1};
   s.camera.height_mm = height_mm;
-  s.tissues = {{iso, "t", {1, 1, 1}}};
+  s.tissues = {test::tissue(iso, "t")};
   return s;
 }
 

@@ -12,10 +12,19 @@
 
 #include "render/camera.h"
 #include "render/grid.h"
+#include "render/scene.h"
 
 namespace isocast::test {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
+
+inline Tissue tissue(float iso, const std::string& name, std::array<double, 3> color = {1, 1, 1}) {
+  Tissue t;
+  t.iso = iso;
+  t.name = name;
+  t.color = color;
+  return t;
+}
 
 // Samples v(i, j, k) = f(i, j, k) on an nx x ny x nz grid.
 inline Grid grid_of(int nx, int ny, int nz, const std::function<double(int, int, int)>& f,

@@ -47,7 +47,7 @@ int check_view(const Grid& g, const CameraSpec& cam, int w, int h, double iso) {
   scene.width = w;
   scene.height = h;
   scene.camera = cam;
-  scene.tissues = {{static_cast<float>(iso), "plane", {1, 1, 1}}};
+  scene.tissues = {test::tissue(static_cast<float>(iso), "plane")};
   scene.traversal.accuracy.epsilon_mm = 1e-6;
   const Renderer renderer(g, scene);
   const Frame frame = renderer.render(2);

@@ -30,7 +30,7 @@ Scene blob_scene(const Grid& g, int w, int h) {
   s.width = w;
   s.height = h;
   s.camera.position = s.camera.position + Vec3{7, 0, 9};  // oblique
-  s.tissues.push_back({30, "outer", {0.9, 0.6, 0.5}});
+  s.tissues.push_back(test::tissue(30, "outer", {0.9, 0.6, 0.5}));
   return s;
 }
 
