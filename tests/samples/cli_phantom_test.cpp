@@ -14,8 +14,18 @@ namespace {
 
 namespace fs = std::filesystem;
 
-int phantom(const std::string& args, std::string* out) {
-  return testing::run("'" + testing::isocast_exe().string() + "' phantom " + args, out);
+// Runs `isocast phantom ARGS [--out 'DIR']` (no --out when dir is empty).
+int phantom(const std::string& args, const fs::path& dir, std::string* out) {
+  std::string cmd = "'";
+  cmd += testing::isocast_exe().string();
+  cmd += "' phantom ";
+  cmd += args;
+  if (!dir.empty()) {
+    cmd += " --out '";
+    cmd += dir.string();
+    cmd += "'";
+  }
+  return testing::run(cmd, out);
 }
 
 std::vector<std::string> names_in(const fs::path& dir) {
@@ -27,30 +37,30 @@ std::vector<std::string> names_in(const fs::path& dir) {
 
 TEST(PhantomCommand, ListsEveryPhantom) {
   std::string out;
-  ASSERT_EQ(phantom("--list", &out), 0) << out;
+  ASSERT_EQ(phantom("--list", {}, &out), 0) << out;
   for (const auto& p : phantom_list()) EXPECT_NE(out.find(p.name + " "), std::string::npos) << out;
 }
 
 TEST(PhantomCommand, WritesDicomAndRefusesANonEmptyFolder) {
   const fs::path dir = testing::scratch_dir("cli_phantom_dicom") / "cube";
   std::string out;
-  ASSERT_EQ(phantom("cube --out '" + dir.string() + "'", &out), 0) << out;
+  ASSERT_EQ(phantom("cube", dir, &out), 0) << out;
   EXPECT_EQ(names_in(dir), (std::vector<std::string>{"IM_0001.dcm", "IM_0002.dcm"}));
   EXPECT_NE(out.find("dims 2 x 2 x 2"), std::string::npos) << out;
   EXPECT_NE(out.find("spacing 1 x 1 x 1 mm"), std::string::npos) << out;
   EXPECT_NE(out.find("wrote 2 files"), std::string::npos) << out;
   // Again: the folder is no longer empty.
-  EXPECT_EQ(phantom("cube --out '" + dir.string() + "'", &out), 1) << out;
+  EXPECT_EQ(phantom("cube", dir, &out), 1) << out;
   EXPECT_NE(out.find("not empty"), std::string::npos) << out;
   EXPECT_NE(out.find(dir.string()), std::string::npos) << out;
-  EXPECT_EQ(phantom("voxel --force --out '" + dir.string() + "'", &out), 0) << out;
+  EXPECT_EQ(phantom("voxel --force", dir, &out), 0) << out;
   EXPECT_EQ(names_in(dir).size(), 3u);  // IM_0001..3 of the voxel overwrite the cube's
 }
 
 TEST(PhantomCommand, WritesNiftiThatLoadsBack) {
   const fs::path dir = testing::scratch_dir("cli_phantom_nifti");
   std::string out;
-  ASSERT_EQ(phantom("sphere --slices 5 --format nifti --out '" + dir.string() + "'", &out), 0)
+  ASSERT_EQ(phantom("sphere --slices 5 --format nifti", dir, &out), 0)
       << out;
   const fs::path file = dir / "sphere.nii.gz";
   ASSERT_TRUE(fs::exists(file)) << out;
@@ -66,16 +76,16 @@ TEST(PhantomCommand, WritesNiftiThatLoadsBack) {
 TEST(PhantomCommand, ClearErrors) {
   const fs::path dir = testing::scratch_dir("cli_phantom_errors");
   std::string out;
-  EXPECT_EQ(phantom("skull --out '" + (dir / "a").string() + "'", &out), 1);
+  EXPECT_EQ(phantom("skull", (dir / "a"), &out), 1);
   EXPECT_NE(out.find("unknown phantom 'skull'"), std::string::npos) << out;
   EXPECT_FALSE(fs::exists(dir / "a"));  // nothing made for a bad name
   { std::ofstream(dir / "file") << "x"; }
-  EXPECT_EQ(phantom("voxel --out '" + (dir / "file").string() + "'", &out), 1);
+  EXPECT_EQ(phantom("voxel", (dir / "file"), &out), 1);
   EXPECT_NE(out.find("not a folder"), std::string::npos) << out;
-  EXPECT_EQ(phantom("voxel --out '" + (dir / "file" / "sub").string() + "'", &out), 1);
+  EXPECT_EQ(phantom("voxel", (dir / "file" / "sub"), &out), 1);
   EXPECT_NE(out.find("cannot create"), std::string::npos) << out;
-  EXPECT_NE(phantom("voxel --format png --out '" + (dir / "b").string() + "'", &out), 0);
-  EXPECT_EQ(phantom("voxel", &out), 1);
+  EXPECT_NE(phantom("voxel --format png", (dir / "b"), &out), 0);
+  EXPECT_EQ(phantom("voxel", {}, &out), 1);
   EXPECT_NE(out.find("--out"), std::string::npos) << out;
 }
 
