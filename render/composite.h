@@ -1,0 +1,41 @@
+// The re-compositor (Bosma 2000, ch. 8.4 to 8.7, fig. 8.6, 8.9, 9.3):
+// stored depth layers (layers.h) + shading tables, colour tables, light,
+// tissue visibility and opacity and cut planes -> an RGBA image, in 2D. It
+// casts no ray: cut faces sample the field on the plane (an oblique MPR),
+// a 2D operation. Pixels whose kept layers run out under new cut planes
+// are cast again by LayerRenderer::update before compositing.
+#pragma once
+
+#include <cstdint>
+
+#include "io/image_io.h"
+#include "render/field.h"
+#include "render/layers.h"
+#include "render/scene.h"
+
+namespace isocast {
+
+struct CompositeStats {
+  std::int64_t rays_cast = 0;  // set by the caller: LayerRenderer::update's count
+  double composite_ms = 0;
+};
+
+class Compositor {
+ public:
+  // field: the scene's reconstruction of the volume, for cut faces; may be
+  // null when no cut plane draws a face. Keeps a reference.
+  explicit Compositor(const Field* field = nullptr);
+
+  // RGBA, row 0 at the top, premultiplied over black: per pixel the kept
+  // layers of every visible tissue and the cut faces, inside the part of the
+  // ray the cut planes keep, blended front to back (alpha = opacity).
+  // Throws std::invalid_argument when the scene does not match the frame or
+  // a cut face needs the field and there is none.
+  Image8 composite(const LayerFrame& frame, const Scene& scene, CompositeStats* stats = nullptr) const;
+
+ private:
+  const Field* field_;
+  double data_lo_ = 0, data_hi_ = 1;  // the default MPR window
+};
+
+}  // namespace isocast

@@ -1,0 +1,350 @@
+#include "render/layers.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <string>
+
+#include "render/field.h"
+#include "render/filter.h"
+#include "render/gradient.h"
+#include "render/shell.h"
+#include "render/traverse.h"
+
+namespace isocast {
+namespace {
+
+constexpr float kNoHit = std::numeric_limits<float>::infinity();
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+double ms_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+void validate(const Grid& grid, const Scene& scene) {
+  if (scene.tissues.empty()) throw std::invalid_argument("tissues: at least one tissue is required");
+  if (grid.v.empty()) throw std::invalid_argument("layers: empty grid");
+  if (scene.layers < 1 || scene.layers > Scene::kMaxLayers)
+    throw std::invalid_argument("layers: must be in [1, " + std::to_string(Scene::kMaxLayers) + "]");
+  for (std::size_t i = 0; i < scene.tissues.size(); ++i) {
+    const Tissue& t = scene.tissues[i];
+    const std::string path = "tissues[" + std::to_string(i) + "]";
+    if (!std::isfinite(t.iso)) throw std::invalid_argument(path + ".iso: must be finite");
+    if (t.has_iso_high && !(std::isfinite(t.iso_high) && t.iso_high > t.iso))
+      throw std::invalid_argument(path + ".iso_high: must be finite and greater than iso");
+  }
+}
+
+// The iso-values whose crossings bound a tissue: one, or two for an interval.
+std::vector<float> tissue_isos(const Tissue& t) {
+  std::vector<float> isos{t.iso};
+  if (t.has_iso_high) isos.push_back(t.iso_high);
+  return isos;
+}
+
+}  // namespace
+
+bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
+                   int* entry_plane) {
+  // Kept: dot(p - point, normal) <= 0 for every plane (a convex region, so
+  // one interval of the ray).
+  double lo = 0, hi = kInf;
+  int entry = -1;
+  for (std::size_t i = 0; i < planes.size(); ++i) {
+    const double s0 = dot(ray.origin - planes[i].point, planes[i].normal);
+    const double ds = dot(ray.dir, planes[i].normal);
+    if (ds == 0) {
+      if (s0 > 0) return false;  // parallel, in the removed half-space
+      continue;
+    }
+    const double t = -s0 / ds;  // where the ray meets the plane
+    if (ds < 0) {               // entering the kept half-space
+      if (t > lo) {
+        lo = t;
+        entry = static_cast<int>(i);
+      }
+    } else {
+      hi = std::min(hi, t);
+    }
+  }
+  *t0 = lo;
+  *t1 = hi;
+  if (entry_plane) *entry_plane = entry;
+  return lo <= hi;
+}
+
+std::vector<std::pair<std::int32_t, std::int32_t>> missing_layers(const LayerFrame& frame,
+                                                                  const Scene& scene) {
+  if (frame.width != scene.width || frame.height != scene.height || frame.tissues.size() != scene.tissues.size())
+    throw std::invalid_argument("layers: the scene does not match the stored frame");
+  const Camera camera(scene.camera, scene.width, scene.height);
+  std::vector<std::pair<std::int32_t, std::int32_t>> out;
+  const std::size_t pixels = frame.pixels();
+  for (std::size_t p = 0; p < pixels; ++p) {
+    double n0, n1;
+    const Ray ray = camera.ray(static_cast<int>(p % frame.width), static_cast<int>(p / frame.width));
+    if (!kept_interval(ray, scene.cut_planes, &n0, &n1)) continue;
+    for (std::size_t t = 0; t < frame.tissues.size(); ++t) {
+      if (!scene.tissues[t].visible) continue;
+      const LayerBuffers& b = frame.tissues[t];
+      // The fresh cast would keep the first `layers` crossings in [n0, n1]:
+      // the known crossings give them when [n0, n1] starts inside the known
+      // range and either ends inside it or already holds `layers` of them.
+      // (A float tolerance of 1e-4 mm for the stored interval start.)
+      const double k0 = b.known_lo[p], k1 = b.known_hi[p];
+      bool ok = n0 >= k0 - 1e-4 * (1 + std::abs(k0));
+      if (ok && n1 > k1) {
+        int inside = 0;
+        for (int l = 0; l < b.count[p]; ++l) {
+          const double d = b.depth[l * pixels + p];
+          inside += d >= n0 && d <= n1;
+        }
+        ok = inside >= frame.layers;
+      }
+      if (!ok) out.emplace_back(static_cast<std::int32_t>(p), static_cast<std::int32_t>(t));
+    }
+  }
+  return out;
+}
+
+struct LayerRenderer::Impl {
+  const Grid& grid;
+  Scene scene;
+  Camera camera;
+  std::unique_ptr<Filter> filter;
+  std::unique_ptr<Field> field;
+  std::vector<Shell> shells;
+  std::vector<ShellSkip> skips;  // one per tissue, pointing into shells
+  std::unique_ptr<Traverser> traverser;
+  GradientKind gradient = GradientKind::Central;
+  double advance_mm = 1e-3;  // t0 of the next crossing: just past the last
+
+  Impl(const Grid& g, const Scene& s) : grid(g), scene(s), camera(s.camera, s.width, s.height) {}
+
+  Vec3 world_normal(const Vec3& g, const Vec3& dir) const;
+  bool next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1, Hit* hit,
+                     RayCounters* counters) const;
+  void cast(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
+            RayCounters* counters, std::int64_t* hits) const;
+  void surface_normals(LayerFrame* frame, std::size_t pix, std::size_t tissue) const;
+};
+
+Vec3 LayerRenderer::Impl::world_normal(const Vec3& g, const Vec3& dir) const {
+  // Normals transform with the inverse transpose: n_w = M^-T g.
+  const Mat4& inv = grid.to_index;
+  Vec3 n{inv(0, 0) * g.x + inv(1, 0) * g.y + inv(2, 0) * g.z,
+         inv(0, 1) * g.x + inv(1, 1) * g.y + inv(2, 1) * g.z,
+         inv(0, 2) * g.x + inv(1, 2) * g.y + inv(2, 2) * g.z};
+  const double len = length(n);
+  if (!(len > 0) || !std::isfinite(len)) return -dir;
+  n = n / len;
+  return dot(n, dir) > 0 ? -n : n;
+}
+
+// The nearest crossing of any of the tissue's iso-values in [t0, t1].
+bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1,
+                                        Hit* hit, RayCounters* counters) const {
+  const ShellSkip* skip = skips.empty() ? nullptr : &skips[tissue];
+  bool found = false;
+  for (float iso : tissue_isos(scene.tissues[tissue])) {
+    Hit h;
+    if (traverser->first_hit(ray, iso, skip, &h, counters, t0, found ? hit->t : t1) && (!found || h.t < hit->t)) {
+      *hit = h;
+      found = true;
+    }
+  }
+  return found;
+}
+
+// One pixel, one tissue: up to `layers` successive crossings in the part of
+// the ray the planes keep, each next one searched from just past the last.
+void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t tissue,
+                               const std::vector<CutPlane>& planes, RayCounters* counters,
+                               std::int64_t* hits) const {
+  LayerBuffers& b = frame->tissues[tissue];
+  const std::size_t pixels = frame->pixels();
+  const int L = frame->layers;
+  for (int l = 0; l < L; ++l) {
+    b.depth[l * pixels + pix] = kNoHit;
+    for (int c = 0; c < 3; ++c) b.normal[3 * (l * pixels + pix) + c] = 0.f;
+  }
+  b.count[pix] = 0;
+  const Ray ray = camera.ray(static_cast<int>(pix % frame->width), static_cast<int>(pix / frame->width));
+  double t0, t1;
+  if (!kept_interval(ray, planes, &t0, &t1)) {
+    b.known_lo[pix] = 0;  // nothing kept: the ray holds no visible crossing
+    b.known_hi[pix] = kNoHit;
+    return;
+  }
+  b.known_lo[pix] = static_cast<float>(t0);
+  b.known_hi[pix] = static_cast<float>(t1);
+  double t = t0;
+  for (int l = 0; l < L; ++l) {
+    Hit hit;
+    if (!next_crossing(ray, tissue, t, t1, &hit, counters)) break;
+    ++*hits;
+    const std::size_t at = l * pixels + pix;
+    b.depth[at] = static_cast<float>(hit.t);
+    b.count[pix] = static_cast<std::uint8_t>(l + 1);
+    if (l + 1 == L) b.known_hi[pix] = static_cast<float>(hit.t);
+    t = hit.t + advance_mm;
+    if (gradient == GradientKind::Surface) continue;  // from depth, afterwards
+    // Normal from the volume gradient, only at the hit.
+    const Vec3 n = world_normal(volume_gradient(grid, *filter, gradient, hit.index), ray.dir);
+    b.normal[3 * at] = static_cast<float>(n.x);
+    b.normal[3 * at + 1] = static_cast<float>(n.y);
+    b.normal[3 * at + 2] = static_cast<float>(n.z);
+  }
+}
+
+// Surface gradient (ch. 5.2) per layer: the cross product of the hit points
+// of the neighbouring pixels in the same layer (central where both have
+// one, one-sided otherwise).
+void LayerRenderer::Impl::surface_normals(LayerFrame* frame, std::size_t pix, std::size_t tissue) const {
+  LayerBuffers& b = frame->tissues[tissue];
+  const int w = frame->width, h = frame->height;
+  const std::size_t pixels = frame->pixels();
+  const int px = static_cast<int>(pix % w), py = static_cast<int>(pix / w);
+  for (int l = 0; l < b.count[pix]; ++l) {
+    auto point = [&](int x, int y, Vec3* p) {
+      if (x < 0 || y < 0 || x >= w || y >= h) return false;
+      const float d = b.depth[l * pixels + static_cast<std::size_t>(y) * w + x];
+      if (d == kNoHit) return false;
+      const Ray ray = camera.ray(x, y);
+      *p = ray.origin + static_cast<double>(d) * ray.dir;
+      return true;
+    };
+    auto diff = [&](int dx, int dy, const Vec3& c, Vec3* out) {
+      Vec3 a, bb;
+      const bool ha = point(px - dx, py - dy, &a), hb = point(px + dx, py + dy, &bb);
+      if (ha && hb) *out = bb - a;
+      else if (hb) *out = bb - c;
+      else if (ha) *out = c - a;
+      else return false;
+      return true;
+    };
+    Vec3 c, du, dv;
+    if (!point(px, py, &c)) continue;
+    const Vec3 dir = camera.ray(px, py).dir;
+    Vec3 n = -dir;
+    if (diff(1, 0, c, &du) && diff(0, 1, c, &dv)) {
+      const Vec3 m = cross(du, dv);
+      const double len = length(m);
+      if (len > 0 && std::isfinite(len)) n = dot(m, dir) > 0 ? -m / len : m / len;
+    }
+    float* out = &b.normal[3 * (l * pixels + pix)];
+    out[0] = static_cast<float>(n.x);
+    out[1] = static_cast<float>(n.y);
+    out[2] = static_cast<float>(n.z);
+  }
+}
+
+LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene) : impl_(std::make_unique<Impl>(grid, scene)) {
+  validate(grid, scene);
+  Impl& m = *impl_;
+  m.filter = make_filter(scene.filter);
+  m.gradient = parse_gradient(scene.gradient);
+  m.field = std::make_unique<Field>(grid, *m.filter);
+  m.traverser = std::make_unique<Traverser>(grid, scene.traversal, m.field.get());
+  // One shell per tissue (ch. 8.1, 8.3) for its iso-value(s); the float
+  // neighbours of each widen lo < iso < hi to lo <= iso <= hi, as the
+  // renderer does, so surfaces through samples equal to iso are kept.
+  if (scene.traversal.method == Method::Iso)
+    for (const Tissue& t : scene.tissues) {
+      std::vector<float> isos;
+      for (float iso : tissue_isos(t)) {
+        isos.push_back(std::nextafter(iso, -std::numeric_limits<float>::infinity()));
+        isos.push_back(std::nextafter(iso, std::numeric_limits<float>::infinity()));
+      }
+      m.shells.push_back(Shell::build(grid, *m.filter, isos));
+    }
+  for (const Shell& shell : m.shells) m.skips.emplace_back(shell);
+  // The next crossing starts past the refined one by more than its error:
+  // 2 epsilon (eq. 7.5), a bisected cell diagonal, or a fixed step.
+  double spacing = 0;
+  for (int a = 0; a < 3; ++a) spacing = std::max(spacing, length(grid.to_world.column(a)));
+  const TraversalOptions& o = scene.traversal;
+  if (o.method == Method::FixedStep) m.advance_mm = o.step_voxels * spacing;
+  else if (o.accuracy.bisections >= 0) m.advance_mm = 2 * std::sqrt(3.0) * spacing / std::ldexp(1.0, o.accuracy.bisections);
+  else m.advance_mm = 2 * o.accuracy.epsilon_mm;
+  m.advance_mm = std::max(m.advance_mm, 1e-6 * spacing);
+}
+
+LayerRenderer::~LayerRenderer() = default;
+
+const Camera& LayerRenderer::camera() const { return impl_->camera; }
+const Scene& LayerRenderer::scene() const { return impl_->scene; }
+const Grid& LayerRenderer::grid() const { return impl_->grid; }
+
+LayerFrame LayerRenderer::render(int threads) const {
+  const auto start = std::chrono::steady_clock::now();
+  const Impl& m = *impl_;
+  LayerFrame frame;
+  frame.width = m.scene.width;
+  frame.height = m.scene.height;
+  frame.layers = m.scene.layers;
+  const std::size_t pixels = frame.pixels();
+  frame.tissues.resize(m.scene.tissues.size());
+  for (LayerBuffers& b : frame.tissues) {
+    b.depth.assign(pixels * frame.layers, kNoHit);
+    b.normal.assign(3 * pixels * frame.layers, 0.f);
+    b.count.assign(pixels, 0);
+    b.known_lo.assign(pixels, 0.f);
+    b.known_hi.assign(pixels, kNoHit);
+  }
+  std::vector<std::pair<std::int32_t, std::int32_t>> all;
+  all.reserve(pixels * frame.tissues.size());
+  for (std::size_t p = 0; p < pixels; ++p)
+    for (std::size_t t = 0; t < frame.tissues.size(); ++t)
+      all.emplace_back(static_cast<std::int32_t>(p), static_cast<std::int32_t>(t));
+  // Every pair, clipped to the scene's planes, in chunks of 256 pairs.
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  std::vector<std::int64_t> hits(all.size() / 256 + 1, 0);
+  std::vector<RayCounters> counters(hits.size());
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size()), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t c = r.begin(); c < r.end(); ++c)
+        for (std::size_t i = c * 256; i < std::min(all.size(), (c + 1) * 256); ++i)
+          m.cast(&frame, all[i].first, all[i].second, m.scene.cut_planes, &counters[c], &hits[c]);
+    });
+    if (m.gradient == GradientKind::Surface)
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t p = r.begin(); p < r.end(); ++p)
+          for (std::size_t t = 0; t < frame.tissues.size(); ++t) m.surface_normals(&frame, p, t);
+      });
+  });
+  frame.stats.rays = static_cast<std::int64_t>(all.size());
+  for (std::int64_t h : hits) frame.stats.hits += h;
+  frame.stats.render_ms = ms_since(start);
+  return frame;
+}
+
+std::int64_t LayerRenderer::update(LayerFrame* frame, const Scene& scene, int threads) const {
+  const Impl& m = *impl_;
+  if (scene.width != m.scene.width || scene.height != m.scene.height ||
+      scene.tissues.size() != m.scene.tissues.size() || frame->layers != m.scene.layers)
+    throw std::invalid_argument("layers: the scene does not match the renderer's");
+  const auto missing = missing_layers(*frame, scene);
+  if (missing.empty()) return 0;
+  // Every pair writes only its own pixel of its own tissue's buffers.
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, missing.size()), [&](const tbb::blocked_range<std::size_t>& r) {
+      RayCounters c;
+      std::int64_t h = 0;
+      for (std::size_t i = r.begin(); i < r.end(); ++i)
+        m.cast(frame, missing[i].first, missing[i].second, scene.cut_planes, &c, &h);
+    });
+  });
+  if (m.gradient == GradientKind::Surface)
+    for (const auto& [p, t] : missing) m.surface_normals(frame, p, t);
+  return static_cast<std::int64_t>(missing.size());
+}
+
+}  // namespace isocast

@@ -1,0 +1,94 @@
+// Depth layers (Bosma 2000, ch. 8.6, 8.7, fig. 9.3): per pixel and tissue
+// up to `layers` successive crossings of the tissue's iso-surface(s) along
+// the camera ray, each with its depth and world normal, found with the hit
+// iterator (traverse.h: first_hit with t0 just past the previous hit).
+//
+// The buffers are everything the re-compositor (composite.h) needs: it
+// applies shading, colour, light, visibility, opacity and cut planes in 2D
+// without casting a ray. Only when a new set of cut planes removes every
+// kept crossing that could be seen (the kept layers run out) are those
+// pixels cast again, here (LayerRenderer::update).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <utility>
+#include <vector>
+
+#include "render/camera.h"
+#include "render/grid.h"
+#include "render/scene.h"
+
+namespace isocast {
+
+struct LayerBuffers {
+  // Layer l of pixel p at [l * pixels + p]: mm along the normalised ray
+  // from its origin, +inf where the pixel has fewer than l + 1 crossings.
+  std::vector<float> depth;
+  // x, y, z at 3 * (l * pixels + p): the unit world normal facing the
+  // viewer (dot(n, ray direction) <= 0); 0, 0, 0 where there is no layer.
+  std::vector<float> normal;
+  // Crossings kept per pixel, <= layers.
+  std::vector<std::uint8_t> count;
+  // Per pixel, the ray interval [known_lo, known_hi] in which every crossing
+  // is known (kept): the part of the ray the cast covered, ending at the
+  // last kept crossing when all `layers` were filled (more may follow).
+  std::vector<float> known_lo, known_hi;
+};
+
+struct LayerStats {
+  std::int64_t rays = 0;  // traversals cast (pixel, tissue) pairs
+  std::int64_t hits = 0;  // crossings kept
+  double render_ms = 0;
+};
+
+struct LayerFrame {
+  int width = 0, height = 0;
+  int layers = 1;
+  std::vector<LayerBuffers> tissues;  // in scene order
+  LayerStats stats;
+  std::size_t pixels() const { return static_cast<std::size_t>(width) * height; }
+};
+
+// The part of a ray kept by cut planes (each removes the half-space its
+// normal points into), intersected with t >= 0: [*t0, *t1], t1 may be +inf.
+// False when nothing of the ray is kept. *entry_plane: the plane the ray
+// enters the kept region through at t0 (-1: t0 = 0, no plane).
+bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
+                   int* entry_plane = nullptr);
+
+// The (pixel, tissue) pairs whose kept layers do not give the first
+// `frame.layers` crossings of the ray part kept by scene.cut_planes
+// (visible tissues only). A 2D operation on the buffers: no ray is cast.
+std::vector<std::pair<std::int32_t, std::int32_t>> missing_layers(const LayerFrame& frame,
+                                                                  const Scene& scene);
+
+class LayerRenderer {
+ public:
+  // Validates the scene (std::invalid_argument naming the field), makes the
+  // filter, field and one shell per tissue. Keeps a reference to grid.
+  LayerRenderer(const Grid& grid, const Scene& scene);
+  ~LayerRenderer();
+  LayerRenderer(const LayerRenderer&) = delete;
+  LayerRenderer& operator=(const LayerRenderer&) = delete;
+
+  // Every pixel, every tissue, rays clipped to the scene's cut planes.
+  // threads <= 0: every core TBB offers. Identical for any thread count.
+  LayerFrame render(int threads = 0) const;
+
+  // Casts again the pairs missing_layers(*frame, scene) names, clipped to
+  // scene.cut_planes, and returns how many were cast. scene must be this
+  // renderer's scene with other compositing fields (cut planes, light,
+  // colours, opacity, visibility).
+  std::int64_t update(LayerFrame* frame, const Scene& scene, int threads = 0) const;
+
+  const Camera& camera() const;
+  const Scene& scene() const;
+  const Grid& grid() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace isocast
