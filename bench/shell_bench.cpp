@@ -1,7 +1,7 @@
 // Shell build time (Bosma 2000, ch. 8.1) on the 256x256x113 "head" phantom,
 // against one plain pass over the samples (min/max: the memory-bandwidth
-// floor), serial and TBB-parallel. Each shell benchmark reports
-// ratio_serial_minmax and ratio_parallel_minmax: its time over that floor.
+// floor, vectorised), serial and TBB-parallel, as ratios of wall time and
+// of process CPU time (the machine is shared: CPU time is the steadier).
 // Also the cost of one Field evaluation.
 #include <benchmark/benchmark.h>
 #include <tbb/blocked_range.h>
@@ -10,10 +10,15 @@
 
 #include <algorithm>
 #include <chrono>
+#include <ctime>
 #include <memory>
 #include <random>
 #include <utility>
 #include <vector>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "render/field.h"
 #include "render/filter.h"
@@ -33,50 +38,82 @@ const Grid& head() {
   return g;
 }
 
-std::pair<float, float> minmax_serial(const std::vector<float>& v) {
-  float lo = v[0], hi = v[0];
-  for (float x : v) {
-    lo = std::min(lo, x);
-    hi = std::max(hi, x);
+// Min/max of v[begin, end), four lanes at a time (SSE2 where available),
+// so the floor is set by memory rather than by a scalar dependency chain.
+std::pair<float, float> minmax_range(const float* v, std::size_t begin, std::size_t end) {
+  float lo = v[begin], hi = v[begin];
+  std::size_t n = begin;
+#if defined(__SSE2__)
+  __m128 l = _mm_set1_ps(lo), h = l;
+  for (; n + 4 <= end; n += 4) {
+    const __m128 x = _mm_loadu_ps(v + n);
+    l = _mm_min_ps(l, x);
+    h = _mm_max_ps(h, x);
+  }
+  float ls[4], hs[4];
+  _mm_storeu_ps(ls, l);
+  _mm_storeu_ps(hs, h);
+  for (int c = 0; c < 4; ++c) {
+    lo = std::min(lo, ls[c]);
+    hi = std::max(hi, hs[c]);
+  }
+#endif
+  for (; n < end; ++n) {
+    lo = std::min(lo, v[n]);
+    hi = std::max(hi, v[n]);
   }
   return {lo, hi};
 }
+
+std::pair<float, float> minmax_serial(const std::vector<float>& v) { return minmax_range(v.data(), 0, v.size()); }
 
 std::pair<float, float> minmax_parallel(const std::vector<float>& v) {
   using P = std::pair<float, float>;
   return tbb::parallel_reduce(
       tbb::blocked_range<std::size_t>(0, v.size(), 1 << 16), P{v[0], v[0]},
       [&](const tbb::blocked_range<std::size_t>& r, P p) {
-        for (std::size_t n = r.begin(); n != r.end(); ++n) {
-          p.first = std::min(p.first, v[n]);
-          p.second = std::max(p.second, v[n]);
-        }
-        return p;
+        const P q = minmax_range(v.data(), r.begin(), r.end());
+        return P{std::min(p.first, q.first), std::max(p.second, q.second)};
       },
       [](P a, P b) { return P{std::min(a.first, b.first), std::max(a.second, b.second)}; });
 }
 
-// Median of repeated timings, in ms.
+// CPU time of the whole process (every thread), in ms: on a shared,
+// loaded machine a steadier measure of work than wall time.
+double process_cpu_ms() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return t.tv_sec * 1e3 + t.tv_nsec * 1e-6;
+}
+
+struct Timing {
+  double wall_ms, cpu_ms;
+};
+
+// Medians of repeated wall and process-CPU timings.
 template <class F>
-double median_ms(F&& f, int runs = 21) {
-  std::vector<double> t;
+Timing median_timing(F&& f, int runs = 21) {
+  std::vector<double> wall, cpu;
   for (int r = 0; r < runs; ++r) {
     const auto start = std::chrono::steady_clock::now();
+    const double c0 = process_cpu_ms();
     f();
-    t.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
+    cpu.push_back(process_cpu_ms() - c0);
+    wall.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count());
   }
-  std::nth_element(t.begin(), t.begin() + runs / 2, t.end());
-  return t[runs / 2];
+  std::nth_element(wall.begin(), wall.begin() + runs / 2, wall.end());
+  std::nth_element(cpu.begin(), cpu.begin() + runs / 2, cpu.end());
+  return {wall[runs / 2], cpu[runs / 2]};
 }
 
-double floor_serial_ms() {
-  static const double ms = median_ms([] { benchmark::DoNotOptimize(minmax_serial(head().v)); });
-  return ms;
+const Timing& floor_serial() {
+  static const Timing t = median_timing([] { benchmark::DoNotOptimize(minmax_serial(head().v)); });
+  return t;
 }
 
-double floor_parallel_ms() {
-  static const double ms = median_ms([] { benchmark::DoNotOptimize(minmax_parallel(head().v)); });
-  return ms;
+const Timing& floor_parallel() {
+  static const Timing t = median_timing([] { benchmark::DoNotOptimize(minmax_parallel(head().v)); });
+  return t;
 }
 
 void BM_MinMaxSerial(benchmark::State& state) {
@@ -89,31 +126,44 @@ void BM_MinMaxParallel(benchmark::State& state) {
   state.SetBytesProcessed(state.iterations() * head().v.size() * sizeof(float));
 }
 
-// Shell of `isos` with `filter` on state.range(0) threads (0: all);
-// counters: the median build time and its ratio to the min/max floors
-// (measured on all threads), the fraction of cells in the shell.
+// Shell of `isos` with `filter` on state.range(0) threads (0: all).
+// Counters: median build time, wall (build_ms) and process CPU (cpu_ms);
+// their ratios to the min/max floors measured the same way (wall against
+// the parallel pass, CPU against the serial pass); the fraction of cells
+// in the shell.
 void shell_bench(benchmark::State& state, const char* filter, std::vector<float> isos) {
   const Grid& g = head();
   const auto h = make_filter(filter);
-  floor_serial_ms();
-  floor_parallel_ms();
   std::unique_ptr<tbb::global_control> threads;
   if (state.range(0) > 0)
     threads = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, state.range(0));
-  std::vector<double> ms;
+  std::vector<double> wall, cpu;
   double in_shell = 0;
   for (auto _ : state) {
+    const double c0 = process_cpu_ms();
     const Shell s = Shell::build(g, *h, isos);
-    ms.push_back(s.stats().build_ms);
+    cpu.push_back(process_cpu_ms() - c0);
+    wall.push_back(s.stats().build_ms);
     in_shell = static_cast<double>(s.stats().cells_in_shell) / s.stats().cells;
     benchmark::DoNotOptimize(s.stats());
   }
-  std::nth_element(ms.begin(), ms.begin() + ms.size() / 2, ms.end());
-  const double median = ms[ms.size() / 2];
-  state.counters["build_ms"] = median;
-  state.counters["ratio_serial_minmax"] = median / floor_serial_ms();
-  state.counters["ratio_parallel_minmax"] = median / floor_parallel_ms();
+  std::nth_element(wall.begin(), wall.begin() + wall.size() / 2, wall.end());
+  std::nth_element(cpu.begin(), cpu.begin() + cpu.size() / 2, cpu.end());
+  const double w = wall[wall.size() / 2], c = cpu[cpu.size() / 2];
+  state.counters["build_ms"] = w;
+  state.counters["cpu_ms"] = c;
+  state.counters["wall_ratio_parallel_minmax"] = w / floor_parallel().wall_ms;
+  state.counters["cpu_ratio_serial_minmax"] = c / floor_serial().cpu_ms;
   state.counters["in_shell"] = in_shell;
+}
+
+// The floors themselves, measured like the shells.
+void BM_Floors(benchmark::State& state) {
+  for (auto _ : state) benchmark::DoNotOptimize(minmax_serial(head().v));
+  state.counters["serial_wall_ms"] = floor_serial().wall_ms;
+  state.counters["serial_cpu_ms"] = floor_serial().cpu_ms;
+  state.counters["parallel_wall_ms"] = floor_parallel().wall_ms;
+  state.counters["parallel_cpu_ms"] = floor_parallel().cpu_ms;
 }
 
 // Field::value / value_and_derivative at random points of the head: the
@@ -147,6 +197,7 @@ BENCHMARK_CAPTURE(field_bench, catmull_rom_value_and_derivative, "catmull-rom", 
 // Skin at -500 HU, bone at 400 HU (samples/phantoms.h).
 BENCHMARK(BM_MinMaxSerial)->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_MinMaxParallel)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_Floors)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(shell_bench, trilinear_skin, "trilinear", {-500.f})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(shell_bench, trilinear_bone, "trilinear", {400.f})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(shell_bench, trilinear_3isos, "trilinear", {-500.f, 20.f, 400.f})->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond);

@@ -41,6 +41,18 @@ void threshold_word(const float* p, int n, float iso, std::uint64_t* above, std:
   int t = 0;
 #if defined(__SSE2__)
   const __m128 q = _mm_set1_ps(iso);
+  // 16 samples at a time: compare, pack the 0/-1 lanes to bytes, one movemask.
+  auto mask16 = [](__m128 c0, __m128 c1, __m128 c2, __m128 c3) {
+    const __m128i w01 = _mm_packs_epi32(_mm_castps_si128(c0), _mm_castps_si128(c1));
+    const __m128i w23 = _mm_packs_epi32(_mm_castps_si128(c2), _mm_castps_si128(c3));
+    return static_cast<std::uint64_t>(_mm_movemask_epi8(_mm_packs_epi16(w01, w23)));
+  };
+  for (; t + 16 <= n; t += 16) {
+    const __m128 v0 = _mm_loadu_ps(p + t), v1 = _mm_loadu_ps(p + t + 4);
+    const __m128 v2 = _mm_loadu_ps(p + t + 8), v3 = _mm_loadu_ps(p + t + 12);
+    a |= mask16(_mm_cmpgt_ps(v0, q), _mm_cmpgt_ps(v1, q), _mm_cmpgt_ps(v2, q), _mm_cmpgt_ps(v3, q)) << t;
+    b |= mask16(_mm_cmplt_ps(v0, q), _mm_cmplt_ps(v1, q), _mm_cmplt_ps(v2, q), _mm_cmplt_ps(v3, q)) << t;
+  }
   for (; t + 4 <= n; t += 4) {
     const __m128 v = _mm_loadu_ps(p + t);
     a |= static_cast<std::uint64_t>(_mm_movemask_ps(_mm_cmpgt_ps(v, q))) << t;
