@@ -3,8 +3,9 @@
 //
 // Every phantom is deterministic (noise included: it is a function of the
 // seed and the voxel index only). Blurred phantoms are computed from closed
-// forms (erf) rather than by filtering a sampled object, so they are fast
-// and their edges sit exactly where the numbers below say. "PSF sigma" is
+// forms (erf) rather than by filtering a sampled object (only the cone's
+// blur across its axis is a fine quadrature), so they are fast and their
+// edges sit exactly where the numbers below say. "PSF sigma" is
 // the standard deviation of an isotropic Gaussian point-spread function.
 #pragma once
 
@@ -58,7 +59,10 @@ inline constexpr std::array<std::int16_t, 8> kCubeValues = {3, 5, 4, 7, 6, 7, 10
 // 2, 1 and 0.5 voxels centred at k = 7, 13 and 19; then blurred by a Gaussian
 // PSF of sigma 1 voxel (FWHM 2.35: sampled near the Nyquist limit, Bosma
 // 2000 ch. 7.1). The blur along k is exact (erf); across (i, j) it is a
-// midpoint quadrature on an 8x finer grid (error below 1e-3).
+// midpoint quadrature on an 8x finer grid (error below 1e-4 on the axis).
+// On the axis the slits dip to 0.317, 0.617 and 0.803 (k = 7, 13, 19): at
+// iso 0.5 only the 2-voxel slit opens. The grid's faces i, j = 0 are 4
+// sigma from the cone, faces i, j = 31 are 3 sigma from it.
 struct ConeSpec {
   double axis_i = 16, axis_j = 16;
   double base_k = 2, apex_k = 30;
