@@ -1,4 +1,6 @@
 // `isocast convert PATH --out FILE`: any loadable volume to NIfTI or NRRD.
+#include <algorithm>
+#include <cctype>
 #include <filesystem>
 #include <iostream>
 #include <memory>
@@ -44,7 +46,8 @@ bool same_file(const fs::path& a, const fs::path& b) {
 // Refuses an output that would overwrite the input or land inside an input
 // folder (a DICOM series must stay untouched).
 void check_output(const fs::path& in, const fs::path& out) {
-  const std::string n = out.filename().string();
+  std::string n = out.filename().string();
+  std::transform(n.begin(), n.end(), n.begin(), [](unsigned char c) { return std::tolower(c); });
   if (!ends_with(n, ".nii") && !ends_with(n, ".nii.gz") && !ends_with(n, ".nrrd"))
     throw std::invalid_argument("--out must end in .nii, .nii.gz or .nrrd: " + out.string());
   if (same_file(in, out) || (!analyze_partner(in).empty() && same_file(analyze_partner(in), out)))
@@ -70,7 +73,9 @@ void run_convert(const ConvertOptions& opt) {
   const Volume v = load_volume(opt.path, load);
   if (progress) progress->done();
   for (const auto& w : v.warnings) std::cerr << "isocast: warning: " << w << "\n";
-  if (ends_with(opt.out, ".nrrd"))
+  std::string lower = opt.out;
+  std::transform(lower.begin(), lower.end(), lower.begin(), [](unsigned char c) { return std::tolower(c); });
+  if (ends_with(lower, ".nrrd"))
     save_nrrd(v, opt.out, opt.nrrd_encoding == "raw" ? NrrdEncoding::Raw : NrrdEncoding::Gzip);
   else
     save_volume(v, opt.out);

@@ -36,10 +36,13 @@ std::string orientation(const Mat4& m) {
   return s;
 }
 
+// Negative zeros print as 0.
+double tidy(double x) { return x == 0 ? 0.0 : x; }
+
 nlohmann::json to_json(const SeriesInfo& s) {
   nlohmann::json affine = nlohmann::json::array();
   for (int r = 0; r < 4; ++r)
-    affine.push_back({s.affine(r, 0), s.affine(r, 1), s.affine(r, 2), s.affine(r, 3)});
+    affine.push_back({tidy(s.affine(r, 0)), tidy(s.affine(r, 1)), tidy(s.affine(r, 2)), tidy(s.affine(r, 3))});
   return {{"uid", s.uid ? nlohmann::json(*s.uid) : nlohmann::json(nullptr)},
           {"dims", {s.dims[0], s.dims[1], s.dims[2]}},
           {"spacing", {s.spacing.x, s.spacing.y, s.spacing.z}},
@@ -62,8 +65,8 @@ void print_text(const SeriesInfo& s, std::size_t n, std::size_t count) {
     << "  affine:      (voxel -> LPS mm)\n";
   for (int r = 0; r < 4; ++r) {
     char row[160];
-    std::snprintf(row, sizeof row, "    %12.6f %12.6f %12.6f %12.6f\n", s.affine(r, 0), s.affine(r, 1),
-                  s.affine(r, 2), s.affine(r, 3));
+    std::snprintf(row, sizeof row, "    %12.6f %12.6f %12.6f %12.6f\n", tidy(s.affine(r, 0)),
+                  tidy(s.affine(r, 1)), tidy(s.affine(r, 2)), tidy(s.affine(r, 3)));
     o << row;
   }
   o << "  type:        " << to_string(s.type) << "\n"

@@ -28,6 +28,7 @@ enum class Encoding { Raw, Gzip, Ascii };
 // Everything the header says that the loader uses.
 struct Header {
   std::string file;  // the header's path, for messages
+  bool has_type = false;
   Scalar type = Scalar::U8;
   int dimension = 0;
   std::vector<std::int64_t> sizes;
@@ -227,7 +228,7 @@ void parse_data_file(Header& h, const std::string& value, std::istream& in) {
 
 void parse_field(Header& h, const std::string& key, const std::string& value, std::istream& in) {
   const std::string k = lower(key);
-  if (k == "type") h.type = parse_type(h, value);
+  if (k == "type") h.type = parse_type(h, value), h.has_type = true;
   else if (k == "dimension") h.dimension = static_cast<int>(parse_int(h, key, value));
   else if (k == "sizes")
     for (const auto& s : split_ws(value)) h.sizes.push_back(parse_int(h, key, s));
@@ -280,6 +281,8 @@ Header parse_header(const fs::path& path) {
 }
 
 void require_fields(Header& h) {
+  if (!h.has_type) throw IoError(h.file, "required field \"type\" is missing");
+  if (h.dimension == 0) throw IoError(h.file, "required field \"dimension\" is missing");
   if (h.dimension < 2 || h.dimension > 4)
     throw IoError(h.file, "dimension " + std::to_string(h.dimension) + " (2, 3 or 4 supported)");
   if (static_cast<int>(h.sizes.size()) != h.dimension)

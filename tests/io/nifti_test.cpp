@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <limits>
+#include <sstream>
 
 #include "io/nifti.h"
 #include "tests/common/testing.h"
@@ -94,7 +95,7 @@ TEST(NiftiWrite, NibabelReadsWhatWeWrite) {
   const std::string script =
       "import nibabel as n, numpy as np; i = n.load('" + (dir / "v.nii.gz").string() +
       "'); a = i.affine; d = np.asanyarray(i.dataobj);"
-      "print(' '.join(repr(float(x)) for x in a[:3].ravel()), d.shape, repr(float(d[3, 2, 1])))";
+      "print(' '.join(repr(float(x)) for x in a[:3].ravel()), *d.shape, repr(float(d[3, 2, 1])))";
   ASSERT_EQ(testing::run("/usr/bin/python3 -c \"" + script + "\"", &out), 0) << out;
   std::istringstream in(out);
   for (int r = 0; r < 3; ++r)
@@ -104,8 +105,13 @@ TEST(NiftiWrite, NibabelReadsWhatWeWrite) {
       const double lps = r < 2 ? -x : x;
       EXPECT_NEAR(lps, v.affine(r, c), 1e-9) << "row " << r << " col " << c;
     }
-  EXPECT_NE(out.find("(11, 7, 5)"), std::string::npos) << out;
-  EXPECT_NE(out.find(std::to_string(v.value(3, 2, 1)).substr(0, 6)), std::string::npos) << out;
+  int nx = 0, ny = 0, nz = 0;
+  double sample = 0;
+  in >> nx >> ny >> nz >> sample;
+  EXPECT_EQ(nx, 11);
+  EXPECT_EQ(ny, 7);
+  EXPECT_EQ(nz, 5);
+  EXPECT_EQ(sample, v.value(3, 2, 1)) << out;
 }
 
 void expect_error(const fs::path& p, const std::string& problem, const LoadOptions& opt = {});

@@ -236,6 +236,8 @@ TEST(NrrdBad, HeaderProblems) {
   expect_error(dir / "neg.nhdr", "neg.nhdr", "dimension 2 is -3");
   write_file(dir / "type.nhdr", "NRRD0004\ntype: block\ndimension: 3\nsizes: 4 3 2\ndata file: d.raw\n");
   expect_error(dir / "type.nhdr", "type.nhdr", "unsupported type \"block\"");
+  write_file(dir / "notype.nhdr", "NRRD0004\ndimension: 3\nsizes: 4 3 2\ndata file: d.raw\n");
+  expect_error(dir / "notype.nhdr", "notype.nhdr", "\"type\" is missing");
   write_file(dir / "pat.nhdr", std::string(kBase) + "endian: big\ndata file: s%s.raw 1 2 1\n");
   expect_error(dir / "pat.nhdr", "pat.nhdr", "may only use %d");
 }
