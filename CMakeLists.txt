@@ -14,6 +14,11 @@ option(ISOCAST_TESTS "Build the GoogleTest suite" ON)
 option(ISOCAST_BENCH "Build the benchmarks" ON)
 
 add_compile_options(-Wall -Wextra)
+# GCC 12 reports -Wrestrict for `"literal" + std::string&&` inside libstdc++
+# itself at -O2 (GCC bug 105329, a false positive fixed in GCC 13).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  add_compile_options(-Wno-restrict)
+endif()
 if(ISOCAST_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
                       -fno-sanitize-recover=undefined)
