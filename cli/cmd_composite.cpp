@@ -1,0 +1,259 @@
+// `isocast composite`: the deferred pipeline from the command line
+// (Bosma 2000, ch. 8.4 to 8.7).
+//   isocast composite --input PATH --scene scene.json --keep DIR
+//     renders depth layers and writes the scene, the buffers (EXR) and the
+//     input's path into DIR;
+//   isocast composite DIR --changes changes.json --out image.png [--stats]
+//     re-composites them with new colours, opacity, visibility, shading,
+//     light or cut planes, casting rays only where the kept layers run out.
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include "cli/command.h"
+#include "io/error.h"
+#include "io/image_io.h"
+#include "io/load.h"
+#include "render/composite.h"
+#include "render/filter.h"
+#include "render/grid.h"
+#include "render/layers.h"
+#include "render/scene_json.h"
+#include "samples/phantoms.h"
+
+namespace isocast::cli {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+struct CompositeOptions {
+  std::string dir, input, series, scene, keep, changes, out;
+  bool stats = false;
+  int threads = 0;
+};
+
+double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
+
+std::string read_text(const fs::path& path, const char* what) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw IoError(path.string(), std::string("cannot open the ") + what);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+void write_text(const fs::path& path, const std::string& text) {
+  std::ofstream out(path, std::ios::binary);
+  out << text;
+  if (!out) throw IoError(path.string(), "cannot write");
+}
+
+// The head phantom when no input is given (as `isocast render`).
+Grid load_grid(const std::string& input, const std::string& series) {
+  Volume volume;
+  if (input.empty()) {
+    volume = make_phantom("head");
+  } else {
+    LoadOptions load;
+    if (!series.empty()) load.series_uid = series;
+    volume = load_volume(input, load);
+  }
+  return Grid::from_volume(volume);
+}
+
+// The files of one kept buffer.
+fs::path buffer_path(const fs::path& dir, std::size_t tissue, const std::string& name) {
+  return dir / ("tissue" + std::to_string(tissue) + "_" + name + ".exr");
+}
+std::string layer_name(int layer, const char* what) { return "layer" + std::to_string(layer) + "_" + what; }
+
+// One plane of a buffer: every `stride`-th float from `offset`.
+std::vector<float> plane(const std::vector<float>& v, std::size_t offset, std::size_t stride, std::size_t n) {
+  std::vector<float> out(n);
+  for (std::size_t i = 0; i < n; ++i) out[i] = v[offset + stride * i];
+  return out;
+}
+
+void write_frame(const LayerFrame& f, const fs::path& dir) {
+  const std::size_t n = f.pixels();
+  for (std::size_t t = 0; t < f.tissues.size(); ++t) {
+    const LayerBuffers& b = f.tissues[t];
+    for (int l = 0; l < f.layers; ++l) {
+      write_depth_exr(plane(b.depth, l * n, 1, n), f.width, f.height, buffer_path(dir, t, layer_name(l, "depth")));
+      for (int c = 0; c < 3; ++c)
+        write_depth_exr(plane(b.normal, 3 * l * n + c, 3, n), f.width, f.height,
+                        buffer_path(dir, t, layer_name(l, "normal") + "xyz"[c]));
+    }
+    write_depth_exr(std::vector<float>(b.count.begin(), b.count.end()), f.width, f.height, buffer_path(dir, t, "count"));
+    write_depth_exr(b.known_lo, f.width, f.height, buffer_path(dir, t, "known_lo"));
+    write_depth_exr(b.known_hi, f.width, f.height, buffer_path(dir, t, "known_hi"));
+  }
+}
+
+std::vector<float> read_plane(const fs::path& path, const LayerFrame& f) {
+  int w = 0, h = 0;
+  std::vector<float> v = read_depth_exr(path, &w, &h);
+  if (w != f.width || h != f.height) throw IoError(path.string(), "size differs from the kept scene");
+  return v;
+}
+
+LayerFrame read_frame(const fs::path& dir, const Scene& scene) {
+  LayerFrame f;
+  f.width = scene.width;
+  f.height = scene.height;
+  f.layers = scene.layers;
+  const std::size_t n = f.pixels();
+  f.tissues.resize(scene.tissues.size());
+  for (std::size_t t = 0; t < f.tissues.size(); ++t) {
+    LayerBuffers& b = f.tissues[t];
+    b.depth.resize(n * f.layers);
+    b.normal.resize(3 * n * f.layers);
+    for (int l = 0; l < f.layers; ++l) {
+      const std::vector<float> d = read_plane(buffer_path(dir, t, layer_name(l, "depth")), f);
+      std::copy(d.begin(), d.end(), b.depth.begin() + l * n);
+      for (int c = 0; c < 3; ++c) {
+        const std::vector<float> nc = read_plane(buffer_path(dir, t, layer_name(l, "normal") + "xyz"[c]), f);
+        for (std::size_t i = 0; i < n; ++i) b.normal[3 * (l * n + i) + c] = nc[i];
+      }
+    }
+    const fs::path count_path = buffer_path(dir, t, "count");
+    const std::vector<float> count = read_plane(count_path, f);
+    b.count.resize(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!(count[i] >= 0 && count[i] <= f.layers)) throw IoError(count_path.string(), "layer count out of range");
+      b.count[i] = static_cast<std::uint8_t>(count[i]);
+    }
+    b.known_lo = read_plane(buffer_path(dir, t, "known_lo"), f);
+    b.known_hi = read_plane(buffer_path(dir, t, "known_hi"), f);
+  }
+  return f;
+}
+
+// Mode 1: render the layers and keep them.
+void run_keep(const CompositeOptions& opt) {
+  const Grid grid = load_grid(opt.input, opt.series);
+  Scene base = default_scene(grid, default_iso(grid));
+  Scene scene = base;
+  if (!opt.scene.empty()) {
+    base.tissues.clear();
+    try {
+      scene = parse_scene(read_text(opt.scene, "scene file"), base);
+    } catch (const std::invalid_argument& e) {
+      throw IoError(opt.scene, e.what());
+    }
+  }
+  const LayerRenderer renderer(grid, scene);
+  const LayerFrame frame = renderer.render(opt.threads);
+  const fs::path dir = opt.keep;
+  fs::create_directories(dir);
+  write_text(dir / "scene.json", scene_to_json(scene));
+  const nlohmann::json keep{{"input", opt.input.empty() ? "" : fs::absolute(opt.input).string()},
+                            {"series", opt.series}};
+  write_text(dir / "keep.json", keep.dump());
+  write_frame(frame, dir);
+  if (opt.stats)
+    std::cout << nlohmann::json{{"rays", frame.stats.rays}, {"hits", frame.stats.hits},
+                                {"render_ms", frame.stats.render_ms}}.dump()
+              << std::endl;
+}
+
+// Mode 2: re-composite the kept layers with changes.
+void run_recomposite(const CompositeOptions& opt) {
+  if (opt.out.empty()) throw std::invalid_argument("--out: required to re-composite");
+  const fs::path dir = opt.dir;
+  const fs::path scene_path = dir / "scene.json", keep_path = dir / "keep.json";
+  Scene stored;
+  try {
+    stored = parse_scene(read_text(scene_path, "kept scene"));
+  } catch (const std::invalid_argument& e) {
+    throw IoError(scene_path.string(), e.what());
+  }
+  nlohmann::json keep;
+  try {
+    keep = nlohmann::json::parse(read_text(keep_path, "keep file"));
+    if (!keep.at("input").is_string() || !keep.at("series").is_string()) throw std::invalid_argument("");
+  } catch (const std::exception&) {
+    throw IoError(keep_path.string(), "must be {\"input\": path, \"series\": uid}");
+  }
+  Scene scene = stored;
+  if (!opt.changes.empty()) {
+    try {
+      scene = apply_changes(stored, read_text(opt.changes, "changes file"));
+    } catch (const std::invalid_argument& e) {
+      throw IoError(opt.changes, e.what());
+    }
+  }
+  LayerFrame frame = read_frame(dir, stored);
+  // The volume only when a cut face samples it or layers must be re-cast.
+  bool need_volume = !missing_layers(frame, scene).empty();
+  for (const CutPlane& p : scene.cut_planes) need_volume = need_volume || p.face != CutFace::None;
+  std::unique_ptr<Grid> grid;
+  std::unique_ptr<Filter> filter;
+  std::unique_ptr<Field> field;
+  std::int64_t rays_cast = 0;
+  const auto t0 = Clock::now();
+  if (need_volume) {
+    grid = std::make_unique<Grid>(load_grid(keep["input"].get<std::string>(), keep["series"].get<std::string>()));
+    filter = make_filter(stored.filter);
+    field = std::make_unique<Field>(*grid, *filter);
+  }
+  const auto t1 = Clock::now();
+  if (grid && !missing_layers(frame, scene).empty()) {
+    const LayerRenderer renderer(*grid, stored);
+    rays_cast = renderer.update(&frame, scene, opt.threads);
+  }
+  const auto t2 = Clock::now();
+  CompositeStats stats;
+  const Image8 image = Compositor(field.get()).composite(frame, scene, &stats);
+  write_png(image, opt.out);
+  if (opt.stats)
+    std::cout << nlohmann::json{{"rays_cast", rays_cast},
+                                {"composite_ms", stats.composite_ms},
+                                {"recast_ms", ms(t1, t2)},
+                                {"load_ms", ms(t0, t1)},
+                                {"width", image.width},
+                                {"height", image.height}}.dump()
+              << std::endl;
+}
+
+void run_composite(const CompositeOptions& opt) {
+  if (!opt.keep.empty()) {
+    if (!opt.dir.empty() || !opt.changes.empty() || !opt.out.empty())
+      throw std::invalid_argument("--keep: renders layers; re-composite them in a second call (DIR --changes --out)");
+    run_keep(opt);
+    return;
+  }
+  if (opt.dir.empty()) throw std::invalid_argument("give --keep DIR to render layers, or DIR to re-composite them");
+  if (!opt.input.empty() || !opt.scene.empty())
+    throw std::invalid_argument("--input/--scene: only with --keep (DIR holds its scene and input)");
+  run_recomposite(opt);
+}
+
+void add_composite_command(CLI::App& app) {
+  auto opt = std::make_shared<CompositeOptions>();
+  CLI::App* cmd = app.add_subcommand("composite", "Keep depth layers, or re-composite kept layers without rays");
+  cmd->add_option("dir", opt->dir, "Folder of kept layers to re-composite");
+  cmd->add_option("--input", opt->input, "NIfTI / NRRD file or DICOM folder (default: head phantom)");
+  cmd->add_option("--series", opt->series, "DICOM SeriesInstanceUID, when the folder holds several");
+  cmd->add_option("--scene", opt->scene, "Scene JSON (with \"layers\", \"light\", \"cut_planes\")");
+  cmd->add_option("--keep", opt->keep, "Render depth layers and keep them in this folder");
+  cmd->add_option("--changes", opt->changes, "Changes JSON: \"tissues\", \"cut_planes\", \"light\"");
+  cmd->add_option("--out", opt->out, "Re-composited image (RGBA PNG)");
+  cmd->add_flag("--stats", opt->stats, "Print one JSON line (re-composite: rays_cast, composite_ms)");
+  cmd->add_option("--threads", opt->threads, "Worker threads for casting (default: all cores)")
+      ->check(CLI::Range(0, 1024));
+  cmd->callback([opt] { run_composite(*opt); });
+}
+
+}  // namespace
+
+ISOCAST_COMMAND("composite", add_composite_command);
+
+}  // namespace isocast::cli
