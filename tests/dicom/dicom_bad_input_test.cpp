@@ -237,7 +237,7 @@ TEST_F(DicomBadInput, SliceOfOtherSizeIsSplitOff) {
   EXPECT_TRUE(has(load_error(), "missing slice"));
 }
 
-TEST_F(DicomBadInput, UntestedTransferSyntaxIsNamed) {
+TEST_F(DicomBadInput, UndecodableTransferSyntaxIsNamed) {
   const auto src = testing::real_data("pydicom-data/data_store/data/JPEG-LL.dcm");
   if (!fs::exists(src)) GTEST_SKIP();
   const auto one = testing::scratch_dir("dicom_xfer");
