@@ -350,9 +350,20 @@ std::vector<PhantomInfo> phantom_list() {
   return list;
 }
 
+// Options a phantom does not use are refused, not ignored.
+static void check_options_apply(const std::string& name, const PhantomOptions& o) {
+  if (o.slices != 0 && name != "sphere")
+    throw std::invalid_argument("slices: only the sphere phantom has a slice count");
+  if (o.noise_sigma != 0 && name != "head" && name != "head-tilted")
+    throw std::invalid_argument("noise_sigma: only the head phantoms take noise");
+}
+
 Volume make_phantom(const std::string& name, const PhantomOptions& options) {
   for (const auto& e : entries())
-    if (name == e.name) return e.make(options);
+    if (name == e.name) {
+      check_options_apply(name, options);
+      return e.make(options);
+    }
   std::string known;
   for (const auto& e : entries()) known += std::string(known.empty() ? "" : ", ") + e.name;
   throw std::invalid_argument("unknown phantom '" + name + "' (known: " + known + ")");

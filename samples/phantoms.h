@@ -32,7 +32,9 @@ struct PhantomInfo {
 // Every phantom make_phantom() knows, in a fixed order.
 std::vector<PhantomInfo> phantom_list();
 
-// Throws std::invalid_argument for an unknown name or a bad option.
+// Throws std::invalid_argument for an unknown name, a bad option, or an
+// option the phantom does not use (slices other than for "sphere", noise
+// other than for the heads).
 //   "voxel"        3x3x3, centre 1, rest 0
 //   "cube"         2x2x2 two-iso cube of Bosma 2000, fig. 8.5
 //   "cone"         32^3 cone with slits of 0.5, 1 and 2 voxels, Gaussian PSF

@@ -41,6 +41,16 @@ TEST(Phantoms, UnknownNameIsRejectedByName) {
   }
 }
 
+TEST(Phantoms, OptionsThatDoNotApplyAreRefused) {
+  PhantomOptions slices;
+  slices.slices = 10;
+  EXPECT_THROW(make_phantom("head", slices), std::invalid_argument);
+  PhantomOptions noise;
+  noise.noise_sigma = 5;
+  EXPECT_THROW(make_phantom("sphere", noise), std::invalid_argument);
+  EXPECT_THROW(make_phantom("cone", noise), std::invalid_argument);
+}
+
 TEST(Phantoms, Voxel) {
   const Volume v = make_phantom("voxel");
   EXPECT_EQ(v.dims, (std::array<std::int64_t, 3>{3, 3, 3}));
