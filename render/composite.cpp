@@ -146,8 +146,10 @@ void PixelCompositor::run(std::size_t pix, std::uint8_t* out) {
     add_layers(pix, ray, t0, t1);
     if (plane >= 0) add_cut_faces(ray, t0, plane);
   }
-  std::stable_sort(fragments_.begin(), fragments_.end(),
-                   [](const Fragment& a, const Fragment& b) { return a.depth < b.depth; });
+  // Insertion sort: a handful of fragments, already in order per tissue.
+  for (std::size_t i = 1; i < fragments_.size(); ++i)
+    for (std::size_t j = i; j > 0 && fragments_[j].depth < fragments_[j - 1].depth; --j)
+      std::swap(fragments_[j], fragments_[j - 1]);
   float c[3] = {0, 0, 0}, alpha = 0;
   for (const Fragment& f : fragments_) {
     const float w = (1 - alpha) * f.alpha;

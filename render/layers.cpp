@@ -79,17 +79,37 @@ bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* 
   return lo <= hi;
 }
 
+namespace {
+// The missing pairs of one pixel (missing_layers).
+void missing_at(const LayerFrame& frame, const Scene& scene, const Camera& camera, std::size_t p,
+                std::vector<std::pair<std::int32_t, std::int32_t>>* out);
+}  // namespace
+
 std::vector<std::pair<std::int32_t, std::int32_t>> missing_layers(const LayerFrame& frame,
                                                                   const Scene& scene) {
   if (frame.width != scene.width || frame.height != scene.height || frame.tissues.size() != scene.tissues.size())
     throw std::invalid_argument("layers: the scene does not match the stored frame");
   const Camera camera(scene.camera, scene.width, scene.height);
+  // Per image row in parallel, joined in row order.
+  std::vector<std::vector<std::pair<std::int32_t, std::int32_t>>> rows(frame.height);
+  tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 8), [&](const tbb::blocked_range<int>& range) {
+    for (int y = range.begin(); y < range.end(); ++y)
+      for (int x = 0; x < frame.width; ++x)
+        missing_at(frame, scene, camera, static_cast<std::size_t>(y) * frame.width + x, &rows[y]);
+  });
   std::vector<std::pair<std::int32_t, std::int32_t>> out;
+  for (const auto& r : rows) out.insert(out.end(), r.begin(), r.end());
+  return out;
+}
+
+namespace {
+void missing_at(const LayerFrame& frame, const Scene& scene, const Camera& camera, std::size_t p,
+                std::vector<std::pair<std::int32_t, std::int32_t>>* out) {
   const std::size_t pixels = frame.pixels();
-  for (std::size_t p = 0; p < pixels; ++p) {
+  {
     double n0, n1;
     const Ray ray = camera.ray(static_cast<int>(p % frame.width), static_cast<int>(p / frame.width));
-    if (!kept_interval(ray, scene.cut_planes, &n0, &n1)) continue;
+    if (!kept_interval(ray, scene.cut_planes, &n0, &n1)) return;
     for (std::size_t t = 0; t < frame.tissues.size(); ++t) {
       if (!scene.tissues[t].visible) continue;
       const LayerBuffers& b = frame.tissues[t];
@@ -107,11 +127,11 @@ std::vector<std::pair<std::int32_t, std::int32_t>> missing_layers(const LayerFra
         }
         ok = inside >= frame.layers;
       }
-      if (!ok) out.emplace_back(static_cast<std::int32_t>(p), static_cast<std::int32_t>(t));
+      if (!ok) out->emplace_back(static_cast<std::int32_t>(p), static_cast<std::int32_t>(t));
     }
   }
-  return out;
 }
+}  // namespace
 
 struct LayerRenderer::Impl {
   const Grid& grid;

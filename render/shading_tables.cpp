@@ -1,5 +1,8 @@
 #include "render/shading_tables.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <cmath>
 
@@ -59,8 +62,11 @@ void ShadingTable::cell_of(const Vec3& n, int* iu, int* iv, double* fu, double* 
 ShadingTable::ShadingTable(const Vec3& to_light, const Vec3& to_observer) {
   const int n = kCells + 1;
   nodes_.resize(static_cast<std::size_t>(n) * n);
-  for (int v = 0; v < n; ++v)
-    for (int u = 0; u < n; ++u) nodes_[u + static_cast<std::size_t>(n) * v] = shade_normal(node_normal(u, v), to_light, to_observer);
+  tbb::parallel_for(tbb::blocked_range<int>(0, n, 16), [&](const tbb::blocked_range<int>& rows) {
+    for (int v = rows.begin(); v < rows.end(); ++v)
+      for (int u = 0; u < n; ++u)
+        nodes_[u + static_cast<std::size_t>(n) * v] = shade_normal(node_normal(u, v), to_light, to_observer);
+  });
 }
 
 NormalShade ShadingTable::lookup(const Vec3& nrm) const {

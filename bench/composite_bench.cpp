@@ -1,0 +1,88 @@
+// Re-compositing (Bosma 2000, ch. 8.6, 8.7) against rendering afresh: the
+// 256x256x113 "head" phantom at 512x512, three tissues (skin at 0.3
+// opacity, bone, teeth), two depth layers, two cut planes. Re-composite:
+// the check for missing layers (no ray: the planes are those of the render)
+// plus the 2D compositor with a changed colour and opacity. Fresh: the
+// layers cast again (shells already built) and composited. Targets: the
+// re-composite >= 20x faster than the fresh render and < 5 ms.
+#include <benchmark/benchmark.h>
+
+#include <memory>
+
+#include "render/composite.h"
+#include "render/filter.h"
+#include "render/layers.h"
+#include "samples/phantoms.h"
+
+namespace isocast {
+namespace {
+
+struct Setup {
+  Grid grid = Grid::from_volume(make_phantom("head"));
+  Scene scene;
+  std::unique_ptr<Filter> filter;
+  std::unique_ptr<Field> field;
+  std::unique_ptr<LayerRenderer> renderer;
+  LayerFrame frame;
+
+  Setup() {
+    scene = default_scene(grid, -500);
+    Tissue skin = scene.tissues[0], bone = skin, teeth = skin;
+    skin.opacity = 0.3;
+    skin.color = {1, 0.8, 0.7};
+    bone.iso = 400;
+    teeth.iso = 1300;
+    teeth.use_hls = true;
+    teeth.hue = 50;
+    teeth.saturation = 0.6;
+    scene.tissues = {skin, bone, teeth};
+    scene.layers = 2;
+    CutPlane right, top;
+    right.point = {20, 0, 0};
+    right.normal = {1, 0, 0};
+    top.point = {0, 0, 60};
+    top.normal = {0, 0, 1};
+    scene.cut_planes = {right, top};
+    filter = make_filter(scene.filter);
+    field = std::make_unique<Field>(grid, *filter);
+    renderer = std::make_unique<LayerRenderer>(grid, scene);
+    frame = renderer->render();
+  }
+};
+
+Setup& setup() {
+  static Setup s;
+  return s;
+}
+
+void BM_Recomposite(benchmark::State& state) {
+  Setup& s = setup();
+  Scene changed = s.scene;
+  changed.tissues[0].opacity = 0.5;
+  changed.tissues[1].color = {0.9, 0.9, 0.8};
+  const Compositor compositor(s.field.get());
+  std::int64_t rays = 0;
+  for (auto _ : state) {
+    rays += s.renderer->update(&s.frame, changed);
+    Image8 img = compositor.composite(s.frame, changed);
+    benchmark::DoNotOptimize(img.pixels.data());
+  }
+  state.counters["rays_cast"] = static_cast<double>(rays);
+}
+BENCHMARK(BM_Recomposite)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+
+void BM_FreshRender(benchmark::State& state) {
+  Setup& s = setup();
+  const Compositor compositor(s.field.get());
+  for (auto _ : state) {
+    LayerFrame f = s.renderer->render();
+    Image8 img = compositor.composite(f, s.scene);
+    benchmark::DoNotOptimize(img.pixels.data());
+  }
+}
+BENCHMARK(BM_FreshRender)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+
+}  // namespace
+}  // namespace isocast
+
+BENCHMARK_MAIN();
