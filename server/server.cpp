@@ -387,7 +387,7 @@ struct RenderRequest {
   Scene scene;
 };
 
-RenderRequest parse_render_request(const json& body, const Grid& grid, const ServerConfig& config) {
+RenderRequest parse_render_request(const json& body, const VolumeSnapshot& v, const ServerConfig& config) {
   RenderRequest r;
   json scene = body;
   r.volume = get_string(body, "volume", true);
@@ -406,7 +406,8 @@ RenderRequest parse_render_request(const json& body, const Grid& grid, const Ser
     scene["height"] = vp[1];
   }
   for (const char* k : {"volume", "quality", "client", "session", "viewport"}) scene.erase(k);
-  r.scene = parse_scene(scene.dump(), default_scene(grid, default_iso(grid)));
+  // The default iso-value was found once, at load time (it scans the samples).
+  r.scene = parse_scene(scene.dump(), default_scene(*v.grid, v.info->default_iso));
   if (r.scene.width > config.max_image)
     throw HttpError(400, "width: at most " + std::to_string(config.max_image), "width");
   if (r.scene.height > config.max_image)
@@ -477,7 +478,7 @@ void send_png(const httplib::Request& req, httplib::Response& res, const RenderE
 void Server::Impl::post_render(const httplib::Request& req, httplib::Response& res) {
   const json body = parse_body(req);
   const VolumeSnapshot v = ready_volume(get_string(body, "volume", true));
-  const RenderRequest r = parse_render_request(body, *v.grid, config);
+  const RenderRequest r = parse_render_request(body, v, config);
   bool hit = false;
   const RenderPtr e = render(r.volume, r.scene, r.quality, r.client, &hit);
   res.set_header("X-Cache", hit ? "hit" : "miss");

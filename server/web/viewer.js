@@ -255,7 +255,11 @@ function renderTissues() {
       requestRender('interactive');
       stillSoon();
     });
-    iso.addEventListener('change', () => { t.iso = Number(iso.value); requestRender('still'); });
+    iso.addEventListener('change', () => {
+      t.iso = Number(iso.value);
+      label.textContent = 'iso ' + t.iso.toFixed(1);
+      requestRender('still');
+    });
     const color = el.querySelector('.color');
     color.value = t.color;
     color.addEventListener('input', () => { t.color = color.value; recomposite(); });

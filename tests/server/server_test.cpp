@@ -547,7 +547,12 @@ TEST(ServerComposite, DefaultsReproduceShadeExactly) {
   scene.camera.position = {70, 60, -20};
   scene.camera.look_at = {16, 16, 16};
   scene.camera.up = {0, 0, 1};
-  scene.tissues = {{0.3f, "outer", {0.2, 0.6, 1.0}}, {0.8f, "inner", {1.0, 0.5, 0.2}}};
+  Tissue outer, inner;
+  outer.iso = 0.3f;
+  outer.color = {0.2, 0.6, 1.0};
+  inner.iso = 0.8f;
+  inner.color = {1.0, 0.5, 0.2};
+  scene.tissues = {outer, inner};
   const Renderer renderer(grid, scene);
   const Frame frame = renderer.render();
   const Image8 want = shade(frame, renderer);
