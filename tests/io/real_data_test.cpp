@@ -84,7 +84,9 @@ TEST(RealNifti, AffinesMatchNibabel) {
     const bool four_d = shape.size() > 3 && shape[3] > 1;
     // The only warning is the 4D one (sform and qform agree in all of them).
     ASSERT_EQ(v.warnings.size(), four_d ? 1u : 0u);
-    if (four_d) EXPECT_NE(v.warnings[0].find("4D file with " + std::to_string(shape[3])), std::string::npos);
+    if (four_d) {
+      EXPECT_NE(v.warnings[0].find("4D file with " + std::to_string(shape[3])), std::string::npos);
+    }
   }
 }
 
