@@ -38,7 +38,8 @@ if [ "${#missing[@]}" -gt 0 ]; then
   [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   export DEBIAN_FRONTEND=noninteractive
   $SUDO apt-get update -qq
-  $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+  # With recommends: OpenImageIO's CMake package names files from its recommended tools.
+  $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
 else
   echo "setup: all packages present" >&2
 fi
