@@ -9,4 +9,5 @@ RUN bash scripts/setup.sh && ctest --test-dir build --output-on-failure
 RUN useradd --system --create-home isocast && chown -R isocast /opt/isocast
 USER isocast
 ENTRYPOINT ["/opt/isocast/build/cli/isocast"]
-CMD ["render", "--out", "/tmp/head.png", "--stats"]
+EXPOSE 8080
+CMD ["serve", "--bind", "0.0.0.0", "--port", "8080"]
