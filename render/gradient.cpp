@@ -1,6 +1,7 @@
 // Central, intermediate and congruent gradients (Bosma 2000, ch. 2.4).
 #include "render/gradient.h"
 
+#include <cmath>
 #include <stdexcept>
 
 #include "render/field.h"
@@ -93,6 +94,16 @@ Vec3 volume_gradient(const Grid& grid, const Filter& filter, GradientKind kind, 
     case GradientKind::Surface: break;
   }
   throw std::invalid_argument("volume_gradient: the \"surface\" gradient is computed by the renderer from depth");
+}
+
+Vec3 facing_world_normal(const Mat4& inv, const Vec3& g, const Vec3& dir) {
+  Vec3 n{inv(0, 0) * g.x + inv(1, 0) * g.y + inv(2, 0) * g.z,
+         inv(0, 1) * g.x + inv(1, 1) * g.y + inv(2, 1) * g.z,
+         inv(0, 2) * g.x + inv(1, 2) * g.y + inv(2, 2) * g.z};
+  const double len = length(n);
+  if (!(len > 0) || !std::isfinite(len)) return -dir;
+  n = n / len;
+  return dot(n, dir) > 0 ? -n : n;
 }
 
 }  // namespace isocast

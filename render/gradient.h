@@ -29,4 +29,9 @@ const char* to_string(GradientKind kind);
 // staggered grid of Intermediate repeats its own edge difference.
 Vec3 volume_gradient(const Grid& grid, const Filter& filter, GradientKind kind, const Vec3& p);
 
+// The unit world normal for an index-space gradient g: normals transform
+// with the inverse transpose, n = M^-T g, turned to face against the ray
+// direction dir; -dir when g is zero or not finite (never NaN).
+Vec3 facing_world_normal(const Mat4& to_index, const Vec3& g, const Vec3& dir);
+
 }  // namespace isocast

@@ -156,15 +156,7 @@ struct LayerRenderer::Impl {
 };
 
 Vec3 LayerRenderer::Impl::world_normal(const Vec3& g, const Vec3& dir) const {
-  // Normals transform with the inverse transpose: n_w = M^-T g.
-  const Mat4& inv = grid.to_index;
-  Vec3 n{inv(0, 0) * g.x + inv(1, 0) * g.y + inv(2, 0) * g.z,
-         inv(0, 1) * g.x + inv(1, 1) * g.y + inv(2, 1) * g.z,
-         inv(0, 2) * g.x + inv(1, 2) * g.y + inv(2, 2) * g.z};
-  const double len = length(n);
-  if (!(len > 0) || !std::isfinite(len)) return -dir;
-  n = n / len;
-  return dot(n, dir) > 0 ? -n : n;
+  return facing_world_normal(grid.to_index, g, dir);
 }
 
 // The nearest crossing of any of the tissue's iso-values in [t0, t1].
@@ -272,18 +264,9 @@ LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene) : impl_(std::
   m.gradient = parse_gradient(scene.gradient);
   m.field = std::make_unique<Field>(grid, *m.filter);
   m.traverser = std::make_unique<Traverser>(grid, scene.traversal, m.field.get());
-  // One shell per tissue (ch. 8.1, 8.3) for its iso-value(s); the float
-  // neighbours of each widen lo < iso < hi to lo <= iso <= hi, as the
-  // renderer does, so surfaces through samples equal to iso are kept.
+  // One shell per tissue (ch. 8.1, 8.3) for its iso-value(s).
   if (scene.traversal.method == Method::Iso)
-    for (const Tissue& t : scene.tissues) {
-      std::vector<float> isos;
-      for (float iso : tissue_isos(t)) {
-        isos.push_back(std::nextafter(iso, -std::numeric_limits<float>::infinity()));
-        isos.push_back(std::nextafter(iso, std::numeric_limits<float>::infinity()));
-      }
-      m.shells.push_back(Shell::build(grid, *m.filter, isos));
-    }
+    for (const Tissue& t : scene.tissues) m.shells.push_back(Shell::build_inclusive(grid, *m.filter, tissue_isos(t)));
   for (const Shell& shell : m.shells) m.skips.emplace_back(shell);
   // The next crossing starts past the refined one by more than its error:
   // 2 epsilon (eq. 7.5), a bisected cell diagonal, or a fixed step.

@@ -45,17 +45,11 @@ Renderer::Renderer(const Grid& grid, const Scene& scene)
   field_ = std::make_unique<Field>(grid, *filter_);
   traverser_ = std::make_unique<Traverser>(grid, scene.traversal, field_.get());
   // One binary shell per tissue (ch. 8.1); the fixed-step peer samples
-  // every step and needs none. Shell::build keeps a cell when lo < iso < hi;
-  // the two neighbouring floats of iso widen that to lo <= iso <= hi, lo <
-  // hi, so a surface through samples exactly equal to iso (a face where F =
-  // iso between a cell below and a cell above) is not skipped.
+  // every step and needs none (Shell::build_inclusive keeps surfaces
+  // through samples exactly equal to iso).
   const auto t0 = std::chrono::steady_clock::now();
   if (scene.traversal.method == Method::Iso)
-    for (const Tissue& t : scene.tissues) {
-      const float below = std::nextafter(t.iso, -std::numeric_limits<float>::infinity());
-      const float above = std::nextafter(t.iso, std::numeric_limits<float>::infinity());
-      shells_.push_back(Shell::build(grid, *filter_, {below, above}));
-    }
+    for (const Tissue& t : scene.tissues) shells_.push_back(Shell::build_inclusive(grid, *filter_, {t.iso}));
   for (const Shell& shell : shells_) skips_.emplace_back(shell);
   shell_ms_ = ms_since(t0);
 }
@@ -63,15 +57,7 @@ Renderer::Renderer(const Grid& grid, const Scene& scene)
 Renderer::~Renderer() = default;
 
 Vec3 Renderer::world_normal(const Vec3& g, const Vec3& dir) const {
-  // Normals transform with the inverse transpose: n_w = M^-T g.
-  const Mat4& inv = grid_.to_index;
-  Vec3 n{inv(0, 0) * g.x + inv(1, 0) * g.y + inv(2, 0) * g.z,
-         inv(0, 1) * g.x + inv(1, 1) * g.y + inv(2, 1) * g.z,
-         inv(0, 2) * g.x + inv(1, 2) * g.y + inv(2, 2) * g.z};
-  const double len = length(n);
-  if (!(len > 0) || !std::isfinite(len)) return -dir;
-  n = n / len;
-  return dot(n, dir) > 0 ? -n : n;
+  return facing_world_normal(grid_.to_index, g, dir);
 }
 
 void Renderer::render_tile(int tile, Frame* frame, RayCounters* counters, std::int64_t* hits) const {

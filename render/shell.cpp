@@ -20,6 +20,7 @@
 #include <bit>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -396,6 +397,16 @@ Shell Shell::build(const Grid& grid, const Filter& filter, std::vector<float> is
   Shell shell;
   ShellBuilder(grid, filter, &shell).run(std::move(isos));
   return shell;
+}
+
+Shell Shell::build_inclusive(const Grid& grid, const Filter& filter, const std::vector<float>& isos) {
+  std::vector<float> widened;
+  widened.reserve(2 * isos.size());
+  for (float iso : isos) {
+    widened.push_back(std::nextafter(iso, -std::numeric_limits<float>::infinity()));
+    widened.push_back(std::nextafter(iso, std::numeric_limits<float>::infinity()));
+  }
+  return build(grid, filter, std::move(widened));
 }
 
 }  // namespace isocast

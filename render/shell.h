@@ -35,6 +35,11 @@ class Shell {
   // mid-point and half-range and L the filter's Lebesgue constant.
   // Throws std::invalid_argument for a non-finite iso-value.
   static Shell build(const Grid& grid, const Filter& filter, std::vector<float> isos);
+  // The shell the renderers use: build() keeps a cell when lo < iso < hi;
+  // building for the two floats adjacent to each iso widens that to
+  // lo <= iso <= hi with lo < hi, so a surface through samples exactly equal
+  // to iso (F = iso on a face between a cell below and one above) is kept.
+  static Shell build_inclusive(const Grid& grid, const Filter& filter, const std::vector<float>& isos);
 
   // Cell (i, j, k) spans [i, i+1] x [j, j+1] x [k, k+1] in index space.
   int cells_x() const { return cx_; }
