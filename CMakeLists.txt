@@ -10,8 +10,10 @@ if(NOT CMAKE_BUILD_TYPE)
 endif()
 
 option(ISOCAST_SANITIZE "Build with AddressSanitizer + UndefinedBehaviorSanitizer" OFF)
+option(ISOCAST_TSAN "Build with ThreadSanitizer (scripts/tsan.sh)" OFF)
 option(ISOCAST_TESTS "Build the GoogleTest suite" ON)
 option(ISOCAST_BENCH "Build the benchmarks" ON)
+option(ISOCAST_FUZZ "Build the libFuzzer harnesses in fuzz/ (clang only)" OFF)
 
 add_compile_options(-Wall -Wextra)
 # GCC 12 reports -Wrestrict for `"literal" + std::string&&` inside libstdc++
@@ -23,6 +25,24 @@ if(ISOCAST_SANITIZE)
   add_compile_options(-fsanitize=address,undefined -fno-omit-frame-pointer
                       -fno-sanitize-recover=undefined)
   add_link_options(-fsanitize=address,undefined)
+endif()
+if(ISOCAST_FUZZ)
+  # Every project library gets coverage instrumentation and ASan + UBSan;
+  # only the harnesses link libFuzzer's main (fuzz/CMakeLists.txt).
+  if(NOT CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    message(FATAL_ERROR "ISOCAST_FUZZ needs clang (CC=clang CXX=clang++)")
+  endif()
+  add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-pointer
+                      -fno-sanitize-recover=undefined)
+  add_link_options(-fsanitize=address,undefined)
+endif()
+# ThreadSanitizer cannot be combined with AddressSanitizer in one build.
+if(ISOCAST_TSAN)
+  if(ISOCAST_SANITIZE)
+    message(FATAL_ERROR "ISOCAST_TSAN and ISOCAST_SANITIZE exclude each other: use two build folders")
+  endif()
+  add_compile_options(-fsanitize=thread -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=thread)
 endif()
 
 # The real scanner data the tests read (never copied into the repo).
@@ -38,6 +58,9 @@ add_subdirectory(server)
 add_subdirectory(cli)
 if(ISOCAST_BENCH)
   add_subdirectory(bench)
+endif()
+if(ISOCAST_FUZZ)
+  add_subdirectory(fuzz)
 endif()
 if(ISOCAST_TESTS)
   enable_testing()
