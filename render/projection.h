@@ -140,7 +140,7 @@ ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threa
                          const MacroRange* ranges = nullptr);
 
 // The volume's window when it has one, else the data range
-// (center = (min + max) / 2, width = max - min, at least 1).
+// (center = (min + max) / 2, width = max - min, or 1 for a constant grid).
 Window default_window(const Grid& grid, const std::optional<Window>& volume_window);
 
 // Linear window: grey = round(255 (v - (center - width/2)) / width), clamped

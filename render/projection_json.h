@@ -4,9 +4,10 @@
 //   "mode": "mpr" | "mip" | "minip" | "cvp",            (required)
 //   "width": 512, "height": 512,                        (1..16384)
 //   "filter": "trilinear" | {"name": "cubic", "B": b, "C": c} | ...  (as scenes)
-//   "window": {"center": c, "width": w},                (w > 0; default: the
-//                                                        volume's window, else
-//                                                        the data range)
+//   "window": {"center": c, "width": w} | {"lo": l, "hi": h},
+//                                                       (w > 0, h > l; default:
+//                                                        the volume's window,
+//                                                        else the data range)
 //   mpr only:
 //   "plane": {"orientation": "axial" | "coronal" | "sagittal" | "oblique",
 //             "point": [x, y, z],                       (LPS mm; default: grid centre)

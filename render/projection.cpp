@@ -1,0 +1,633 @@
+// MPR, MIP/MinIP and closest vessel projection (Bosma 2000, ch. 3.3, 8.1);
+// what each mode computes is stated in projection.h.
+#include "render/projection.h"
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <memory>
+#include <stdexcept>
+#include <string>
+
+#include "render/field.h"
+
+namespace isocast {
+namespace {
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+constexpr int kTile = 32;
+constexpr int kMaxSide = 16384;
+const float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+[[noreturn]] void fail(const std::string& field, const std::string& what) {
+  throw std::invalid_argument(field + ": " + what);
+}
+
+// ---------------------------------------------------------------- macro-cells
+
+int cells_along(int n) { return std::max(n - 1, 1); }
+int macros_along(int n) { return (cells_along(n) + MacroRange::kMacro - 1) / MacroRange::kMacro; }
+
+// Is the filter the specialised trilinear one (bounds from the corners)?
+bool is_trilinear(const Filter& f) { return f.taps() == 2 && f.name() == "trilinear"; }
+
+// The sample range [first, last] on one axis read by F at any point of the
+// closed macro-cell m: trilinear the corners m K .. (m+1) K; a 4-tap filter
+// floor - 1 .. floor + 2 for every floor in m K .. (m+1) K (a point on the
+// far face has floor (m+1) K).
+void macro_support(int m, int n, int taps, int* first, int* last) {
+  const int lo = m * MacroRange::kMacro, hi = std::min((m + 1) * MacroRange::kMacro, cells_along(n));
+  const int a = taps / 2 - 1;
+  *first = std::clamp(lo - a, 0, n - 1);
+  *last = std::clamp(hi + taps / 2, 0, n - 1);
+  if (taps == 2) *last = std::clamp(hi, 0, n - 1);
+}
+
+// Widen a double bound to a float that still contains it, plus a relative
+// margin for the rounding of a separable filter's weighted sum.
+float float_above(double v, double margin) {
+  v += margin;
+  float f = static_cast<float>(v);
+  if (static_cast<double>(f) < v) f = std::nextafter(f, std::numeric_limits<float>::infinity());
+  return f;
+}
+float float_below(double v, double margin) { return -float_above(-v, margin); }
+
+}  // namespace
+
+MacroRange MacroRange::build(const Grid& grid, const FilterSpec& spec) {
+  if (grid.v.empty()) throw std::invalid_argument("grid: no samples");
+  const std::unique_ptr<Filter> filter = make_filter(spec);
+  MacroRange r;
+  r.nx_ = grid.nx;
+  r.ny_ = grid.ny;
+  r.nz_ = grid.nz;
+  r.filter_ = spec;
+  r.mx_ = macros_along(grid.nx);
+  r.my_ = macros_along(grid.ny);
+  r.mz_ = macros_along(grid.nz);
+  const std::size_t count = static_cast<std::size_t>(r.mx_) * r.my_ * r.mz_;
+  r.lo_.resize(count);
+  r.hi_.resize(count);
+  const bool linear = is_trilinear(*filter);
+  // Bound of F from the samples' range [mn, mx]: trilinear the range itself
+  // (F is a convex combination of corners, and the lerps round monotonically,
+  // so a computed sample never leaves it); a separable filter of Lebesgue
+  // constant L per axis has sum |w| <= L^3 in 3D, so F lies in c +- L^3 r
+  // with a partition of unity and in +- L^3 max|D| without.
+  const double L = filter->lebesgue_constant(), L3 = L * L * L;
+  const bool unity = filter->conditions().reproduces_constants;
+  tbb::parallel_for(tbb::blocked_range<int>(0, r.mz_), [&](const tbb::blocked_range<int>& range) {
+    for (int mk = range.begin(); mk != range.end(); ++mk)
+      for (int mj = 0; mj < r.my_; ++mj)
+        for (int mi = 0; mi < r.mx_; ++mi) {
+          int f[3], l[3];
+          macro_support(mi, grid.nx, filter->taps(), &f[0], &l[0]);
+          macro_support(mj, grid.ny, filter->taps(), &f[1], &l[1]);
+          macro_support(mk, grid.nz, filter->taps(), &f[2], &l[2]);
+          float mn = std::numeric_limits<float>::infinity(), mx = -mn;
+          for (int k = f[2]; k <= l[2]; ++k)
+            for (int j = f[1]; j <= l[1]; ++j) {
+              const float* row = grid.v.data() + grid.index(0, j, k);
+              for (int i = f[0]; i <= l[0]; ++i) {
+                mn = std::min(mn, row[i]);
+                mx = std::max(mx, row[i]);
+              }
+            }
+          const std::size_t at = r.at(mi, mj, mk);
+          if (linear) {
+            r.lo_[at] = mn;
+            r.hi_[at] = mx;
+            continue;
+          }
+          const double c = 0.5 * (static_cast<double>(mn) + mx), half = 0.5 * (static_cast<double>(mx) - mn);
+          const double big = std::max(std::abs(static_cast<double>(mn)), std::abs(static_cast<double>(mx)));
+          const double margin = 1e-9 * L3 * big + 1e-30;
+          r.lo_[at] = float_below(unity ? c - L3 * half : -L3 * big, margin);
+          r.hi_[at] = float_above(unity ? c + L3 * half : L3 * big, margin);
+        }
+  });
+  return r;
+}
+
+bool MacroRange::matches(const Grid& grid, const FilterSpec& f) const {
+  return grid.nx == nx_ && grid.ny == ny_ && grid.nz == nz_ && f.name == filter_.name && f.B == filter_.B &&
+         f.C == filter_.C && f.a == filter_.a;
+}
+
+namespace {
+
+// ------------------------------------------------------------------ samplers
+
+// The ray in index space: p(t) = a + t b, t in world mm.
+struct IndexRay {
+  double a[3], b[3], inv[3];
+};
+
+IndexRay to_index_ray(const Grid& grid, const Ray& ray) {
+  IndexRay r;
+  const Vec3 a = grid.to_index.transform_point(ray.origin);
+  const Vec3 b = grid.to_index.transform_vector(ray.dir);
+  for (int ax = 0; ax < 3; ++ax) {
+    r.a[ax] = a[ax];
+    r.b[ax] = b[ax];
+    r.inv[ax] = b[ax] != 0 ? 1.0 / b[ax] : kInf;
+  }
+  return r;
+}
+
+// Clip the ray to the grid box [0, n-1]^3 within [t0, t1] (slab test).
+bool clip_to_box(const IndexRay& r, const int n[3], double t0, double t1, double* lo, double* hi) {
+  for (int ax = 0; ax < 3; ++ax) {
+    const double top = n[ax] - 1;
+    if (r.b[ax] == 0) {
+      if (r.a[ax] < 0 || r.a[ax] > top) return false;
+      continue;
+    }
+    double ta = (0 - r.a[ax]) * r.inv[ax], tb = (top - r.a[ax]) * r.inv[ax];
+    if (ta > tb) std::swap(ta, tb);
+    t0 = std::max(t0, ta);
+    t1 = std::min(t1, tb);
+  }
+  *lo = t0;
+  *hi = t1;
+  return t0 <= t1 && std::isfinite(t0) && std::isfinite(t1);
+}
+
+double lerp(double a, double b, double f) { return a + f * (b - a); }
+
+// Trilinear (eq. 2.1 per axis) on one cell's eight corners, as lerps: at a
+// corner it returns that sample exactly and it never leaves the corners'
+// range (rounding is monotone), which keeps the macro-cell bounds exact.
+class TrilinearSampler {
+ public:
+  struct Cell {
+    double c[8];  // c[i + 2 j + 4 k]
+  };
+  explicit TrilinearSampler(const Grid& grid) : grid_(grid) {
+    // Corner offsets; a one-sample axis repeats its sample (clamp to edge).
+    off_[0] = grid.nx > 1 ? 1 : 0;
+    off_[1] = grid.ny > 1 ? grid.nx : 0;
+    off_[2] = grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0;
+  }
+  Cell load(const int c[3]) const {
+    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
+    Cell cell;
+    for (int n = 0; n < 8; ++n) cell.c[n] = v[(n & 1 ? off_[0] : 0) + (n & 2 ? off_[1] : 0) + (n & 4 ? off_[2] : 0)];
+    return cell;
+  }
+  double eval(const Cell& p, const double f[3]) const {
+    const double x00 = lerp(p.c[0], p.c[1], f[0]), x10 = lerp(p.c[2], p.c[3], f[0]);
+    const double x01 = lerp(p.c[4], p.c[5], f[0]), x11 = lerp(p.c[6], p.c[7], f[0]);
+    return lerp(lerp(x00, x10, f[1]), lerp(x01, x11, f[1]), f[2]);
+  }
+
+ private:
+  const Grid& grid_;
+  std::int64_t off_[3];
+};
+
+// Any other filter: the Field at the point.
+class FieldSampler {
+ public:
+  struct Cell {
+    int c[3];
+  };
+  explicit FieldSampler(const Field& field) : field_(field) {}
+  Cell load(const int c[3]) const { return {{c[0], c[1], c[2]}}; }
+  double eval(const Cell& cell, const double f[3]) const {
+    return field_.value({cell.c[0] + f[0], cell.c[1] + f[1], cell.c[2] + f[2]});
+  }
+
+ private:
+  const Field& field_;
+};
+
+// ------------------------------------------------------------ ray reduction
+
+// What a ray keeps of its samples, per mode.
+struct Reduce {
+  ProjectionMode mode;
+  double threshold;
+  double best = std::nan("");  // max (MIP, CVP), min (MinIP); NaN before any
+  bool in_vessel = false, done = false;
+
+  // Feed one sample; CVP sets done when the ray leaves the first vessel.
+  void feed(double v) {
+    switch (mode) {
+      case ProjectionMode::Mip:
+        if (!(v <= best)) best = std::isnan(best) ? v : std::max(best, v);
+        break;
+      case ProjectionMode::MinIp:
+        if (!(v >= best)) best = std::isnan(best) ? v : std::min(best, v);
+        break;
+      case ProjectionMode::Cvp:
+        if (v > threshold) {
+          // Inside a vessel: the first sample above the threshold opens it.
+          best = in_vessel ? std::max(best, v) : v;
+          in_vessel = true;
+        } else if (in_vessel) {
+          done = true;  // left the first vessel: its maximum is final
+        }
+        break;
+      case ProjectionMode::Mpr:
+        break;
+    }
+  }
+  // Can a macro-cell with F in [lo, hi] change the result?
+  bool can_skip(float lo, float hi) const {
+    switch (mode) {
+      case ProjectionMode::Mip: return !std::isnan(best) && hi <= best;
+      case ProjectionMode::MinIp: return !std::isnan(best) && lo >= best;
+      case ProjectionMode::Cvp: return !in_vessel && hi <= threshold;
+      case ProjectionMode::Mpr: return false;
+    }
+    return false;
+  }
+};
+
+// The walk of one ray through the cells: a 3D DDA over cells, with whole
+// macro-cells passed when Reduce::can_skip says they cannot matter.
+template <class Sampler>
+class RayWalk {
+ public:
+  using Cell = typename Sampler::Cell;
+  RayWalk(const Grid& grid, const Sampler& sampler, const MacroRange* ranges, bool exact)
+      : sampler_(sampler), ranges_(ranges), exact_(exact) {
+    n_[0] = grid.nx;
+    n_[1] = grid.ny;
+    n_[2] = grid.nz;
+    for (int ax = 0; ax < 3; ++ax) cells_[ax] = cells_along(n_[ax]);
+  }
+
+  // Reduces the samples of the ray over [t0, t1] (box-clipped) into red.
+  void run(const IndexRay& r, double t0, double t1, Reduce* red, ProjectionStats* stats) const;
+
+ private:
+  double local(const IndexRay& r, int ax, double t, const int c[3]) const {
+    return std::clamp(r.a[ax] + t * r.b[ax] - c[ax], 0.0, 1.0);
+  }
+  // F at t inside cell c; face_axis >= 0 puts the point exactly on that face.
+  double sample(const Cell& p, const IndexRay& r, double t, const int c[3], int face_axis,
+                const int step[3]) const {
+    double f[3];
+    for (int ax = 0; ax < 3; ++ax) f[ax] = local(r, ax, t, c);
+    if (face_axis >= 0) f[face_axis] = step[face_axis] > 0 ? 1.0 : 0.0;
+    return sampler_.eval(p, f);
+  }
+  // The cell holding the ray at t, entering (or leaving) along the ray.
+  int cell_at(const IndexRay& r, int ax, double t, bool leaving, int lo, int hi) const {
+    const double p = r.a[ax] + t * r.b[ax];
+    const bool down = (r.b[ax] < 0) != leaving;
+    const double cell = down ? std::ceil(p) - 1 : std::floor(p);
+    return static_cast<int>(std::clamp(cell, static_cast<double>(lo), static_cast<double>(hi)));
+  }
+  int extrema(const Cell& p, const IndexRay& r, const int c[3], double t_in, double t_out,
+              double out[2]) const;
+  bool skip_macro(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in) const;
+
+  const Sampler& sampler_;
+  const MacroRange* ranges_;
+  bool exact_;
+  int n_[3], cells_[3];
+};
+
+// Exact mode (trilinear): the extrema of the cubic F(t) inside (t_in, t_out)
+// (eq. 2.3: trilinear along a line is a cubic), the roots of its derivative.
+template <class Sampler>
+int RayWalk<Sampler>::extrema(const Cell& p, const IndexRay& r, const int c[3], double t_in,
+                              double t_out, double out[2]) const {
+  if constexpr (!std::is_same_v<Sampler, TrilinearSampler>) {
+    return 0;
+  } else {
+    const double* v = p.c;
+    // Polynomial coefficients of the cell in local x, y, z.
+    const double kx = v[1] - v[0], ky = v[2] - v[0], kz = v[4] - v[0];
+    const double kxy = v[3] - v[1] - v[2] + v[0], kxz = v[5] - v[1] - v[4] + v[0];
+    const double kyz = v[6] - v[2] - v[4] + v[0];
+    const double kxyz = v[7] - v[3] - v[5] - v[6] + v[1] + v[2] + v[4] - v[0];
+    const double x0 = local(r, 0, t_in, c), y0 = local(r, 1, t_in, c), z0 = local(r, 2, t_in, c);
+    const double bx = r.b[0], by = r.b[1], bz = r.b[2];
+    // F(t_in + s) = c0 + c1 s + c2 s^2 + c3 s^3; derivative 3 c3 s^2 + 2 c2 s + c1.
+    const double c3 = kxyz * bx * by * bz;
+    const double c2 = kxy * bx * by + kxz * bx * bz + kyz * by * bz + kxyz * (x0 * by * bz + y0 * bx * bz + z0 * bx * by);
+    const double c1 = kx * bx + ky * by + kz * bz + kxy * (x0 * by + y0 * bx) + kxz * (x0 * bz + z0 * bx) +
+                      kyz * (y0 * bz + z0 * by) + kxyz * (x0 * y0 * bz + x0 * z0 * by + y0 * z0 * bx);
+    const double qa = 3 * c3, qb = 2 * c2, qc = c1;
+    double roots[2];
+    int nr = 0;
+    const double scale = std::abs(qa) + std::abs(qb) + std::abs(qc);
+    if (!(scale > 0)) return 0;
+    if (std::abs(qa) <= 1e-14 * scale) {
+      if (std::abs(qb) > 1e-14 * scale) roots[nr++] = -qc / qb;
+    } else {
+      const double disc = qb * qb - 4 * qa * qc;
+      if (disc >= 0) {
+        // The stable pair of quadratic roots.
+        const double q = -0.5 * (qb + std::copysign(std::sqrt(disc), qb));
+        if (q != 0) roots[nr++] = q / qa;
+        roots[nr++] = q != 0 ? qc / q : -qb / (2 * qa);
+      }
+    }
+    int k = 0;
+    for (int i = 0; i < nr; ++i)
+      if (roots[i] > 0 && roots[i] < t_out - t_in) out[k++] = t_in + roots[i];
+    return k;
+  }
+}
+
+// Pass the macro-cell holding cell c: move c and t_in to where the ray
+// enters the next macro-cell. False when the ray ends first.
+template <class Sampler>
+bool RayWalk<Sampler>::skip_macro(const IndexRay& r, const int step[3], double t_end, int c[3],
+                                  double* t_in) const {
+  constexpr int K = MacroRange::kMacro;
+  int m[3] = {c[0] / K, c[1] / K, c[2] / K};
+  // The face of the macro-cell the ray leaves it by.
+  int axis = -1;
+  double t = kInf;
+  for (int ax = 0; ax < 3; ++ax) {
+    if (step[ax] == 0) continue;
+    const int bound = step[ax] > 0 ? std::min((m[ax] + 1) * K, cells_[ax]) : m[ax] * K;
+    const double ta = (bound - r.a[ax]) * r.inv[ax];
+    if (ta < t) {
+      t = ta;
+      axis = ax;
+    }
+  }
+  if (axis < 0 || t >= t_end) return false;
+  const int macros[3] = {ranges_->macro_x(), ranges_->macro_y(), ranges_->macro_z()};
+  m[axis] += step[axis];
+  if (m[axis] < 0 || m[axis] >= macros[axis]) return false;
+  *t_in = std::max(*t_in, t);
+  // Enter it: its face cell on the stepped axis, the cell at t (kept inside
+  // the same macro-cell row) on the others.
+  for (int ax = 0; ax < 3; ++ax) {
+    const int lo = m[ax] * K, hi = std::min(lo + K, cells_[ax]) - 1;
+    if (ax == axis) c[ax] = step[ax] > 0 ? lo : hi;
+    else c[ax] = cell_at(r, ax, t, false, lo, hi);
+  }
+  return true;
+}
+
+template <class Sampler>
+void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Reduce* red,
+                           ProjectionStats* stats) const {
+  // Set up the 3D DDA: the start cell (direction-aware floor) and the steps.
+  int c[3], step[3];
+  for (int ax = 0; ax < 3; ++ax) {
+    c[ax] = cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
+    step[ax] = r.b[ax] > 0 ? 1 : (r.b[ax] < 0 ? -1 : 0);
+  }
+  const int c_start[3] = {c[0], c[1], c[2]};
+  std::int64_t visited = 0;
+  // Every cell the DDA passed from c_start to c_end was visited or skipped.
+  auto count = [&](const int c_end[3]) {
+    std::int64_t crossed = 1;
+    for (int ax = 0; ax < 3; ++ax) crossed += std::abs(c_end[ax] - c_start[ax]);
+    stats->cells_visited += visited;
+    stats->cells_skipped += std::max<std::int64_t>(crossed - visited, 0);
+  };
+  auto end_of_ray = [&] {
+    int ce[3];
+    for (int ax = 0; ax < 3; ++ax) {
+      ce[ax] = cell_at(r, ax, t_end, true, 0, cells_[ax] - 1);
+      if (step[ax] > 0) ce[ax] = std::max(ce[ax], c_start[ax]);
+      if (step[ax] < 0) ce[ax] = std::min(ce[ax], c_start[ax]);
+      if (step[ax] == 0) ce[ax] = c_start[ax];
+    }
+    count(ce);
+  };
+  // The sample where the ray enters the box (or slab).
+  red->feed(sample(sampler_.load(c), r, t_start, c, -1, step));
+  ++stats->samples;
+  double t_in = t_start;
+  for (;;) {
+    if (red->done) return count(c);
+    // Skip macro-cells that cannot change the result (ch. 8.1).
+    if (ranges_) {
+      constexpr int K = MacroRange::kMacro;
+      const int mi = c[0] / K, mj = c[1] / K, mk = c[2] / K;
+      if (red->can_skip(ranges_->lo(mi, mj, mk), ranges_->hi(mi, mj, mk))) {
+        if (!skip_macro(r, step, t_end, c, &t_in)) return end_of_ray();
+        continue;
+      }
+    }
+    // Exit of this cell: the nearest next cell face (DDA step).
+    int axis = -1;
+    double t_out = t_end;
+    for (int ax = 0; ax < 3; ++ax) {
+      if (step[ax] == 0) continue;
+      const double t = ((step[ax] > 0 ? c[ax] + 1 : c[ax]) - r.a[ax]) * r.inv[ax];
+      if (t < t_out) {
+        t_out = t;
+        axis = ax;
+      }
+    }
+    t_out = std::max(t_out, t_in);
+    const bool last_cell = axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
+    ++visited;
+    const Cell p = sampler_.load(c);
+    // Points in this cell: the cubic's extrema (exact mode), then the exit.
+    double pts[3];
+    int np = exact_ ? extrema(p, r, c, t_in, t_out, pts) : 0;
+    if (np == 2 && pts[0] > pts[1]) std::swap(pts[0], pts[1]);
+    pts[np++] = t_out;
+    for (int i = 0; i < np && !red->done; ++i) {
+      const bool face = i == np - 1 && axis >= 0 && t_out < t_end;
+      red->feed(sample(p, r, pts[i], c, face ? axis : -1, step));
+      ++stats->samples;
+    }
+    if (red->done) return count(c);
+    if (last_cell || t_out >= t_end) return end_of_ray();
+    // DDA step into the neighbouring cell.
+    c[axis] += step[axis];
+    t_in = t_out;
+  }
+}
+
+// ------------------------------------------------------------------- set-up
+
+double finest_spacing(const Grid& grid) {
+  double s = kInf;
+  for (int c = 0; c < 3; ++c) s = std::min(s, length(grid.to_world.column(c)));
+  return s > 0 && std::isfinite(s) ? s : 1.0;
+}
+
+Vec3 grid_centre(const Grid& grid) {
+  return grid.to_world.transform_point({(grid.nx - 1) * 0.5, (grid.ny - 1) * 0.5, (grid.nz - 1) * 0.5});
+}
+
+// The plane's viewing direction and image up in LPS (projection.h).
+void plane_axes(const PlaneSpec& plane, Vec3* normal, Vec3* up) {
+  switch (plane.orientation) {
+    case PlaneOrientation::Axial: *normal = {0, 0, 1}, *up = {0, -1, 0}; return;
+    case PlaneOrientation::Coronal: *normal = {0, 1, 0}, *up = {0, 0, 1}; return;
+    case PlaneOrientation::Sagittal: *normal = {-1, 0, 0}, *up = {0, 0, 1}; return;
+    case PlaneOrientation::Oblique: *normal = plane.normal, *up = plane.up; return;
+  }
+}
+
+void check_spec(const ProjectionSpec& spec, const Filter& filter) {
+  if (spec.width < 1 || spec.width > kMaxSide) fail("width", "must be in [1, 16384]");
+  if (spec.height < 1 || spec.height > kMaxSide) fail("height", "must be in [1, 16384]");
+  if (spec.window && !(std::isfinite(spec.window->center) && std::isfinite(spec.window->width) &&
+                       spec.window->width > 0))
+    fail("window", "center must be finite and width positive");
+  if (spec.mode == ProjectionMode::Mpr) return;
+  if (spec.slab && !(spec.slab->near_mm >= 0 && spec.slab->far_mm > spec.slab->near_mm))
+    fail("slab", "must have 0 <= near < far");
+  if (spec.exact && !is_trilinear(filter)) fail("exact", "only available with the trilinear filter");
+  if (spec.mode == ProjectionMode::Cvp && !std::isfinite(spec.threshold)) fail("threshold", "must be finite");
+}
+
+// Run body(px, py) over every pixel, in tiles, with per-tile stats summed
+// in tile order (the same for any thread count).
+template <class Body>
+void for_tiles(int width, int height, int threads, ProjectionStats* total, const Body& body) {
+  const int tx = (width + kTile - 1) / kTile, ty = (height + kTile - 1) / kTile;
+  std::vector<ProjectionStats> per_tile(static_cast<std::size_t>(tx) * ty);
+  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
+  arena.execute([&] {
+    tbb::parallel_for(tbb::blocked_range<int>(0, tx * ty), [&](const tbb::blocked_range<int>& range) {
+      for (int t = range.begin(); t < range.end(); ++t) {
+        const int x0 = (t % tx) * kTile, y0 = (t / tx) * kTile;
+        for (int py = y0; py < std::min(y0 + kTile, height); ++py)
+          for (int px = x0; px < std::min(x0 + kTile, width); ++px) body(px, py, &per_tile[t]);
+      }
+    });
+  });
+  for (const ProjectionStats& s : per_tile) {
+    total->rays += s.rays;
+    total->cells_visited += s.cells_visited;
+    total->cells_skipped += s.cells_skipped;
+    total->samples += s.samples;
+  }
+}
+
+// MPR: F at each pixel centre of the plane; NaN outside the grid box (a
+// point within 1e-6 voxel of a face counts as on it, so a plane through the
+// first or last slice is not lost to rounding of the affine's inverse).
+void project_mpr(const Grid& grid, const ProjectionSpec& spec, const Filter& filter, int threads,
+                 ProjectionResult* out) {
+  Vec3 n, up;
+  plane_axes(spec.plane, &n, &up);
+  if (!(length(n) > 0) || !std::isfinite(length(n))) fail("plane.normal", "must not be zero");
+  if (!(length(up) > 0) || !std::isfinite(length(up))) fail("plane.up", "must not be zero");
+  const Vec3 forward = normalize(n);
+  const Vec3 right = normalize(cross(forward, up));
+  if (!(length(right) > 0.5)) fail("plane.up", "must not be parallel to plane.normal");
+  const Vec3 image_up = cross(right, forward);
+  const double pixel = spec.plane.pixel_mm > 0 ? spec.plane.pixel_mm : finest_spacing(grid);
+  if (!std::isfinite(pixel)) fail("plane.pixel_mm", "must be finite");
+  const Vec3 point = spec.plane.point.value_or(grid_centre(grid));
+  const Field field(grid, filter);
+  const int n_[3] = {grid.nx, grid.ny, grid.nz};
+  constexpr double kTol = 1e-6;
+  for_tiles(spec.width, spec.height, threads, &out->stats, [&](int px, int py, ProjectionStats* st) {
+    const double u = (px + 0.5) - 0.5 * spec.width, v = 0.5 * spec.height - (py + 0.5);
+    const Vec3 world = point + right * (u * pixel) + image_up * (v * pixel);
+    Vec3 p = grid.to_index.transform_point(world);
+    float value = kNaN;
+    bool inside = true;
+    for (int ax = 0; ax < 3; ++ax) {
+      if (!(p[ax] >= -kTol && p[ax] <= n_[ax] - 1 + kTol)) inside = false;
+      p[ax] = std::clamp(p[ax], 0.0, n_[ax] - 1.0);
+    }
+    if (inside) {
+      value = static_cast<float>(field.value(p));
+      ++st->samples;
+    }
+    out->values[static_cast<std::size_t>(py) * spec.width + px] = value;
+  });
+}
+
+// MIP / MinIP / CVP: one ray per pixel, walked by RayWalk.
+template <class Sampler>
+void project_rays(const Grid& grid, const ProjectionSpec& spec, const Sampler& sampler,
+                  const MacroRange* ranges, int threads, ProjectionResult* out) {
+  const Camera camera(spec.camera, spec.width, spec.height);
+  const RayWalk<Sampler> walk(grid, sampler, ranges, spec.exact);
+  const int n[3] = {grid.nx, grid.ny, grid.nz};
+  const double near = spec.slab ? spec.slab->near_mm : 0.0, far = spec.slab ? spec.slab->far_mm : kInf;
+  for_tiles(spec.width, spec.height, threads, &out->stats, [&](int px, int py, ProjectionStats* st) {
+    ++st->rays;
+    const IndexRay r = to_index_ray(grid, camera.ray(px, py));
+    Reduce red{spec.mode, spec.threshold};
+    double t0, t1;
+    if (clip_to_box(r, n, near, far, &t0, &t1)) walk.run(r, t0, t1, &red, st);
+    out->values[static_cast<std::size_t>(py) * spec.width + px] =
+        std::isnan(red.best) ? kNaN : static_cast<float>(red.best);
+  });
+}
+
+}  // namespace
+
+ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threads, const MacroRange* ranges) {
+  const auto t0 = std::chrono::steady_clock::now();
+  std::unique_ptr<Filter> filter;
+  try {
+    filter = make_filter(spec.filter);
+  } catch (const std::invalid_argument& e) {
+    fail("filter", e.what());
+  }
+  check_spec(spec, *filter);
+  if (grid.v.empty()) throw std::invalid_argument("grid: no samples");
+  ProjectionResult out;
+  out.width = spec.width;
+  out.height = spec.height;
+  out.values.assign(static_cast<std::size_t>(spec.width) * spec.height, kNaN);
+  if (spec.mode == ProjectionMode::Mpr) {
+    project_mpr(grid, spec, *filter, threads, &out);
+  } else {
+    // Macro-cell bounds: the caller's when they fit, else built here.
+    MacroRange own;
+    if (spec.skip && !(ranges && ranges->matches(grid, spec.filter))) {
+      if (ranges) throw std::invalid_argument("ranges: built for another grid or filter");
+      own = MacroRange::build(grid, spec.filter);
+      ranges = &own;
+    }
+    if (!spec.skip) ranges = nullptr;
+    if (is_trilinear(*filter)) {
+      project_rays(grid, spec, TrilinearSampler(grid), ranges, threads, &out);
+    } else {
+      const Field field(grid, *filter);
+      project_rays(grid, spec, FieldSampler(field), ranges, threads, &out);
+    }
+  }
+  out.stats.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  return out;
+}
+
+Window default_window(const Grid& grid, const std::optional<Window>& volume_window) {
+  if (volume_window && std::isfinite(volume_window->center) && volume_window->width > 0) return *volume_window;
+  const double lo = grid.min_value(), hi = grid.max_value();
+  Window w;
+  w.center = 0.5 * (lo + hi);
+  w.width = hi > lo ? hi - lo : 1.0;
+  return w;
+}
+
+std::uint8_t window_grey(float value, const Window& window) {
+  if (std::isnan(value)) return 0;
+  const double lo = window.center - 0.5 * window.width;
+  const double g = std::floor(255.0 * ((static_cast<double>(value) - lo) / window.width) + 0.5);
+  return static_cast<std::uint8_t>(std::clamp(g, 0.0, 255.0));
+}
+
+Image8 to_grey(const ProjectionResult& result, const Window& window) {
+  if (!(window.width > 0) || !std::isfinite(window.center)) fail("window", "center must be finite and width positive");
+  Image8 img;
+  img.width = result.width;
+  img.height = result.height;
+  img.channels = 1;
+  img.pixels.resize(result.values.size());
+  for (std::size_t i = 0; i < result.values.size(); ++i) img.pixels[i] = window_grey(result.values[i], window);
+  return img;
+}
+
+}  // namespace isocast
