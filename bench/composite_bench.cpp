@@ -3,9 +3,13 @@
 // opacity, bone, teeth), two depth layers, two cut planes. Re-composite:
 // the check for missing layers (no ray: the planes are those of the render)
 // plus the 2D compositor with a changed colour and opacity. Fresh: the
-// layers cast again (shells already built) and composited. Targets: the
+// layers cast again (shells already built) and composited into a new
+// image. The re-composite writes into one reused image, as a viewer's
+// frame buffer. Targets: the
 // re-composite >= 20x faster than the fresh render and < 5 ms.
 #include <benchmark/benchmark.h>
+
+#include <tbb/task_arena.h>
 
 #include <memory>
 
@@ -62,14 +66,68 @@ void BM_Recomposite(benchmark::State& state) {
   changed.tissues[1].color = {0.9, 0.9, 0.8};
   const Compositor compositor(s.field.get());
   std::int64_t rays = 0;
+  Image8 img;  // one viewer buffer, re-composited into
   for (auto _ : state) {
     rays += s.renderer->update(&s.frame, changed);
-    Image8 img = compositor.composite(s.frame, changed);
+    compositor.composite(s.frame, changed, &img);
     benchmark::DoNotOptimize(img.pixels.data());
   }
   state.counters["rays_cast"] = static_cast<double>(rays);
 }
 BENCHMARK(BM_Recomposite)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(1.0);
+// The CPU column of these two: every thread's CPU time (the process), the
+// fair figure on a loaded machine.
+BENCHMARK(BM_Recomposite)->Name("BM_Recomposite_ProcessCPU")->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->MinTime(1.0);
+
+// The parts of a re-composite: the missing-layer check alone, and the 2D
+// compositor alone.
+void BM_MissingLayers(benchmark::State& state) {
+  Setup& s = setup();
+  for (auto _ : state) benchmark::DoNotOptimize(missing_layers(s.frame, s.scene).size());
+}
+BENCHMARK(BM_MissingLayers)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->MinTime(0.5);
+
+void BM_CompositeOnly(benchmark::State& state) {
+  Setup& s = setup();
+  const Compositor compositor(s.field.get());
+  Image8 img;
+  for (auto _ : state) {
+    compositor.composite(s.frame, s.scene, &img);
+    benchmark::DoNotOptimize(img.pixels.data());
+  }
+}
+BENCHMARK(BM_CompositeOnly)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->MinTime(0.5);
+
+// Re-composite and fresh render on one thread (a TBB arena of 1): the CPU
+// cost without scheduling noise, so the ratio holds on a loaded machine.
+void BM_Recomposite1(benchmark::State& state) {
+  Setup& s = setup();
+  Scene changed = s.scene;
+  changed.tissues[0].opacity = 0.5;
+  const Compositor compositor(s.field.get());
+  Image8 img;
+  tbb::task_arena one(1);
+  for (auto _ : state)
+    one.execute([&] {
+      s.renderer->update(&s.frame, changed, 1);
+      compositor.composite(s.frame, changed, &img);
+      benchmark::DoNotOptimize(img.pixels.data());
+    });
+}
+BENCHMARK(BM_Recomposite1)->Unit(benchmark::kMillisecond)->MinTime(1.0);
+
+void BM_FreshRender1(benchmark::State& state) {
+  Setup& s = setup();
+  const Compositor compositor(s.field.get());
+  tbb::task_arena one(1);
+  for (auto _ : state)
+    one.execute([&] {
+      LayerFrame f = s.renderer->render(1);
+      Image8 img = compositor.composite(f, s.scene);
+      benchmark::DoNotOptimize(img.pixels.data());
+    });
+}
+BENCHMARK(BM_FreshRender1)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 void BM_FreshRender(benchmark::State& state) {
   Setup& s = setup();
@@ -81,6 +139,7 @@ void BM_FreshRender(benchmark::State& state) {
   }
 }
 BENCHMARK(BM_FreshRender)->Unit(benchmark::kMillisecond)->UseRealTime()->Iterations(3);
+BENCHMARK(BM_FreshRender)->Name("BM_FreshRender_ProcessCPU")->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->Iterations(3);
 
 }  // namespace
 }  // namespace isocast

@@ -7,6 +7,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 
 #include "io/image_io.h"
 #include "render/field.h"
@@ -32,9 +33,14 @@ class Compositor {
   // Throws std::invalid_argument when the scene does not match the frame or
   // a cut face needs the field and there is none.
   Image8 composite(const LayerFrame& frame, const Scene& scene, CompositeStats* stats = nullptr) const;
+  // The same into *out, reusing its pixel storage (an interactive viewer
+  // re-composites into one buffer: no allocation, no page faults).
+  void composite(const LayerFrame& frame, const Scene& scene, Image8* out, CompositeStats* stats = nullptr) const;
 
  private:
+  struct Cache;  // the last shading table, by light and observer
   const Field* field_;
+  std::shared_ptr<Cache> cache_;
   double data_lo_ = 0, data_hi_ = 1;  // the default MPR window
 };
 

@@ -69,32 +69,11 @@ ShadingTable::ShadingTable(const Vec3& to_light, const Vec3& to_observer) {
   });
 }
 
-NormalShade ShadingTable::lookup(const Vec3& nrm) const {
-  int iu, iv;
-  double fu, fv;
-  cell_of(nrm, &iu, &iv, &fu, &fv);
-  const std::size_t n = kCells + 1;
-  const NormalShade* a = &nodes_[iu + n * iv];
-  const NormalShade* b = a + n;
-  // Bilinear between the cell's four nodes.
-  const double w00 = (1 - fu) * (1 - fv), w10 = fu * (1 - fv), w01 = (1 - fu) * fv, w11 = fu * fv;
-  return {static_cast<float>(w00 * a[0].ndotl + w10 * a[1].ndotl + w01 * b[0].ndotl + w11 * b[1].ndotl),
-          static_cast<float>(w00 * a[0].beta + w10 * a[1].beta + w01 * b[0].beta + w11 * b[1].beta)};
-}
-
 PhongTable::PhongTable(const Shading& s)
     : ambient_(static_cast<float>(s.ambient)), diffuse_(static_cast<float>(s.diffuse)), spec_(kEntries) {
   for (int k = 0; k < kEntries; ++k)
     spec_[k] = static_cast<float>(s.specular * std::pow(std::cos(k * kStep), s.exponent));
   spec_[kEntries - 1] = s.exponent > 0 ? 0.f : static_cast<float>(s.specular);  // cos(90 deg) = 0 exactly
-}
-
-float PhongTable::specular(float beta) const {
-  const double x = beta / kStep;
-  if (!(x < kEntries - 1)) return 0.f;  // R behind the observer's plane
-  const int k = std::max(0, static_cast<int>(x));
-  const double f = x - k;
-  return static_cast<float>(spec_[k] + f * (spec_[k + 1] - spec_[k]));
 }
 
 }  // namespace isocast
