@@ -16,8 +16,10 @@
 #include <dcmtk/dcmjpls/djdecode.h>
 #include <dcmtk/oflog/oflog.h>
 #include <openjpeg.h>
+#include <zlib.h>
 
 #include <algorithm>
+#include <cctype>
 #include <cstring>
 #include <fstream>
 #include <mutex>
@@ -493,6 +495,94 @@ void decode_j2k(const FileInfo& f, DcmDataset* ds, DcmElement* el, std::span<con
   }
 }
 
+// --- Fragment checks before a decoder runs --------------------------------
+//
+// DCMTK's RLE and IJG JPEG decoders accept damaged fragments with at most a
+// warning (a truncated JPEG decodes to grey, an RLE segment offset past the
+// fragment is read as it comes), so the fragments are checked first.
+
+struct Fragment {
+  const Uint8* data;
+  std::size_t size;
+};
+
+std::vector<Fragment> fragments_of(const FileInfo& f, DcmDataset* ds, DcmElement* el) {
+  auto* pixel = dynamic_cast<DcmPixelData*>(el);
+  DcmPixelSequence* seq = nullptr;
+  if (!pixel || !pixel->getEncapsulatedRepresentation(ds->getOriginalXfer(), nullptr, seq).good() || !seq)
+    throw IoError(f.path.string(), describe_tag(Tag::PixelData) + " is not an encapsulated pixel sequence");
+  std::vector<Fragment> out;
+  for (unsigned long i = 1; i < seq->card(); ++i) {  // item 0: the basic offset table
+    DcmPixelItem* item = nullptr;
+    Uint8* data = nullptr;
+    if (seq->getItem(item, i).good() && item && item->getLength() > 0 && item->getUint8Array(data).good() && data)
+      out.push_back({data, item->getLength()});
+  }
+  if (out.empty()) throw IoError(f.path.string(), describe_tag(Tag::PixelData) + " has no fragments");
+  return out;
+}
+
+std::uint32_t le32(const Uint8* p) {
+  return std::uint32_t(p[0]) | std::uint32_t(p[1]) << 8 | std::uint32_t(p[2]) << 16 | std::uint32_t(p[3]) << 24;
+}
+
+// RLE (PS3.5 G.2): one fragment a frame, starting with a 64-byte header of
+// the segment count (one per byte of a sample) and 15 segment offsets,
+// each inside the fragment and after the previous one.
+void check_rle(const FileInfo& f, const std::vector<Fragment>& frags) {
+  const std::string file = f.path.string();
+  if (static_cast<std::int64_t>(frags.size()) != f.frames)
+    throw IoError(file, describe_tag(Tag::PixelData) + " holds " + std::to_string(frags.size()) +
+                            " RLE fragments, NumberOfFrames is " + std::to_string(f.frames));
+  const std::uint32_t segments = std::uint32_t(f.samples_per_pixel) * (f.bits_allocated / 8u);
+  for (std::size_t n = 0; n < frags.size(); ++n) {
+    const Fragment& fr = frags[n];
+    const std::string where = " (frame " + std::to_string(n) + ")";
+    if (fr.size < 64) throw IoError(file, "RLE fragment of " + std::to_string(fr.size) + " bytes has no 64-byte header" + where);
+    if (le32(fr.data) != segments)
+      throw IoError(file, "RLE header has " + std::to_string(le32(fr.data)) + " segments, expected " +
+                              std::to_string(segments) + where);
+    std::uint32_t previous = 63;
+    for (std::uint32_t s = 0; s < segments; ++s) {
+      const std::uint32_t at = le32(fr.data + 4 + 4 * s);
+      if (at >= fr.size || at <= previous)
+        throw IoError(file, "RLE segment " + std::to_string(s + 1) + " starts at byte " + std::to_string(at) +
+                                (at >= fr.size ? ", past the end of its " + std::to_string(fr.size) + "-byte fragment"
+                                               : ", inside the header or the previous segment") + where);
+      previous = at;
+    }
+  }
+}
+
+bool starts_frame(const Fragment& fr, bool j2k) {
+  if (j2k) return starts_codestream(std::vector<std::uint8_t>(fr.data, fr.data + std::min<std::size_t>(fr.size, 6)));
+  return fr.size >= 2 && fr.data[0] == 0xFF && fr.data[1] == 0xD8;  // SOI
+}
+
+// JPEG, JPEG-LS and JPEG 2000 codestreams end with the marker FF D9 (EOI /
+// EOC; ISO 10918-1 B.2.1, 14495-1, 15444-1 A.4.4), before at most a few
+// zero padding bytes: a frame without it is truncated.
+void check_jpeg_ends(const FileInfo& f, const std::vector<Fragment>& frags, const std::string& name, bool j2k) {
+  std::vector<std::size_t> last;  // index of each frame's last fragment
+  if (f.frames == 1) {
+    last.push_back(frags.size() - 1);
+  } else if (static_cast<std::int64_t>(frags.size()) == f.frames) {
+    for (std::size_t i = 0; i < frags.size(); ++i) last.push_back(i);
+  } else {
+    for (std::size_t i = 1; i <= frags.size(); ++i)
+      if (i == frags.size() || starts_frame(frags[i], j2k)) last.push_back(i - 1);
+    if (static_cast<std::int64_t>(last.size()) != f.frames) return;  // the decoder splits them
+  }
+  for (std::size_t n = 0; n < last.size(); ++n) {
+    const Fragment& fr = frags[last[n]];
+    std::size_t end = fr.size;
+    while (end > 0 && fr.size - end < 8 && fr.data[end - 1] == 0x00) --end;  // padding to even length
+    if (end < 2 || fr.data[end - 2] != 0xFF || fr.data[end - 1] != 0xD9)
+      throw IoError(f.path.string(), describe_tag(Tag::PixelData) + ": " + name + " frame " + std::to_string(n) +
+                                         " does not end with the end-of-image marker FF D9 (truncated or corrupt)");
+  }
+}
+
 // --- Native (or DCMTK-decompressed) pixel data ---------------------------
 
 struct StoredBits {
@@ -534,6 +624,329 @@ void decode_native(const FileInfo& f, DcmDataset* ds, DcmElement* el, std::span<
   }
 }
 
+// --- Structure pre-scan ----------------------------------------------------
+//
+// DCMTK 3.6.7 parses nested sequences recursively with no depth limit (a
+// 20,000-deep sequence overflows the stack) and has no nesting cap to set.
+// So before DCMTK sees a file, this walks its element headers (tag, VR,
+// length) the way a DICOM parser must (PS3.5 ch. 7: explicit/implicit VR,
+// little/big endian, items and delimiters, encapsulated fragments), skips
+// every value, and refuses: sequences nested deeper than kMaxSequenceDepth,
+// a Value Length beyond the end of the file or of its enclosing item, an
+// undefined-length sequence or item with no delimiter before the end of the
+// file, and headers that are not DICOM (an invalid explicit VR, a non-item
+// tag inside a sequence). Deflated datasets are inflated on the fly (zlib).
+
+// Real files nest sequences a handful of levels deep (enhanced MR: 4).
+constexpr int kMaxSequenceDepth = 64;
+constexpr std::uint32_t kUndefined = 0xFFFFFFFFu;
+
+// Bytes of a file, or of its inflated deflated dataset, read forwards.
+class ByteSource {
+ public:
+  virtual ~ByteSource() = default;
+  // Reads exactly n bytes; false at the end of the data.
+  virtual bool read(std::uint8_t* out, std::size_t n) = 0;
+  // Skips n bytes; false when fewer are left.
+  virtual bool skip(std::uint64_t n) = 0;
+  // Bytes left when known (a file), else nullopt (a deflated stream).
+  virtual std::optional<std::uint64_t> left() const = 0;
+  std::uint64_t pos = 0;
+};
+
+class FileSource : public ByteSource {
+ public:
+  FileSource(const std::filesystem::path& p, std::uint64_t size) : in_(p, std::ios::binary), size_(size) {}
+  bool ok() const { return static_cast<bool>(in_); }
+  bool read(std::uint8_t* out, std::size_t n) override {
+    if (n > size_ - pos || !in_.read(reinterpret_cast<char*>(out), static_cast<std::streamsize>(n))) return false;
+    pos += n;
+    return true;
+  }
+  bool skip(std::uint64_t n) override {
+    if (n > size_ - pos) return false;
+    pos += n;
+    in_.seekg(static_cast<std::streamoff>(pos));
+    return static_cast<bool>(in_);
+  }
+  std::optional<std::uint64_t> left() const override { return size_ - pos; }
+  void seek(std::uint64_t at) {
+    pos = at;
+    in_.seekg(static_cast<std::streamoff>(at));
+  }
+
+ private:
+  std::ifstream in_;
+  std::uint64_t size_;
+};
+
+// A raw deflate stream (PS3.5 A.5) after `offset` bytes of a file.
+class InflateSource : public ByteSource {
+ public:
+  InflateSource(const std::filesystem::path& p, std::uint64_t offset) : in_(p, std::ios::binary) {
+    in_.seekg(static_cast<std::streamoff>(offset));
+    ok_ = in_ && inflateInit2(&z_, -MAX_WBITS) == Z_OK;
+  }
+  ~InflateSource() override {
+    if (ok_) inflateEnd(&z_);
+  }
+  bool read(std::uint8_t* out, std::size_t n) override {
+    if (!ok_) return false;
+    z_.next_out = out;
+    z_.avail_out = static_cast<uInt>(n);
+    while (z_.avail_out > 0) {
+      if (z_.avail_in == 0 && !refill()) return false;
+      const int rc = inflate(&z_, Z_NO_FLUSH);
+      if (rc == Z_STREAM_END && z_.avail_out > 0) return false;
+      if (rc != Z_OK && rc != Z_STREAM_END && rc != Z_BUF_ERROR) return false;
+      if (rc == Z_BUF_ERROR && z_.avail_in == 0 && !refill()) return false;
+    }
+    pos += n;
+    return true;
+  }
+  bool skip(std::uint64_t n) override {
+    std::uint8_t sink[4096];
+    for (; n > 0;) {
+      const std::size_t k = static_cast<std::size_t>(std::min<std::uint64_t>(n, sizeof sink));
+      if (!read(sink, k)) return false;
+      n -= k;
+    }
+    return true;
+  }
+  std::optional<std::uint64_t> left() const override { return std::nullopt; }
+
+ private:
+  bool refill() {
+    in_.read(reinterpret_cast<char*>(buf_), sizeof buf_);
+    const std::streamsize got = in_.gcount();
+    if (got <= 0) return false;
+    z_.next_in = buf_;
+    z_.avail_in = static_cast<uInt>(got);
+    return true;
+  }
+  std::ifstream in_;
+  z_stream z_{};
+  std::uint8_t buf_[16384];
+  bool ok_ = false;
+};
+
+enum class Syntax { ImplicitLittle, ExplicitLittle, ExplicitBig };
+
+struct ElementHeader {
+  std::uint16_t group = 0, element = 0;
+  char vr[2] = {0, 0};  // explicit VR only
+  std::uint32_t length = 0;
+};
+
+std::string tag_text(std::uint16_t g, std::uint16_t e) {
+  char buf[16];
+  std::snprintf(buf, sizeof buf, "(%04X,%04X)", g, e);
+  return buf;
+}
+
+struct StructureError {
+  std::string what;
+};
+
+class StructureWalker {
+ public:
+  StructureWalker(ByteSource& src, Syntax syntax) : src_(src), syntax_(syntax) {}
+
+  // Walks elements until `end` (defined length) or an item delimiter /
+  // the end of the data (undefined; `top` allows the end of the data).
+  void elements(std::optional<std::uint64_t> end, int depth, bool top) {
+    while (!end || src_.pos < *end) {
+      ElementHeader h;
+      if (!read_tag(h)) {
+        if (top && !end) return;  // the end of the file ends the dataset
+        fail("the file ends inside an item with undefined length (no item delimiter)");
+      }
+      if (h.group == 0xFFFE) {
+        read_u32(h.length);
+        if (h.element == 0xE00D && !end && !top) return;  // item delimitation
+        fail("unexpected " + tag_text(h.group, h.element) + " at byte " + std::to_string(src_.pos - 8));
+      }
+      read_vr_and_length(h);
+      value(h, end, depth);
+    }
+    if (src_.pos != *end) fail("an element runs past the end of its item");
+  }
+
+ private:
+  [[noreturn]] void fail(const std::string& what) { throw StructureError{what}; }
+
+  std::uint16_t u16(const std::uint8_t* b) const {
+    return syntax_ == Syntax::ExplicitBig ? std::uint16_t(b[0] << 8 | b[1]) : std::uint16_t(b[1] << 8 | b[0]);
+  }
+  std::uint32_t u32(const std::uint8_t* b) const {
+    return syntax_ == Syntax::ExplicitBig ? std::uint32_t(b[0]) << 24 | std::uint32_t(b[1]) << 16 | std::uint32_t(b[2]) << 8 | b[3]
+                                          : std::uint32_t(b[3]) << 24 | std::uint32_t(b[2]) << 16 | std::uint32_t(b[1]) << 8 | b[0];
+  }
+  bool read_tag(ElementHeader& h) {
+    std::uint8_t b[4];
+    if (!src_.read(b, 4)) return false;
+    h.group = u16(b);
+    h.element = u16(b + 2);
+    return true;
+  }
+  void read_u32(std::uint32_t& v) {
+    std::uint8_t b[4];
+    if (!src_.read(b, 4)) fail("the file ends inside the header of " + tag_text(0xFFFE, 0));
+    v = u32(b);
+  }
+  static bool long_length_vr(const char* vr) {
+    static constexpr const char* kLong[] = {"OB", "OD", "OF", "OL", "OV", "OW", "SQ", "SV", "UC", "UN", "UR", "UT", "UV"};
+    return std::any_of(std::begin(kLong), std::end(kLong), [&](const char* v) { return v[0] == vr[0] && v[1] == vr[1]; });
+  }
+  void read_vr_and_length(ElementHeader& h) {
+    const std::string where = tag_text(h.group, h.element);
+    std::uint8_t b[4];
+    if (!src_.read(b, 4)) fail("the file ends inside the header of " + where);
+    if (syntax_ == Syntax::ImplicitLittle) {
+      h.length = u32(b);
+      return;
+    }
+    h.vr[0] = static_cast<char>(b[0]);
+    h.vr[1] = static_cast<char>(b[1]);
+    if (!std::isupper(b[0]) || !std::isupper(b[1])) fail("invalid VR bytes in the header of " + where);
+    if (!long_length_vr(h.vr)) {
+      h.length = u16(b + 2);
+      return;
+    }
+    read_u32(h.length);
+  }
+  bool is_sequence(const ElementHeader& h) const {
+    if (syntax_ != Syntax::ImplicitLittle) return h.vr[0] == 'S' && h.vr[1] == 'Q';
+    if (h.length == kUndefined) return !(h.group == 0x7FE0 && h.element == 0x0010);
+    return DcmTag(h.group, h.element).getEVR() == EVR_SQ;  // the data dictionary
+  }
+  // Checks a defined length against what is left of the item and the file.
+  void check_length(const ElementHeader& h, std::optional<std::uint64_t> end) {
+    const auto left = src_.left();
+    if (left && h.length > *left)
+      fail("Value Length " + std::to_string(h.length) + " of " + tag_text(h.group, h.element) + " exceeds the " +
+           std::to_string(*left) + " bytes left in the file");
+    if (end && src_.pos + h.length > *end)
+      fail("Value Length " + std::to_string(h.length) + " of " + tag_text(h.group, h.element) +
+           " runs past the end of its item");
+  }
+  void value(const ElementHeader& h, std::optional<std::uint64_t> end, int depth) {
+    const bool un = syntax_ != Syntax::ImplicitLittle && h.vr[0] == 'U' && h.vr[1] == 'N';
+    if (h.length == kUndefined) {
+      if (h.group == 0x7FE0 && h.element == 0x0010) return fragments();
+      if (!is_sequence(h) && !un)
+        fail("undefined length on " + tag_text(h.group, h.element) + ", which is not a sequence");
+      // CP-246: an undefined-length UN holds an implicit little endian sequence.
+      if (un) {
+        StructureWalker inner(src_, Syntax::ImplicitLittle);
+        return inner.items(std::nullopt, depth + 1, h);
+      }
+      return items(std::nullopt, depth + 1, h);
+    }
+    check_length(h, end);
+    if (is_sequence(h)) return items(src_.pos + h.length, depth + 1, h);
+    if (!src_.skip(h.length)) fail("the file ends inside the value of " + tag_text(h.group, h.element));
+  }
+  // The items of a sequence, to `end` or its sequence delimiter.
+  void items(std::optional<std::uint64_t> end, int depth, const ElementHeader& sq) {
+    if (depth > kMaxSequenceDepth)
+      fail("sequences nested more than " + std::to_string(kMaxSequenceDepth) + " deep (at " +
+           tag_text(sq.group, sq.element) + ")");
+    while (!end || src_.pos < *end) {
+      ElementHeader h;
+      if (!read_tag(h))
+        fail("the file ends inside sequence " + tag_text(sq.group, sq.element) +
+             " with undefined length (no sequence delimiter)");
+      read_u32(h.length);
+      if (h.group == 0xFFFE && h.element == 0xE0DD && !end) return;  // sequence delimitation
+      if (h.group != 0xFFFE || h.element != 0xE000)
+        fail("sequence " + tag_text(sq.group, sq.element) + " holds " + tag_text(h.group, h.element) +
+             " where an item belongs");
+      if (h.length == kUndefined) {
+        elements(std::nullopt, depth, false);
+      } else {
+        check_length(h, end);
+        elements(src_.pos + h.length, depth, false);
+      }
+    }
+    if (src_.pos != *end) fail("an item runs past the end of sequence " + tag_text(sq.group, sq.element));
+  }
+  // Encapsulated pixel data: items of defined length, then a delimiter.
+  void fragments() {
+    for (;;) {
+      ElementHeader h;
+      if (!read_tag(h)) fail("the file ends inside encapsulated PixelData (7FE0,0010) (no sequence delimiter)");
+      read_u32(h.length);
+      if (h.group == 0xFFFE && h.element == 0xE0DD) return;
+      if (h.group != 0xFFFE || h.element != 0xE000 || h.length == kUndefined)
+        fail("encapsulated PixelData (7FE0,0010) holds " + tag_text(h.group, h.element) + " where a fragment belongs");
+      check_length(h, std::nullopt);
+      if (!src_.skip(h.length)) fail("the file ends inside a PixelData (7FE0,0010) fragment");
+    }
+  }
+
+  ByteSource& src_;
+  Syntax syntax_;
+};
+
+// The dataset's encoding for a transfer syntax UID (PS3.5 A.1 to A.5);
+// every encapsulated syntax is explicit VR little endian.
+Syntax syntax_of(const std::string& uid, bool* deflated) {
+  *deflated = uid == "1.2.840.10008.1.2.1.99";
+  if (uid == "1.2.840.10008.1.2") return Syntax::ImplicitLittle;
+  if (uid == "1.2.840.10008.1.2.2") return Syntax::ExplicitBig;
+  return Syntax::ExplicitLittle;
+}
+
+// The file meta group (explicit VR little endian, PS3.10 7.1): returns the
+// transfer syntax UID and leaves `src` at the first element after the group.
+std::optional<std::string> walk_meta(FileSource& src) {
+  std::optional<std::string> xfer;
+  for (;;) {
+    const std::uint64_t at = src.pos;
+    std::uint8_t b[8];
+    if (!src.read(b, 8)) throw StructureError{"the file ends inside the file meta information"};
+    const std::uint16_t group = std::uint16_t(b[1] << 8 | b[0]), element = std::uint16_t(b[3] << 8 | b[2]);
+    if (group != 0x0002) {
+      src.seek(at);
+      return xfer;
+    }
+    if (!std::isupper(b[4]) || !std::isupper(b[5]))
+      throw StructureError{"invalid VR bytes in the header of " + tag_text(group, element)};
+    std::uint32_t length = std::uint32_t(b[7] << 8 | b[6]);
+    const char vr[2] = {static_cast<char>(b[4]), static_cast<char>(b[5])};
+    if ((vr[0] == 'O' && vr[1] == 'B') || (vr[0] == 'U' && (vr[1] == 'N' || vr[1] == 'T'))) {
+      std::uint8_t l[4];
+      if (!src.read(l, 4)) throw StructureError{"the file ends inside the file meta information"};
+      length = std::uint32_t(l[3]) << 24 | std::uint32_t(l[2]) << 16 | std::uint32_t(l[1]) << 8 | l[0];
+    }
+    if (length > *src.left())
+      throw StructureError{"Value Length " + std::to_string(length) + " of " + tag_text(group, element) +
+                           " exceeds the " + std::to_string(*src.left()) + " bytes left in the file"};
+    if (element == 0x0010 && length <= 64) {
+      std::string uid(length, '\0');
+      src.read(reinterpret_cast<std::uint8_t*>(uid.data()), length);
+      while (!uid.empty() && (uid.back() == '\0' || uid.back() == ' ')) uid.pop_back();
+      xfer = uid;
+    } else {
+      src.skip(length);
+    }
+  }
+}
+
+// A dataset without file meta information: explicit when the bytes after
+// the first tag read as a VR, big endian when the first group does.
+Syntax guess_syntax(FileSource& src) {
+  std::uint8_t b[6];
+  const std::uint64_t at = src.pos;
+  if (!src.read(b, 6)) return Syntax::ImplicitLittle;
+  src.seek(at);
+  const bool explicit_vr = std::isupper(b[4]) && std::isupper(b[5]);
+  const std::uint16_t little = std::uint16_t(b[1] << 8 | b[0]), big = std::uint16_t(b[0] << 8 | b[1]);
+  if (explicit_vr && big < little && big <= 0x0008) return Syntax::ExplicitBig;
+  return explicit_vr ? Syntax::ExplicitLittle : Syntax::ImplicitLittle;
+}
+
 }  // namespace
 
 void initialise_dcmtk() {
@@ -563,12 +976,45 @@ bool can_decode(const std::string& xfer, std::string* name) {
   return std::find(std::begin(kDecodable), std::end(kDecodable), xfer) != std::end(kDecodable);
 }
 
+std::string check_structure(const std::filesystem::path& path) {
+  initialise_dcmtk();  // the data dictionary tells implicit-VR sequences
+  std::error_code ec;
+  const std::uint64_t size = std::filesystem::file_size(path, ec);
+  if (ec) return "cannot be read: " + ec.message();
+  FileSource file(path, size);
+  if (!file.ok()) return "cannot be opened";
+  try {
+    const bool part10 = has_dicm_magic(path);
+    file.skip(part10 ? 132 : 0);
+    const auto xfer = part10 ? walk_meta(file) : std::nullopt;
+    bool deflated = false;
+    const Syntax syntax = xfer ? syntax_of(*xfer, &deflated) : guess_syntax(file);
+    if (deflated) {
+      InflateSource inflated(path, file.pos);
+      StructureWalker(inflated, syntax).elements(std::nullopt, 0, true);
+    } else {
+      StructureWalker(file, syntax).elements(std::nullopt, 0, true);
+    }
+  } catch (const StructureError& e) {
+    return e.what;
+  }
+  return {};
+}
+
 std::optional<FileInfo> read_header(const std::filesystem::path& path) {
   initialise_dcmtk();
   std::error_code ec;
   const std::uintmax_t file_size = std::filesystem::file_size(path, ec);
   if (ec) return std::nullopt;
   const bool part10 = has_dicm_magic(path);
+  // Step 1: the structure pre-scan, before DCMTK parses (and recurses).
+  if (std::string bad = check_structure(path); !bad.empty()) {
+    if (!part10) return std::nullopt;  // not DICOM (or not recognisably so)
+    FileInfo f;
+    f.path = path;
+    f.problem = "cannot be read as DICOM: " + bad;
+    return f;
+  }
   DcmFileFormat ff;
   const OFCondition c = ff.loadFile(OFFilename(path.c_str()), EXS_Unknown, EGL_noChange, kMaxReadLength, ERM_autoDetect);
   FileInfo f;
@@ -599,6 +1045,9 @@ namespace {
 // Decodes frames of the image as stored (a mosaic as one image).
 void decode_stored(const FileInfo& f, std::span<const std::int64_t> frames,
                    const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink) {
+  // The file may have changed since its header was read: check it again.
+  if (std::string bad = check_structure(f.path); !bad.empty())
+    throw IoError(f.path.string(), "cannot be read as DICOM: " + bad);
   DcmFileFormat ff;
   const OFCondition c = ff.loadFile(OFFilename(f.path.c_str()), EXS_Unknown, EGL_noChange, DCM_MaxReadLength, ERM_autoDetect);
   if (!c.good()) throw IoError(f.path.string(), std::string("cannot be read as DICOM (truncated or corrupt): ") + c.text() + last_element(ff));
@@ -612,6 +1061,8 @@ void decode_stored(const FileInfo& f, std::span<const std::int64_t> frames,
   const std::string uid = xfer.getXferID();
   if (!can_decode(uid, &name))
     throw IoError(f.path.string(), "transfer syntax " + uid + " (" + name + ") cannot be decoded");
+  if (uid == "1.2.840.10008.1.2.5") check_rle(f, fragments_of(f, ds, el));
+  else check_jpeg_ends(f, fragments_of(f, ds, el), name, is_j2k_syntax(uid));
   if (is_j2k_syntax(uid)) return decode_j2k(f, ds, el, frames, sink);
   // JPEG, JPEG-LS and RLE: DCMTK's registered codecs decompress in place.
   const OFCondition d = ds->chooseRepresentation(EXS_LittleEndianExplicit, nullptr);

@@ -65,6 +65,14 @@ struct FileInfo {
 // ...); a DICOM file that cannot be read comes back with `problem` set.
 std::optional<FileInfo> read_header(const std::filesystem::path& path);
 
+// Walks the file's element headers without DCMTK (which recurses into
+// nested sequences without limit) and returns what makes it unreadable, or
+// "" when its structure is sound: sequences nested more than 64 deep, a
+// Value Length beyond the end of the file or of its item, an undefined
+// length with no delimiter before the end of the file, bytes that are not
+// DICOM element headers. read_header and decode_frames call it first.
+std::string check_structure(const std::filesystem::path& path);
+
 // True when `xfer` (a transfer syntax UID) can be decoded; `name` gets its name.
 bool can_decode(const std::string& xfer, std::string* name);
 
