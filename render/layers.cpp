@@ -139,13 +139,15 @@ struct LayerRenderer::Impl {
   Camera camera;
   std::unique_ptr<Filter> filter;
   std::unique_ptr<Field> field;
-  std::vector<Shell> shells;
+  std::vector<std::shared_ptr<const Shell>> shells;  // shared with a cache, maybe
   std::vector<ShellSkip> skips;  // one per tissue, pointing into shells
   std::unique_ptr<Traverser> traverser;
   GradientKind gradient = GradientKind::Central;
   double advance_mm = 1e-3;  // t0 of the next crossing: just past the last
 
   Impl(const Grid& g, const Scene& s) : grid(g), scene(s), camera(s.camera, s.width, s.height) {}
+
+  void setup(std::vector<std::shared_ptr<const Shell>> prebuilt, bool build);
 
   Vec3 world_normal(const Vec3& g, const Vec3& dir) const;
   bool next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1, Hit* hit,
@@ -257,27 +259,51 @@ void LayerRenderer::Impl::surface_normals(LayerFrame* frame, std::size_t pix, st
   }
 }
 
-LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene) : impl_(std::make_unique<Impl>(grid, scene)) {
-  validate(grid, scene);
-  Impl& m = *impl_;
-  m.filter = make_filter(scene.filter);
-  m.gradient = parse_gradient(scene.gradient);
-  m.field = std::make_unique<Field>(grid, *m.filter);
-  m.traverser = std::make_unique<Traverser>(grid, scene.traversal, m.field.get());
+// Filter, field, traverser and the shells (built, or handed in), then the
+// step from one crossing to the search for the next.
+void LayerRenderer::Impl::setup(std::vector<std::shared_ptr<const Shell>> prebuilt, bool build) {
+  filter = make_filter(scene.filter);
+  gradient = parse_gradient(scene.gradient);
+  field = std::make_unique<Field>(grid, *filter);
+  traverser = std::make_unique<Traverser>(grid, scene.traversal, field.get());
   // One shell per tissue (ch. 8.1, 8.3) for its iso-value(s).
-  if (scene.traversal.method == Method::Iso)
-    for (const Tissue& t : scene.tissues) m.shells.push_back(Shell::build_inclusive(grid, *m.filter, tissue_isos(t)));
-  for (const Shell& shell : m.shells) m.skips.emplace_back(shell);
+  if (build && uses_shells(scene))
+    for (const Tissue& t : scene.tissues)
+      prebuilt.push_back(std::make_shared<const Shell>(Shell::build_inclusive(grid, *filter, shell_isos(t))));
+  shells = std::move(prebuilt);
+  for (const auto& shell : shells) skips.emplace_back(*shell);
   // The next crossing starts past the refined one by more than its error:
   // 2 epsilon (eq. 7.5), a bisected cell diagonal, or a fixed step.
   double spacing = 0;
   for (int a = 0; a < 3; ++a) spacing = std::max(spacing, length(grid.to_world.column(a)));
   const TraversalOptions& o = scene.traversal;
-  if (o.method == Method::FixedStep) m.advance_mm = o.step_voxels * spacing;
-  else if (o.accuracy.bisections >= 0) m.advance_mm = 2 * std::sqrt(3.0) * spacing / std::ldexp(1.0, o.accuracy.bisections);
-  else m.advance_mm = 2 * o.accuracy.epsilon_mm;
-  m.advance_mm = std::max(m.advance_mm, 1e-6 * spacing);
+  if (o.method == Method::FixedStep) advance_mm = o.step_voxels * spacing;
+  else if (o.accuracy.bisections >= 0) advance_mm = 2 * std::sqrt(3.0) * spacing / std::ldexp(1.0, o.accuracy.bisections);
+  else advance_mm = 2 * o.accuracy.epsilon_mm;
+  advance_mm = std::max(advance_mm, 1e-6 * spacing);
 }
+
+LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene) : impl_(std::make_unique<Impl>(grid, scene)) {
+  validate(grid, scene);
+  impl_->setup({}, true);
+}
+
+LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene, std::vector<std::shared_ptr<const Shell>> shells)
+    : impl_(std::make_unique<Impl>(grid, scene)) {
+  validate(grid, scene);
+  const std::size_t want = uses_shells(scene) ? scene.tissues.size() : 0;
+  if (shells.size() != want)
+    throw std::invalid_argument("shells: " + std::to_string(want) + " prebuilt shells expected, got " +
+                                std::to_string(shells.size()));
+  for (const auto& s : shells)
+    if (!s || s->cells_x() != std::max(0, grid.nx - 1) || s->cells_y() != std::max(0, grid.ny - 1) ||
+        s->cells_z() != std::max(0, grid.nz - 1))
+      throw std::invalid_argument("shells: a prebuilt shell does not fit the grid");
+  impl_->setup(std::move(shells), false);
+}
+
+std::vector<float> LayerRenderer::shell_isos(const Tissue& tissue) { return tissue_isos(tissue); }
+bool LayerRenderer::uses_shells(const Scene& scene) { return scene.traversal.method == Method::Iso; }
 
 LayerRenderer::~LayerRenderer() = default;
 

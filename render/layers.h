@@ -18,6 +18,7 @@
 #include "render/camera.h"
 #include "render/grid.h"
 #include "render/scene.h"
+#include "render/shell.h"
 
 namespace isocast {
 
@@ -68,6 +69,11 @@ class LayerRenderer {
   // Validates the scene (std::invalid_argument naming the field), makes the
   // filter, field and one shell per tissue. Keeps a reference to grid.
   LayerRenderer(const Grid& grid, const Scene& scene);
+  // The same with prebuilt shells (e.g. from a cache), one per tissue in
+  // scene order, each Shell::build_inclusive(grid, filter of the scene,
+  // shell_isos(tissue)); none when the scene's method is "fixed-step".
+  // Throws std::invalid_argument when their count or size does not fit.
+  LayerRenderer(const Grid& grid, const Scene& scene, std::vector<std::shared_ptr<const Shell>> shells);
   ~LayerRenderer();
   LayerRenderer(const LayerRenderer&) = delete;
   LayerRenderer& operator=(const LayerRenderer&) = delete;
@@ -81,6 +87,12 @@ class LayerRenderer {
   // renderer's scene with other compositing fields (cut planes, light,
   // colours, opacity, visibility).
   std::int64_t update(LayerFrame* frame, const Scene& scene, int threads = 0) const;
+
+  // The iso-values a tissue's shell is built for: iso, and iso_high for
+  // an interval (ch. 8.3).
+  static std::vector<float> shell_isos(const Tissue& tissue);
+  // Whether the scene's traversal uses shells at all (method "iso").
+  static bool uses_shells(const Scene& scene);
 
   const Camera& camera() const;
   const Scene& scene() const;

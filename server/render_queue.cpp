@@ -21,9 +21,10 @@ RenderQueue::~RenderQueue() {
   for (std::thread& t : threads_) t.join();
 }
 
-bool RenderQueue::submit(const std::string& client, std::function<void()> run,
-                         std::function<void()> cancel) {
+std::uint64_t RenderQueue::submit(const std::string& client, std::function<void()> run,
+                                  std::function<void()> cancel) {
   std::vector<Job> superseded;
+  std::uint64_t ticket = 0;
   {
     std::lock_guard lock(mutex_);
     // Latest wins: drop this client's jobs that have not started.
@@ -42,17 +43,45 @@ bool RenderQueue::submit(const std::string& client, std::function<void()> run,
     if (full) {
       ++counters_.rejected;
     } else {
-      pending_.push_back(Job{client, std::move(run), std::move(cancel)});
+      ticket = next_ticket_++;
+      pending_.push_back(Job{ticket, client, std::move(run), std::move(cancel)});
     }
     counters_.pending = static_cast<std::int64_t>(pending_.size());
     if (full) {
       for (Job& j : superseded) j.cancel();
-      return false;
+      return 0;
     }
   }
   cv_.notify_one();
   for (Job& j : superseded) j.cancel();
+  return ticket;
+}
+
+bool RenderQueue::cancel(std::uint64_t ticket) {
+  Job dropped;
+  {
+    std::lock_guard lock(mutex_);
+    const auto it = std::find_if(pending_.begin(), pending_.end(), [&](const Job& j) { return j.ticket == ticket; });
+    if (it == pending_.end()) return false;
+    dropped = std::move(*it);
+    pending_.erase(it);
+    counters_.pending = static_cast<std::int64_t>(pending_.size());
+    ++counters_.cancelled;
+  }
+  dropped.cancel();
   return true;
+}
+
+int RenderQueue::cancel_all() {
+  std::deque<Job> dropped;
+  {
+    std::lock_guard lock(mutex_);
+    dropped.swap(pending_);
+    counters_.pending = 0;
+    counters_.cancelled += static_cast<std::int64_t>(dropped.size());
+  }
+  for (Job& j : dropped) j.cancel();
+  return static_cast<int>(dropped.size());
 }
 
 QueueCounters RenderQueue::counters() const {

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <condition_variable>
 #include <chrono>
 #include <cmath>
 #include <future>
@@ -15,12 +16,14 @@
 
 #include "io/error.h"
 #include "io/image_io.h"
-#include "render/renderer.h"
+#include "render/composite.h"
+#include "render/field.h"
+#include "render/filter.h"
+#include "render/layers.h"
 #include "render/scene_json.h"
-#include "render/shading.h"
 #include "render/shell.h"
 #include "samples/phantoms.h"
-#include "server/composite.h"
+#include "server/connection.h"
 #include "server/lru_cache.h"
 #include "server/orthanc.h"
 #include "server/paths.h"
@@ -160,16 +163,21 @@ bool not_modified(const httplib::Request& req, httplib::Response& res, const std
 
 struct RenderEntry {
   std::string id, volume, quality;
-  Scene scene;
-  Frame frame;
-  std::vector<std::uint8_t> png;
+  Scene scene;                        // as rendered (interactive: half size)
+  std::shared_ptr<const Grid> grid;   // the volume's, shared with the store
+  LayerFrame frame;                   // the depth layers (render/layers.h)
+  std::vector<std::uint8_t> png;      // Compositor over the frame, no changes
   std::string etag;
-  double shell_ms = 0, encode_ms = 0;
+  int png_level = 6;
+  double shell_ms = 0, composite_ms = 0, encode_ms = 0;
+  int shells_built = 0;               // 0 when every shell came from the cache
 
   std::int64_t bytes() const {
     std::int64_t b = static_cast<std::int64_t>(png.size() + sizeof(*this));
-    for (const TissueBuffers& t : frame.tissues)
-      b += static_cast<std::int64_t>((t.depth.size() + t.normal.size()) * sizeof(float));
+    for (const LayerBuffers& t : frame.tissues)
+      b += static_cast<std::int64_t>((t.depth.size() + t.normal.size() + t.known_lo.size() + t.known_hi.size()) *
+                                         sizeof(float) +
+                                     t.count.size());
     return b;
   }
 };
@@ -182,7 +190,7 @@ struct Superseded : std::runtime_error {
 
 struct Metrics {
   std::atomic<std::int64_t> requests{0}, renders{0}, composites{0}, rays{0}, shells_built{0};
-  std::atomic<std::int64_t> timeouts{0};
+  std::atomic<std::int64_t> timeouts{0}, disconnects{0}, projections{0};
   std::mutex mutex;
   double render_ms_total = 0, render_ms_max = 0, composite_ms_total = 0;
 };
@@ -206,25 +214,37 @@ struct Server::Impl {
   httplib::Server http;
   std::thread thread;
   int bound_port = -1;
+  // Draining (Server::drain): new requests are refused; `abandon` tells
+  // requests still waiting for the pool to give up.
+  std::atomic<bool> draining{false}, abandon{false};
+  std::mutex flight_mutex;
+  std::condition_variable flight_cv;
+  int in_flight = 0;
   RenderQueue queue;  // last: destroyed first, while everything it uses lives
 
   void routes();
   bool authorised(const httplib::Request& req, httplib::Response& res) const;
 
   // Runs `job` on the render pool and waits for it (bounded): 503 when the
-  // queue is full or the wait times out, 409 when superseded.
+  // queue is full, the wait times out or the server drains, 204 when
+  // superseded. When the client (req) disconnects while the job is still
+  // pending, the job is dropped; a running one finishes (and is cached),
+  // but nobody waits for it.
   template <class T>
-  T run_on_pool(const std::string& client, std::function<T()> job);
+  T run_on_pool(const httplib::Request* req, const std::string& client, std::function<T()> job);
 
   VolumeSnapshot ready_volume(const std::string& id);
-  RenderPtr render(const std::string& volume, Scene scene, const std::string& quality,
-                   const std::string& client, bool* cache_hit);
+  std::vector<ShellPtr> shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
+                                   int* built, double* build_ms);
+  RenderPtr render(const httplib::Request* req, const std::string& volume, Scene scene,
+                   const std::string& quality, const std::string& client, bool* cache_hit);
   RenderPtr stored(const std::string& id);
 
   void get_volumes(const httplib::Request&, httplib::Response&);
   void get_volume(const httplib::Request&, httplib::Response&);
   void post_volume(const httplib::Request&, httplib::Response&);
   void post_orthanc_volume(const json& orthanc, httplib::Response& res);
+  void post_dicomweb_volume(const json& dicomweb, httplib::Response& res);
   void post_render(const httplib::Request&, httplib::Response&);
   void get_render(const httplib::Request&, httplib::Response&);
   void get_render_png(const httplib::Request&, httplib::Response&);
@@ -232,14 +252,15 @@ struct Server::Impl {
   void get_depth_pixel(const httplib::Request&, httplib::Response&);
   void post_composite(const httplib::Request&, httplib::Response&);
   void post_shell(const httplib::Request&, httplib::Response&);
+  void post_projection(const httplib::Request&, httplib::Response&);
   void get_metrics(const httplib::Request&, httplib::Response&);
 };
 
 template <class T>
-T Server::Impl::run_on_pool(const std::string& client, std::function<T()> job) {
+T Server::Impl::run_on_pool(const httplib::Request* req, const std::string& client, std::function<T()> job) {
   auto promise = std::make_shared<std::promise<T>>();
   std::future<T> result = promise->get_future();
-  const bool queued = queue.submit(
+  const std::uint64_t ticket = queue.submit(
       client,
       [promise, job = std::move(job)] {
         try {
@@ -249,15 +270,32 @@ T Server::Impl::run_on_pool(const std::string& client, std::function<T()> job) {
         }
       },
       [promise] { promise->set_exception(std::make_exception_ptr(Superseded())); });
-  if (!queued) throw HttpError(503, "the render queue is full; retry later", "");
-  if (result.wait_for(std::chrono::duration<double>(config.render_timeout_s)) !=
-      std::future_status::ready) {
-    ++metrics.timeouts;
-    throw HttpError(503, "the render did not finish within render_timeout_s", "");
+  if (ticket == 0) throw HttpError(503, "the render queue is full; retry later", "");
+  // Wait in slices, watching the client's connection and the drain.
+  const int fd = req ? connection_fd(req->remote_addr, req->remote_port, req->local_port) : -1;
+  const auto deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                                           std::chrono::duration<double>(config.render_timeout_s));
+  while (result.wait_for(std::chrono::milliseconds(20)) != std::future_status::ready) {
+    if (peer_closed(fd)) {
+      ++metrics.disconnects;
+      queue.cancel(ticket);  // no-op once it runs
+      throw HttpError(499, "the client closed the connection", "");
+    }
+    if (abandon) {
+      queue.cancel(ticket);
+      throw HttpError(503, "the server is shutting down", "");
+    }
+    if (Clock::now() >= deadline) {
+      ++metrics.timeouts;
+      queue.cancel(ticket);
+      throw HttpError(503, "the render did not finish within render_timeout_s", "");
+    }
   }
   try {
     return result.get();
   } catch (const Superseded&) {
+    // Dropped from the queue: by a newer request of the client, or by a drain.
+    if (abandon) throw HttpError(503, "the server is shutting down", "");
     throw SupersededAnswer();
   }
 }
@@ -414,6 +452,13 @@ RenderRequest parse_render_request(const json& body, const VolumeSnapshot& v, co
     throw HttpError(400, "height: at most " + std::to_string(config.max_image), "height");
   if (static_cast<int>(r.scene.tissues.size()) > config.max_tissues)
     throw HttpError(400, "tissues: at most " + std::to_string(config.max_tissues), "tissues");
+  // The kept layers (per pixel, tissue and layer a depth and a normal, per
+  // pixel and tissue a count and the known interval) must fit the render
+  // cache's budget.
+  const double frame_bytes = static_cast<double>(r.scene.width) * r.scene.height * r.scene.tissues.size() *
+                             (16.0 * r.scene.layers + 9.0);
+  if (frame_bytes > static_cast<double>(config.render_cache_bytes))
+    throw HttpError(400, "layers: width x height x tissues x layers needs more than render_cache_mb", "layers");
   return r;
 }
 
@@ -426,8 +471,69 @@ Scene effective_scene(Scene s, const std::string& quality) {
   return s;
 }
 
-RenderPtr Server::Impl::render(const std::string& volume, Scene scene, const std::string& quality,
-                               const std::string& client, bool* cache_hit) {
+int png_level(const std::string& quality) { return quality == "interactive" ? 1 : 6; }
+
+// ---------------------------------------------------------------------------
+// Shells, shared by renders and /v1/shells: keyed by the content of what
+// they are built from (volume, iso-values, filter, the inclusive rule of
+// Shell::build_inclusive).
+
+std::string filter_json(const FilterSpec& f) {
+  Scene s;
+  s.tissues.resize(1);
+  s.filter = f;
+  return json::parse(scene_to_json(s))["filter"].dump();
+}
+
+std::string shell_key(const std::string& volume, const std::vector<float>& isos, const FilterSpec& filter) {
+  std::string key = "shell\ninclusive\n" + volume + "\n" + filter_json(filter) + "\n";
+  for (float iso : isos) key += json(iso).dump() + " ";
+  return hex64(fnv1a(key));
+}
+
+// The shells of a scene's tissues, from the cache or built (and cached).
+std::vector<ShellPtr> Server::Impl::shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
+                                               int* built, double* build_ms) {
+  std::vector<ShellPtr> out;
+  if (!LayerRenderer::uses_shells(scene)) return out;
+  std::unique_ptr<Filter> filter;
+  for (const Tissue& t : scene.tissues) {
+    const std::vector<float> isos = LayerRenderer::shell_isos(t);
+    const std::string key = shell_key(volume, isos, scene.filter);
+    ShellPtr shell;
+    if (!shell_cache.get(key, &shell)) {
+      if (!filter) filter = make_filter(scene.filter);
+      shell = std::make_shared<const Shell>(Shell::build_inclusive(grid, *filter, isos));
+      ++metrics.shells_built;
+      ++*built;
+      *build_ms += shell->stats().build_ms;
+      shell_cache.put(key, shell, shell->stats().bytes);
+    }
+    out.push_back(std::move(shell));
+  }
+  return out;
+}
+
+// A field for the compositor's cut faces, when a plane draws one.
+struct CutFaceField {
+  CutFaceField(const Grid& grid, const Scene& scene) {
+    for (const CutPlane& p : scene.cut_planes)
+      if (p.face != CutFace::None) {
+        filter = make_filter(scene.filter);
+        field = std::make_unique<Field>(grid, *filter);
+        break;
+      }
+  }
+  std::unique_ptr<Filter> filter;
+  std::unique_ptr<Field> field;
+};
+
+// ---------------------------------------------------------------------------
+// Renders: depth layers by LayerRenderer, the image by Compositor (Bosma
+// 2000, ch. 8.4 to 8.7), the frame kept for re-compositing.
+
+RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& volume, Scene scene,
+                               const std::string& quality, const std::string& client, bool* cache_hit) {
   const VolumeSnapshot v = ready_volume(volume);
   scene = effective_scene(std::move(scene), quality);
   const std::string key = volume + "\n" + quality + "\n" + scene_to_json(scene);
@@ -438,20 +544,25 @@ RenderPtr Server::Impl::render(const std::string& volume, Scene scene, const std
     return hit;
   }
   *cache_hit = false;
-  const int level = quality == "interactive" ? 1 : 6;
   const int threads = config.render_threads;
   std::shared_ptr<const Grid> grid = v.grid;
-  RenderPtr entry = run_on_pool<RenderPtr>(client, [=, this]() -> RenderPtr {
+  return run_on_pool<RenderPtr>(req, client, [=, this]() -> RenderPtr {
     auto e = std::make_shared<RenderEntry>();
     e->id = id;
     e->volume = volume;
     e->quality = quality;
     e->scene = scene;
-    const Renderer renderer(*grid, scene);
-    e->shell_ms = renderer.shell_ms();
+    e->grid = grid;
+    e->png_level = png_level(quality);
+    std::vector<ShellPtr> shells = shells_for(volume, *grid, scene, &e->shells_built, &e->shell_ms);
+    const LayerRenderer renderer(*grid, scene, std::move(shells));
     e->frame = renderer.render(threads);
+    const CutFaceField faces(*grid, scene);
+    CompositeStats cs;
+    const Image8 image = Compositor(faces.field.get()).composite(e->frame, scene, &cs);
+    e->composite_ms = cs.composite_ms;
     const auto t0 = Clock::now();
-    e->png = encode_png(shade(e->frame, renderer), level);
+    e->png = encode_png(image, e->png_level);
     e->encode_ms = ms_since(t0);
     e->etag = quote_etag(fnv1a(e->png.data(), e->png.size()));
     metrics.rays += e->frame.stats.rays;
@@ -464,7 +575,6 @@ RenderPtr Server::Impl::render(const std::string& volume, Scene scene, const std
     render_cache.put(id, e, e->bytes());
     return e;
   });
-  return entry;
 }
 
 void send_png(const httplib::Request& req, httplib::Response& res, const RenderEntry& e,
@@ -480,7 +590,7 @@ void Server::Impl::post_render(const httplib::Request& req, httplib::Response& r
   const VolumeSnapshot v = ready_volume(get_string(body, "volume", true));
   const RenderRequest r = parse_render_request(body, v, config);
   bool hit = false;
-  const RenderPtr e = render(r.volume, r.scene, r.quality, r.client, &hit);
+  const RenderPtr e = render(&req, r.volume, r.scene, r.quality, r.client, &hit);
   res.set_header("X-Cache", hit ? "hit" : "miss");
   res.set_header("X-Render-Ms", std::to_string(e->frame.stats.render_ms));
   send_png(req, res, *e, e->png, e->etag);
@@ -495,12 +605,12 @@ RenderPtr Server::Impl::stored(const std::string& id) {
 
 void Server::Impl::get_render(const httplib::Request& req, httplib::Response& res) {
   const RenderPtr e = stored(req.matches[1]);
-  const RenderStats& st = e->frame.stats;
+  const LayerStats& st = e->frame.stats;
   json tissues = json::array();
   for (std::size_t t = 0; t < e->scene.tissues.size(); ++t) {
     const Tissue& ts = e->scene.tissues[t];
-    const auto& d = e->frame.tissues[t].depth;
-    const auto hits = std::count_if(d.begin(), d.end(), [](float x) { return std::isfinite(x); });
+    const auto& c = e->frame.tissues[t].count;
+    const auto hits = std::count_if(c.begin(), c.end(), [](std::uint8_t n) { return n > 0; });
     tissues.push_back({{"name", ts.name}, {"iso", ts.iso}, {"color", ts.color}, {"hits", hits}});
   }
   send_json(res, {{"id", e->id},
@@ -508,8 +618,10 @@ void Server::Impl::get_render(const httplib::Request& req, httplib::Response& re
                   {"quality", e->quality},
                   {"width", e->frame.width},
                   {"height", e->frame.height},
+                  {"layers", e->frame.layers},
                   {"etag", e->etag},
                   {"png_bytes", e->png.size()},
+                  {"bytes", e->bytes()},
                   {"scene", json::parse(scene_to_json(e->scene))},
                   {"tissues", tissues},
                   {"stats",
@@ -517,11 +629,9 @@ void Server::Impl::get_render(const httplib::Request& req, httplib::Response& re
                     {"hits", st.hits},
                     {"render_ms", st.render_ms},
                     {"shell_ms", e->shell_ms},
-                    {"encode_ms", e->encode_ms},
-                    {"cells_visited", st.counters.cells_visited},
-                    {"cells_skipped", st.counters.cells_skipped},
-                    {"samples", st.counters.samples},
-                    {"bisections", st.counters.bisections}}}});
+                    {"shells_built", e->shells_built},
+                    {"composite_ms", e->composite_ms},
+                    {"encode_ms", e->encode_ms}}}});
 }
 
 void Server::Impl::get_render_png(const httplib::Request& req, httplib::Response& res) {
@@ -529,29 +639,44 @@ void Server::Impl::get_render_png(const httplib::Request& req, httplib::Response
   send_png(req, res, *e, e->png, e->etag);
 }
 
-// The nearest depth over all tissues, or one tissue's (?tissue=i).
-std::vector<float> depth_layer(const httplib::Request& req, const RenderEntry& e) {
-  const auto& tissues = e.frame.tissues;
-  if (req.has_param("tissue")) {
-    const std::string s = req.get_param_value("tissue");
-    std::size_t t = 0;
-    try {
-      t = std::stoul(s);
-    } catch (const std::exception&) {
-      throw HttpError(400, "tissue: must be a tissue index", "tissue");
-    }
-    if (t >= tissues.size()) throw HttpError(400, "tissue: no such tissue in this render", "tissue");
-    return tissues[t].depth;
+// Per pixel the nearest kept crossing (layer 0: the casts were clipped to
+// the scene's cut planes) of the visible tissues, or of one tissue
+// (`only` >= 0); +inf where there is none. *which: the tissue, -1.
+std::vector<float> nearest_depth(const RenderEntry& e, int only, std::vector<int>* which = nullptr) {
+  const std::size_t pixels = e.frame.pixels();
+  std::vector<float> d(pixels, std::numeric_limits<float>::infinity());
+  if (which) which->assign(pixels, -1);
+  for (std::size_t t = 0; t < e.frame.tissues.size(); ++t) {
+    const Tissue& ts = e.scene.tissues[t];
+    if (only >= 0 ? static_cast<int>(t) != only : !(ts.visible && ts.opacity > 0)) continue;
+    const LayerBuffers& b = e.frame.tissues[t];
+    for (std::size_t p = 0; p < pixels; ++p)
+      if (b.count[p] > 0 && b.depth[p] < d[p]) {
+        d[p] = b.depth[p];
+        if (which) (*which)[p] = static_cast<int>(t);
+      }
   }
-  std::vector<float> d(tissues.at(0).depth);
-  for (const TissueBuffers& t : tissues)
-    for (std::size_t i = 0; i < d.size(); ++i) d[i] = std::min(d[i], t.depth[i]);
   return d;
+}
+
+int tissue_param(const httplib::Request& req, const RenderEntry& e) {
+  if (!req.has_param("tissue")) return -1;
+  const std::string s = req.get_param_value("tissue");
+  std::size_t used = 0;
+  int t = -1;
+  try {
+    t = std::stoi(s, &used);
+  } catch (const std::exception&) {
+  }
+  if (used != s.size() || t < 0 || t >= static_cast<int>(e.frame.tissues.size()))
+    throw HttpError(400, "tissue: must be a tissue index of this render", "tissue");
+  return t;
 }
 
 void Server::Impl::get_depth_exr(const httplib::Request& req, httplib::Response& res) {
   const RenderPtr e = stored(req.matches[1]);
-  const std::vector<std::uint8_t> exr = encode_depth_exr(depth_layer(req, *e), e->frame.width, e->frame.height);
+  const std::vector<std::uint8_t> exr =
+      encode_depth_exr(nearest_depth(*e, tissue_param(req, *e)), e->frame.width, e->frame.height);
   res.set_header("X-Render-Id", e->id);
   if (not_modified(req, res, quote_etag(fnv1a(exr.data(), exr.size())))) return;
   res.set_content(std::string(exr.begin(), exr.end()), "image/x-exr");
@@ -569,138 +694,125 @@ int pixel_param(const httplib::Request& req, const char* name, int size) {
   throw HttpError(400, std::string(name) + ": must be a pixel index in [0, " + std::to_string(size) + ")", name);
 }
 
-// Depth (mm) and world point (LPS mm) of the nearest tissue under a pixel.
+// Depth (mm) and world point (LPS mm) of the nearest kept visible crossing
+// under a pixel.
 void Server::Impl::get_depth_pixel(const httplib::Request& req, httplib::Response& res) {
   const RenderPtr e = stored(req.matches[1]);
   const int x = pixel_param(req, "x", e->frame.width), y = pixel_param(req, "y", e->frame.height);
   const std::size_t pix = static_cast<std::size_t>(y) * e->frame.width + x;
-  int best = -1;
-  float depth = std::numeric_limits<float>::infinity();
-  for (std::size_t t = 0; t < e->frame.tissues.size(); ++t)
-    if (e->frame.tissues[t].depth[pix] < depth) {
-      depth = e->frame.tissues[t].depth[pix];
-      best = static_cast<int>(t);
-    }
+  std::vector<int> which;
+  const std::vector<float> d = nearest_depth(*e, tissue_param(req, *e), &which);
   json j{{"x", x}, {"y", y}, {"depth_mm", nullptr}, {"tissue", nullptr}, {"point", nullptr}};
-  if (best >= 0) {
+  if (which[pix] >= 0) {
     const Ray ray = Camera(e->scene.camera, e->frame.width, e->frame.height).ray(x, y);
-    const Vec3 p = ray.origin + ray.dir * static_cast<double>(depth);
-    j["depth_mm"] = depth;
-    j["tissue"] = best;
+    const Vec3 p = ray.origin + ray.dir * static_cast<double>(d[pix]);
+    j["depth_mm"] = d[pix];
+    j["tissue"] = which[pix];
     j["point"] = {p.x, p.y, p.z};
   }
   send_json(res, j);
 }
 
-// {"tissues": [{"color": [r, g, b], "visible": b}], "light": [x, y, z] | null,
-//  "phong": {"ambient", "diffuse", "specular", "shininess"}, "quality": ...}
-CompositeParams parse_composite(const json& j, const RenderEntry& e, int* level) {
-  only_keys(j, "", {"tissues", "light", "phong", "quality", "client", "session"});
-  CompositeParams p = default_composite(e.scene);
-  const std::string quality = j.contains("quality") ? get_string(j, "quality", false) : e.quality;
-  if (quality != "interactive" && quality != "still")
-    throw HttpError(400, "quality: must be \"interactive\" or \"still\"", "quality");
-  *level = quality == "interactive" ? 1 : 6;
-  if (j.contains("tissues")) {
-    const json& ts = j["tissues"];
-    if (!ts.is_array() || ts.size() != p.tissues.size())
-      throw HttpError(400, "tissues: must be an array of " + std::to_string(p.tissues.size()) + " objects", "tissues");
-    for (std::size_t i = 0; i < ts.size(); ++i) {
-      const std::string path = "tissues[" + std::to_string(i) + "]";
-      if (!ts[i].is_object()) throw HttpError(400, path + ": must be an object", path);
-      only_keys(ts[i], path, {"color", "visible"});
-      if (ts[i].contains("color")) {
-        const json& c = ts[i]["color"];
-        if (!c.is_array() || c.size() != 3) throw HttpError(400, path + ".color: must be [r, g, b]", path + ".color");
-        for (int k = 0; k < 3; ++k) {
-          const double v = get_number(c[k], path + ".color");
-          if (v < 0 || v > 1) throw HttpError(400, path + ".color: must be in [0, 1]", path + ".color");
-          p.tissues[i].color[k] = v;
-        }
-      }
-      if (ts[i].contains("visible")) {
-        if (!ts[i]["visible"].is_boolean()) throw HttpError(400, path + ".visible: must be true or false", path + ".visible");
-        p.tissues[i].visible = ts[i]["visible"].get<bool>();
-      }
-    }
+// ---------------------------------------------------------------------------
+// Re-compositing: the changes of `isocast composite --changes`
+// (render/scene_json.h apply_changes) over the stored scene; only the
+// (pixel, tissue) pairs missing_layers() names are cast again.
+
+Scene changed_scene(const Scene& stored_scene, json body) {
+  body.erase("quality");
+  try {
+    return apply_changes(stored_scene, body.dump());
+  } catch (const std::invalid_argument& e) {
+    // The parser names fields under "changes."; the request body is that object.
+    std::string msg = e.what();
+    if (msg.rfind("changes.", 0) == 0) msg = msg.substr(8);
+    else if (msg.rfind("changes: ", 0) == 0) msg = "body: " + msg.substr(9);
+    throw HttpError(400, msg, field_of(msg));
   }
-  if (j.contains("light") && !j["light"].is_null()) {
-    const json& l = j["light"];
-    if (!l.is_array() || l.size() != 3) throw HttpError(400, "light: must be [x, y, z] or null", "light");
-    std::array<double, 3> d{get_number(l[0], "light"), get_number(l[1], "light"), get_number(l[2], "light")};
-    const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
-    if (!(len > 1e-9)) throw HttpError(400, "light: must not be zero", "light");
-    for (double& x : d) x /= len;
-    p.light = d;
-  }
-  if (j.contains("phong")) {
-    const json& ph = j["phong"];
-    if (!ph.is_object()) throw HttpError(400, "phong: must be an object", "phong");
-    only_keys(ph, "phong", {"ambient", "diffuse", "specular", "shininess"});
-    auto coef = [&](const char* k, double* out, double hi) {
-      if (!ph.contains(k)) return;
-      const std::string path = std::string("phong.") + k;
-      const double v = get_number(ph[k], path);
-      if (v < 0 || v > hi) throw HttpError(400, path + ": must be in [0, " + std::to_string(hi) + "]", path);
-      *out = v;
-    };
-    coef("ambient", &p.phong.ambient, 1);
-    coef("diffuse", &p.phong.diffuse, 1);
-    coef("specular", &p.phong.specular, 1);
-    coef("shininess", &p.phong.shininess, 1000);
-  }
-  return p;
 }
 
 void Server::Impl::post_composite(const httplib::Request& req, httplib::Response& res) {
   const RenderPtr e = stored(req.matches[1]);
-  int level = 6;
-  const CompositeParams params = parse_composite(parse_body(req), *e, &level);
+  const json body = parse_body(req);
+  std::string quality = e->quality;
+  if (body.contains("quality")) {
+    quality = get_string(body, "quality", false);
+    if (quality != "interactive" && quality != "still")
+      throw HttpError(400, "quality: must be \"interactive\" or \"still\"", "quality");
+  }
+  const Scene scene = changed_scene(e->scene, body);
   const auto t0 = Clock::now();
-  // Re-shading only: the stored depth and normal layers, no ray cast.
-  const std::vector<std::uint8_t> png = encode_png(composite(e->frame, e->scene, params), level);
+  const CutFaceField faces(*e->grid, scene);
+  std::int64_t rays = 0;
+  Image8 image;
+  if (missing_layers(e->frame, scene).empty()) {
+    image = Compositor(faces.field.get()).composite(e->frame, scene);
+  } else {
+    // Kept layers run out under the new cut planes: cast those pairs again,
+    // on the render pool, into a copy of the stored frame.
+    image = run_on_pool<Image8>(&req, "", [&, this] {
+      LayerFrame frame = e->frame;
+      int built = 0;
+      double build_ms = 0;
+      const LayerRenderer renderer(*e->grid, e->scene, shells_for(e->volume, *e->grid, e->scene, &built, &build_ms));
+      rays = renderer.update(&frame, scene, config.render_threads);
+      return Compositor(faces.field.get()).composite(frame, scene);
+    });
+  }
+  const std::vector<std::uint8_t> png = encode_png(image, png_level(quality));
+  const double ms = ms_since(t0);
+  metrics.rays += rays;
   ++metrics.composites;
   {
     std::lock_guard lock(metrics.mutex);
-    metrics.composite_ms_total += ms_since(t0);
+    metrics.composite_ms_total += ms;
   }
-  res.set_header("X-Rays-Cast", "0");
+  res.set_header("X-Rays-Cast", std::to_string(rays));
+  res.set_header("X-Composite-Ms", std::to_string(ms));
   send_png(req, res, *e, png, quote_etag(fnv1a(png.data(), png.size())));
 }
 
 // ---------------------------------------------------------------------------
-// Shells: built (or reused) for (volume, iso, filter), statistics returned.
+// Shells: built (or reused) for (volume, iso-values, filter) as renders
+// use them, statistics returned.
 
 void Server::Impl::post_shell(const httplib::Request& req, httplib::Response& res) {
   const json body = parse_body(req);
-  only_keys(body, "", {"volume", "iso", "filter"});
+  only_keys(body, "", {"volume", "iso", "iso_high", "filter"});
   const std::string volume = get_string(body, "volume", true);
   if (!body.contains("iso")) throw HttpError(400, "iso: required", "iso");
-  const double iso = get_number(body["iso"], "iso");
-  // The filter goes through the scene parser, so it is checked the same way.
-  json probe{{"tissues", json::array({{{"iso", iso}}})}};
+  // Iso-values and filter go through the scene parser, so they are checked
+  // the same way as a render's.
+  json tissue{{"iso", get_number(body["iso"], "iso")}};
+  if (body.contains("iso_high")) tissue["iso_high"] = get_number(body["iso_high"], "iso_high");
+  json probe{{"tissues", json::array({tissue})}};
   if (body.contains("filter")) probe["filter"] = body["filter"];
-  const Scene s = parse_scene(probe.dump());
-  const FilterSpec spec = s.filter;
-  const json canon = json::parse(scene_to_json(s));
-  const VolumeSnapshot v = ready_volume(volume);
-  const std::string key = volume + "\n" + canon["tissues"][0]["iso"].dump() + "\n" + canon["filter"].dump();
-  ShellPtr shell;
-  const bool cached = shell_cache.get(key, &shell);
-  if (!cached) {
-    std::shared_ptr<const Grid> grid = v.grid;
-    const auto iso_f = static_cast<float>(iso);
-    shell = run_on_pool<ShellPtr>("", [=, this] {
-      auto sh = std::make_shared<const Shell>(Shell::build(*grid, *make_filter(spec), {iso_f}));
-      ++metrics.shells_built;
-      shell_cache.put(key, sh, sh->stats().bytes);
-      return ShellPtr(sh);
-    });
+  Scene s;
+  try {
+    s = parse_scene(probe.dump());
+  } catch (const std::invalid_argument& e) {
+    std::string msg = e.what();
+    if (msg.rfind("tissues[0].", 0) == 0) msg = msg.substr(11);
+    throw HttpError(400, msg, field_of(msg));
   }
+  const VolumeSnapshot v = ready_volume(volume);
+  const std::vector<float> isos = LayerRenderer::shell_isos(s.tissues[0]);
+  ShellPtr probe_shell;
+  const bool cached = shell_cache.peek(shell_key(volume, isos, s.filter), &probe_shell);
+  std::shared_ptr<const Grid> grid = v.grid;
+  auto build = [=, this] {
+    int built = 0;
+    double ms = 0;
+    return shells_for(volume, *grid, s, &built, &ms).at(0);
+  };
+  // A cached shell is only looked up; building one runs on the render pool.
+  const ShellPtr shell = cached ? build() : run_on_pool<ShellPtr>(&req, "", build);
   const ShellStats& st = shell->stats();
-  send_json(res, {{"key", hex64(fnv1a(key))},
+  const json canon = json::parse(scene_to_json(s));
+  send_json(res, {{"key", shell_key(volume, isos, s.filter)},
                   {"volume", volume},
                   {"iso", canon["tissues"][0]["iso"]},
+                  {"iso_high", s.tissues[0].has_iso_high ? canon["tissues"][0]["iso_high"] : json(nullptr)},
                   {"filter", canon["filter"]},
                   {"cached", cached},
                   {"build_ms", st.build_ms},
@@ -718,6 +830,9 @@ void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) 
          {"rays_cast_total", metrics.rays.load()},
          {"shells_built_total", metrics.shells_built.load()},
          {"render_timeouts_total", metrics.timeouts.load()},
+         {"disconnects_total", metrics.disconnects.load()},
+         {"projections_total", metrics.projections.load()},
+         {"draining", draining.load()},
          {"render_cache", cache_json(render_cache.counters())},
          {"shell_cache", cache_json(shell_cache.counters())},
          {"queue",
@@ -726,6 +841,7 @@ void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) 
            {"completed", q.completed},
            {"superseded", q.superseded},
            {"rejected", q.rejected},
+           {"cancelled", q.cancelled},
            {"max_pending", config.max_queue}}}};
   {
     std::lock_guard lock(metrics.mutex);
@@ -741,7 +857,23 @@ void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) 
 void Server::Impl::routes() {
   using Method = void (Impl::*)(const httplib::Request&, httplib::Response&);
   auto bind = [this](Method m) {
-    return guarded([this, m](const httplib::Request& q, httplib::Response& r) { (this->*m)(q, r); });
+    return guarded([this, m](const httplib::Request& q, httplib::Response& r) {
+      // Counted in flight while it runs, for Server::drain.
+      struct InFlight {
+        Impl& im;
+        explicit InFlight(Impl& i) : im(i) {
+          std::lock_guard lock(im.flight_mutex);
+          ++im.in_flight;
+        }
+        ~InFlight() {
+          std::lock_guard lock(im.flight_mutex);
+          --im.in_flight;
+          im.flight_cv.notify_all();
+        }
+      } counted(*this);
+      (this->*m)(q, r);
+      if (draining) r.set_header("Connection", "close");
+    });
   };
   const std::string id = "([0-9a-f]{16})";
   http.Get("/v1/volumes", bind(&Impl::get_volumes));
@@ -777,9 +909,17 @@ Server::Server(ServerConfig config) {
     for (const PhantomInfo& p : phantom_list()) im.volumes.add_phantom(p.name);
   const int threads = im.config.http_threads;
   im.http.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
+  // Idle kept-alive connections end sooner, so a drain does not wait long for them.
+  im.http.set_keep_alive_timeout(2);
   im.http.set_payload_max_length(static_cast<std::size_t>(im.config.max_body_bytes));
   im.http.set_pre_routing_handler([&im](const httplib::Request& req, httplib::Response& res) {
     ++im.metrics.requests;
+    if (im.draining) {  // a new request on a kept-alive connection
+      res.set_header("Connection", "close");
+      res.set_header("Retry-After", "1");
+      send_error(res, 503, "the server is shutting down", "");
+      return httplib::Server::HandlerResponse::Handled;
+    }
     return im.authorised(req, res) ? httplib::Server::HandlerResponse::Unhandled
                                    : httplib::Server::HandlerResponse::Handled;
   });
@@ -795,6 +935,62 @@ Server::Server(ServerConfig config) {
 }
 
 Server::~Server() { stop(); }
+
+int Server::drain(double timeout_s) {
+  Impl& im = *impl_;
+  int in_flight = 0;
+  {
+    std::lock_guard lock(im.flight_mutex);
+    in_flight = im.in_flight;
+  }
+  im.draining = true;
+  im.http.stop();  // closes the listening socket; running handlers go on
+  {
+    std::unique_lock lock(im.flight_mutex);
+    const auto limit = std::chrono::duration<double>(std::max(0.0, timeout_s));
+    if (!im.flight_cv.wait_for(lock, limit, [&] { return im.in_flight == 0; })) {
+      // Past the timeout: pending renders are dropped and their requests,
+      // like those still waiting for a running render, answered 503.
+      im.abandon = true;
+      lock.unlock();
+      im.queue.cancel_all();
+    }
+  }
+  stop();
+  return in_flight;
+}
+
+std::shared_ptr<void> Server::hold_render_workers() {
+  Impl& im = *impl_;
+  struct Gate {
+    std::mutex m;
+    std::condition_variable cv;
+    int holding = 0;
+    bool open = false;
+  };
+  auto gate = std::make_shared<Gate>();
+  for (int i = 0; i < im.config.render_workers; ++i) {
+    const auto ticket = im.queue.submit(
+        "",
+        [gate] {
+          std::unique_lock lock(gate->m);
+          ++gate->holding;
+          gate->cv.notify_all();
+          gate->cv.wait(lock, [&] { return gate->open; });
+        },
+        [] {});
+    if (ticket == 0) throw std::runtime_error("hold_render_workers: the render queue is full");
+  }
+  {
+    std::unique_lock lock(gate->m);
+    gate->cv.wait(lock, [&] { return gate->holding == im.config.render_workers; });
+  }
+  return std::shared_ptr<void>(nullptr, [gate](void*) {
+    std::lock_guard lock(gate->m);
+    gate->open = true;
+    gate->cv.notify_all();
+  });
+}
 
 void Server::start() {
   Impl& im = *impl_;

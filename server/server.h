@@ -24,6 +24,15 @@ class Server {
   void start();
   // Stops listening and waits for the serving thread.
   void stop();
+  // Graceful stop (SIGTERM): stops accepting connections and refuses new
+  // requests on open ones (503, Connection: close), lets the requests in
+  // flight answer for at most timeout_s seconds, then drops pending renders
+  // (their requests, and those still waiting, answered 503) and stops.
+  // Returns how many requests were in flight when it began.
+  int drain(double timeout_s);
+  // For tests: occupies every render worker until the returned handle is
+  // released (jobs queue up meanwhile). Returns once all are held.
+  std::shared_ptr<void> hold_render_workers();
   bool running() const;
   int port() const;
   // The viewer's address, e.g. "http://127.0.0.1:8080/".

@@ -110,7 +110,8 @@ int main(int argc, char** argv) {
   const std::string id = r ? r->get_header_value("X-Render-Id") : "";
   run("composite", a, port, [&](int i) {
     const double c = (i % 16) / 15.0;
-    json body{{"tissues", {{{"color", {c, 0.5, 1 - c}}}}}, {"light", {std::cos(i * 0.3), std::sin(i * 0.3), 1}}};
+    json body{{"tissues", {{{"color", {c, 0.5, 1 - c}}}}},
+              {"light", {{"type", "directional"}, {"direction", {std::cos(i * 0.3), std::sin(i * 0.3), -1}}}}};
     return std::make_pair("/v1/renders/" + id + "/composite", body.dump());
   });
   auto m = cli.Get("/v1/metrics");

@@ -3,20 +3,27 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <chrono>
 #include <cstring>
+#include <future>
+#include <limits>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <thread>
 
 #include "io/image_io.h"
 #include "io/load.h"
-#include "render/renderer.h"
+#include "render/composite.h"
+#include "render/layers.h"
 #include "render/scene_json.h"
-#include "render/shading.h"
 #include "render/shell.h"
 #include "samples/phantoms.h"
-#include "server/composite.h"
 #include "server/config.h"
 #include "server/lru_cache.h"
 #include "server/paths.h"
@@ -77,6 +84,12 @@ struct Reference {
   Grid grid = Grid::from_volume(make_phantom("cone"));
   Scene scene(const json& fields) const {
     return parse_scene(fields.dump(), default_scene(grid, default_iso(grid)));
+  }
+  // The deferred pipeline in-process: layers, then the compositor (no cut
+  // faces in these scenes, so no field).
+  LayerFrame layers(const Scene& s) const { return LayerRenderer(grid, s).render(); }
+  std::vector<std::uint8_t> png(const Scene& s, int level) const {
+    return encode_png(Compositor().composite(layers(s), s), level);
   }
 };
 
@@ -141,10 +154,8 @@ TEST_F(ServerTest, RenderAnswersThePngOfTheSceneWithItsId) {
   const Image8 img = read_png(png);
   EXPECT_EQ(img.width, 48);
   EXPECT_EQ(img.height, 40);
-  // The same bytes as rendering, shading and encoding (level 6) in-process.
-  const Scene scene = ref.scene(kScene);
-  const Renderer renderer(ref.grid, scene);
-  EXPECT_EQ(bytes_of(r->body), encode_png(shade(renderer.render(), renderer), 6));
+  // The same bytes as layers + compositor + PNG level 6 in-process.
+  EXPECT_EQ(bytes_of(r->body), ref.png(ref.scene(kScene), 6));
   // The metadata under the id.
   auto meta = running->client->Get("/v1/renders/" + id);
   ASSERT_EQ(meta->status, 200);
@@ -172,14 +183,16 @@ TEST_F(ServerTest, InteractiveQualityHalvesTheResolution) {
   Scene scene = ref.scene(kScene);
   scene.width = 24;
   scene.height = 20;
-  const Renderer renderer(ref.grid, scene);
-  EXPECT_EQ(bytes_of(r->body), encode_png(shade(renderer.render(), renderer), 1));
+  EXPECT_EQ(bytes_of(r->body), ref.png(scene, 1));
 }
 
-TEST_F(ServerTest, DepthExrIsTheRenderersDepthBitForBit) {
-  const json scene = {{"width", 40}, {"height", 36},
+TEST_F(ServerTest, DepthExrIsTheNearestKeptVisibleCrossingBitForBit) {
+  // Two tissues, two layers, a cut plane through the cone: depth.exr is per
+  // pixel the nearest first kept crossing of the visible tissues.
+  const json scene = {{"width", 40}, {"height", 36}, {"layers", 2},
                       {"camera", {{"projection", "perspective"}, {"position", {60, -40, 50}},
                                   {"look_at", {16, 16, 16}}, {"up", {0, 0, 1}}, {"fov_deg", 40}}},
+                      {"cut_planes", {{{"point", {16, 16, 20}}, {"normal", {0, 0, 1}}, {"face", "none"}}}},
                       {"tissues", {{{"iso", 0.3}}, {{"iso", 0.7}}}}};
   auto r = running->post("/v1/renders", with_volume(scene));
   ASSERT_EQ(r->status, 200) << r->body;
@@ -191,13 +204,21 @@ TEST_F(ServerTest, DepthExrIsTheRenderersDepthBitForBit) {
       read_depth_exr(write_file(testing::scratch_dir("server_exr") / "d.exr", exr->body), &w, &h);
   ASSERT_EQ(w, 40);
   ASSERT_EQ(h, 36);
-  const Renderer renderer(ref.grid, ref.scene(scene));
-  const Frame f = renderer.render();
-  std::vector<float> want = f.tissues[0].depth;
+  const Scene sc = ref.scene(scene);
+  const LayerFrame f = ref.layers(sc);
+  const std::size_t n = f.pixels();
+  std::vector<float> want(n, std::numeric_limits<float>::infinity());
+  const Camera camera(sc.camera, sc.width, sc.height);
   int finite = 0;
-  for (std::size_t i = 0; i < want.size(); ++i) {
-    want[i] = std::min(want[i], f.tissues[1].depth[i]);
+  for (std::size_t i = 0; i < n; ++i) {
+    for (const LayerBuffers& b : f.tissues)
+      if (b.count[i] > 0) want[i] = std::min(want[i], b.depth[i]);
     finite += std::isfinite(want[i]);
+    // Every kept crossing lies on the kept side of the cut plane (z <= 20).
+    const Ray ray = camera.ray(static_cast<int>(i % 40), static_cast<int>(i / 40));
+    if (std::isfinite(want[i])) {
+      EXPECT_LE(ray.origin.z + want[i] * ray.dir.z, 20 + 1e-3);
+    }
   }
   EXPECT_GT(finite, 100);  // the cone is in view
   ASSERT_EQ(got.size(), want.size());
@@ -206,19 +227,35 @@ TEST_F(ServerTest, DepthExrIsTheRenderersDepthBitForBit) {
   auto one = running->client->Get("/v1/renders/" + id + "/depth.exr?tissue=1");
   const std::vector<float> layer =
       read_depth_exr(write_file(testing::scratch_dir("server_exr1") / "d.exr", one->body), &w, &h);
-  EXPECT_EQ(std::memcmp(layer.data(), f.tissues[1].depth.data(), layer.size() * sizeof(float)), 0);
-  for (std::size_t i = 0; i < want.size(); ++i) {
+  for (std::size_t i = 0; i < n; ++i)
+    EXPECT_EQ(layer[i], f.tissues[1].count[i] > 0 ? f.tissues[1].depth[i] : std::numeric_limits<float>::infinity());
+  int checked = 0;
+  for (std::size_t i = 0; i < n && checked < 3; ++i) {
     if (!std::isfinite(want[i])) continue;
     const int x = static_cast<int>(i % 40), y = static_cast<int>(i / 40);
     auto p = running->client->Get("/v1/renders/" + id + "/depth?x=" + std::to_string(x) + "&y=" + std::to_string(y));
     ASSERT_EQ(p->status, 200);
     const json j = json::parse(p->body);
     EXPECT_EQ(j["depth_mm"].get<float>(), want[i]);
-    const Ray ray = renderer.camera().ray(x, y);
+    const int t = j["tissue"].get<int>();
+    EXPECT_EQ(f.tissues[t].depth[i], want[i]);
+    const Ray ray = camera.ray(x, y);
     EXPECT_NEAR(j["point"][0].get<double>(), ray.origin.x + want[i] * ray.dir.x, 1e-9);
-    break;
+    ++checked;
+    i += 97;
   }
+  EXPECT_EQ(checked, 3);
+  // Nothing hit: nulls.
+  const auto miss = std::find_if(want.begin(), want.end(), [](float d) { return !std::isfinite(d); }) - want.begin();
+  ASSERT_LT(static_cast<std::size_t>(miss), n);
+  const json corner = json::parse(running->client
+                                      ->Get("/v1/renders/" + id + "/depth?x=" + std::to_string(miss % 40) +
+                                            "&y=" + std::to_string(miss / 40))
+                                      ->body);
+  EXPECT_TRUE(corner["depth_mm"].is_null());
+  EXPECT_TRUE(corner["point"].is_null());
   EXPECT_EQ(running->client->Get("/v1/renders/" + id + "/depth?x=40&y=0")->status, 400);
+  EXPECT_EQ(running->client->Get("/v1/renders/" + id + "/depth.exr?tissue=2")->status, 400);
 }
 
 TEST_F(ServerTest, RepeatedRequestHitsTheCacheWithTheSameBytesAndEtag) {
@@ -248,42 +285,92 @@ TEST_F(ServerTest, RepeatedRequestHitsTheCacheWithTheSameBytesAndEtag) {
   EXPECT_EQ(running->client->Get(("/v1/renders/" + id + "/image.png").c_str(), {{"If-None-Match", etag}})->status, 304);
 }
 
-TEST_F(ServerTest, CompositeCastsNoRay) {
+TEST_F(ServerTest, CompositeAppliesTheChangesWithoutCastingARay) {
   auto r = running->post("/v1/renders", with_volume(kScene));
   ASSERT_EQ(r->status, 200);
   const std::string id = r->get_header_value("X-Render-Id");
   const json before = running->metrics();
-  // No changes: the render's own image.
+  // No changes: the render's own image, byte for byte.
   auto same = running->post("/v1/renders/" + id + "/composite", json::object());
   ASSERT_EQ(same->status, 200) << same->body;
   EXPECT_EQ(same->body, r->body);
-  // A pure red tissue under a light from the upper right.
-  const json look = {{"tissues", {{{"color", {1, 0, 0}}}}}, {"light", {1, 1, 1}}, {"phong", {{"specular", 0}}}};
+  EXPECT_EQ(same->get_header_value("X-Rays-Cast"), "0");
+  EXPECT_FALSE(same->get_header_value("X-Composite-Ms").empty());
+  // A pure red tissue without specular under a directional light: the
+  // changes JSON of `isocast composite --changes`, equal to the in-process
+  // compositor over the same layers.
+  const json look = {{"tissues", {{{"color", {1, 0, 0}}, {"shading", {{"specular", 0}}}}}},
+                     {"light", {{"type", "directional"}, {"direction", {-1, -1, 1}}}}};
   auto red = running->post("/v1/renders/" + id + "/composite", look);
   ASSERT_EQ(red->status, 200) << red->body;
   EXPECT_EQ(red->get_header_value("X-Render-Id"), id);
-  EXPECT_NE(red->body, r->body);
+  EXPECT_EQ(red->get_header_value("X-Rays-Cast"), "0");
+  const Scene base = ref.scene(kScene);
+  const Scene changed = apply_changes(base, look.dump());
+  EXPECT_EQ(bytes_of(red->body), encode_png(Compositor().composite(ref.layers(base), changed), 6));
   const Image8 img = read_png(write_file(testing::scratch_dir("server_composite") / "c.png", red->body));
+  ASSERT_EQ(img.channels, 4);
   int lit = 0;
-  for (std::size_t p = 0; p < img.pixels.size(); p += 3) {
-    EXPECT_EQ(img.pixels[p + 1], 0);  // no specular, no green, no blue
+  for (std::size_t p = 0; p < img.pixels.size(); p += 4) {
+    EXPECT_EQ(img.pixels[p + 1], 0);  // no specular: no green, no blue
     EXPECT_EQ(img.pixels[p + 2], 0);
     lit += img.pixels[p] > 0;
   }
   EXPECT_GT(lit, 100);
-  // Hidden tissue: black.
+  // Hidden tissue: transparent black everywhere.
   auto hidden = running->post("/v1/renders/" + id + "/composite", {{"tissues", {{{"visible", false}}}}});
   const Image8 black = read_png(write_file(testing::scratch_dir("server_hidden") / "h.png", hidden->body));
   EXPECT_TRUE(std::all_of(black.pixels.begin(), black.pixels.end(), [](std::uint8_t v) { return v == 0; }));
+  // Half opacity: alpha 128 where the tissue is hit.
+  auto half = running->post("/v1/renders/" + id + "/composite", {{"tissues", {{{"opacity", 0.5}}}}});
+  const Image8 glass = read_png(write_file(testing::scratch_dir("server_half") / "o.png", half->body));
+  int alpha_half = 0;
+  for (std::size_t p = 3; p < glass.pixels.size(); p += 4) alpha_half += glass.pixels[p] == 128;
+  EXPECT_EQ(alpha_half, lit);
   const json after = running->metrics();
   EXPECT_EQ(after["rays_cast_total"], before["rays_cast_total"]);
-  EXPECT_EQ(after["composites_total"].get<int>(), before["composites_total"].get<int>() + 3);
-  // Unknown key and wrong tissue count: 400 naming them.
-  auto bad = running->post("/v1/renders/" + id + "/composite", {{"lihgt", {0, 0, 1}}});
-  EXPECT_EQ(bad->status, 400);
-  EXPECT_EQ(json::parse(bad->body)["field"], "lihgt");
-  auto count = running->post("/v1/renders/" + id + "/composite", {{"tissues", json::array()}});
-  EXPECT_EQ(json::parse(count->body)["field"], "tissues");
+  EXPECT_EQ(after["composites_total"].get<int>(), before["composites_total"].get<int>() + 4);
+  // Unknown keys, a bad value and too many tissues: 400 naming them.
+  auto field = [&](const json& body) {
+    auto b = running->post("/v1/renders/" + id + "/composite", body);
+    EXPECT_EQ(b->status, 400) << body.dump();
+    return json::parse(b->body)["field"];
+  };
+  EXPECT_EQ(field({{"lihgt", {{"type", "head"}}}}), "lihgt");
+  EXPECT_EQ(field({{"tissues", {{{"opacity", 2}}}}}), "tissues[0].opacity");
+  EXPECT_EQ(field({{"tissues", {json::object(), json::object()}}}), "tissues");
+  EXPECT_EQ(field({{"light", {{"type", "sun"}}}}), "light.type");
+  EXPECT_EQ(field({{"quality", "best"}}), "quality");
+}
+
+TEST_F(ServerTest, CompositeWithANewCutPlaneCastsOnlyTheMissingLayers) {
+  const json scene = {{"width", 32}, {"height", 32}, {"layers", 1}, {"tissues", {{{"iso", 0.5}}}}};
+  auto r = running->post("/v1/renders", with_volume(scene));
+  ASSERT_EQ(r->status, 200) << r->body;
+  const std::string id = r->get_header_value("X-Render-Id");
+  // A plane removing the front half (towards the anterior camera, -y).
+  const json cut = {{"cut_planes", {{{"point", {16, 16, 16}}, {"normal", {0, -1, 0}}, {"face", "flat"}}}}};
+  const Scene base = ref.scene(scene), changed = apply_changes(base, cut.dump());
+  LayerFrame frame = ref.layers(base);
+  const std::size_t missing = missing_layers(frame, changed).size();
+  ASSERT_GT(missing, 0u);
+  const json before = running->metrics();
+  auto c = running->post("/v1/renders/" + id + "/composite", cut);
+  ASSERT_EQ(c->status, 200) << c->body;
+  EXPECT_EQ(c->get_header_value("X-Rays-Cast"), std::to_string(missing));
+  const json after = running->metrics();
+  EXPECT_EQ(after["rays_cast_total"].get<std::int64_t>(),
+            before["rays_cast_total"].get<std::int64_t>() + static_cast<std::int64_t>(missing));
+  EXPECT_EQ(after["renders_total"], before["renders_total"]);
+  // The image: the in-process re-cast of those pairs, composited with the
+  // cut face (the field of the scene's filter).
+  const LayerRenderer renderer(ref.grid, base);
+  EXPECT_EQ(renderer.update(&frame, changed), static_cast<std::int64_t>(missing));
+  const auto filter = make_filter(base.filter);
+  const Field field(ref.grid, *filter);
+  EXPECT_EQ(bytes_of(c->body), encode_png(Compositor(&field).composite(frame, changed), 6));
+  // The stored render is unchanged: no changes still gives its PNG.
+  EXPECT_EQ(running->post("/v1/renders/" + id + "/composite", json::object())->body, r->body);
 }
 
 TEST_F(ServerTest, RefusalsNameTheField) {
@@ -338,21 +425,58 @@ TEST_F(ServerTest, ShellIsBuiltOnceThenReused) {
   const json ja = json::parse(a->body), jb = json::parse(b->body);
   EXPECT_FALSE(ja["cached"].get<bool>());
   EXPECT_TRUE(jb["cached"].get<bool>());
-  const Shell shell = Shell::build(ref.grid, *make_filter("trilinear"), {0.25f});
+  // The shell renders use: inclusive of samples equal to iso.
+  const Shell shell = Shell::build_inclusive(ref.grid, *make_filter("trilinear"), {0.25f});
   EXPECT_EQ(ja["cells"], 31 * 31 * 31);
   EXPECT_EQ(ja["cells_in_shell"], shell.stats().cells_in_shell);
   EXPECT_EQ(jb["cells_in_shell"], shell.stats().cells_in_shell);
   EXPECT_EQ(ja["bytes"], shell.stats().bytes);
+  EXPECT_EQ(ja["key"], jb["key"]);
   const json after = running->metrics();
   EXPECT_EQ(after["shell_cache"]["hits"].get<int>(), before["shell_cache"]["hits"].get<int>() + 1);
+  EXPECT_EQ(after["shells_built_total"].get<int>(), before["shells_built_total"].get<int>() + 1);
   EXPECT_EQ(after["shell_cache"]["bytes"].get<std::int64_t>(),
             before["shell_cache"]["bytes"].get<std::int64_t>() + shell.stats().bytes);
-  // A wider filter is another key.
+  // A render of that iso-value and filter uses the cached shell: none built.
+  const json scene = {{"volume", "cone"}, {"width", 20}, {"height", 20}, {"tissues", {{{"iso", 0.25}}}}};
+  auto rendered = running->post("/v1/renders", scene);
+  ASSERT_EQ(rendered->status, 200) << rendered->body;
+  EXPECT_EQ(running->metrics()["shells_built_total"], after["shells_built_total"]);
+  // A wider filter and an interval are other keys.
   auto c = running->post("/v1/shells", {{"volume", "cone"}, {"iso", 0.25}, {"filter", "catmull-rom"}});
   EXPECT_FALSE(json::parse(c->body)["cached"].get<bool>());
+  auto d = running->post("/v1/shells", {{"volume", "cone"}, {"iso", 0.25}, {"iso_high", 0.75}});
+  ASSERT_EQ(d->status, 200) << d->body;
+  EXPECT_FALSE(json::parse(d->body)["cached"].get<bool>());
+  EXPECT_EQ(json::parse(d->body)["cells_in_shell"],
+            Shell::build_inclusive(ref.grid, *make_filter("trilinear"), {0.25f, 0.75f}).stats().cells_in_shell);
   auto bad = running->post("/v1/shells", {{"volume", "cone"}, {"iso", 0.25}, {"filter", "nope"}});
   EXPECT_EQ(bad->status, 400);
   EXPECT_EQ(json::parse(bad->body)["field"], "filter");
+  auto low = running->post("/v1/shells", {{"volume", "cone"}, {"iso", 0.25}, {"iso_high", 0.1}});
+  EXPECT_EQ(json::parse(low->body)["field"], "iso_high");
+}
+
+TEST_F(ServerTest, ANewCameraOnTheSameVolumeAndIsoBuildsNoShell) {
+  json scene = {{"volume", "cone"}, {"width", 24}, {"height", 24}, {"tissues", {{{"iso", 0.4}}, {{"iso", 0.6}}}}};
+  auto first = running->post("/v1/renders", scene);
+  ASSERT_EQ(first->status, 200) << first->body;
+  const json after_first = running->metrics();
+  scene["camera"] = {{"projection", "perspective"}, {"position", {-30, 50, 40}}, {"look_at", {16, 16, 16}},
+                     {"up", {0, 0, 1}}, {"fov_deg", 35}};
+  auto second = running->post("/v1/renders", scene);
+  ASSERT_EQ(second->status, 200) << second->body;
+  EXPECT_EQ(second->get_header_value("X-Cache"), "miss");
+  EXPECT_NE(second->body, first->body);
+  const json after = running->metrics();
+  EXPECT_EQ(after["shells_built_total"], after_first["shells_built_total"]);
+  EXPECT_EQ(after["renders_total"].get<int>(), after_first["renders_total"].get<int>() + 1);
+  const json meta = json::parse(running->client->Get("/v1/renders/" + second->get_header_value("X-Render-Id"))->body);
+  EXPECT_EQ(meta["stats"]["shells_built"], 0);
+  // And it is the same image as building the shells afresh.
+  json fields = scene;
+  fields.erase("volume");
+  EXPECT_EQ(bytes_of(second->body), ref.png(ref.scene(fields), 6));
 }
 
 TEST_F(ServerTest, ServesTheViewer) {
@@ -369,6 +493,163 @@ TEST_F(ServerTest, ServesTheViewer) {
 }
 
 // ---------------------------------------------------------------------------
+
+// ---------------------------------------------------------------------------
+// Disconnects and draining, with the render workers held so that jobs wait.
+
+// Sends one HTTP request over a plain socket and returns the socket, open.
+int send_raw(int port, const std::string& path, const std::string& body) {
+  const int s = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    close(s);
+    return -1;
+  }
+  const std::string req = "POST " + path + " HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n" +
+                          "Content-Length: " + std::to_string(body.size()) + "\r\n\r\n" + body;
+  if (write(s, req.data(), req.size()) != static_cast<ssize_t>(req.size())) {
+    close(s);
+    return -1;
+  }
+  return s;
+}
+
+bool can_connect(int port) {
+  const int s = socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<std::uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  const bool ok = connect(s, reinterpret_cast<sockaddr*>(&a), sizeof a) == 0;
+  close(s);
+  return ok;
+}
+
+// Polls the metrics until pred holds (bounded: 10 s).
+bool eventually(Running& run, const std::function<bool(const json&)>& pred) {
+  for (int i = 0; i < 500; ++i) {
+    if (pred(run.metrics())) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return false;
+}
+
+TEST(ServerFlight, AClientThatDisconnectsWhilePendingFreesItsJob) {
+  Running run(test_config());
+  run.wait_ready("cone");
+  const json scene = with_volume({{"width", 30}, {"height", 30}, {"tissues", {{{"iso", 0.45}}}}});
+  {
+    auto hold = run.server.hold_render_workers();
+    const int s = send_raw(run.server.port(), "/v1/renders", scene.dump());
+    ASSERT_GE(s, 0);
+    ASSERT_TRUE(eventually(run, [](const json& m) { return m["queue"]["pending"] == 1; }));
+    close(s);  // the client goes away while its render waits
+    EXPECT_TRUE(eventually(run, [](const json& m) {
+      return m["disconnects_total"] == 1 && m["queue"]["cancelled"] == 1 && m["queue"]["pending"] == 0;
+    })) << run.metrics().dump();
+  }
+  // The dropped render never ran: asking again renders it (a miss).
+  auto again = run.post("/v1/renders", scene);
+  ASSERT_EQ(again->status, 200) << again->body;
+  EXPECT_EQ(again->get_header_value("X-Cache"), "miss");
+  const json m = run.metrics();
+  EXPECT_EQ(m["renders_total"], 1);
+  EXPECT_EQ(m["rays_cast_total"], 30 * 30);
+}
+
+TEST(ServerFlight, DrainLetsTheRequestInFlightAnswerAndStopsAccepting) {
+  Running run(test_config());
+  run.wait_ready("cone");
+  const json scene = with_volume({{"width", 26}, {"height", 22}, {"tissues", {{{"iso", 0.5}}}}});
+  auto hold = run.server.hold_render_workers();
+  httplib::Client waiting("127.0.0.1", run.server.port());
+  waiting.set_read_timeout(60, 0);
+  auto answer = std::async(std::launch::async, [&] {
+    return waiting.Post("/v1/renders", scene.dump(), "application/json");
+  });
+  ASSERT_TRUE(eventually(run, [](const json& m) { return m["queue"]["pending"] == 1; }));
+  run.client.reset();  // no idle kept-alive connection of ours
+  auto drained = std::async(std::launch::async, [&] { return run.server.drain(30); });
+  // Listening stops at once; the request in flight waits for its render.
+  bool refused = false;
+  for (int i = 0; i < 200 && !refused; ++i) {
+    refused = !can_connect(run.server.port());
+    if (!refused) std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  }
+  EXPECT_TRUE(refused);
+  EXPECT_EQ(drained.wait_for(std::chrono::milliseconds(100)), std::future_status::timeout);
+  hold.reset();  // the render runs and the request answers
+  auto r = answer.get();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 200);
+  EXPECT_EQ(r->get_header_value("Content-Type"), "image/png");
+  EXPECT_EQ(drained.get(), 1);
+  EXPECT_FALSE(run.server.running());
+}
+
+TEST(ServerFlight, DrainPastItsTimeoutAnswers503AndDropsPendingRenders) {
+  Running run(test_config());
+  run.wait_ready("cone");
+  const json scene = with_volume({{"width", 22}, {"height", 26}, {"tissues", {{{"iso", 0.5}}}}});
+  auto hold = run.server.hold_render_workers();
+  httplib::Client waiting("127.0.0.1", run.server.port());
+  waiting.set_read_timeout(60, 0);
+  auto answer = std::async(std::launch::async, [&] {
+    return waiting.Post("/v1/renders", scene.dump(), "application/json");
+  });
+  ASSERT_TRUE(eventually(run, [](const json& m) { return m["queue"]["pending"] == 1; }));
+  run.client.reset();
+  EXPECT_EQ(run.server.drain(0.2), 1);
+  auto r = answer.get();
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 503);
+  EXPECT_NE(json::parse(r->body)["error"].get<std::string>().find("shutting down"), std::string::npos);
+  hold.reset();
+}
+
+TEST(ServerQueue, CancelDropsOnlyPendingJobs) {
+  RenderQueue queue(1, 4);
+  std::mutex m;
+  std::condition_variable cv;
+  bool started = false, release = false;
+  int ran = 0, cancelled = 0;
+  const std::uint64_t busy = queue.submit("", [&] {
+    std::unique_lock lock(m);
+    started = true;
+    cv.notify_all();
+    cv.wait(lock, [&] { return release; });
+  }, [] {});
+  ASSERT_GT(busy, 0u);
+  {
+    std::unique_lock lock(m);
+    cv.wait(lock, [&] { return started; });
+  }
+  auto count = [&](int* n) { return [&m, n] { std::lock_guard lock(m); ++*n; }; };
+  const std::uint64_t a = queue.submit("", count(&ran), count(&cancelled));
+  const std::uint64_t b = queue.submit("", count(&ran), count(&cancelled));
+  const std::uint64_t c = queue.submit("", count(&ran), count(&cancelled));
+  ASSERT_TRUE(a && b && c);
+  EXPECT_NE(a, b);
+  EXPECT_FALSE(queue.cancel(busy));  // running: left alone
+  EXPECT_TRUE(queue.cancel(b));
+  EXPECT_FALSE(queue.cancel(b));     // already dropped
+  EXPECT_EQ(queue.counters().pending, 2);
+  EXPECT_EQ(queue.cancel_all(), 2);  // a and c
+  {
+    std::lock_guard lock(m);
+    release = true;
+  }
+  cv.notify_all();
+  for (int i = 0; i < 1000 && queue.counters().completed < 1; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  std::lock_guard lock(m);
+  EXPECT_EQ(ran, 0);
+  EXPECT_EQ(cancelled, 3);
+  EXPECT_EQ(queue.counters().cancelled, 3);
+}
 
 TEST(ServerData, ConfinesPathsToTheDataFolder) {
   const fs::path root = testing::scratch_dir("server_data");
@@ -536,43 +817,6 @@ TEST(ServerQueue, LatestWinsAndBoundedQueue) {
   std::lock_guard lock(m);
   EXPECT_EQ(ran, (std::vector<std::string>{"a2", "b1"}));
   EXPECT_EQ(cancelled, (std::vector<std::string>{"a1"}));
-}
-
-TEST(ServerComposite, DefaultsReproduceShadeExactly) {
-  const Grid grid = Grid::from_volume(make_phantom("cone"));
-  Scene scene = default_scene(grid, 0.5f);
-  scene.width = 50;
-  scene.height = 30;
-  scene.camera.projection = Projection::Perspective;
-  scene.camera.position = {70, 60, -20};
-  scene.camera.look_at = {16, 16, 16};
-  scene.camera.up = {0, 0, 1};
-  Tissue outer, inner;
-  outer.iso = 0.3f;
-  outer.color = {0.2, 0.6, 1.0};
-  inner.iso = 0.8f;
-  inner.color = {1.0, 0.5, 0.2};
-  scene.tissues = {outer, inner};
-  const Renderer renderer(grid, scene);
-  const Frame frame = renderer.render();
-  const Image8 want = shade(frame, renderer);
-  const Image8 got = composite(frame, scene, default_composite(scene));
-  EXPECT_EQ(got.pixels, want.pixels);
-  // A light from the camera's position, given explicitly as camera-space
-  // +z, equals the head light for an orthographic camera.
-  Scene ortho = scene;
-  ortho.camera.projection = Projection::Orthographic;
-  ortho.camera.height_mm = 60;
-  const Renderer r2(grid, ortho);
-  const Frame f2 = r2.render();
-  CompositeParams p = default_composite(ortho);
-  p.light = std::array<double, 3>{0, 0, 1};
-  const Image8 lit = composite(f2, ortho, p);
-  const Image8 head = shade(f2, r2);
-  int max_diff = 0;
-  for (std::size_t i = 0; i < lit.pixels.size(); ++i)
-    max_diff = std::max(max_diff, std::abs(int(lit.pixels[i]) - int(head.pixels[i])));
-  EXPECT_LE(max_diff, 1);  // rounding of two algebraically equal forms
 }
 
 }  // namespace

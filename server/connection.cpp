@@ -1,0 +1,82 @@
+#include "server/connection.h"
+
+#include <arpa/inet.h>
+#include <dirent.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/stat.h>
+
+#include <cerrno>
+#include <cstdlib>
+#include <cstring>
+
+namespace isocast::server {
+namespace {
+
+// The numeric host and port of a socket address (IPv4 or IPv6).
+bool address_of(const sockaddr_storage& a, std::string* host, int* port) {
+  char buf[INET6_ADDRSTRLEN] = {};
+  if (a.ss_family == AF_INET) {
+    const auto* in = reinterpret_cast<const sockaddr_in*>(&a);
+    if (!inet_ntop(AF_INET, &in->sin_addr, buf, sizeof buf)) return false;
+    *port = ntohs(in->sin_port);
+  } else if (a.ss_family == AF_INET6) {
+    const auto* in6 = reinterpret_cast<const sockaddr_in6*>(&a);
+    if (!inet_ntop(AF_INET6, &in6->sin6_addr, buf, sizeof buf)) return false;
+    *port = ntohs(in6->sin6_port);
+  } else {
+    return false;
+  }
+  *host = buf;
+  return true;
+}
+
+bool matches(int fd, const std::string& remote_addr, int remote_port, int local_port) {
+  sockaddr_storage peer{}, local{};
+  socklen_t pl = sizeof peer, ll = sizeof local;
+  if (getpeername(fd, reinterpret_cast<sockaddr*>(&peer), &pl) != 0) return false;
+  if (getsockname(fd, reinterpret_cast<sockaddr*>(&local), &ll) != 0) return false;
+  std::string host, lhost;
+  int port = -1, lport = -1;
+  if (!address_of(peer, &host, &port) || !address_of(local, &lhost, &lport)) return false;
+  return port == remote_port && lport == local_port && host == remote_addr;
+}
+
+}  // namespace
+
+int connection_fd(const std::string& remote_addr, int remote_port, int local_port) {
+  if (remote_port <= 0 || local_port <= 0) return -1;
+  DIR* dir = opendir("/proc/self/fd");
+  if (!dir) return -1;
+  int found = -1;
+  const int own = dirfd(dir);
+  while (const dirent* e = readdir(dir)) {
+    char* end = nullptr;
+    const long fd = std::strtol(e->d_name, &end, 10);
+    if (end == e->d_name || *end != '\0' || fd == own) continue;
+    struct stat st{};
+    if (fstat(static_cast<int>(fd), &st) != 0 || !S_ISSOCK(st.st_mode)) continue;
+    if (matches(static_cast<int>(fd), remote_addr, remote_port, local_port)) {
+      found = static_cast<int>(fd);
+      break;
+    }
+  }
+  closedir(dir);
+  return found;
+}
+
+bool peer_closed(int fd) {
+  if (fd < 0) return false;
+  pollfd p{fd, static_cast<short>(POLLIN | POLLRDHUP), 0};
+  const int n = poll(&p, 1, 0);
+  if (n <= 0) return false;
+  if (p.revents & (POLLRDHUP | POLLHUP | POLLERR | POLLNVAL)) return true;
+  // Readable: end of stream (0) or an error means closed; bytes are a
+  // pipelined next request.
+  char c;
+  const ssize_t got = recv(fd, &c, 1, MSG_PEEK | MSG_DONTWAIT);
+  return got == 0 || (got < 0 && errno != EAGAIN && errno != EWOULDBLOCK && errno != EINTR);
+}
+
+}  // namespace isocast::server
