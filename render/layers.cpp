@@ -350,6 +350,7 @@ LayerFrame LayerRenderer::render(int threads) const {
   });
   frame.stats.rays = static_cast<std::int64_t>(all.size());
   for (std::int64_t h : hits) frame.stats.hits += h;
+  for (const RayCounters& c : counters) frame.stats.counters += c;
   frame.stats.render_ms = ms_since(start);
   return frame;
 }

@@ -40,6 +40,7 @@ struct LayerBuffers {
 struct LayerStats {
   std::int64_t rays = 0;  // traversals cast (pixel, tissue) pairs
   std::int64_t hits = 0;  // crossings kept
+  RayCounters counters;   // render(): summed over every traversal
   double render_ms = 0;
 };
 
