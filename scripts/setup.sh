@@ -13,7 +13,7 @@ PACKAGES=(
   libcpp-httplib-dev nlohmann-json3-dev libopenimageio-dev openimageio-tools python3-imath
   libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libcli11-dev
   dicom3tools dcm2niix python3-nibabel
-  chromium nodejs orthanc
+  chromium nodejs orthanc orthanc-dicomweb
 )
 
 want_asan=0
