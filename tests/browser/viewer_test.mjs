@@ -2,10 +2,13 @@
 // free port), headless Debian chromium driven by playwright-core.
 //   node viewer_test.mjs ISOCAST_EXE ARTEFACT_DIR
 // Loads the page, lets it pick the head phantom, rotates, changes the
-// iso-value, moves the light and recolours; asserts that images arrive and
-// differ, that re-composites cast no ray (/v1/metrics), that the depth
-// read-out works and that the page logs no error. Screenshots go to
-// ARTEFACT_DIR.
+// iso-value, recolours, moves the light and a cut plane, flies the
+// endoscope, switches to MIP and MPR. Every image is decoded in the page
+// (canvas) and compared pixel by pixel: a rotation changes the image, a
+// colour or light change keeps the covered pixels and the depth (only the
+// shading changes), re-composites cast no ray (/v1/metrics and
+// X-Rays-Cast). The depth read-out shows mm; the page logs no error and no
+// request fails. Screenshots go to ARTEFACT_DIR.
 import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import os from 'node:os';
@@ -21,7 +24,7 @@ function check(ok, what) {
 
 function die(message) {
   console.error('browser test: ' + message);
-  console.log(`0 passed, 1 failed`);
+  console.log('0 passed, 1 failed');
   process.exit(1);
 }
 
@@ -57,6 +60,46 @@ async function metrics(url) {
   return r.json();
 }
 
+// ---------------------------------------------------------------------------
+// Decoded images (RGBA from the page's canvas) and their comparisons.
+
+function pixelsDiffering(a, b) {
+  if (a.w !== b.w || a.h !== b.h) return a.w * a.h;
+  let n = 0;
+  for (let i = 0; i < a.data.length; i += 4)
+    if (a.data[i] !== b.data[i] || a.data[i + 1] !== b.data[i + 1] || a.data[i + 2] !== b.data[i + 2] ||
+        a.data[i + 3] !== b.data[i + 3]) ++n;
+  return n;
+}
+
+// Pixels where the image covers something (alpha > 0: a surface or a cut face).
+function covered(a) {
+  let n = 0;
+  for (let i = 3; i < a.data.length; i += 4) if (a.data[i] > 0) ++n;
+  return n;
+}
+
+// Pixels covered in one image and not in the other.
+function coverageDiffering(a, b) {
+  let n = 0;
+  for (let i = 3; i < a.data.length; i += 4) if ((a.data[i] > 0) !== (b.data[i] > 0)) ++n;
+  return n;
+}
+
+// Mean of each channel over the covered pixels.
+function meanColour(a) {
+  const sum = [0, 0, 0];
+  let n = 0;
+  for (let i = 0; i < a.data.length; i += 4) {
+    if (a.data[i + 3] === 0) continue;
+    for (let c = 0; c < 3; ++c) sum[c] += a.data[i + c];
+    ++n;
+  }
+  return sum.map((s) => s / Math.max(n, 1));
+}
+
+// ---------------------------------------------------------------------------
+
 const server = await startServer().catch((e) => die(e.message));
 const userDir = fs.mkdtempSync(path.join(os.tmpdir(), 'isocast-chromium-'));
 let context;
@@ -66,108 +109,240 @@ try {
     headless: true,
     args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
            '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-    viewport: { width: 1000, height: 700 },
+    viewport: { width: 1000, height: 760 },
   });
   const page = context.pages()[0] || await context.newPage();
-  const consoleErrors = [];
+  const consoleErrors = [], failedRequests = [];
   page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
   page.on('pageerror', (e) => consoleErrors.push(String(e)));
+  // Aborted fetches are the viewer's latest-wins at work; anything else is a failure.
+  page.on('requestfailed', (r) => {
+    const why = r.failure() ? r.failure().errorText : '';
+    if (why !== 'net::ERR_ABORTED') failedRequests.push(`${r.method()} ${r.url()}: ${why}`);
+  });
+  page.on('response', (r) => { if (r.status() >= 400) failedRequests.push(`${r.request().method()} ${r.url()}: ${r.status()}`); });
 
   const viewer = () => page.evaluate(() => {
     const s = window.isocastViewer;
     return { still: s.stillRenders, interactive: s.interactiveRenders, composites: s.composites,
-             busy: s.busy, errors: s.errors.slice(), volume: s.volume, renderId: s.renderId };
+             interactiveAsked: s.interactiveAsked, projections: s.projections, errors: s.errors.slice(), volume: s.volume,
+             renderId: s.renderId, last: s.last, mode: s.mode };
   });
-  // Waits until the viewer is idle and `pred` holds (bounded).
+  // Waits until the viewer is idle (no request, no pending still) and `pred` holds.
+  // A new error in the viewer ends the wait at once, naming it.
   const settle = async (pred, what) => {
-    await page.waitForFunction((p) => {
+    const errorsBefore = (await viewer()).errors.length;
+    const idle = ([p, n]) => {
       const s = window.isocastViewer;
-      return s && s.busy === 0 && new Function('s', 'return ' + p)(s);
-    }, pred, { timeout: 180000, polling: 100 }).catch(() => { throw new Error('timed out waiting for ' + what); });
-    await page.waitForTimeout(300);  // the debounced still render, if any
-    await page.waitForFunction(() => window.isocastViewer.busy === 0, null, { timeout: 180000 });
-    await page.waitForFunction(() => document.getElementById('image').complete, null, { timeout: 10000 });
+      if (s && s.errors.length > n) return true;
+      return s && s.idle && s.idle() && new Function('s', 'return ' + p)(s) &&
+             document.getElementById('image').complete;
+    };
+    for (let round = 0; round < 2; ++round) {  // twice: a debounced still may follow
+      await page.waitForFunction(idle, [pred, errorsBefore], { timeout: 60000, polling: 100 })
+        .catch(() => { throw new Error('timed out waiting for ' + what); });
+      const errors = (await viewer()).errors;
+      if (errors.length > errorsBefore) throw new Error(`${what}: the viewer reported ${errors.slice(errorsBefore).join('; ')}`);
+      if (round === 0) await page.waitForTimeout(100);
+    }
   };
-  const shot = async (name) => {
-    const buf = await page.locator('#image').screenshot();
-    fs.writeFileSync(path.join(artefacts, name + '.png'), buf);
-    return buf;
+  // The shown image, decoded by the browser, and a screenshot of it.
+  const image = async (name) => {
+    fs.writeFileSync(path.join(artefacts, name + '.png'), await page.locator('#image').screenshot());
+    const { w, h, b64 } = await page.evaluate(async () => {
+      const img = document.getElementById('image');
+      await img.decode();
+      const c = document.createElement('canvas');
+      c.width = img.naturalWidth; c.height = img.naturalHeight;
+      const ctx = c.getContext('2d');
+      ctx.drawImage(img, 0, 0);
+      const d = ctx.getImageData(0, 0, c.width, c.height).data;
+      let s = '';
+      for (let i = 0; i < d.length; i += 0x8000) s += String.fromCharCode.apply(null, d.subarray(i, i + 0x8000));
+      return { w: c.width, h: c.height, b64: btoa(s) };
+    });
+    return { w, h, data: Buffer.from(b64, 'base64') };
+  };
+  const setInput = (selector, value, event) => page.evaluate(([sel, val, ev]) => {
+    const el = document.querySelector(sel);
+    if (el.type === 'checkbox') el.checked = val; else el.value = String(val);
+    el.dispatchEvent(new Event(ev, { bubbles: true }));
+  }, [selector, value, event]);
+  // Hovers over (x, y) (page coordinates) and waits for that pixel's read-out.
+  const readDepthAt = async (x, y) => {
+    const b = await page.locator('#image').boundingBox();
+    const px = Math.floor((x - b.x) / b.width * 512), py = Math.floor((y - b.y) / b.height * 512);
+    await page.evaluate(() => { document.getElementById('readout').textContent = 'depth: –'; });
+    await page.mouse.move(x - 3, y - 3);
+    await page.mouse.move(x, y);
+    await page.waitForFunction((at) => document.getElementById('readout').textContent.includes(at) &&
+                                       /mm|no surface/.test(document.getElementById('readout').textContent),
+                               `(${px}, ${py})`, { timeout: 20000 }).catch(() => {});
+    return page.locator('#readout').textContent();
   };
 
+  // 1. The page picks the head phantom and shows a still render.
   await page.goto(server.url);
   await settle('s.stillRenders >= 1', 'the first still render');
   let v = await viewer();
   check(v.volume === 'head', 'the viewer picks the head phantom');
   const options = await page.locator('#volume option').allTextContents();
-  check(options.includes('sphere') && options.includes('cone'), 'every phantom is listed');
-  const first = await shot('1-initial');
-  const natural = await page.evaluate(() => [document.getElementById('image').naturalWidth,
-                                              document.getElementById('image').naturalHeight]);
-  check(natural[0] === 512 && natural[1] === 512, 'the still image is 512x512');
+  check(['sphere', 'cone', 'head'].every((n) => options.some((o) => o.startsWith(n))), 'the phantoms are listed');
+  const first = await image('1-initial');
+  check(first.w === 512 && first.h === 512, `the still image decodes to 512x512 (${first.w}x${first.h})`);
+  check(covered(first) > 0.1 * 512 * 512, `the still image shows a surface (${covered(first)} pixels)`);
+  const histBins = await page.evaluate(() => window.isocastViewer.info.histogram.bins.length);
+  check(histBins > 0, 'the iso slider has a histogram behind it');
 
-  // Rotate: drag across the image (interactive frames), release (still).
+  // 2. Rotate: drag across the image (interactive frames), release (still).
   const box = await page.locator('#image').boundingBox();
   const cx = box.x + box.width / 2, cy = box.y + box.height / 2;
   await page.mouse.move(cx, cy);
   await page.mouse.down();
   for (let i = 1; i <= 8; ++i) {
     await page.mouse.move(cx + 12 * i, cy + 3 * i);
-    await page.waitForTimeout(60);
+    await page.waitForTimeout(50);
   }
+  // Hold still until an interactive frame (half size) arrives, then release.
+  await page.waitForFunction(() => window.isocastViewer.interactiveRenders >= 1 &&
+                                   document.getElementById('image').complete, null, { timeout: 60000 })
+    .catch(() => {});
+  const half = await page.evaluate(() => document.getElementById('image').naturalWidth);
+  check(half === 256, `an interactive frame arrives at half size while dragging (${half} pixels wide)`);
   await page.mouse.up();
   await settle(`s.stillRenders >= ${v.still + 1}`, 'the still render after rotating');
   v = await viewer();
-  check(v.interactive >= 1, `dragging asked for interactive renders (${v.interactive})`);
-  const rotated = await shot('2-rotated');
-  check(!rotated.equals(first), 'the rotated image differs from the first');
+  check(v.interactiveAsked >= 8, `dragging asked for interactive renders (${v.interactiveAsked})`);
+  const rotated = await image('2-rotated');
+  check(pixelsDiffering(rotated, first) > 1000, `the rotated image differs (${pixelsDiffering(rotated, first)} pixels)`);
 
-  // Iso-value: from bone (400 HU) to skin (-500 HU).
-  await page.evaluate(() => {
-    const iso = document.querySelector('.tissue .iso');
-    iso.value = '-500';
-    iso.dispatchEvent(new Event('change'));
-  });
+  // 3. Iso-value: from bone (400 HU) to skin (-500 HU): a new render.
+  await setInput('.tissue .iso', -500, 'change');
   await settle(`s.stillRenders >= ${v.still + 1}`, 'the still render after the iso change');
-  v = await viewer();
-  const skin = await shot('3-iso-skin');
-  check(!skin.equals(rotated), 'the skin iso-surface differs from the bone one');
+  const skin = await image('3-iso-skin');
+  check(coverageDiffering(skin, rotated) > 1000, `the skin covers other pixels than the bone (${coverageDiffering(skin, rotated)})`);
+  const depthSkin = await readDepthAt(cx, cy);
+  check(/\d+\.\d\d mm/.test(depthSkin), `the depth read-out shows mm (${depthSkin})`);
 
-  // Light: re-composite only, no ray.
-  const before = await metrics(server.url);
-  const pad = await page.locator('#light-pad').boundingBox();
-  await page.mouse.click(pad.x + pad.width * 0.85, pad.y + pad.height * 0.2);
-  await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite after moving the light');
-  const lit = await shot('4-light');
-  check(!lit.equals(skin), 'moving the light changes the image');
+  // 4. Colour: a re-composite; the same pixels covered, the same depth, redder.
   v = await viewer();
-  // Colour: re-composite only.
-  await page.evaluate(() => {
-    const c = document.querySelector('.tissue .color');
-    c.value = '#ff3020';
-    c.dispatchEvent(new Event('input'));
-  });
+  const renderId = v.renderId;
+  const m0 = await metrics(server.url);
+  await setInput('.tissue .color', '#ff3020', 'input');
   await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite after the colour change');
-  const red = await shot('5-colour');
-  check(!red.equals(lit), 'a new colour changes the image');
-  const after = await metrics(server.url);
-  check(after.rays_cast_total === before.rays_cast_total,
-        `re-composites cast no ray (rays_cast_total ${before.rays_cast_total} -> ${after.rays_cast_total})`);
-  check(after.composites_total >= before.composites_total + 2,
-        `composites counted (${before.composites_total} -> ${after.composites_total})`);
-  check(after.renders_total === before.renders_total, 'no render during re-compositing');
+  v = await viewer();
+  const red = await image('4-colour');
+  check(pixelsDiffering(red, skin) > 1000, `a new colour changes the image (${pixelsDiffering(red, skin)} pixels)`);
+  check(coverageDiffering(red, skin) === 0, 'a new colour covers exactly the same pixels');
+  const [r0, g0] = meanColour(skin), [r1, g1] = meanColour(red);
+  check(r1 / g1 > 1.5 * (r0 / g0), `the mean colour turns red (r/g ${(r0 / g0).toFixed(2)} -> ${(r1 / g1).toFixed(2)})`);
+  check(v.renderId === renderId && v.last.kind === 'composite' && v.last.raysCast === 0,
+        `the colour change re-composited render ${renderId} with X-Rays-Cast ${v.last.raysCast}`);
+  const depthRed = await readDepthAt(cx, cy);
+  check(depthRed === depthSkin, `the depth under the cursor is unchanged (${depthRed})`);
 
-  // Depth under the cursor.
-  await page.mouse.move(cx, cy);
-  await page.mouse.move(cx + 1, cy + 1);
-  await page.waitForFunction(() => /mm|no surface/.test(document.getElementById('readout').textContent),
-                             null, { timeout: 20000 }).catch(() => {});
-  const readout = await page.locator('#readout').textContent();
-  check(/\d+\.\d\d mm/.test(readout), `the depth read-out shows mm (${readout})`);
+  // 5. Light: azimuth and elevation sliders, a re-composite.
+  await page.locator('#head-light').uncheck();
+  await setInput('#light-az', 60, 'change');
+  await setInput('#light-el', 40, 'change');
+  await settle(`s.composites >= ${v.composites + 1} && s.last.kind === 'composite'`, 'the re-composite after moving the light');
+  const light = await page.evaluate(() => window.isocastViewer.light);
+  check(!light.head && light.az === 60 && light.el === 40, 'the light sliders set a directional light');
+  v = await viewer();
+  const lit = await image('5-light');
+  check(pixelsDiffering(lit, red) > 1000, `moving the light changes the shading (${pixelsDiffering(lit, red)} pixels)`);
+  check(coverageDiffering(lit, red) === 0, 'moving the light covers exactly the same pixels');
+  check(v.last.raysCast === 0, `the light change cast no ray (X-Rays-Cast ${v.last.raysCast})`);
+  const m1 = await metrics(server.url);
+  check(m1.rays_cast_total === m0.rays_cast_total,
+        `colour and light re-composites cast no ray (rays_cast_total ${m0.rays_cast_total} -> ${m1.rays_cast_total})`);
+  check(m1.renders_total === m0.renders_total, 'no render during colour and light changes');
+  check(m1.composites_total >= m0.composites_total + 2,
+        `composites counted (${m0.composites_total} -> ${m1.composites_total})`);
+
+  // 6. Cut plane: enable, slide deeper along the view axis, flat face. Re-
+  // composites; rays only where the kept layers run out, as X-Rays-Cast says.
+  let raysReported = 0;
+  await page.locator('#cut-on').check();
+  await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite after enabling the cut');
+  v = await viewer();
+  raysReported += v.last.raysCast;
+  const cut = await image('6-cut-mpr');
+  check(pixelsDiffering(cut, lit) > 1000, `the cut plane changes the image (${pixelsDiffering(cut, lit)} pixels)`);
+  await setInput('#cut-offset', 0.3, 'change');
+  await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite after moving the cut');
+  v = await viewer();
+  raysReported += v.last.raysCast;
+  const deeper = await image('7-cut-deeper');
+  check(pixelsDiffering(deeper, cut) > 100, `moving the cut plane changes the image (${pixelsDiffering(deeper, cut)} pixels)`);
+  await page.locator('#cut-face').selectOption('flat');
+  await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite with a flat cut face');
+  v = await viewer();
+  raysReported += v.last.raysCast;
+  const flat = await image('8-cut-flat');
+  check(pixelsDiffering(flat, deeper) > 100, `a flat cut face differs from the grey-value face (${pixelsDiffering(flat, deeper)} pixels)`);
+  const m2 = await metrics(server.url);
+  check(m2.renders_total === m1.renders_total && v.renderId === renderId, 'the cut plane moved without a new render');
+  check(m2.rays_cast_total - m1.rays_cast_total === raysReported,
+        `rays_cast_total grew by the re-cast rays reported in X-Rays-Cast (${m2.rays_cast_total - m1.rays_cast_total} = ${raysReported})`);
+  check(raysReported < 3 * 512 * 512, `the cuts re-cast fewer rays than three fresh renders (${raysReported})`);
+  await page.locator('#cut-on').uncheck();
+  await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite without the cut');
+
+  // 7. Endoscopy: inside the volume, perspective, light at the eye; fly with W.
+  v = await viewer();
+  await page.locator('#endoscopy').check();
+  await settle(`s.stillRenders >= ${v.still + 1}`, 'the endoscopic render');
+  v = await viewer();
+  const endo = await image('9-endoscopy');
+  const scene = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
+  const cam = scene.scene ? scene.scene.camera : {};
+  check(cam.projection === 'perspective' && cam.fov_deg === 120, `the endoscope is a perspective camera (fov ${cam.fov_deg})`);
+  check(pixelsDiffering(endo, lit) > 1000, 'the endoscopic view differs from the outside view');
+  await page.locator('#image').focus();
+  for (let i = 0; i < 3; ++i) await page.keyboard.press('w');
+  await settle(`s.stillRenders >= ${v.still + 1}`, 'the render after flying forward');
+  const flown = await image('10-endoscopy-flown');
+  check(pixelsDiffering(flown, endo) > 1000, `flying forward changes the view (${pixelsDiffering(flown, endo)} pixels)`);
+  v = await viewer();
+  await page.locator('#endoscopy').uncheck();
+  await settle(`s.stillRenders >= ${v.still + 1}`, 'the render after leaving endoscopy');
+
+  // 8. MIP and MPR through /v1/projections.
+  v = await viewer();
+  await page.locator('#modes button[data-mode="mip"]').click();
+  await settle(`s.projections >= ${v.projections + 1}`, 'the MIP');
+  const mip = await image('11-mip');
+  check(mip.w === 512 && mip.h === 512 && covered(mip) > 0, 'a MIP image arrives');
+  check(pixelsDiffering(mip, lit) > 1000, 'the MIP differs from the iso-surface view');
+  v = await viewer();
+  await page.locator('#modes button[data-mode="mpr"]').click();
+  await settle(`s.projections >= ${v.projections + 1}`, 'the axial MPR');
+  const axial = await image('12-mpr-axial');
+  check(axial.w === 512 && covered(axial) > 0 && pixelsDiffering(axial, mip) > 1000, 'an axial MPR arrives and differs from the MIP');
+  v = await viewer();
+  await setInput('#slice', 0.5, 'change');
+  await settle(`s.projections >= ${v.projections + 1}`, 'the MPR of another slice');
+  const slice = await image('13-mpr-slice');
+  check(pixelsDiffering(slice, axial) > 100, `another slice gives another image (${pixelsDiffering(slice, axial)} pixels)`);
+  v = await viewer();
+  await page.locator('#plane').selectOption('coronal');
+  await settle(`s.projections >= ${v.projections + 1}`, 'the coronal MPR');
+  const coronal = await image('14-mpr-coronal');
+  check(pixelsDiffering(coronal, slice) > 1000, 'the coronal plane differs from the axial one');
+  await page.locator('#modes button[data-mode="3d"]').click();
+  await settle('s.mode === "3d" && s.last.kind === "render"', 'back to the 3D view');
 
   v = await viewer();
   check(v.errors.length === 0, 'the viewer reported no error ' + JSON.stringify(v.errors));
   check(consoleErrors.length === 0, 'no console errors ' + JSON.stringify(consoleErrors));
-  await page.screenshot({ path: path.join(artefacts, '6-page.png') });
+  check(failedRequests.length === 0, 'no failed requests ' + JSON.stringify(failedRequests));
+  await page.screenshot({ path: path.join(artefacts, '15-page.png') });
+
+  // 9. A refused request shows the server's message in the page.
+  await page.evaluate(() => window.isocastViewer.chooseVolume('no-such-volume'));
+  const error = await page.locator('#error').textContent();
+  check(/no-such-volume/.test(error) && /404/.test(error), `a refused request shows its error (${error})`);
 } catch (e) {
   check(false, 'browser session: ' + e.message);
 } finally {
