@@ -49,8 +49,10 @@ TEST(ProjectionReal, IbsiCtMip) {
 TEST(ProjectionReal, IbsiCtMinIp) {
   expect_mip_matches_no_skip("ibsi-sts001/ibsi_validation/dicom/STS_001/CT/image", R"("mode": "minip")");
 }
-// The gantry-tilted GE head CT (a sheared affine).
-TEST(ProjectionReal, TiltedHeadCtMip) { expect_mip_matches_no_skip("dcm_qa_ct/In/GE", R"("mode": "mip")"); }
+// The gantry-tilted Philips CT phantom (a sheared affine).
+TEST(ProjectionReal, TiltedCtMip) {
+  expect_mip_matches_no_skip("dcm_qa_ct/In/Philips/S21610/S2010", R"("mode": "mip")");
+}
 // A 3D T1 MR (sagittal acquisition), with the exact in-cell maximum.
 TEST(ProjectionReal, SagittalMrExactMip) {
   expect_mip_matches_no_skip("dcm_qa_frag/In/5001_anat-T1w_acq-tfl", R"("mode": "mip", "exact": true)");
