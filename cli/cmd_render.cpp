@@ -1,31 +1,41 @@
 // `isocast render`: load a volume (or the built-in head phantom), render a
-// scene and write the shaded PNG and/or the depth EXR.
+// scene through the deferred pipeline (Bosma 2000, ch. 8.4 to 8.7: depth
+// layers, then the re-compositor, so every scene field counts: tissues,
+// opacity, layers, colours, HLS, shading, light, cut planes) and write the
+// PNG, the depth EXR and/or the kept buffers (--keep DIR, as
+// `isocast composite --keep`).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
 #include <iostream>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <sstream>
 #include <stdexcept>
 #include <vector>
 
 #include "cli/command.h"
+#include "cli/keep.h"
 #include "io/error.h"
 #include "io/image_io.h"
 #include "io/load.h"
+#include <tbb/task_arena.h>
+
+#include "render/composite.h"
+#include "render/field.h"
+#include "render/filter.h"
 #include "render/grid.h"
-#include "render/renderer.h"
+#include "render/layers.h"
 #include "render/scene_json.h"
-#include "render/shading.h"
 #include "samples/phantoms.h"
 
 namespace isocast::cli {
 namespace {
 
 struct RenderOptions {
-  std::string input, scene, out, depth, series;
+  std::string input, scene, out, depth, series, keep;
   bool stats = false;
   int repeat = 1;
   int threads = 0;
@@ -70,12 +80,25 @@ Scene make_scene(const RenderOptions& opt, const Grid& grid) {
   return s;
 }
 
-// The nearest depth over all tissues (what the PNG shows).
-std::vector<float> nearest_depth(const Frame& frame) {
-  std::vector<float> d(frame.tissues.at(0).depth);
-  for (const TissueBuffers& t : frame.tissues)
+// The nearest kept crossing over all tissues (layer 0 of each, inside the
+// cut planes).
+std::vector<float> nearest_depth(const LayerFrame& frame) {
+  std::vector<float> d(frame.tissues.at(0).depth.begin(), frame.tissues[0].depth.begin() + frame.pixels());
+  for (const LayerBuffers& t : frame.tissues)
     for (std::size_t i = 0; i < d.size(); ++i) d[i] = std::min(d[i], t.depth[i]);
   return d;
+}
+
+// The re-compositor's RGBA is premultiplied over black: its RGB is the PNG.
+Image8 rgb(const Image8& rgba) {
+  Image8 out;
+  out.width = rgba.width;
+  out.height = rgba.height;
+  out.channels = 3;
+  out.pixels.resize(static_cast<std::size_t>(out.width) * out.height * 3);
+  for (std::size_t p = 0; p < out.pixels.size() / 3; ++p)
+    for (int c = 0; c < 3; ++c) out.pixels[3 * p + c] = rgba.pixels[4 * p + c];
+  return out;
 }
 
 double median(std::vector<double> v) {
@@ -85,8 +108,8 @@ double median(std::vector<double> v) {
 }
 
 void run_render(const RenderOptions& opt) {
-  if (opt.out.empty() && opt.depth.empty() && !opt.stats)
-    throw std::invalid_argument("nothing to do: give --out, --depth or --stats");
+  if (opt.out.empty() && opt.depth.empty() && opt.keep.empty() && !opt.stats)
+    throw std::invalid_argument("nothing to do: give --out, --depth, --keep or --stats");
   // Load.
   const auto t0 = Clock::now();
   Volume volume;
@@ -100,31 +123,45 @@ void run_render(const RenderOptions& opt) {
   const Grid grid = Grid::from_volume(volume);
   volume = Volume{};
   const auto t1 = Clock::now();
-  // Scene, filter and shells.
+  // Scene, filter and shells (one per tissue); the field for cut faces.
   const Scene scene = make_scene(opt, grid);
-  const Renderer renderer(grid, scene);
-  // Render, N times when asked: the best and the median.
-  std::vector<double> times;
-  Frame frame;
+  tbb::task_arena arena(opt.threads > 0 ? opt.threads : tbb::task_arena::automatic);
+  std::unique_ptr<LayerRenderer> renderer;
+  arena.execute([&] { renderer = std::make_unique<LayerRenderer>(grid, scene); });
+  const auto t2 = Clock::now();
+  const std::unique_ptr<Filter> filter = make_filter(scene.filter);
+  const Field field(grid, *filter);
+  const Compositor compositor(&field);
+  // Render (depth layers) and composite, N times when asked: the best and
+  // the median of each.
+  std::vector<double> times, composite_times;
+  LayerFrame frame;
+  Image8 image;
   for (int i = 0; i < opt.repeat; ++i) {
-    frame = renderer.render(opt.threads);
+    frame = renderer->render(opt.threads);
+    CompositeStats cs;
+    arena.execute([&] { compositor.composite(frame, scene, &image, &cs); });
     times.push_back(frame.stats.render_ms);
+    composite_times.push_back(cs.composite_ms);
   }
   // Encode.
-  const auto t2 = Clock::now();
-  if (!opt.out.empty()) write_png(shade(frame, renderer), opt.out);
-  if (!opt.depth.empty()) write_depth_exr(nearest_depth(frame), frame.width, frame.height, opt.depth);
   const auto t3 = Clock::now();
+  if (!opt.out.empty()) write_png(rgb(image), opt.out);
+  if (!opt.depth.empty()) write_depth_exr(nearest_depth(frame), frame.width, frame.height, opt.depth);
+  if (!opt.keep.empty()) write_kept(opt.keep, scene, frame, opt.input, opt.series);
+  const auto t4 = Clock::now();
   if (!opt.stats) return;
-  const RenderStats& st = frame.stats;
+  const LayerStats& st = frame.stats;
   const nlohmann::json j{{"load_ms", ms(t0, t1)},
-                         {"shell_ms", renderer.shell_ms()},
+                         {"shell_ms", ms(t1, t2)},
                          {"render_ms", *std::min_element(times.begin(), times.end())},
                          {"render_ms_median", median(times)},
-                         {"encode_ms", ms(t2, t3)},
+                         {"composite_ms", *std::min_element(composite_times.begin(), composite_times.end())},
+                         {"encode_ms", ms(t3, t4)},
                          {"repeat", opt.repeat},
                          {"width", frame.width},
                          {"height", frame.height},
+                         {"layers", frame.layers},
                          {"rays", st.rays},
                          {"hits", st.hits},
                          {"cells_visited", st.counters.cells_visited},
@@ -141,6 +178,7 @@ void add_render_command(CLI::App& app) {
   cmd->add_option("--scene", opt->scene, "Scene JSON (default: anterior view of the whole volume)");
   cmd->add_option("--out", opt->out, "Shaded image (PNG)");
   cmd->add_option("--depth", opt->depth, "Depth of the nearest tissue, mm (EXR, channel Z)");
+  cmd->add_option("--keep", opt->keep, "Keep the scene and the depth layers (EXR) in this folder, for isocast composite DIR");
   cmd->add_option("--series", opt->series, "DICOM SeriesInstanceUID, when the folder holds several");
   cmd->add_flag("--stats", opt->stats, "Print one JSON line of timings and counters");
   cmd->add_option("--repeat", opt->repeat, "Render the frame N times (timings: best, median)")

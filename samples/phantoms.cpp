@@ -57,6 +57,44 @@ Mat4 sphere_affine(int slices) {
                             {-half_ij, -half_ij, -half_k});
 }
 
+Mat4 colon_affine() {
+  const auto& c = kColon;
+  return Mat4::from_columns({1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {c.origin[0], c.origin[1], c.origin[2]});
+}
+
+double ColonSpec::length() const { return 2 * (bend_z - end_z) + M_PI * leg_x; }
+
+double colon_radius(double s) {
+  const auto& c = kColon;
+  double dip = 0;
+  for (double sk = c.fold_margin; sk <= c.length() - c.fold_margin + 1e-9; sk += c.fold_step) {
+    const double t = (s - sk) / c.fold_sigma;
+    dip += std::exp(-0.5 * t * t);
+  }
+  return c.radius - c.fold_depth * dip;
+}
+
+double colon_wall_distance(const Vec3& p) {
+  const auto& c = kColon;
+  const double leg = c.bend_z - c.end_z;
+  // The legs: segments along z (clamped, so the blind ends are hemispheres).
+  auto leg_distance = [&](double x0, bool down) {
+    const double zc = std::clamp(p.z, c.end_z, c.bend_z);
+    const double dist = length(Vec3{p.x - x0, p.y, p.z - zc});
+    const double s = down ? leg + M_PI * c.leg_x + (c.bend_z - zc) : zc - c.end_z;
+    return dist - colon_radius(s);
+  };
+  double d = std::min(leg_distance(-c.leg_x, false), leg_distance(c.leg_x, true));
+  // The bend: a half circle of radius leg_x about (0, 0, bend_z), z >= bend_z.
+  const double qx = p.x, qz = p.z - c.bend_z;
+  if (qz > 0) {
+    const double rho = std::hypot(qx, qz), theta = std::atan2(qz, qx);  // pi at leg A
+    const double dist = std::hypot(rho - c.leg_x, p.y);
+    d = std::min(d, dist - colon_radius(leg + c.leg_x * (M_PI - theta)));
+  }
+  return d;
+}
+
 }  // namespace phantom
 
 namespace {
@@ -319,6 +357,28 @@ Volume make_head(const PhantomOptions& o, const Mat4& affine, const std::string&
   return v;
 }
 
+// ---- colon -----------------------------------------------------------------
+
+Volume make_colon() {
+  const auto& c = kColon;
+  const std::int64_t nx = c.dims[0], ny = c.dims[1], plane = nx * ny;
+  std::vector<std::int16_t> out(plane * c.dims[2]);
+  parallel_slices(c.dims[2], [&](std::int64_t k) {
+    for (std::int64_t j = 0; j < ny; ++j)
+      for (std::int64_t i = 0; i < nx; ++i) {
+        const Vec3 p{c.origin[0] + i, c.origin[1] + j, c.origin[2] + k};
+        // Air inside the wall, soft tissue outside, a Gaussian edge across it.
+        const double d = colon_wall_distance(p);
+        out[k * plane + j * nx + i] = to_hu(c.air + (c.soft - c.air) * normal_cdf(d / c.psf_sigma));
+      }
+  });
+  Volume v = Volume::from_int16(c.dims, std::move(out), colon_affine());
+  v.modality = "CT";
+  v.series_description = "isocast phantom colon";
+  v.window = Window{-300, 1400};
+  return v;
+}
+
 struct Entry {
   const char* name;
   const char* description;
@@ -338,6 +398,8 @@ const std::vector<Entry>& entries() {
        [](const auto& o) { return make_head(o, head_affine(), "head"); }},
       {"head-tilted", "the head's samples with an oblique, gantry-tilted (sheared) affine",
        [](const auto& o) { return make_head(o, head_tilted_affine(), "head-tilted"); }},
+      {"colon", "145x65x177 int16 HU air tube (U-shaped, blind ends, haustral folds) in soft tissue, 1 mm",
+       [](const auto&) { return make_colon(); }},
   };
   return e;
 }

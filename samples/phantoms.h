@@ -41,6 +41,7 @@ std::vector<PhantomInfo> phantom_list();
 //   "sphere"       PSF-blurred sphere, 512x512xN, 0.7x0.7x2.5 mm
 //   "head"         256x256x113 CT-head-sized ellipsoids (HU)
 //   "head-tilted"  the head with an oblique, gantry-tilted (sheared) affine
+//   "colon"        145x65x177 int16 HU air tube with haustral folds in soft tissue
 Volume make_phantom(const std::string& name, const PhantomOptions& options = {});
 
 // ---------------------------------------------------------------------------
@@ -148,10 +149,47 @@ inline constexpr HeadSpec kHead{};
 inline constexpr double kTiltCos = 0.96, kTiltSin = 0.28;
 inline constexpr double kObliqueCos = 0.936, kObliqueSin = 0.352;
 
+// "colon" (virtual endoscopy, Bosma 2000 ch. 9.2): int16 HU, CT, dims
+// 145x65x177, spacing 1 mm, axial LPS affine with origin (-72, -32, -88), so
+// voxel (i, j, k) is world (i - 72, j - 32, k - 88) and integer world points
+// are samples. An air lumen (-1000 HU) in soft tissue (40 HU) around a
+// centreline in the plane y = 0 shaped as an inverted U: leg A at x = -40
+// from its blind end z = -60 up to z = 20, a half circle of radius 40 about
+// (0, 0, 20) over the top, leg B at x = +40 from z = 20 down to its blind
+// end z = -60 (arc length s from A's end: 160 + 40 pi). The lumen is the set
+// dist(p, centreline) < r(s): radius 16.5 mm, minus haustral folds (rings
+// where the radius dips by 5 mm, Gaussian in s with sigma 2.5 mm, every
+// 18 mm from s = 36 to s = L - 36), so each blind end is a hemisphere of
+// radius 16.5 and the 30 mm of tube next to it a plain cylinder. With
+// d = dist - r(s) (s of the nearest centreline point), a sample is
+// air + (soft - air) Phi(d / 1.5 mm), rounded to HU: the -480 HU level (the
+// midpoint) lies on the wall d = 0, and a ray along a leg's axis crosses
+// two samples symmetric about -480 at the blind end (the wall at z = -76.5
+// sits half-way between samples), so there linear interpolation finds it
+// exactly.
+struct ColonSpec {
+  std::array<std::int64_t, 3> dims = {145, 65, 177};
+  std::array<double, 3> origin = {-72, -32, -88};  // spacing 1 mm
+  double leg_x = 40;                   // legs at x = -40 (A) and +40 (B), y = 0
+  double end_z = -60, bend_z = 20;     // blind ends, start of the bend
+  double radius = 16.5;                // lumen radius, mm
+  double fold_depth = 5, fold_sigma = 2.5, fold_step = 18, fold_margin = 36;  // mm
+  double psf_sigma = 1.5;              // mm
+  double air = -1000, soft = 40;       // HU
+  double iso() const { return 0.5 * (air + soft); }
+  double length() const;               // centreline arc length
+};
+inline constexpr ColonSpec kColon{};
+// The lumen radius r(s) at arc length s (folds included).
+double colon_radius(double s);
+// d(p) = dist(p, centreline) - r(s) at world p: < 0 inside the lumen.
+double colon_wall_distance(const Vec3& p);
+
 // The affines above, for tests and callers that want the geometry alone.
 Mat4 head_affine();
 Mat4 head_tilted_affine();
 Mat4 sphere_affine(int slices);
+Mat4 colon_affine();
 
 // Closed forms used to build the phantoms (exposed for the tests).
 // Standard normal CDF.

@@ -23,7 +23,7 @@ double tail_mass(double d, double sigma) {
 
 TEST(Phantoms, ListHasEveryDocumentedNameInOrder) {
   const std::vector<std::string> expected = {"voxel", "cube", "cone", "sphere", "head",
-                                             "head-tilted"};
+                                             "head-tilted", "colon"};
   std::vector<std::string> names;
   for (const auto& p : phantom_list()) {
     names.push_back(p.name);

@@ -1,0 +1,26 @@
+// The kept buffers of a render (Bosma 2000, ch. 8.6, 8.7), shared by
+// `isocast render --keep DIR` and `isocast composite --keep DIR`: DIR holds
+// scene.json, keep.json ({"input": path, "series": uid}) and per tissue t
+// and layer l the EXRs tissue<t>_layer<l>_depth, tissue<t>_layer<l>_normal
+// {x,y,z}, tissue<t>_count, tissue<t>_known_lo and tissue<t>_known_hi
+// (CONVENTIONS.md: mm along the ray, +inf where there is no layer).
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include "render/layers.h"
+#include "render/scene.h"
+
+namespace isocast::cli {
+
+// Creates dir (and parents) and writes the scene, the input and the frame.
+void write_kept(const std::filesystem::path& dir, const Scene& scene, const LayerFrame& frame,
+                const std::string& input, const std::string& series);
+
+// The frame kept in dir for `scene` (its size, tissues and layers);
+// IoError naming the file when one is missing, differs in size or holds a
+// layer count out of range.
+LayerFrame read_kept_frame(const std::filesystem::path& dir, const Scene& scene);
+
+}  // namespace isocast::cli
