@@ -14,7 +14,7 @@ namespace isocast::cli {
 namespace {
 
 struct ServeOptions {
-  std::string data, bind, config, token, orthanc;
+  std::string data, bind, config, token, orthanc, dicomweb;
   int port = 8080;
 };
 
@@ -30,6 +30,7 @@ void run_serve(const ServeOptions& opt, const CLI::App& cmd) {
   if (cmd.count("--port")) config.port = opt.port;
   if (cmd.count("--token")) config.token = opt.token;
   if (cmd.count("--orthanc")) config.orthanc = opt.orthanc;
+  if (cmd.count("--dicomweb")) config.dicomweb = opt.dicomweb;
   server::Server srv(config);
   srv.start();
   std::signal(SIGINT, on_signal);
@@ -38,7 +39,12 @@ void run_serve(const ServeOptions& opt, const CLI::App& cmd) {
   std::printf("isocast serve: viewer at %s%s\n", srv.url().c_str(), fragment.c_str());
   std::fflush(stdout);
   while (!g_stop && srv.running()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
-  srv.stop();
+  // Drain: stop accepting, let the requests in flight answer (bounded).
+  std::printf("isocast serve: stopping, draining requests in flight (at most %g s)\n", config.drain_timeout_s);
+  std::fflush(stdout);
+  const int drained = srv.drain(config.drain_timeout_s);
+  std::printf("isocast serve: stopped (%d request%s were in flight)\n", drained, drained == 1 ? "" : "s");
+  std::fflush(stdout);
 }
 
 void add_serve_command(CLI::App& app) {
@@ -47,6 +53,8 @@ void add_serve_command(CLI::App& app) {
   cmd->add_option("--data", opt->data, "Folder volumes may be loaded from (never written)");
   cmd->add_option("--port", opt->port, "TCP port (0: any free port; default 8080)")->check(CLI::Range(0, 65535));
   cmd->add_option("--orthanc", opt->orthanc, "Orthanc server to load series from (http://host:port)");
+  cmd->add_option("--dicomweb", opt->dicomweb,
+                  "DICOMweb root to retrieve series from (default: the Orthanc URL + /dicom-web)");
   cmd->add_option("--bind", opt->bind, "Address to listen on (default 127.0.0.1)");
   cmd->add_option("--config", opt->config, "JSON configuration file (server/README.md)");
   cmd->add_option("--token", opt->token, "Require 'Authorization: Bearer TOKEN' on /v1");

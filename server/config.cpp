@@ -47,6 +47,7 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
     else if (key == "data") c->data = std::filesystem::path(text(v, origin, key));
     else if (key == "token") c->token = text(v, origin, key);
     else if (key == "orthanc") c->orthanc = text(v, origin, key);
+    else if (key == "dicomweb") c->dicomweb = text(v, origin, key);
     else if (key == "phantoms") {
       if (!v.is_boolean()) fail(origin, key, "must be true or false");
       c->phantoms = v.get<bool>();
@@ -63,6 +64,10 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
       if (!v.is_number() || !(v.get<double>() > 0 && v.get<double>() <= 3600))
         fail(origin, key, "must be a number in (0, 3600]");
       c->render_timeout_s = v.get<double>();
+    } else if (key == "drain_timeout_s") {
+      if (!v.is_number() || !(v.get<double>() >= 0 && v.get<double>() <= 3600))
+        fail(origin, key, "must be a number in [0, 3600]");
+      c->drain_timeout_s = v.get<double>();
     } else fail(origin, key, "unknown key");
   }
 }
@@ -81,6 +86,8 @@ void validate(const ServerConfig& c) {
   if (c.max_image < 1 || c.max_image > 4096) throw std::invalid_argument("max_image: must be in [1, 4096]");
   if (!c.orthanc.empty() && c.orthanc.rfind("http://", 0) != 0 && c.orthanc.rfind("https://", 0) != 0)
     throw std::invalid_argument("orthanc: must be an http:// or https:// URL");
+  if (!c.dicomweb.empty() && c.dicomweb.rfind("http://", 0) != 0 && c.dicomweb.rfind("https://", 0) != 0)
+    throw std::invalid_argument("dicomweb: must be an http:// or https:// URL");
   if (c.data && !std::filesystem::is_directory(*c.data))
     throw IoError(c.data->string(), "the data folder does not exist or is not a folder");
 }

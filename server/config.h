@@ -15,6 +15,7 @@ struct ServerConfig {
   std::optional<std::filesystem::path> data;  // volumes only from here
   std::string token;                        // non-empty: bearer token required on /v1
   std::string orthanc;                      // "http://host:port": the one Orthanc server to load from
+  std::string dicomweb;                     // the one DICOMweb root (default: orthanc + "/dicom-web")
   bool phantoms = true;                     // list the built-in phantoms
   std::int64_t render_cache_bytes = 512ll << 20;
   std::int64_t shell_cache_bytes = 256ll << 20;
@@ -26,6 +27,7 @@ struct ServerConfig {
   int render_threads = 0;                   // TBB threads per render (0: all)
   int http_threads = 8;
   double render_timeout_s = 60;             // a request waits this long, then 503
+  double drain_timeout_s = 10;              // SIGTERM/SIGINT: in-flight requests get this long
 };
 
 // Applies the keys of a JSON object over `config` (strict: unknown keys,

@@ -17,26 +17,6 @@ namespace {
 using nlohmann::json;
 namespace fs = std::filesystem;
 
-// A fresh private folder under the system temporary folder, removed on scope exit.
-class TempDir {
- public:
-  TempDir() {
-    std::string templ = (fs::temp_directory_path() / "isocast-orthanc-XXXXXX").string();
-    if (!mkdtemp(templ.data())) throw IoError(templ, "cannot create a temporary folder");
-    path_ = templ;
-  }
-  ~TempDir() {
-    std::error_code ec;
-    fs::remove_all(path_, ec);
-  }
-  TempDir(const TempDir&) = delete;
-  TempDir& operator=(const TempDir&) = delete;
-  const fs::path& path() const { return path_; }
-
- private:
-  fs::path path_;
-};
-
 std::string fetch(httplib::Client& cli, const std::string& url, const std::string& path,
                   const std::string* post_body = nullptr) {
   auto r = post_body ? cli.Post(path.c_str(), *post_body, "text/plain") : cli.Get(path.c_str());
@@ -65,6 +45,32 @@ std::string series_id(httplib::Client& cli, const std::string& url, const std::s
 
 }  // namespace
 
+// A fresh private folder under the system temporary folder.
+InstanceFolder::InstanceFolder() {
+  std::string templ = (fs::temp_directory_path() / "isocast-orthanc-XXXXXX").string();
+  if (!mkdtemp(templ.data())) throw IoError(templ, "cannot create a temporary folder");
+  path_ = templ;
+}
+
+InstanceFolder::~InstanceFolder() {
+  std::error_code ec;
+  fs::remove_all(path_, ec);
+}
+
+void InstanceFolder::add(std::string_view bytes) {
+  const fs::path file = path_ / ("i" + std::to_string(count_) + ".dcm");
+  std::ofstream out(file, std::ios::binary);
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  if (!out) throw IoError(file.string(), "cannot write a downloaded instance");
+  ++count_;
+}
+
+Volume InstanceFolder::load(const std::string& series_uid) const {
+  LoadOptions options;
+  options.series_uid = series_uid;
+  return load_volume(path_, options);
+}
+
 Volume load_orthanc_series(const std::string& url, const std::string& uid, Progress* progress) {
   httplib::Client cli(url);
   if (!cli.is_valid()) throw IoError(url, "not a valid Orthanc URL");
@@ -76,20 +82,15 @@ Volume load_orthanc_series(const std::string& url, const std::string& uid, Progr
   if (!series.contains("Instances") || !series["Instances"].is_array() || series["Instances"].empty())
     throw IoError(url + "/series/" + id, "the series lists no instances");
   // Download every instance, then load the folder like a local series.
-  TempDir dir;
+  InstanceFolder dir;
   const json& instances = series["Instances"];
   for (std::size_t i = 0; i < instances.size(); ++i) {
     if (!instances[i].is_string()) throw IoError(url + "/series/" + id, "bad instance list");
     const std::string iid = instances[i];
-    const std::string body = fetch(cli, url, "/instances/" + iid + "/file");
-    std::ofstream out(dir.path() / ("i" + std::to_string(i) + ".dcm"), std::ios::binary);
-    out.write(body.data(), static_cast<std::streamsize>(body.size()));
-    if (!out) throw IoError((dir.path() / "").string(), "cannot write a downloaded instance");
+    dir.add(fetch(cli, url, "/instances/" + iid + "/file"));
     report(progress, 0.8 * (i + 1) / instances.size(), "downloading instances");
   }
-  LoadOptions options;
-  options.series_uid = uid;
-  Volume v = load_volume(dir.path(), options);
+  Volume v = dir.load(uid);
   report(progress, 1, "loaded");
   return v;
 }

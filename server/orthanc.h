@@ -4,12 +4,37 @@
 // folder again.
 #pragma once
 
+#include <filesystem>
 #include <string>
+#include <string_view>
 
 #include "io/progress.h"
 #include "io/volume.h"
 
 namespace isocast::server {
+
+// Downloaded DICOM instances of one series, each written as a file into a
+// private temporary folder (mode 0700, never the data folder) that is
+// removed when this object goes, also when loading fails; then loaded with
+// the DICOM series assembly of the loader (io/load.h). Shared by the
+// Orthanc REST and the DICOMweb sources.
+class InstanceFolder {
+ public:
+  InstanceFolder();  // IoError when the folder cannot be made
+  ~InstanceFolder();
+  InstanceFolder(const InstanceFolder&) = delete;
+  InstanceFolder& operator=(const InstanceFolder&) = delete;
+
+  void add(std::string_view dicom_bytes);  // IoError when it cannot be written
+  int count() const { return count_; }
+  // The series with this SeriesInstanceUID among the instances.
+  Volume load(const std::string& series_uid) const;
+  const std::filesystem::path& path() const { return path_; }
+
+ private:
+  std::filesystem::path path_;
+  int count_ = 0;
+};
 
 // base_url: "http://host:port" (no trailing path). Throws IoError naming
 // the URL and the problem (unreachable, unknown series, bad answer).

@@ -20,10 +20,13 @@
 #include "render/field.h"
 #include "render/filter.h"
 #include "render/layers.h"
+#include "render/projection.h"
+#include "render/projection_json.h"
 #include "render/scene_json.h"
 #include "render/shell.h"
 #include "samples/phantoms.h"
 #include "server/connection.h"
+#include "server/dicomweb.h"
 #include "server/lru_cache.h"
 #include "server/orthanc.h"
 #include "server/paths.h"
@@ -162,6 +165,7 @@ bool not_modified(const httplib::Request& req, httplib::Response& res, const std
 // Stored renders: everything re-compositing needs, under the render id.
 
 struct RenderEntry {
+  bool projection = false;            // a /v1/projections image: png only
   std::string id, volume, quality;
   Scene scene;                        // as rendered (interactive: half size)
   std::shared_ptr<const Grid> grid;   // the volume's, shared with the store
@@ -356,10 +360,11 @@ void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& re
 
 void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& res) {
   const json j = parse_body(req);
-  only_keys(j, "", {"path", "orthanc"});
-  if (j.contains("orthanc") && j.contains("path"))
-    throw HttpError(400, "orthanc: give either \"path\" or \"orthanc\"", "orthanc");
+  only_keys(j, "", {"path", "orthanc", "dicomweb"});
+  if (j.contains("orthanc") + j.contains("path") + j.contains("dicomweb") > 1)
+    throw HttpError(400, "body: give one of \"path\", \"orthanc\" and \"dicomweb\"", "body");
   if (j.contains("orthanc")) return post_orthanc_volume(j["orthanc"], res);
+  if (j.contains("dicomweb")) return post_dicomweb_volume(j["dicomweb"], res);
   const std::string rel = get_string(j, "path", true);
   if (!config.data) throw HttpError(403, "path: the server has no data folder (--data)", "path");
   std::filesystem::path resolved;
@@ -400,6 +405,43 @@ void Server::Impl::post_orthanc_volume(const json& o, httplib::Response& res) {
   const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid)).substr(0, 12);
   volumes.add_source(id, "Orthanc series " + uid, "orthanc",
                      [url, uid](Progress* p) { return load_orthanc_series(url, uid, p); });
+  VolumeSnapshot v;
+  volumes.find(id, &v);
+  send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
+}
+
+std::string without_trailing_slash(std::string url) {
+  while (url.size() > 1 && url.back() == '/') url.pop_back();
+  return url;
+}
+
+// {"dicomweb": {"url": ..., "study": UID, "series": UID}}: WADO-RS, only
+// from the configured DICOMweb root (or the Orthanc server's /dicom-web).
+void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
+  if (!d.is_object()) throw HttpError(400, "dicomweb: must be an object", "dicomweb");
+  only_keys(d, "dicomweb", {"url", "study", "series"});
+  std::string root = config.dicomweb;
+  if (root.empty() && !config.orthanc.empty()) root = without_trailing_slash(config.orthanc) + "/dicom-web";
+  if (root.empty())
+    throw HttpError(403, "dicomweb: the server has no DICOMweb source (--dicomweb or --orthanc)", "dicomweb");
+  root = without_trailing_slash(root);
+  if (d.contains("url") && without_trailing_slash(get_string(d, "url", false)) != root)
+    throw HttpError(403, "dicomweb.url: only the configured DICOMweb server", "dicomweb.url");
+  std::string uids[2];
+  const char* keys[2] = {"study", "series"};
+  for (int k = 0; k < 2; ++k) {
+    const std::string field = std::string("dicomweb.") + keys[k];
+    if (!d.contains(keys[k]) || !d[keys[k]].is_string() || d[keys[k]].get<std::string>().empty())
+      throw HttpError(400, field + ": a UID is required", field);
+    uids[k] = d[keys[k]];
+    if (uids[k].size() > 64 || uids[k].find_first_not_of("0123456789.") != std::string::npos)
+      throw HttpError(400, field + ": not a DICOM UID (digits and dots, at most 64)", field);
+  }
+  const std::string study = uids[0], series = uids[1];
+  const std::string id = "w-" + hex64(fnv1a(root + "\n" + study + "\n" + series)).substr(0, 12);
+  volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
+    return load_dicomweb_series(root, study, series, p);
+  });
   VolumeSnapshot v;
   volumes.find(id, &v);
   send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
@@ -598,7 +640,7 @@ void Server::Impl::post_render(const httplib::Request& req, httplib::Response& r
 
 RenderPtr Server::Impl::stored(const std::string& id) {
   RenderPtr e;
-  if (!render_cache.peek(id, &e))
+  if (!render_cache.peek(id, &e) || e->projection)
     throw HttpError(404, "no stored render with id " + id + " (never made, or evicted)", "id");
   return e;
 }
@@ -822,6 +864,76 @@ void Server::Impl::post_shell(const httplib::Request& req, httplib::Response& re
                   {"fraction", st.cells > 0 ? static_cast<double>(st.cells_in_shell) / st.cells : 0.0}});
 }
 
+// ---------------------------------------------------------------------------
+// Projections (Bosma 2000, ch. 3): MPR, MIP, MinIP, CVP as a grey PNG,
+// cached in the render cache by content like renders.
+
+// The projection JSON of render/projection_json.h plus "volume" and
+// "quality" ("interactive": half the width and height, MPR pixels twice as
+// large so the plane's extent stays; PNG level 1).
+ProjectionSpec parse_projection_request(json body, const VolumeSnapshot& v, const std::string& quality,
+                                        const ServerConfig& config) {
+  body.erase("volume");
+  body.erase("quality");
+  ProjectionSpec spec = parse_projection(body.dump(), *v.grid);
+  if (spec.width > config.max_image)
+    throw HttpError(400, "width: at most " + std::to_string(config.max_image), "width");
+  if (spec.height > config.max_image)
+    throw HttpError(400, "height: at most " + std::to_string(config.max_image), "height");
+  if (!spec.window) {
+    std::optional<Window> volume_window;
+    if (v.info->has_window) volume_window = Window{v.info->window_center, v.info->window_width};
+    spec.window = default_window(*v.grid, volume_window);
+  }
+  if (quality == "interactive") {
+    const int w = spec.width, h = spec.height;
+    spec.width = std::max(1, (w + 1) / 2);
+    spec.height = std::max(1, (h + 1) / 2);
+    spec.plane.pixel_mm *= static_cast<double>(w) / spec.width;
+  }
+  return spec;
+}
+
+void Server::Impl::post_projection(const httplib::Request& req, httplib::Response& res) {
+  const json body = parse_body(req);
+  const std::string volume = get_string(body, "volume", true);
+  const VolumeSnapshot v = ready_volume(volume);
+  std::string quality = "still";
+  if (body.contains("quality")) {
+    quality = get_string(body, "quality", false);
+    if (quality != "interactive" && quality != "still")
+      throw HttpError(400, "quality: must be \"interactive\" or \"still\"", "quality");
+  }
+  const ProjectionSpec spec = parse_projection_request(body, v, quality, config);
+  const std::string id = hex64(fnv1a("projection\n" + volume + "\n" + quality + "\n" + projection_to_json(spec)));
+  RenderPtr e;
+  const bool hit = render_cache.get(id, &e);
+  if (!hit) {
+    std::shared_ptr<const Grid> grid = v.grid;
+    const int threads = config.render_threads;
+    e = run_on_pool<RenderPtr>(&req, "", [=, this]() -> RenderPtr {
+      auto entry = std::make_shared<RenderEntry>();
+      entry->projection = true;
+      entry->id = id;
+      entry->volume = volume;
+      entry->quality = quality;
+      const ProjectionResult r = project(*grid, spec, threads);
+      entry->composite_ms = r.stats.ms;
+      entry->png = encode_png(to_grey(r, *spec.window), png_level(quality));
+      entry->etag = quote_etag(fnv1a(entry->png.data(), entry->png.size()));
+      metrics.rays += r.stats.rays;
+      ++metrics.projections;
+      render_cache.put(id, entry, entry->bytes());
+      return entry;
+    });
+  }
+  res.set_header("X-Cache", hit ? "hit" : "miss");
+  res.set_header("X-Projection-Ms", std::to_string(e->composite_ms));
+  res.set_header("Cache-Control", "private, no-cache");
+  if (not_modified(req, res, e->etag)) return;
+  res.set_content(std::string(e->png.begin(), e->png.end()), "image/png");
+}
+
 void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) {
   const QueueCounters q = queue.counters();
   json j{{"requests_total", metrics.requests.load()},
@@ -886,6 +998,7 @@ void Server::Impl::routes() {
   http.Get("/v1/renders/" + id + "/depth", bind(&Impl::get_depth_pixel));
   http.Post("/v1/renders/" + id + "/composite", bind(&Impl::post_composite));
   http.Post("/v1/shells", bind(&Impl::post_shell));
+  http.Post("/v1/projections", bind(&Impl::post_projection));
   http.Get("/v1/metrics", bind(&Impl::get_metrics));
   // The viewer's static files, from the binary.
   for (const WebAsset& a : web_assets()) {

@@ -31,6 +31,8 @@ namespace fs = std::filesystem;
 
 constexpr const char* kOrthanc = "/usr/sbin/Orthanc";
 constexpr const char* kSeriesUid = "2.25.301766871449375061466210389826447382185";
+constexpr const char* kStudyUid = "2.25.301766871449375061466210389826447382186";
+constexpr const char* kDicomWebPlugin = "/usr/share/orthanc/plugins/libOrthancDicomWeb.so";
 
 int free_port() {
   const int s = socket(AF_INET, SOCK_STREAM, 0);
@@ -69,7 +71,8 @@ class OrthancProcess {
                    {"RemoteAccessAllowed", false},
                    {"AuthenticationEnabled", false},
                    {"HttpServerEnabled", true},
-                   {"Plugins", json::array()}};
+                   {"Plugins", json::array({kDicomWebPlugin})},
+                   {"DicomWeb", {{"Enable", true}, {"Root", "/dicom-web/"}}}};
     std::ofstream(dir_ / "orthanc.json") << cfg.dump(2);
     const std::string log = (dir_ / "orthanc.log").string(), conf = (dir_ / "orthanc.json").string();
     pid_ = fork();
@@ -157,10 +160,12 @@ json wait_ready(httplib::Client& cli, const std::string& id) {
 
 TEST(ServerOrthanc, SeriesFromOrthancEqualsTheSeriesOnDisk) {
   ASSERT_TRUE(fs::exists(kOrthanc)) << kOrthanc << " is missing: install Debian's orthanc (scripts/setup.sh)";
+  ASSERT_TRUE(fs::exists(kDicomWebPlugin)) << kDicomWebPlugin << " is missing: install orthanc-dicomweb (scripts/setup.sh)";
   const auto temp_before = temp_entries("isocast-orthanc-");
   const fs::path data = testing::scratch_dir("server_orthanc");
   DicomWriteOptions opt;
   opt.series_uid = kSeriesUid;
+  opt.study_uid = kStudyUid;
   const std::vector<fs::path> files = write_dicom_series(test_volume(), data / "series", opt);
   {
     OrthancProcess orthanc;
@@ -188,15 +193,22 @@ TEST(ServerOrthanc, SeriesFromOrthancEqualsTheSeriesOnDisk) {
     auto post = [&](const json& body) { return cli.Post("/v1/volumes", body.dump(), "application/json"); };
     auto from_orthanc = post({{"orthanc", {{"url", orthanc.url() + "/"}, {"series", kSeriesUid}}}});
     ASSERT_TRUE(from_orthanc->status == 202 || from_orthanc->status == 200) << from_orthanc->body;
+    auto from_web = post({{"dicomweb", {{"url", orthanc.url() + "/dicom-web/"}, {"study", kStudyUid}, {"series", kSeriesUid}}}});
+    ASSERT_TRUE(from_web->status == 202 || from_web->status == 200) << from_web->body;
     auto from_disk = post({{"path", "series"}});
     ASSERT_TRUE(from_disk->status == 202 || from_disk->status == 200) << from_disk->body;
     const std::string oid = json::parse(from_orthanc->body)["id"], did = json::parse(from_disk->body)["id"];
-    json a = wait_ready(cli, oid), b = wait_ready(cli, did);
+    const std::string wid = json::parse(from_web->body)["id"];
+    json a = wait_ready(cli, oid), b = wait_ready(cli, did), w = wait_ready(cli, wid);
     ASSERT_EQ(a["status"], "ready") << a.dump();
     ASSERT_EQ(b["status"], "ready") << b.dump();
+    ASSERT_EQ(w["status"], "ready") << w.dump();
+    EXPECT_EQ(w["source"], "dicomweb");
     EXPECT_EQ(a["dims"], json({24, 20, 12}));
-    for (const char* k : {"dims", "spacing", "affine", "histogram", "modality", "sample_type", "default_iso"})
+    for (const char* k : {"dims", "spacing", "affine", "histogram", "modality", "sample_type", "default_iso"}) {
       EXPECT_EQ(a[k], b[k]) << k;
+      EXPECT_EQ(w[k], b[k]) << k;
+    }
     EXPECT_EQ(a["affine"][0], json({0.75, 0.0, 0.0, -9.0}));
     // The same scene renders to the same bytes from either volume.
     const json scene = {{"width", 40}, {"height", 30}, {"tissues", {{{"iso", 300}}}}};
@@ -208,6 +220,21 @@ TEST(ServerOrthanc, SeriesFromOrthancEqualsTheSeriesOnDisk) {
     ASSERT_EQ(ra->status, 200) << ra->body;
     ASSERT_EQ(rb->status, 200) << rb->body;
     EXPECT_EQ(ra->body, rb->body);
+    json sw = scene;
+    sw["volume"] = wid;
+    auto rw = cli.Post("/v1/renders", sw.dump(), "application/json");
+    ASSERT_EQ(rw->status, 200) << rw->body;
+    EXPECT_EQ(rw->body, rb->body);
+    // DICOMweb: only the configured root; an unknown series fails by name.
+    auto web_other = post({{"dicomweb", {{"url", "http://127.0.0.1:1/dicom-web"}, {"study", kStudyUid}, {"series", kSeriesUid}}}});
+    EXPECT_EQ(web_other->status, 403);
+    EXPECT_EQ(json::parse(web_other->body)["field"], "dicomweb.url");
+    auto web_bad = post({{"dicomweb", {{"study", "1.2/../x"}, {"series", kSeriesUid}}}});
+    EXPECT_EQ(json::parse(web_bad->body)["field"], "dicomweb.study");
+    auto web_unknown = post({{"dicomweb", {{"study", kStudyUid}, {"series", "2.25.2"}}}});
+    const json wu = wait_ready(cli, json::parse(web_unknown->body)["id"]);
+    EXPECT_EQ(wu["status"], "failed");
+    EXPECT_NE(wu["error"].get<std::string>().find("2.25.2"), std::string::npos) << wu.dump();
     // Another server's URL is refused; an unknown series fails to load, by name.
     auto other = post({{"orthanc", {{"url", "http://127.0.0.1:1"}, {"series", kSeriesUid}}}});
     EXPECT_EQ(other->status, 403);

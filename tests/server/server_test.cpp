@@ -21,6 +21,8 @@
 #include "io/load.h"
 #include "render/composite.h"
 #include "render/layers.h"
+#include "render/projection.h"
+#include "render/projection_json.h"
 #include "render/scene_json.h"
 #include "render/shell.h"
 #include "samples/phantoms.h"
@@ -477,6 +479,61 @@ TEST_F(ServerTest, ANewCameraOnTheSameVolumeAndIsoBuildsNoShell) {
   json fields = scene;
   fields.erase("volume");
   EXPECT_EQ(bytes_of(second->body), ref.png(ref.scene(fields), 6));
+}
+
+TEST_F(ServerTest, ProjectionsAnswerTheWindowedImageCachedByContent) {
+  const json v = running->wait_ready("cone");
+  std::optional<Window> volume_window;
+  if (v.contains("window")) volume_window = Window{v["window"]["center"], v["window"]["width"]};
+  const json mip = {{"mode", "mip"}, {"width", 36}, {"height", 28}};
+  json req = mip;
+  req["volume"] = "cone";
+  const json before = running->metrics();
+  auto r = running->post("/v1/projections", req);
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(r->get_header_value("Content-Type"), "image/png");
+  EXPECT_EQ(r->get_header_value("X-Cache"), "miss");
+  EXPECT_FALSE(r->get_header_value("X-Projection-Ms").empty());
+  // The same bytes as the projection in-process, through the default window.
+  const ProjectionSpec spec = parse_projection(mip.dump(), ref.grid);
+  const ProjectionResult want = project(ref.grid, spec);
+  EXPECT_EQ(bytes_of(r->body), encode_png(to_grey(want, default_window(ref.grid, volume_window)), 6));
+  EXPECT_EQ(running->metrics()["rays_cast_total"].get<std::int64_t>(),
+            before["rays_cast_total"].get<std::int64_t>() + want.stats.rays);
+  // Again: a cache hit with the same bytes and ETag; If-None-Match: 304.
+  auto again = running->post("/v1/projections", req);
+  EXPECT_EQ(again->get_header_value("X-Cache"), "hit");
+  EXPECT_EQ(again->body, r->body);
+  const std::string etag = r->get_header_value("ETag");
+  ASSERT_FALSE(etag.empty());
+  EXPECT_EQ(again->get_header_value("ETag"), etag);
+  EXPECT_EQ(running->post("/v1/projections", req, {{"If-None-Match", etag}})->status, 304);
+  EXPECT_EQ(running->metrics()["projections_total"].get<int>(), before["projections_total"].get<int>() + 1);
+  // Interactive MPR: half the pixels over the same plane extent, level 1.
+  const json mpr = {{"mode", "mpr"}, {"width", 40}, {"height", 30}, {"window", {{"lo", 0}, {"hi", 1}}},
+                    {"plane", {{"orientation", "coronal"}, {"pixel_mm", 0.5}}}};
+  json ireq = mpr;
+  ireq["volume"] = "cone";
+  ireq["quality"] = "interactive";
+  auto small = running->post("/v1/projections", ireq);
+  ASSERT_EQ(small->status, 200) << small->body;
+  ProjectionSpec half = parse_projection(mpr.dump(), ref.grid);
+  half.width = 20;
+  half.height = 15;
+  half.plane.pixel_mm = 1.0;
+  EXPECT_EQ(bytes_of(small->body), encode_png(to_grey(project(ref.grid, half), *half.window), 1));
+  // Refusals name the field.
+  auto field = [&](json body) {
+    body["volume"] = "cone";
+    auto b = running->post("/v1/projections", body);
+    EXPECT_EQ(b->status, 400) << body.dump();
+    return json::parse(b->body)["field"];
+  };
+  EXPECT_EQ(field({{"mode", "mip"}, {"plane", {{"orientation", "axial"}}}}), "plane");
+  EXPECT_EQ(field({{"mode", "cvp"}}), "threshold");
+  EXPECT_EQ(field({{"mode", "mip"}, {"width", 5000}}), "width");
+  EXPECT_EQ(field({{"mode", "mip"}, {"quality", "best"}}), "quality");
+  EXPECT_EQ(running->post("/v1/projections", mip)->status, 400);  // no volume
 }
 
 TEST_F(ServerTest, ServesTheViewer) {

@@ -1,0 +1,181 @@
+#include "server/dicomweb.h"
+
+#include <httplib.h>
+
+#include <algorithm>
+#include <cctype>
+
+#include "io/error.h"
+#include "server/orthanc.h"
+
+namespace isocast::server {
+namespace {
+
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return s;
+}
+
+std::string trim(std::string_view s) {
+  while (!s.empty() && (s.front() == ' ' || s.front() == '\t')) s.remove_prefix(1);
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\t')) s.remove_suffix(1);
+  return std::string(s);
+}
+
+// One parameter value of a header value ("a/b; k=v; k2=\"v2\"").
+std::string header_param(const std::string& value, const std::string& name) {
+  std::size_t at = value.find(';');
+  while (at != std::string::npos) {
+    const std::size_t next = value.find(';', at + 1);
+    const std::string item = trim(std::string_view(value).substr(at + 1, next == std::string::npos ? std::string::npos : next - at - 1));
+    const std::size_t eq = item.find('=');
+    if (eq != std::string::npos && lower(trim(std::string_view(item).substr(0, eq))) == name) {
+      std::string v = trim(std::string_view(item).substr(eq + 1));
+      if (v.size() >= 2 && v.front() == '"' && v.back() == '"') v = v.substr(1, v.size() - 2);
+      return v;
+    }
+    at = next;
+  }
+  return "";
+}
+
+// Headers of one part: "Name: value" lines, names case-insensitive.
+struct PartHeaders {
+  std::string content_type;
+  bool has_length = false;
+  std::size_t length = 0;
+};
+
+PartHeaders parse_part_headers(std::string_view block, const std::string& what, std::size_t part) {
+  PartHeaders h;
+  std::size_t at = 0;
+  while (at < block.size()) {
+    std::size_t end = block.find("\r\n", at);
+    if (end == std::string_view::npos) end = block.size();
+    const std::string_view line = block.substr(at, end - at);
+    at = end + 2;
+    const std::size_t colon = line.find(':');
+    if (colon == std::string_view::npos)
+      throw IoError(what, "multipart part " + std::to_string(part) + ": a header line without ':'");
+    const std::string name = lower(trim(line.substr(0, colon)));
+    const std::string value = trim(line.substr(colon + 1));
+    if (name == "content-type") {
+      h.content_type = value;
+    } else if (name == "content-length") {
+      if (value.empty() || value.size() > 19 || !std::all_of(value.begin(), value.end(), ::isdigit))
+        throw IoError(what, "multipart part " + std::to_string(part) + ": bad Content-Length \"" + value + "\"");
+      h.has_length = true;
+      h.length = std::stoull(value);
+    }
+  }
+  return h;
+}
+
+// "http://host:port/path" -> "http://host:port" and "/path" (no trailing '/').
+void split_url(const std::string& url, std::string* origin, std::string* path) {
+  const std::size_t scheme = url.find("://");
+  if (scheme == std::string::npos) throw IoError(url, "not an http:// URL");
+  const std::size_t slash = url.find('/', scheme + 3);
+  *origin = url.substr(0, slash);
+  *path = slash == std::string::npos ? "" : url.substr(slash);
+  while (!path->empty() && path->back() == '/') path->pop_back();
+}
+
+// A UID: digits and dots only (PS3.5, 9.1), so it is safe in a URL path.
+void check_uid(const std::string& uid, const std::string& what) {
+  if (uid.empty() || uid.size() > 64 ||
+      !std::all_of(uid.begin(), uid.end(), [](char c) { return c == '.' || (c >= '0' && c <= '9'); }))
+    throw IoError(what, "not a DICOM UID (digits and dots, at most 64): \"" + uid + "\"");
+}
+
+}  // namespace
+
+std::string multipart_boundary(const std::string& content_type, const std::string& what) {
+  const std::string type = lower(trim(std::string_view(content_type).substr(0, content_type.find(';'))));
+  if (type != "multipart/related")
+    throw IoError(what, "expected a multipart/related answer, got \"" + content_type + "\"");
+  const std::string b = header_param(content_type, "boundary");
+  if (b.empty() || b.size() > 70) throw IoError(what, "the multipart answer has no valid boundary (1 to 70 characters)");
+  return b;
+}
+
+std::vector<MimePart> split_multipart(std::string_view body, const std::string& boundary, const std::string& what) {
+  const std::string dash = "--" + boundary;
+  const std::string delimiter = "\r\n" + dash;
+  // The first delimiter: at the very start, or after the preamble's CRLF.
+  std::size_t at;
+  if (body.substr(0, dash.size()) == dash) at = dash.size();
+  else if (const std::size_t d = body.find(delimiter); d != std::string_view::npos) at = d + delimiter.size();
+  else throw IoError(what, "the multipart answer holds no boundary line");
+  std::vector<MimePart> parts;
+  for (;;) {
+    // After a delimiter: "--" closes; else transport padding, then CRLF.
+    if (body.substr(at, 2) == "--") break;
+    while (at < body.size() && (body[at] == ' ' || body[at] == '\t')) ++at;
+    if (body.substr(at, 2) != "\r\n") throw IoError(what, "multipart: a boundary line is not followed by CRLF");
+    at += 2;
+    const std::size_t part = parts.size();
+    // Headers up to the empty line (none at all: the body starts at once).
+    std::size_t header_end = at;
+    if (body.substr(at, 2) != "\r\n") {
+      header_end = body.find("\r\n\r\n", at);
+      if (header_end == std::string_view::npos)
+        throw IoError(what, "multipart part " + std::to_string(part) + ": headers without their empty line");
+      header_end += 2;
+    }
+    const PartHeaders h = parse_part_headers(body.substr(at, header_end - at - (header_end > at ? 2 : 0)), what, part);
+    const std::size_t start = header_end + 2;
+    // The body ends at the next delimiter; a Content-Length must end it
+    // exactly there.
+    std::size_t end = std::string_view::npos;
+    if (h.has_length) {
+      if (h.length > body.size() - std::min(body.size(), start) ||
+          body.substr(start + h.length, delimiter.size()) != delimiter)
+        throw IoError(what, "multipart part " + std::to_string(part) + ": Content-Length " + std::to_string(h.length) +
+                                " does not end at a boundary (truncated or wrong length)");
+      end = start + h.length;
+    } else {
+      end = body.find(delimiter, start);
+    }
+    if (end == std::string_view::npos || start > body.size())
+      throw IoError(what, "multipart part " + std::to_string(part) + ": truncated (no closing boundary)");
+    parts.push_back({h.content_type, body.substr(start, end - start)});
+    at = end + delimiter.size();
+  }
+  if (parts.empty()) throw IoError(what, "the multipart answer holds no part");
+  return parts;
+}
+
+Volume load_dicomweb_series(const std::string& root, const std::string& study, const std::string& series,
+                            Progress* progress) {
+  std::string origin, prefix;
+  split_url(root, &origin, &prefix);
+  check_uid(study, root + " (study)");
+  check_uid(series, root + " (series)");
+  httplib::Client cli(origin);
+  if (!cli.is_valid()) throw IoError(root, "not a valid DICOMweb URL");
+  cli.set_connection_timeout(10, 0);
+  cli.set_read_timeout(300, 0);
+  const std::string path = prefix + "/studies/" + study + "/series/" + series;
+  const std::string what = origin + path;
+  report(progress, 0, "retrieving the series (WADO-RS)");
+  const auto r = cli.Get(path.c_str(), {{"Accept", "multipart/related; type=\"application/dicom\""}});
+  if (!r) throw IoError(what, "the DICOMweb server did not answer (" + httplib::to_string(r.error()) + ")");
+  if (r->status != 200) throw IoError(what, "the DICOMweb server answered HTTP " + std::to_string(r->status));
+  const std::string boundary = multipart_boundary(r->get_header_value("Content-Type"), what);
+  const std::vector<MimePart> parts = split_multipart(r->body, boundary, what);
+  InstanceFolder dir;
+  for (std::size_t i = 0; i < parts.size(); ++i) {
+    const std::string type = lower(parts[i].content_type.substr(0, parts[i].content_type.find(';')));
+    if (!type.empty() && trim(type) != "application/dicom")
+      throw IoError(what, "multipart part " + std::to_string(i) + " is \"" + parts[i].content_type +
+                              "\", not application/dicom");
+    dir.add(parts[i].body);
+    report(progress, 0.8 * (i + 1) / parts.size(), "writing instances");
+  }
+  Volume v = dir.load(series);
+  report(progress, 1, "loaded");
+  return v;
+}
+
+}  // namespace isocast::server

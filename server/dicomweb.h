@@ -1,0 +1,42 @@
+// Loading a series over DICOMweb WADO-RS (PS3.18, 10.4): one GET of
+// {root}/studies/{study}/series/{series} with Accept: multipart/related;
+// type="application/dicom" answers every instance as one part of a MIME
+// multipart body (RFC 2046, 5.1), split here. The instances go through the
+// same temporary folder and DICOM series assembly as the Orthanc REST
+// source (server/orthanc.h InstanceFolder).
+#pragma once
+
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "io/progress.h"
+#include "io/volume.h"
+
+namespace isocast::server {
+
+// The boundary parameter of a multipart Content-Type (quoted or not).
+// Throws IoError(what, ...) when the type is not multipart/related or the
+// boundary is missing or not 1 to 70 characters (RFC 2046, 5.1.1).
+std::string multipart_boundary(const std::string& content_type, const std::string& what);
+
+struct MimePart {
+  std::string content_type;  // the part's Content-Type header ("" if none)
+  std::string_view body;     // a view into the multipart body
+};
+
+// Splits a multipart body (RFC 2046, 5.1.1): preamble, parts introduced by
+// "--boundary" lines, each with headers up to an empty line, a body up to
+// CRLF "--boundary", ended by "--boundary--". Checks every length: a part
+// whose Content-Length differs from its body, headers without their empty
+// line, a missing close delimiter (truncated answer) or no part at all
+// throw IoError(what, ...).
+std::vector<MimePart> split_multipart(std::string_view body, const std::string& boundary,
+                                      const std::string& what);
+
+// root: "http://host:port/path" (the DICOMweb service root, e.g. Orthanc's
+// ".../dicom-web"). Throws IoError naming the URL and the problem.
+Volume load_dicomweb_series(const std::string& root, const std::string& study_uid,
+                            const std::string& series_uid, Progress* progress);
+
+}  // namespace isocast::server
