@@ -2,7 +2,9 @@
 // without changes, against the same scenes rendered in-process from scratch.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -102,6 +104,84 @@ TEST(CliComposite, KeepThenRecompositeMatchesFreshRenders) {
   EXPECT_GT(rays, 100);
   EXPECT_EQ(stats_of(out)["rays_cast"], rays);
   EXPECT_LE(max_diff(read_png(dir / "b.png"), expected), 1);
+}
+
+// The RGB of a premultiplied RGBA image (what `isocast render` writes).
+Image8 rgb_of(const Image8& rgba) {
+  Image8 out = rgba;
+  out.channels = 3;
+  out.pixels.clear();
+  for (std::size_t p = 0; p < rgba.pixels.size() / 4; ++p)
+    for (int c = 0; c < 3; ++c) out.pixels.push_back(rgba.pixels[4 * p + c]);
+  return out;
+}
+
+std::vector<std::string> files_in(const fs::path& dir) {
+  std::vector<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) names.push_back(e.path().filename().string());
+  std::sort(names.begin(), names.end());
+  return names;
+}
+
+// `isocast render` honours every compositing field (opacity, layers, HLS,
+// light, cut planes with an MPR face): its PNG is the in-process deferred
+// pipeline's image; --keep writes exactly what `composite --keep` writes,
+// and re-compositing that folder without changes gives the same image.
+TEST(CliRender, HonoursTheSceneAndKeepsWhatCompositeKeeps) {
+  const fs::path dir = testing::scratch_dir("cli_render_keep");
+  const std::string exe = testing::isocast_exe().string();
+  const fs::path input = ball(dir);
+  const std::string scene_text = R"({"width": 40, "height": 36, "layers": 2,
+      "tissues": [{"iso": 0, "color": [1, 0.8, 0.6], "opacity": 0.4},
+                  {"iso": 900, "hls": {"hue": 200, "saturation": 0.8}, "shading": {"specular": 0.6, "exponent": 20}}],
+      "light": {"type": "directional", "direction": [0.3, 0.4, 1]},
+      "cut_planes": [{"point": [15.5, 15.5, 20], "normal": [0, 0, 1], "window": [-1000, 1000]}]})";
+  write(dir / "scene.json", scene_text);
+  std::string out;
+  ASSERT_EQ(testing::run(exe + " render --input " + input.string() + " --scene " + (dir / "scene.json").string() +
+                             " --out " + (dir / "r.png").string() + " --keep " + (dir / "r").string() + " --stats",
+                         &out), 0) << out;
+  const nlohmann::json st = stats_of(out);
+  EXPECT_EQ(st["layers"], 2);
+  EXPECT_TRUE(st["composite_ms"].is_number());
+  const Scene scene = parse_scene(read(dir / "r" / "scene.json"));
+  const Grid grid = Grid::from_volume(load_volume(input));
+  std::int64_t rays = 0;
+  const Image8 expected = fresh(grid, scene, scene, &rays);
+  EXPECT_EQ(rays, 0);
+  const Image8 png = read_png(dir / "r.png");
+  EXPECT_EQ(max_diff(png, rgb_of(expected)), 0);
+  // The fields count: the same scene with the outer tissue opaque and no
+  // cut is another image.
+  Scene plain = scene;
+  plain.tissues[0].opacity = 1;
+  plain.cut_planes.clear();
+  EXPECT_GT(max_diff(png, rgb_of(fresh(grid, plain, plain, &rays))), 40);
+  // One writer: composite --keep of the same scene writes the same files,
+  // the same JSON and the same floats (the EXR headers carry a date).
+  ASSERT_EQ(testing::run(exe + " composite --input " + input.string() + " --scene " + (dir / "scene.json").string() +
+                             " --keep " + (dir / "c").string(), &out), 0) << out;
+  const std::vector<std::string> names = files_in(dir / "r");
+  EXPECT_EQ(names, files_in(dir / "c"));
+  EXPECT_EQ(names.size(), 2 + 2 * (2 * 4 + 3));  // scene, keep; per tissue 2 layers x (depth, n_xyz), count, known
+  for (const std::string& n : names) {
+    if (n.ends_with(".json")) {
+      EXPECT_EQ(read(dir / "r" / n), read(dir / "c" / n)) << n;
+      continue;
+    }
+    int w = 0, h = 0, w2 = 0, h2 = 0;
+    const std::vector<float> a = read_depth_exr(dir / "r" / n, &w, &h), b = read_depth_exr(dir / "c" / n, &w2, &h2);
+    EXPECT_EQ(w, 40);
+    EXPECT_EQ(h, 36);
+    ASSERT_EQ(a.size(), b.size()) << n;
+    EXPECT_EQ(std::memcmp(a.data(), b.data(), a.size() * sizeof(float)), 0) << n;
+  }
+  // Re-compositing the kept folder without changes: the render's image (an
+  // RGBA PNG keeps unassociated alpha, so a semi-transparent pixel read back
+  // premultiplied may differ by one level).
+  ASSERT_EQ(testing::run(exe + " composite " + (dir / "r").string() + " --out " + (dir / "a.png").string(), &out), 0)
+      << out;
+  EXPECT_LE(max_diff(rgb_of(read_png(dir / "a.png")), png), 1);
 }
 
 TEST(CliComposite, BadInputsFailWithTheFileNamed) {
