@@ -13,10 +13,11 @@
 // renders carry this viewer's client id, so the server drops our stale
 // pending ones too.
 import { ApiError, Channel, api, apiJson, check, isAbort } from './api.js';
-import { PLANES, add, boxRange, cameraBasis, endoscopeCamera, lightDirection, orbitCamera,
-         orientation, scale, volumeFrame } from './camera.js';
+import { PLANES, add, boxRange, cameraBasis, endoscopeCamera, lightDirection, normalize,
+         orbitCamera, orientation, scale, volumeFrame } from './camera.js';
 
-const SIZE = 512;
+// The rendered size (square): 512, or #size=N in the URL (64..2048).
+const SIZE = Math.round(Math.max(64, Math.min(2048, Number(new URLSearchParams(location.hash.slice(1)).get('size')) || 512)));
 const LAYERS = 2;        // depth layers kept per tissue: a cut or a see-through tissue reuses them
 const MAX_TISSUES = 8;   // the service's default max_tissues
 const clientId = 'viewer-' + Math.random().toString(36).slice(2, 10);
@@ -419,7 +420,7 @@ function syncControls() {
     : state.light.head ? 'light from the eye' : `light from azimuth ${state.light.az}°, elevation ${state.light.el}°`;
   $('camera-hint').textContent = state.endo.on
     ? 'W/S or ↑/↓ fly, A/D or ←/→ sideways, Q/E turn, drag to look around, wheel to fly.'
-    : 'Drag the image to rotate, wheel to zoom.';
+    : 'Drag the image to rotate, wheel to zoom. Double-click a surface to put the endoscope just behind it.';
   if (state.frame && state.mode === '3d') {
     const [lo, hi] = cutRange(camera());
     $('cut-text').textContent = ` ${(lo + (state.cut.offset + 1) / 2 * (hi - lo)).toFixed(1)} mm`;
@@ -486,6 +487,32 @@ function setEndoscopy(on) {
   refresh('still');
 }
 
+// Double-click on a surface: the endoscope goes just behind it (3 % of the
+// box diagonal along the pixel's ray), looking along that ray — e.g. into
+// the lumen whose wall was hit.
+async function placeEndoscope(e) {
+  if (state.mode !== '3d' || state.endo.on || !state.renderId) return;
+  const rect = $('image').getBoundingClientRect();
+  const x = Math.floor((e.clientX - rect.left) / rect.width * SIZE);
+  const y = Math.floor((e.clientY - rect.top) / rect.height * SIZE);
+  if (x < 0 || y < 0 || x >= SIZE || y >= SIZE) return;
+  try {
+    const d = await apiJson(`/renders/${state.renderId}/depth?x=${x}&y=${y}`);
+    if (d.point === null) { status('no surface there to place the endoscope'); return; }
+    const cam = state.renderedCamera;
+    const dir = cam.projection === 'perspective' ? normalize(add(d.point, scale(cam.position, -1)))
+                                                 : cameraBasis(cam).forward;
+    const step = Math.max(0.03 * state.frame.extent, 2 * state.frame.spacing);
+    Object.assign(state.endo, { on: true, position: add(d.point, scale(dir, step)),
+                                yaw: Math.atan2(dir[0], dir[1]), pitch: Math.asin(Math.max(-1, Math.min(1, dir[2]))) });
+    $('endoscopy').checked = true;
+    syncControls();
+    refresh('still');
+  } catch (err) {
+    fail(err);
+  }
+}
+
 const FLY_KEYS = {
   w: [1, 0, 0], arrowup: [1, 0, 0], s: [-1, 0, 0], arrowdown: [-1, 0, 0],
   a: [0, -1, 0], arrowleft: [0, -1, 0], d: [0, 1, 0], arrowright: [0, 1, 0],
@@ -533,6 +560,8 @@ function setupImage() {
   img.addEventListener('pointermove', (e) => {
     if (!drag) { readDepth(e); return; }
     const dx = e.clientX - drag.x, dy = e.clientY - drag.y;
+    if (dx === 0 && dy === 0) return;
+    drag.moved = true;
     if (drag.light) {
       state.light.az = Math.round(Math.max(-85, Math.min(85, drag.az + dx * 0.5)));
       state.light.el = Math.round(Math.max(-85, Math.min(85, drag.el - dy * 0.5)));
@@ -553,14 +582,16 @@ function setupImage() {
   });
   const release = () => {
     if (!drag) return;
-    const wasLight = drag.light;
+    const { light: wasLight, moved } = drag;
     drag = null;
     img.classList.remove('dragging');
+    if (!moved) return;  // a click, not a drag
     if (wasLight) lookChanged('still');
     else if (state.mode !== 'mpr') refresh('still');
   };
   img.addEventListener('pointerup', release);
   img.addEventListener('pointercancel', release);
+  img.addEventListener('dblclick', placeEndoscope);
   img.addEventListener('wheel', (e) => {
     e.preventDefault();
     if (!state.info) return;

@@ -15,11 +15,15 @@ import os from 'node:os';
 import path from 'node:path';
 
 const CHROMIUM = '/usr/bin/chromium';
+// The viewer renders S x S (#size=S): small enough for the ASan build.
+const S = 256;
 const [exe, artefacts] = process.argv.slice(2);
 let passed = 0, failed = 0;
+const t0 = Date.now();
 
 function check(ok, what) {
-  if (ok) { passed++; console.log('ok   ' + what); } else { failed++; console.log('FAIL ' + what); }
+  const at = `[${((Date.now() - t0) / 1000).toFixed(1).padStart(5)} s] `;
+  if (ok) { passed++; console.log('ok   ' + at + what); } else { failed++; console.log('FAIL ' + at + what); }
 }
 
 function die(message) {
@@ -101,6 +105,8 @@ function meanColour(a) {
 // ---------------------------------------------------------------------------
 
 const server = await startServer().catch((e) => die(e.message));
+// Asking for a phantom starts its load: both load while chromium starts.
+for (const id of ['head', 'colon']) await fetch(server.url + 'v1/volumes/' + id).catch(() => {});
 const userDir = fs.mkdtempSync(path.join(os.tmpdir(), 'isocast-chromium-'));
 let context;
 try {
@@ -171,7 +177,7 @@ try {
   // Hovers over (x, y) (page coordinates) and waits for that pixel's read-out.
   const readDepthAt = async (x, y) => {
     const b = await page.locator('#image').boundingBox();
-    const px = Math.floor((x - b.x) / b.width * 512), py = Math.floor((y - b.y) / b.height * 512);
+    const px = Math.floor((x - b.x) / b.width * S), py = Math.floor((y - b.y) / b.height * S);
     await page.evaluate(() => { document.getElementById('readout').textContent = 'depth: –'; });
     await page.mouse.move(x - 3, y - 3);
     await page.mouse.move(x, y);
@@ -182,15 +188,15 @@ try {
   };
 
   // 1. The page picks the head phantom and shows a still render.
-  await page.goto(server.url);
+  await page.goto(server.url + '#size=' + S);
   await settle('s.stillRenders >= 1', 'the first still render');
   let v = await viewer();
   check(v.volume === 'head', 'the viewer picks the head phantom');
   const options = await page.locator('#volume option').allTextContents();
   check(['sphere', 'cone', 'head'].every((n) => options.some((o) => o.startsWith(n))), 'the phantoms are listed');
   const first = await image('1-initial');
-  check(first.w === 512 && first.h === 512, `the still image decodes to 512x512 (${first.w}x${first.h})`);
-  check(covered(first) > 0.1 * 512 * 512, `the still image shows a surface (${covered(first)} pixels)`);
+  check(first.w === S && first.h === S, `the still image decodes to ${S}x${S} (${first.w}x${first.h})`);
+  check(covered(first) > 0.1 * S * S, `the still image shows a surface (${covered(first)} pixels)`);
   const histBins = await page.evaluate(() => window.isocastViewer.info.histogram.bins.length);
   check(histBins > 0, 'the iso slider has a histogram behind it');
 
@@ -208,7 +214,7 @@ try {
                                    document.getElementById('image').complete, null, { timeout: 60000 })
     .catch(() => {});
   const half = await page.evaluate(() => document.getElementById('image').naturalWidth);
-  check(half === 256, `an interactive frame arrives at half size while dragging (${half} pixels wide)`);
+  check(half === S / 2, `an interactive frame arrives at half size while dragging (${half} pixels wide)`);
   await page.mouse.up();
   await settle(`s.stillRenders >= ${v.still + 1}`, 'the still render after rotating');
   v = await viewer();
@@ -285,41 +291,22 @@ try {
   check(m2.renders_total === m1.renders_total && v.renderId === renderId, 'the cut plane moved without a new render');
   check(m2.rays_cast_total - m1.rays_cast_total === raysReported,
         `rays_cast_total grew by the re-cast rays reported in X-Rays-Cast (${m2.rays_cast_total - m1.rays_cast_total} = ${raysReported})`);
-  check(raysReported < 3 * 512 * 512, `the cuts re-cast fewer rays than three fresh renders (${raysReported})`);
+  check(raysReported < 3 * S * S, `the cuts re-cast fewer rays than three fresh renders (${raysReported})`);
   await page.locator('#cut-on').uncheck();
   await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite without the cut');
-
-  // 7. Endoscopy: inside the volume, perspective, light at the eye; fly with W.
-  v = await viewer();
-  await page.locator('#endoscopy').check();
-  await settle(`s.stillRenders >= ${v.still + 1}`, 'the endoscopic render');
-  v = await viewer();
-  const endo = await image('9-endoscopy');
-  const scene = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
-  const cam = scene.scene ? scene.scene.camera : {};
-  check(cam.projection === 'perspective' && cam.fov_deg === 120, `the endoscope is a perspective camera (fov ${cam.fov_deg})`);
-  check(pixelsDiffering(endo, lit) > 1000, 'the endoscopic view differs from the outside view');
-  await page.locator('#image').focus();
-  for (let i = 0; i < 3; ++i) await page.keyboard.press('w');
-  await settle(`s.stillRenders >= ${v.still + 1}`, 'the render after flying forward');
-  const flown = await image('10-endoscopy-flown');
-  check(pixelsDiffering(flown, endo) > 1000, `flying forward changes the view (${pixelsDiffering(flown, endo)} pixels)`);
-  v = await viewer();
-  await page.locator('#endoscopy').uncheck();
-  await settle(`s.stillRenders >= ${v.still + 1}`, 'the render after leaving endoscopy');
 
   // 8. MIP and MPR through /v1/projections.
   v = await viewer();
   await page.locator('#modes button[data-mode="mip"]').click();
   await settle(`s.projections >= ${v.projections + 1}`, 'the MIP');
   const mip = await image('11-mip');
-  check(mip.w === 512 && mip.h === 512 && covered(mip) > 0, 'a MIP image arrives');
+  check(mip.w === S && mip.h === S && covered(mip) > 0, 'a MIP image arrives');
   check(pixelsDiffering(mip, lit) > 1000, 'the MIP differs from the iso-surface view');
   v = await viewer();
   await page.locator('#modes button[data-mode="mpr"]').click();
   await settle(`s.projections >= ${v.projections + 1}`, 'the axial MPR');
   const axial = await image('12-mpr-axial');
-  check(axial.w === 512 && covered(axial) > 0 && pixelsDiffering(axial, mip) > 1000, 'an axial MPR arrives and differs from the MIP');
+  check(axial.w === S && covered(axial) > 0 && pixelsDiffering(axial, mip) > 1000, 'an axial MPR arrives and differs from the MIP');
   v = await viewer();
   await setInput('#slice', 0.5, 'change');
   await settle(`s.projections >= ${v.projections + 1}`, 'the MPR of another slice');
@@ -332,6 +319,51 @@ try {
   check(pixelsDiffering(coronal, slice) > 1000, 'the coronal plane differs from the axial one');
   await page.locator('#modes button[data-mode="3d"]').click();
   await settle('s.mode === "3d" && s.last.kind === "render"', 'back to the 3D view');
+
+  // 8. Endoscopy in the colon phantom: double-click the lumen's wall seen
+  // from the front; the endoscope goes inside (perspective, fov 120, light
+  // at the eye), where every ray hits the closed tube's wall; fly with W,
+  // widen to 170 degrees.
+  check(options.some((o) => o.startsWith('colon')), 'the colon phantom is listed');
+  v = await viewer();
+  await page.locator('#volume').selectOption('colon');
+  await settle(`s.info && s.info.id === 'colon' && s.stillRenders >= ${v.still + 1}`, 'the colon phantom');
+  const outside = await image('16-colon');
+  check(covered(outside) > 0, 'the colon phantom shows its lumen');
+  // Leg A (world x = -40, z from -60 up) on the image: right = +L, up = +S.
+  const colon = await page.evaluate(() => {
+    const s = window.isocastViewer, c = s.renderedCamera;
+    return { height: c.height_mm, centre: c.look_at };
+  });
+  const legU = 0.5 + (-40 - colon.centre[0]) / colon.height;  // fraction of the image width
+  const legV = 0.5 - (-20 - colon.centre[2]) / colon.height;
+  const ibox = await page.locator('#image').boundingBox();
+  v = await viewer();
+  await page.mouse.dblclick(ibox.x + legU * ibox.width, ibox.y + legV * ibox.height);
+  await settle(`s.endo.on && s.stillRenders >= ${v.still + 1} && s.last.kind === 'render'`, 'the endoscopic render');
+  v = await viewer();
+  const endo = await image('17-endoscopy');
+  const meta = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
+  const cam = meta.scene ? meta.scene.camera : {};
+  const p = cam.position || [NaN, NaN, NaN];
+  check(cam.projection === 'perspective' && cam.fov_deg === 120, `the endoscope is a perspective camera (fov ${cam.fov_deg})`);
+  check(Math.hypot(p[0] + 40, p[1]) < 16.5 && p[2] > -60 && p[2] < 20,
+        `the endoscope is inside leg A of the lumen (${p.map((x) => x.toFixed(1)).join(', ')})`);
+  check(meta.scene && meta.scene.light && meta.scene.light.type === 'point_at_eye', 'the endoscope carries a point light at the eye');
+  check(covered(endo) === S * S, `inside the closed tube every ray hits the wall (${covered(endo)} of ${S * S})`);
+  await page.locator('#image').focus();
+  for (let i = 0; i < 3; ++i) await page.keyboard.press('w');
+  await page.keyboard.press('e');
+  await settle(`s.stillRenders >= ${v.still + 1}`, 'the render after flying');
+  v = await viewer();
+  const flown = await image('18-endoscopy-flown');
+  check(pixelsDiffering(flown, endo) > 1000, `flying forward and turning changes the view (${pixelsDiffering(flown, endo)} pixels)`);
+  await setInput('#fov', 170, 'input');
+  await settle(`s.stillRenders >= ${v.still + 1}`, 'the 170 degree render');
+  const wide = await image('19-endoscopy-170');
+  const meta170 = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
+  check(meta170.scene && meta170.scene.camera.fov_deg === 170, 'the field of view slider reaches 170 degrees');
+  check(covered(wide) === S * S && pixelsDiffering(wide, flown) > 1000, 'the 170 degree view is covered and wider');
 
   v = await viewer();
   check(v.errors.length === 0, 'the viewer reported no error ' + JSON.stringify(v.errors));
