@@ -67,12 +67,13 @@ MacroRange MacroRange::build(const Grid& grid, const FilterSpec& spec) {
   r.ny_ = grid.ny;
   r.nz_ = grid.nz;
   r.filter_ = spec;
-  r.mx_ = macros_along(grid.nx);
-  r.my_ = macros_along(grid.ny);
-  r.mz_ = macros_along(grid.nz);
-  const std::size_t count = static_cast<std::size_t>(r.mx_) * r.my_ * r.mz_;
-  r.lo_.resize(count);
-  r.hi_.resize(count);
+  Level& base = r.levels_.emplace_back();
+  base.n[0] = macros_along(grid.nx);
+  base.n[1] = macros_along(grid.ny);
+  base.n[2] = macros_along(grid.nz);
+  const std::size_t count = static_cast<std::size_t>(base.n[0]) * base.n[1] * base.n[2];
+  base.lo.resize(count);
+  base.hi.resize(count);
   const bool linear = is_trilinear(*filter);
   // Bound of F from the samples' range [mn, mx]: trilinear the range itself
   // (F is a convex combination of corners, and the lerps round monotonically,
@@ -81,10 +82,10 @@ MacroRange MacroRange::build(const Grid& grid, const FilterSpec& spec) {
   // with a partition of unity and in +- L^3 max|D| without.
   const double L = filter->lebesgue_constant(), L3 = L * L * L;
   const bool unity = filter->conditions().reproduces_constants;
-  tbb::parallel_for(tbb::blocked_range<int>(0, r.mz_), [&](const tbb::blocked_range<int>& range) {
+  tbb::parallel_for(tbb::blocked_range<int>(0, base.n[2]), [&](const tbb::blocked_range<int>& range) {
     for (int mk = range.begin(); mk != range.end(); ++mk)
-      for (int mj = 0; mj < r.my_; ++mj)
-        for (int mi = 0; mi < r.mx_; ++mi) {
+      for (int mj = 0; mj < base.n[1]; ++mj)
+        for (int mi = 0; mi < base.n[0]; ++mi) {
           int f[3], l[3];
           macro_support(mi, grid.nx, filter->taps(), &f[0], &l[0]);
           macro_support(mj, grid.ny, filter->taps(), &f[1], &l[1]);
@@ -98,20 +99,44 @@ MacroRange MacroRange::build(const Grid& grid, const FilterSpec& spec) {
                 mx = std::max(mx, row[i]);
               }
             }
-          const std::size_t at = r.at(mi, mj, mk);
+          const std::size_t at = r.at(0, mi, mj, mk);
           if (linear) {
-            r.lo_[at] = mn;
-            r.hi_[at] = mx;
+            base.lo[at] = mn;
+            base.hi[at] = mx;
             continue;
           }
           const double c = 0.5 * (static_cast<double>(mn) + mx), half = 0.5 * (static_cast<double>(mx) - mn);
           const double big = std::max(std::abs(static_cast<double>(mn)), std::abs(static_cast<double>(mx)));
           const double margin = 1e-9 * L3 * big + 1e-30;
-          r.lo_[at] = float_below(unity ? c - L3 * half : -L3 * big, margin);
-          r.hi_[at] = float_above(unity ? c + L3 * half : L3 * big, margin);
+          base.lo[at] = float_below(unity ? c - L3 * half : -L3 * big, margin);
+          base.hi[at] = float_above(unity ? c + L3 * half : L3 * big, margin);
         }
   });
+  r.build_pyramid();
   return r;
+}
+
+// Level l + 1 bounds the 2x2x2 blocks of level l below each of its blocks,
+// until one block covers the grid.
+void MacroRange::build_pyramid() {
+  while (levels_.back().n[0] > 1 || levels_.back().n[1] > 1 || levels_.back().n[2] > 1) {
+    const Level& fine = levels_.back();
+    Level coarse;
+    for (int a = 0; a < 3; ++a) coarse.n[a] = (fine.n[a] + 1) / 2;
+    const std::size_t count = static_cast<std::size_t>(coarse.n[0]) * coarse.n[1] * coarse.n[2];
+    coarse.lo.assign(count, std::numeric_limits<float>::infinity());
+    coarse.hi.assign(count, -std::numeric_limits<float>::infinity());
+    for (int k = 0; k < fine.n[2]; ++k)
+      for (int j = 0; j < fine.n[1]; ++j)
+        for (int i = 0; i < fine.n[0]; ++i) {
+          const std::size_t f = i + static_cast<std::size_t>(fine.n[0]) * (j + static_cast<std::size_t>(fine.n[1]) * k);
+          const std::size_t c =
+              i / 2 + static_cast<std::size_t>(coarse.n[0]) * (j / 2 + static_cast<std::size_t>(coarse.n[1]) * (k / 2));
+          coarse.lo[c] = std::min(coarse.lo[c], fine.lo[f]);
+          coarse.hi[c] = std::max(coarse.hi[c], fine.hi[f]);
+        }
+    levels_.push_back(std::move(coarse));
+  }
 }
 
 bool MacroRange::matches(const Grid& grid, const FilterSpec& f) const {
@@ -251,7 +276,8 @@ struct Reduce {
 };
 
 // The walk of one ray through the cells: a 3D DDA over cells, with whole
-// macro-cells passed when Reduce::can_skip says they cannot matter.
+// blocks of the bound pyramid passed when Reduce::can_skip says they cannot
+// matter (the coarsest such block).
 template <class Sampler>
 class RayWalk {
  public:
@@ -288,7 +314,8 @@ class RayWalk {
   }
   int extrema(const Cell& p, const IndexRay& r, const int c[3], double t_in, double t_out,
               double out[2]) const;
-  bool skip_macro(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in) const;
+  bool skip_block(const IndexRay& r, const int step[3], double t_end, int level, int c[3], double* t_in) const;
+  int skippable_level(const Reduce& red, const int c[3]) const;
 
   const Sampler& sampler_;
   const MacroRange* ranges_;
@@ -340,19 +367,19 @@ int RayWalk<Sampler>::extrema(const Cell& p, const IndexRay& r, const int c[3], 
   }
 }
 
-// Pass the macro-cell holding cell c: move c and t_in to where the ray
-// enters the next macro-cell. False when the ray ends first.
+// Pass the level-`level` block holding cell c: move c and t_in to where the
+// ray enters the next block. False when the ray ends first.
 template <class Sampler>
-bool RayWalk<Sampler>::skip_macro(const IndexRay& r, const int step[3], double t_end, int c[3],
+bool RayWalk<Sampler>::skip_block(const IndexRay& r, const int step[3], double t_end, int level, int c[3],
                                   double* t_in) const {
-  constexpr int K = MacroRange::kMacro;
-  int m[3] = {c[0] / K, c[1] / K, c[2] / K};
-  // The face of the macro-cell the ray leaves it by.
+  const int B = MacroRange::kMacro << level;
+  int m[3] = {c[0] / B, c[1] / B, c[2] / B};
+  // The face of the block the ray leaves it by.
   int axis = -1;
   double t = kInf;
   for (int ax = 0; ax < 3; ++ax) {
     if (step[ax] == 0) continue;
-    const int bound = step[ax] > 0 ? std::min((m[ax] + 1) * K, cells_[ax]) : m[ax] * K;
+    const int bound = step[ax] > 0 ? std::min((m[ax] + 1) * B, cells_[ax]) : m[ax] * B;
     const double ta = (bound - r.a[ax]) * r.inv[ax];
     if (ta < t) {
       t = ta;
@@ -360,18 +387,33 @@ bool RayWalk<Sampler>::skip_macro(const IndexRay& r, const int step[3], double t
     }
   }
   if (axis < 0 || t >= t_end) return false;
-  const int macros[3] = {ranges_->macro_x(), ranges_->macro_y(), ranges_->macro_z()};
+  const int blocks[3] = {ranges_->blocks_x(level), ranges_->blocks_y(level), ranges_->blocks_z(level)};
   m[axis] += step[axis];
-  if (m[axis] < 0 || m[axis] >= macros[axis]) return false;
+  if (m[axis] < 0 || m[axis] >= blocks[axis]) return false;
   *t_in = std::max(*t_in, t);
   // Enter it: its face cell on the stepped axis, the cell at t (kept inside
-  // the same macro-cell row) on the others.
+  // the same row of blocks) on the others.
   for (int ax = 0; ax < 3; ++ax) {
-    const int lo = m[ax] * K, hi = std::min(lo + K, cells_[ax]) - 1;
+    const int lo = m[ax] * B, hi = std::min(lo + B, cells_[ax]) - 1;
     if (ax == axis) c[ax] = step[ax] > 0 ? lo : hi;
     else c[ax] = cell_at(r, ax, t, false, lo, hi);
   }
   return true;
+}
+
+// The coarsest level whose block holding cell c cannot change the result
+// (-1: not even the macro-cell). A block bounds its children, so the
+// levels that can be skipped are 0 .. the returned one.
+template <class Sampler>
+int RayWalk<Sampler>::skippable_level(const Reduce& red, const int c[3]) const {
+  int level = -1;
+  for (int l = 0; l < ranges_->levels(); ++l) {
+    const int B = MacroRange::kMacro << l;
+    if (!red.can_skip(ranges_->lo(c[0] / B, c[1] / B, c[2] / B, l), ranges_->hi(c[0] / B, c[1] / B, c[2] / B, l)))
+      break;
+    level = l;
+  }
+  return level;
 }
 
 template <class Sampler>
@@ -410,10 +452,9 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
     if (red->done) return count(c);
     // Skip macro-cells that cannot change the result (ch. 8.1).
     if (ranges_) {
-      constexpr int K = MacroRange::kMacro;
-      const int mi = c[0] / K, mj = c[1] / K, mk = c[2] / K;
-      if (red->can_skip(ranges_->lo(mi, mj, mk), ranges_->hi(mi, mj, mk))) {
-        if (!skip_macro(r, step, t_end, c, &t_in)) return end_of_ray();
+      const int level = skippable_level(*red, c);
+      if (level >= 0) {
+        if (!skip_block(r, step, t_end, level, c, &t_in)) return end_of_ray();
         continue;
       }
     }

@@ -105,30 +105,43 @@ struct ProjectionResult {
 // Per macro-cell bounds [lo, hi] of F reconstructed with one filter: build
 // once per (grid, filter) and pass to every project() on that grid.
 // Trilinear takes the cell corners (F is their convex combination); any
-// other filter the samples its taps read, c +- L r (c, r their mid-point
-// and half-range, L the filter's Lebesgue constant), as the shell does.
+// other filter the samples its taps read, c +- L^3 r (c, r their mid-point
+// and half-range, L the filter's Lebesgue constant per axis). Above the
+// macro-cells of kMacro cells a pyramid: level l has blocks of kMacro 2^l
+// cells, each bounding its 2x2x2 children, up to one block for the grid,
+// so a ray passes a large region that cannot matter in one step.
 class MacroRange {
  public:
-  static constexpr int kMacro = 8;  // macro-cell edge in cells
+  static constexpr int kMacro = 8;  // level-0 block edge in cells
   static MacroRange build(const Grid& grid, const FilterSpec& filter);
 
-  int macro_x() const { return mx_; }
-  int macro_y() const { return my_; }
-  int macro_z() const { return mz_; }
-  float lo(int mi, int mj, int mk) const { return lo_[at(mi, mj, mk)]; }
-  float hi(int mi, int mj, int mk) const { return hi_[at(mi, mj, mk)]; }
+  int levels() const { return static_cast<int>(levels_.size()); }
+  // Blocks along each axis at a level (level 0: the macro-cells).
+  int blocks_x(int level = 0) const { return levels_[level].n[0]; }
+  int blocks_y(int level = 0) const { return levels_[level].n[1]; }
+  int blocks_z(int level = 0) const { return levels_[level].n[2]; }
+  int macro_x() const { return blocks_x(); }
+  int macro_y() const { return blocks_y(); }
+  int macro_z() const { return blocks_z(); }
+  float lo(int mi, int mj, int mk, int level = 0) const { return levels_[level].lo[at(level, mi, mj, mk)]; }
+  float hi(int mi, int mj, int mk, int level = 0) const { return levels_[level].hi[at(level, mi, mj, mk)]; }
   const FilterSpec& filter() const { return filter_; }
   // True when built for this grid's size and this filter.
   bool matches(const Grid& grid, const FilterSpec& filter) const;
 
  private:
-  std::size_t at(int mi, int mj, int mk) const {
-    return mi + static_cast<std::size_t>(mx_) * (mj + static_cast<std::size_t>(my_) * mk);
+  struct Level {
+    int n[3] = {0, 0, 0};
+    std::vector<float> lo, hi;
+  };
+  std::size_t at(int level, int mi, int mj, int mk) const {
+    const Level& l = levels_[level];
+    return mi + static_cast<std::size_t>(l.n[0]) * (mj + static_cast<std::size_t>(l.n[1]) * mk);
   }
+  void build_pyramid();
   int nx_ = 0, ny_ = 0, nz_ = 0;
-  int mx_ = 0, my_ = 0, mz_ = 0;
   FilterSpec filter_;
-  std::vector<float> lo_, hi_;
+  std::vector<Level> levels_;
 };
 
 // Throws std::invalid_argument naming the field for a degenerate spec

@@ -457,35 +457,49 @@ TEST(Skip, CallersRangesMustMatch) {
   EXPECT_THROW(project(g, s, 0, &ranges), std::invalid_argument);
 }
 
-// The macro-cell bounds hold every value F takes in the macro-cell.
-TEST(Skip, MacroBoundsContainTheField) {
+// The bounds of every block of every pyramid level hold every value F
+// takes in the block's closed box.
+TEST(Skip, BlockBoundsContainTheField) {
   const Grid g = grid_of(19, 11, 10, [](int i, int j, int k) { return std::sin(i * 1.3) * 100 + j * j - 7 * k; });
   for (const std::string name : {"trilinear", "catmull-rom", "cubic-bspline"}) {
     FilterSpec fs;
     fs.name = name;
     const MacroRange r = MacroRange::build(g, fs);
+    // 18 x 10 x 9 cells: 3 x 2 x 2 macro-cells of 8, then 2 x 1 x 1, then 1.
+    ASSERT_EQ(r.levels(), 3);
     ASSERT_EQ(r.macro_x(), 3);
     ASSERT_EQ(r.macro_y(), 2);
     ASSERT_EQ(r.macro_z(), 2);
+    EXPECT_EQ(r.blocks_x(1), 2);
+    EXPECT_EQ(r.blocks_y(1), 1);
+    EXPECT_EQ(r.blocks_x(2), 1);
     const auto filter = make_filter(fs);
     const Field field(g, *filter);
+    int checked = 0;
     for (double z = 0; z <= 9; z += 0.25)
       for (double y = 0; y <= 10; y += 0.25)
         for (double x = 0; x <= 18; x += 0.25) {
           const double v = field.value({x, y, z});
-          // Every macro-cell whose closed box holds the point.
-          for (int mk = 0; mk < 2; ++mk)
-            for (int mj = 0; mj < 2; ++mj)
-              for (int mi = 0; mi < 3; ++mi) {
-                const int K = MacroRange::kMacro;
-                if (x < mi * K || x > (mi + 1) * K || y < mj * K || y > (mj + 1) * K || z < mk * K ||
-                    z > (mk + 1) * K)
-                  continue;
-                EXPECT_LE(r.lo(mi, mj, mk), v) << name;
-                EXPECT_GE(r.hi(mi, mj, mk), v) << name;
-              }
+          for (int l = 0; l < r.levels(); ++l) {
+            const int B = MacroRange::kMacro << l;
+            for (int mk = 0; mk < r.blocks_z(l); ++mk)
+              for (int mj = 0; mj < r.blocks_y(l); ++mj)
+                for (int mi = 0; mi < r.blocks_x(l); ++mi) {
+                  if (x < mi * B || x > (mi + 1) * B || y < mj * B || y > (mj + 1) * B || z < mk * B ||
+                      z > (mk + 1) * B)
+                    continue;
+                  EXPECT_LE(r.lo(mi, mj, mk, l), v) << name;
+                  EXPECT_GE(r.hi(mi, mj, mk, l), v) << name;
+                  ++checked;
+                }
+          }
         }
+    EXPECT_GT(checked, 3 * 73 * 41 * 37) << name;
   }
+  // The trilinear bounds are tight: the samples' own range.
+  const MacroRange r = MacroRange::build(g, FilterSpec{});
+  EXPECT_EQ(r.lo(0, 0, 0, 2), g.min_value());
+  EXPECT_EQ(r.hi(0, 0, 0, 2), g.max_value());
 }
 
 }  // namespace
