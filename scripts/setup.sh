@@ -14,6 +14,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libcli11-dev
   dicom3tools dcm2niix python3-nibabel
   chromium nodejs orthanc orthanc-dicomweb
+  clang libclang-rt-14-dev
 )
 
 want_asan=0
