@@ -26,20 +26,19 @@ enc_dir="$out/dicom"
 for f in "$out"/dicom/cone_0016.dcm "$out"/dicom/cube_0001.dcm "$out"/dicom/head_0001.dcm; do
   [ -f "$f" ] || continue
   b=$(basename "$f" .dcm)
-  if command -v dcmcrle >/dev/null; then dcmcrle "$f" "$enc_dir/$b-rle.dcm" || true; fi
+  if command -v dcmcrle >/dev/null; then dcmcrle "$f" "$enc_dir/$b-rle.dcm" 2>/dev/null || true; fi
   if command -v dcmcjpeg >/dev/null; then
-    dcmcjpeg --encode-lossless-sv1 "$f" "$enc_dir/$b-jpeg-sv1.dcm" || true
-    dcmcjpeg --encode-lossless "$f" "$enc_dir/$b-jpeg-lossless.dcm" || true
-    dcmcjpeg --encode-extended "$f" "$enc_dir/$b-jpeg-extended.dcm" || true
+    dcmcjpeg --encode-lossless-sv1 "$f" "$enc_dir/$b-jpeg-sv1.dcm" 2>/dev/null || true
+    dcmcjpeg --encode-lossless "$f" "$enc_dir/$b-jpeg-lossless.dcm" 2>/dev/null || true
+    dcmcjpeg --encode-extended "$f" "$enc_dir/$b-jpeg-extended.dcm" 2>/dev/null || true
   fi
   if command -v dcmcjpls >/dev/null; then
-    dcmcjpls --encode-lossless "$f" "$enc_dir/$b-jpls.dcm" || true
-    dcmcjpls --encode-nearlossless "$f" "$enc_dir/$b-jpls-near.dcm" || true
+    dcmcjpls --encode-lossless "$f" "$enc_dir/$b-jpls.dcm" 2>/dev/null || true
   fi
   if command -v dcmconv >/dev/null; then
-    dcmconv --write-xfer-deflated "$f" "$enc_dir/$b-deflated.dcm" || true
-    dcmconv --write-xfer-implicit "$f" "$enc_dir/$b-implicit.dcm" || true
-    dcmconv --write-xfer-big "$f" "$enc_dir/$b-big.dcm" || true
+    dcmconv --write-xfer-deflated "$f" "$enc_dir/$b-deflated.dcm" 2>/dev/null || true
+    dcmconv --write-xfer-implicit "$f" "$enc_dir/$b-implicit.dcm" 2>/dev/null || true
+    dcmconv --write-xfer-big "$f" "$enc_dir/$b-big.dcm" 2>/dev/null || true
   fi
 done
 
@@ -51,7 +50,7 @@ if [ -d "$real" ]; then
     case "$f" in
       *.nii|*.nii.gz) cp "$f" "$out/nifti/real_$name" ;;
       *.md|*.json|*.txt|*.bval|*.bvec) ;;
-      *) if [ "$(dd if="$f" bs=1 skip=128 count=4 2>/dev/null)" = "DICM" ]; then cp "$f" "$out/dicom/real_$name"; fi ;;
+      *) if dd if="$f" bs=1 skip=128 count=4 2>/dev/null | LC_ALL=C grep -aqx DICM; then cp "$f" "$out/dicom/real_$name"; fi ;;
     esac
     n=$((n + 1))
   done < <(find "$real" -type f -size -$((max + 1))c -print0)
