@@ -460,7 +460,11 @@ TEST(Skip, CallersRangesMustMatch) {
 // The bounds of every block of every pyramid level hold every value F
 // takes in the block's closed box.
 TEST(Skip, BlockBoundsContainTheField) {
-  const Grid g = grid_of(19, 11, 10, [](int i, int j, int k) { return std::sin(i * 1.3) * 100 + j * j - 7 * k; });
+  // Hashed values on slopes: every block has its own extremes.
+  const Grid g = grid_of(19, 11, 10, [](int i, int j, int k) {
+    const unsigned h = (i * 73856093u) ^ (j * 19349663u) ^ (k * 83492791u);
+    return static_cast<double>(h % 201) + 50.0 * i - 30.0 * j * j + 20.0 * k;
+  });
   for (const std::string name : {"trilinear", "catmull-rom", "cubic-bspline"}) {
     FilterSpec fs;
     fs.name = name;
@@ -496,10 +500,32 @@ TEST(Skip, BlockBoundsContainTheField) {
         }
     EXPECT_GT(checked, 3 * 73 * 41 * 37) << name;
   }
-  // The trilinear bounds are tight: the samples' own range.
+  // The trilinear bounds are tight: the range of the samples at the
+  // block's closed box of corners, at every level.
   const MacroRange r = MacroRange::build(g, FilterSpec{});
-  EXPECT_EQ(r.lo(0, 0, 0, 2), g.min_value());
-  EXPECT_EQ(r.hi(0, 0, 0, 2), g.max_value());
+  const int n[3] = {g.nx, g.ny, g.nz};
+  for (int l = 0; l < r.levels(); ++l) {
+    const int B = MacroRange::kMacro << l;
+    for (int mk = 0; mk < r.blocks_z(l); ++mk)
+      for (int mj = 0; mj < r.blocks_y(l); ++mj)
+        for (int mi = 0; mi < r.blocks_x(l); ++mi) {
+          const int m[3] = {mi, mj, mk};
+          int first[3], last[3];
+          for (int a = 0; a < 3; ++a) {
+            first[a] = m[a] * B;
+            last[a] = std::min((m[a] + 1) * B, n[a] - 1);
+          }
+          float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+          for (int k = first[2]; k <= last[2]; ++k)
+            for (int j = first[1]; j <= last[1]; ++j)
+              for (int i = first[0]; i <= last[0]; ++i) {
+                lo = std::min(lo, g.at(i, j, k));
+                hi = std::max(hi, g.at(i, j, k));
+              }
+          EXPECT_EQ(r.lo(mi, mj, mk, l), lo) << l << ": " << mi << "," << mj << "," << mk;
+          EXPECT_EQ(r.hi(mi, mj, mk, l), hi) << l << ": " << mi << "," << mj << "," << mk;
+        }
+  }
 }
 
 }  // namespace
