@@ -396,9 +396,13 @@ function tissueControls(t, i, h) {
 function addTissue() {
   if (!state.info || state.tissues.length >= MAX_TISSUES) return;
   const h = state.info.histogram;
-  // CT: skin (-500 HU) see-through over the rest; otherwise mid-range.
-  const ct = h.min < -500 && h.max > -500;
-  state.tissues.push({ iso: ct ? -500 : (h.min + h.max) / 2, color: '#c05050', opacity: ct ? 0.4 : 1, visible: true });
+  // CT: bone (400 HU) or see-through skin (-500 HU), whichever is not shown
+  // yet; otherwise the middle of the range.
+  const free = (iso) => h.min < iso && h.max > iso && state.tissues.every((t) => Math.abs(t.iso - iso) > 100);
+  const tissue = free(400) ? { iso: 400, color: '#f0ead8', opacity: 1 }
+    : free(-500) ? { iso: -500, color: '#c08060', opacity: 0.4 }
+    : { iso: (h.min + h.max) / 2, color: '#c05050', opacity: 1 };
+  state.tissues.push(Object.assign(tissue, { visible: true }));
   renderTissues();
   refresh('still');
 }

@@ -153,8 +153,10 @@ try {
     }
   };
   // The shown image, decoded by the browser, and a screenshot of it.
+  let shots = 0;
   const image = async (name) => {
-    fs.writeFileSync(path.join(artefacts, name + '.png'), await page.locator('#image').screenshot());
+    const file = `${String(++shots).padStart(2, '0')}-${name}.png`;
+    fs.writeFileSync(path.join(artefacts, file), await page.locator('#image').screenshot());
     const { w, h, b64 } = await page.evaluate(async () => {
       const img = document.getElementById('image');
       await img.decode();
@@ -187,14 +189,28 @@ try {
     return page.locator('#readout').textContent();
   };
 
-  // 1. The page picks the head phantom and shows a still render.
+  // 1. The page picks the head phantom and shows a still render. Its first
+  // two status answers say "loading" (intercepted), so the progress bar shows.
+  let fakeLoading = 2;
+  await page.route('**/v1/volumes/head', (route) => {
+    if (fakeLoading-- <= 0) return route.continue();
+    return route.fulfill({ status: 200, contentType: 'application/json',
+                           body: JSON.stringify({ id: 'head', name: 'head', source: 'phantom', status: 'loading',
+                                                  progress: 0.4, stage: 'reading' }) });
+  });
   await page.goto(server.url + '#size=' + S);
+  const bar = await page.waitForFunction(() => !document.getElementById('progress').hidden &&
+                                               document.getElementById('progress-text').textContent,
+                                         null, { timeout: 30000 }).then((h) => h.jsonValue()).catch(() => '');
+  const barWidth = await page.evaluate(() => document.getElementById('progress-bar').style.width);
+  check(bar === 'reading 40%' && barWidth === '40%', `a loading volume shows a progress bar (${bar}, ${barWidth})`);
   await settle('s.stillRenders >= 1', 'the first still render');
   let v = await viewer();
   check(v.volume === 'head', 'the viewer picks the head phantom');
   const options = await page.locator('#volume option').allTextContents();
   check(['sphere', 'cone', 'head'].every((n) => options.some((o) => o.startsWith(n))), 'the phantoms are listed');
-  const first = await image('1-initial');
+  const first = await image('initial');
+  check(await page.locator('#progress').isHidden(), 'the progress bar goes once the volume is ready');
   check(first.w === S && first.h === S, `the still image decodes to ${S}x${S} (${first.w}x${first.h})`);
   check(covered(first) > 0.1 * S * S, `the still image shows a surface (${covered(first)} pixels)`);
   const histBins = await page.evaluate(() => window.isocastViewer.info.histogram.bins.length);
@@ -219,13 +235,13 @@ try {
   await settle(`s.stillRenders >= ${v.still + 1}`, 'the still render after rotating');
   v = await viewer();
   check(v.interactiveAsked >= 8, `dragging asked for interactive renders (${v.interactiveAsked})`);
-  const rotated = await image('2-rotated');
+  const rotated = await image('rotated');
   check(pixelsDiffering(rotated, first) > 1000, `the rotated image differs (${pixelsDiffering(rotated, first)} pixels)`);
 
   // 3. Iso-value: from bone (400 HU) to skin (-500 HU): a new render.
   await setInput('.tissue .iso', -500, 'change');
   await settle(`s.stillRenders >= ${v.still + 1}`, 'the still render after the iso change');
-  const skin = await image('3-iso-skin');
+  const skin = await image('iso-skin');
   check(coverageDiffering(skin, rotated) > 1000, `the skin covers other pixels than the bone (${coverageDiffering(skin, rotated)})`);
   const depthSkin = await readDepthAt(cx, cy);
   check(/\d+\.\d\d mm/.test(depthSkin), `the depth read-out shows mm (${depthSkin})`);
@@ -237,7 +253,7 @@ try {
   await setInput('.tissue .color', '#ff3020', 'input');
   await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite after the colour change');
   v = await viewer();
-  const red = await image('4-colour');
+  const red = await image('colour');
   check(pixelsDiffering(red, skin) > 1000, `a new colour changes the image (${pixelsDiffering(red, skin)} pixels)`);
   check(coverageDiffering(red, skin) === 0, 'a new colour covers exactly the same pixels');
   const [r0, g0] = meanColour(skin), [r1, g1] = meanColour(red);
@@ -255,7 +271,7 @@ try {
   const light = await page.evaluate(() => window.isocastViewer.light);
   check(!light.head && light.az === 60 && light.el === 40, 'the light sliders set a directional light');
   v = await viewer();
-  const lit = await image('5-light');
+  const lit = await image('light');
   check(pixelsDiffering(lit, red) > 1000, `moving the light changes the shading (${pixelsDiffering(lit, red)} pixels)`);
   check(coverageDiffering(lit, red) === 0, 'moving the light covers exactly the same pixels');
   check(v.last.raysCast === 0, `the light change cast no ray (X-Rays-Cast ${v.last.raysCast})`);
@@ -266,31 +282,60 @@ try {
   check(m1.composites_total >= m0.composites_total + 2,
         `composites counted (${m0.composites_total} -> ${m1.composites_total})`);
 
-  // 6. Cut plane: enable, slide deeper along the view axis, flat face. Re-
+  // 6. Tissues: add one (bone under the skin: a render), make the skin see-
+  // through (a re-composite of the kept layers, no ray), remove it (a render).
+  v = await viewer();
+  await page.locator('#add-tissue').click();
+  await settle(`s.stillRenders >= ${v.still + 1}`, 'the render with a second tissue');
+  v = await viewer();
+  const two = await image('two-tissues');
+  const meta2 = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
+  check(meta2.scene && meta2.scene.tissues.length === 2 && meta2.scene.tissues[1].iso === 400,
+        'adding a tissue renders bone (400) as a second tissue');
+  const mt0 = await metrics(server.url);
+  await setInput('.tissue .opacity', 0.3, 'change');
+  await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite with a see-through skin');
+  v = await viewer();
+  const seeThrough = await image('see-through');
+  const mt1 = await metrics(server.url);
+  check(pixelsDiffering(seeThrough, two) > 1000 && v.last.raysCast === 0 && mt1.rays_cast_total === mt0.rays_cast_total,
+        `a see-through skin shows the bone without casting a ray (${pixelsDiffering(seeThrough, two)} pixels, X-Rays-Cast ${v.last.raysCast})`);
+  await setInput('.tissue .opacity', 1, 'change');
+  await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite with an opaque skin');
+  v = await viewer();
+  await page.locator('.tissue .remove').nth(1).click();
+  await settle(`s.stillRenders >= ${v.still + 1}`, 'the render without the second tissue');
+  v = await viewer();
+  check((await page.locator('.tissue').count()) === 1, 'removing a tissue leaves one');
+  const m1b = await metrics(server.url);
+
+  // 7. Cut plane: enable, slide deeper along the view axis, flat face. Re-
   // composites; rays only where the kept layers run out, as X-Rays-Cast says.
   let raysReported = 0;
+  const cutRenderId = v.renderId;
+  const uncut = await image('before-cut');
   await page.locator('#cut-on').check();
   await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite after enabling the cut');
   v = await viewer();
   raysReported += v.last.raysCast;
-  const cut = await image('6-cut-mpr');
-  check(pixelsDiffering(cut, lit) > 1000, `the cut plane changes the image (${pixelsDiffering(cut, lit)} pixels)`);
+  const cut = await image('cut-mpr');
+  check(pixelsDiffering(cut, uncut) > 1000, `the cut plane changes the image (${pixelsDiffering(cut, uncut)} pixels)`);
   await setInput('#cut-offset', 0.3, 'change');
   await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite after moving the cut');
   v = await viewer();
   raysReported += v.last.raysCast;
-  const deeper = await image('7-cut-deeper');
+  const deeper = await image('cut-deeper');
   check(pixelsDiffering(deeper, cut) > 100, `moving the cut plane changes the image (${pixelsDiffering(deeper, cut)} pixels)`);
   await page.locator('#cut-face').selectOption('flat');
   await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite with a flat cut face');
   v = await viewer();
   raysReported += v.last.raysCast;
-  const flat = await image('8-cut-flat');
+  const flat = await image('cut-flat');
   check(pixelsDiffering(flat, deeper) > 100, `a flat cut face differs from the grey-value face (${pixelsDiffering(flat, deeper)} pixels)`);
   const m2 = await metrics(server.url);
-  check(m2.renders_total === m1.renders_total && v.renderId === renderId, 'the cut plane moved without a new render');
-  check(m2.rays_cast_total - m1.rays_cast_total === raysReported,
-        `rays_cast_total grew by the re-cast rays reported in X-Rays-Cast (${m2.rays_cast_total - m1.rays_cast_total} = ${raysReported})`);
+  check(m2.renders_total === m1b.renders_total && v.renderId === cutRenderId, 'the cut plane moved without a new render');
+  check(m2.rays_cast_total - m1b.rays_cast_total === raysReported,
+        `rays_cast_total grew by the re-cast rays reported in X-Rays-Cast (${m2.rays_cast_total - m1b.rays_cast_total} = ${raysReported})`);
   check(raysReported < 3 * S * S, `the cuts re-cast fewer rays than three fresh renders (${raysReported})`);
   await page.locator('#cut-on').uncheck();
   await settle(`s.composites >= ${v.composites + 1}`, 'the re-composite without the cut');
@@ -299,24 +344,29 @@ try {
   v = await viewer();
   await page.locator('#modes button[data-mode="mip"]').click();
   await settle(`s.projections >= ${v.projections + 1}`, 'the MIP');
-  const mip = await image('11-mip');
+  const mip = await image('mip');
   check(mip.w === S && mip.h === S && covered(mip) > 0, 'a MIP image arrives');
   check(pixelsDiffering(mip, lit) > 1000, 'the MIP differs from the iso-surface view');
   v = await viewer();
   await page.locator('#modes button[data-mode="mpr"]').click();
   await settle(`s.projections >= ${v.projections + 1}`, 'the axial MPR');
-  const axial = await image('12-mpr-axial');
+  const axial = await image('mpr-axial');
   check(axial.w === S && covered(axial) > 0 && pixelsDiffering(axial, mip) > 1000, 'an axial MPR arrives and differs from the MIP');
   v = await viewer();
   await setInput('#slice', 0.5, 'change');
   await settle(`s.projections >= ${v.projections + 1}`, 'the MPR of another slice');
-  const slice = await image('13-mpr-slice');
+  const slice = await image('mpr-slice');
   check(pixelsDiffering(slice, axial) > 100, `another slice gives another image (${pixelsDiffering(slice, axial)} pixels)`);
   v = await viewer();
   await page.locator('#plane').selectOption('coronal');
   await settle(`s.projections >= ${v.projections + 1}`, 'the coronal MPR');
-  const coronal = await image('14-mpr-coronal');
+  const coronal = await image('mpr-coronal');
   check(pixelsDiffering(coronal, slice) > 1000, 'the coronal plane differs from the axial one');
+  v = await viewer();
+  await page.locator('#modes button[data-mode="cvp"]').click();
+  await settle(`s.projections >= ${v.projections + 1}`, 'the CVP');
+  const cvp = await image('cvp');
+  check(cvp.w === S && covered(cvp) > 0 && pixelsDiffering(cvp, coronal) > 1000, 'a CVP image arrives');
   await page.locator('#modes button[data-mode="3d"]').click();
   await settle('s.mode === "3d" && s.last.kind === "render"', 'back to the 3D view');
 
@@ -328,7 +378,7 @@ try {
   v = await viewer();
   await page.locator('#volume').selectOption('colon');
   await settle(`s.info && s.info.id === 'colon' && s.stillRenders >= ${v.still + 1}`, 'the colon phantom');
-  const outside = await image('16-colon');
+  const outside = await image('colon');
   check(covered(outside) > 0, 'the colon phantom shows its lumen');
   // Leg A (world x = -40, z from -60 up) on the image: right = +L, up = +S.
   const colon = await page.evaluate(() => {
@@ -342,7 +392,7 @@ try {
   await page.mouse.dblclick(ibox.x + legU * ibox.width, ibox.y + legV * ibox.height);
   await settle(`s.endo.on && s.stillRenders >= ${v.still + 1} && s.last.kind === 'render'`, 'the endoscopic render');
   v = await viewer();
-  const endo = await image('17-endoscopy');
+  const endo = await image('endoscopy');
   const meta = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
   const cam = meta.scene ? meta.scene.camera : {};
   const p = cam.position || [NaN, NaN, NaN];
@@ -356,11 +406,11 @@ try {
   await page.keyboard.press('e');
   await settle(`s.stillRenders >= ${v.still + 1}`, 'the render after flying');
   v = await viewer();
-  const flown = await image('18-endoscopy-flown');
+  const flown = await image('endoscopy-flown');
   check(pixelsDiffering(flown, endo) > 1000, `flying forward and turning changes the view (${pixelsDiffering(flown, endo)} pixels)`);
   await setInput('#fov', 170, 'input');
   await settle(`s.stillRenders >= ${v.still + 1}`, 'the 170 degree render');
-  const wide = await image('19-endoscopy-170');
+  const wide = await image('endoscopy-170');
   const meta170 = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
   check(meta170.scene && meta170.scene.camera.fov_deg === 170, 'the field of view slider reaches 170 degrees');
   check(covered(wide) === S * S && pixelsDiffering(wide, flown) > 1000, 'the 170 degree view is covered and wider');
@@ -369,7 +419,7 @@ try {
   check(v.errors.length === 0, 'the viewer reported no error ' + JSON.stringify(v.errors));
   check(consoleErrors.length === 0, 'no console errors ' + JSON.stringify(consoleErrors));
   check(failedRequests.length === 0, 'no failed requests ' + JSON.stringify(failedRequests));
-  await page.screenshot({ path: path.join(artefacts, '15-page.png') });
+  await page.screenshot({ path: path.join(artefacts, 'page.png') });
 
   // 9. A refused request shows the server's message in the page.
   await page.evaluate(() => window.isocastViewer.chooseVolume('no-such-volume'));
