@@ -53,7 +53,8 @@ const char* mode_name(ProjectionMode m) {
 void run_project(const ProjectOptions& opt) {
   if (opt.out.empty() && opt.values.empty() && !opt.stats)
     throw std::invalid_argument("nothing to do: give --out, --values or --stats");
-  // Load.
+  // The spec's text first (a missing file fails before any loading), then the volume.
+  const std::string spec_text = read_text(opt.spec);
   Volume volume;
   if (opt.input.empty()) {
     volume = builtin_volume();
@@ -68,7 +69,7 @@ void run_project(const ProjectOptions& opt) {
   // Spec (errors name the spec file and the field), then the projection.
   ProjectionSpec spec;
   try {
-    spec = parse_projection(read_text(opt.spec), grid);
+    spec = parse_projection(spec_text, grid);
   } catch (const std::invalid_argument& e) {
     throw IoError(opt.spec, e.what());
   }

@@ -100,12 +100,13 @@ TEST(CliProject, ErrorsNameTheFileAndField) {
   const auto spec = dir / "bad.json";
   write(spec, R"({"mode": "mip", "slab": {"near": 5, "far": 1}})");
   std::string out;
-  EXPECT_NE(testing::run(exe() + " project --spec " + spec.string() + " --stats", &out), 0);
+  const std::string input = " --input " + volume_file(dir).string();
+  EXPECT_NE(testing::run(exe() + " project" + input + " --spec " + spec.string() + " --stats", &out), 0);
   EXPECT_NE(out.find(spec.string() + ": slab.far:"), std::string::npos) << out;
   EXPECT_NE(testing::run(exe() + " project --spec " + (dir / "missing.json").string() + " --stats", &out), 0);
   EXPECT_NE(out.find("missing.json"), std::string::npos) << out;
   write(spec, R"({"mode": "mip"})");
-  EXPECT_NE(testing::run(exe() + " project --spec " + spec.string(), &out), 0);
+  EXPECT_NE(testing::run(exe() + " project" + input + " --spec " + spec.string(), &out), 0);
   EXPECT_NE(out.find("nothing to do"), std::string::npos) << out;
 }
 
