@@ -83,6 +83,13 @@ function covered(a) {
   return n;
 }
 
+// Pixels brighter than black (projections are grey PNGs, 0 where nothing is).
+function bright(a) {
+  let n = 0;
+  for (let i = 0; i < a.data.length; i += 4) if (a.data[i] + a.data[i + 1] + a.data[i + 2] > 0) ++n;
+  return n;
+}
+
 // Pixels covered in one image and not in the other.
 function coverageDiffering(a, b) {
   let n = 0;
@@ -345,13 +352,13 @@ try {
   await page.locator('#modes button[data-mode="mip"]').click();
   await settle(`s.projections >= ${v.projections + 1}`, 'the MIP');
   const mip = await image('mip');
-  check(mip.w === S && mip.h === S && covered(mip) > 0, 'a MIP image arrives');
+  check(mip.w === S && mip.h === S && bright(mip) > 0.1 * S * S, 'a MIP image arrives');
   check(pixelsDiffering(mip, lit) > 1000, 'the MIP differs from the iso-surface view');
   v = await viewer();
   await page.locator('#modes button[data-mode="mpr"]').click();
   await settle(`s.projections >= ${v.projections + 1}`, 'the axial MPR');
   const axial = await image('mpr-axial');
-  check(axial.w === S && covered(axial) > 0 && pixelsDiffering(axial, mip) > 1000, 'an axial MPR arrives and differs from the MIP');
+  check(axial.w === S && bright(axial) > 0.1 * S * S && pixelsDiffering(axial, mip) > 1000, 'an axial MPR arrives and differs from the MIP');
   v = await viewer();
   await setInput('#slice', 0.5, 'change');
   await settle(`s.projections >= ${v.projections + 1}`, 'the MPR of another slice');
@@ -366,7 +373,7 @@ try {
   await page.locator('#modes button[data-mode="cvp"]').click();
   await settle(`s.projections >= ${v.projections + 1}`, 'the CVP');
   const cvp = await image('cvp');
-  check(cvp.w === S && covered(cvp) > 0 && pixelsDiffering(cvp, coronal) > 1000, 'a CVP image arrives');
+  check(cvp.w === S && bright(cvp) > 0 && pixelsDiffering(cvp, coronal) > 1000, 'a CVP image arrives');
   await page.locator('#modes button[data-mode="3d"]').click();
   await settle('s.mode === "3d" && s.last.kind === "render"', 'back to the 3D view');
 
