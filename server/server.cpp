@@ -784,26 +784,31 @@ void Server::Impl::post_composite(const httplib::Request& req, httplib::Response
   }
   const Scene scene = changed_scene(e->scene, body);
   const auto t0 = Clock::now();
-  const CutFaceField faces(*e->grid, scene);
   std::int64_t rays = 0;
   Image8 image;
   if (missing_layers(e->frame, scene).empty()) {
+    const CutFaceField faces(*e->grid, scene);
     image = Compositor(faces.field.get()).composite(e->frame, scene);
   } else {
     // Kept layers run out under the new cut planes: cast those pairs again,
-    // on the render pool, into a copy of the stored frame.
-    image = run_on_pool<Image8>(&req, "", [&, this] {
+    // on the render pool, into a copy of the stored frame. The job owns all
+    // it uses: it may outlive this request (client gone, timeout).
+    const int threads = config.render_threads;
+    auto [img, cast] = run_on_pool<std::pair<Image8, std::int64_t>>(&req, "", [e, scene, threads, this] {
       LayerFrame frame = e->frame;
       int built = 0;
       double build_ms = 0;
       const LayerRenderer renderer(*e->grid, e->scene, shells_for(e->volume, *e->grid, e->scene, &built, &build_ms));
-      rays = renderer.update(&frame, scene, config.render_threads);
-      return Compositor(faces.field.get()).composite(frame, scene);
+      const std::int64_t n = renderer.update(&frame, scene, threads);
+      metrics.rays += n;
+      const CutFaceField faces(*e->grid, scene);
+      return std::make_pair(Compositor(faces.field.get()).composite(frame, scene), n);
     });
+    image = std::move(img);
+    rays = cast;
   }
   const std::vector<std::uint8_t> png = encode_png(image, png_level(quality));
   const double ms = ms_since(t0);
-  metrics.rays += rays;
   ++metrics.composites;
   {
     std::lock_guard lock(metrics.mutex);
