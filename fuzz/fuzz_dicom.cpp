@@ -1,9 +1,13 @@
-// libFuzzer: one input = the bytes of one DICOM file. It goes through the
-// header reader and the frame decoder exactly as load_dicom calls them, then
-// through load_dicom itself (scan, series analysis, decoding, rescale).
+// libFuzzer: one input = the bytes of one DICOM file, loaded by load_dicom:
+// the header reader (dicom::read_header: structure pre-scan, DCMTK header
+// parse), series analysis, the frame decoder (dicom::decode_frames: native,
+// RLE, JPEG, JPEG-LS, JPEG 2000, mosaics) and rescale. When the series
+// analysis refuses a file whose header is sound (geometry), its frames are
+// still decoded through decode_frames, so the decoders see those inputs too.
 // Anything but a clean return or an isocast::IoError is a finding.
 #include <cstdint>
 #include <numeric>
+#include <string_view>
 #include <vector>
 
 #include "fuzz/fuzz_util.h"
@@ -34,12 +38,14 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   static const auto file = isocast::fuzz::scratch_file("fuzz_dicom", ".dcm");
   isocast::fuzz::write_input(file, data, size);
   try {
-    const auto header = isocast::dicom::read_header(file);
-    if (header && header->problem.empty()) decode_all(*header);
-  } catch (const isocast::IoError&) {
+    isocast::load_dicom(file, {});
+    return 0;
+  } catch (const isocast::IoError& e) {
+    if (std::string_view(e.what()).find("series ") == std::string_view::npos) return 0;
   }
   try {
-    isocast::load_dicom(file, {});
+    const auto header = isocast::dicom::read_header(file);
+    if (header && header->problem.empty()) decode_all(*header);
   } catch (const isocast::IoError&) {
   }
   return 0;

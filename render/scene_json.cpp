@@ -282,7 +282,7 @@ Scene parse_scene(const std::string& json_text, const Scene& base) {
   json j;
   try {
     j = json::parse(json_text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for numbers such as 1e400
     throw std::invalid_argument(std::string("scene: not valid JSON: ") + e.what());
   }
   only_keys(j, "", {"width", "height", "camera", "tissues", "filter", "gradient", "accuracy",
@@ -338,7 +338,7 @@ Scene apply_changes(const Scene& base, const std::string& changes_text) {
   json j;
   try {
     j = json::parse(changes_text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for numbers such as 1e400
     throw std::invalid_argument(std::string("changes: not valid JSON: ") + e.what());
   }
   only_keys(j, "changes", {"tissues", "cut_planes", "light"});

@@ -65,10 +65,16 @@ for h in "${harnesses[@]}"; do
   mkdir -p "$work" "$crashes"
   log="$build/logs/$h.log"
   echo "fuzz.sh: $h for $seconds s (log $log)"
+  opts=(-max_len=262144 -malloc_limit_mb=64 -rss_limit_mb=2048 -timeout=30
+        -dict="$root/fuzz/$(dict_of "$h").dict" -artifact_prefix="$crashes/")
   set +e
-  "$build/fuzz/$h" -max_total_time="$seconds" -max_len=262144 -malloc_limit_mb=64 -rss_limit_mb=2048 \
-    -timeout=30 -print_final_stats=1 -dict="$root/fuzz/$(dict_of "$h").dict" \
-    -artifact_prefix="$crashes/" "$work" "$seeds/$(seed_of "$h")" >"$log" 2>&1
+  if [ -z "$(ls -A "$work")" ]; then
+    # First run: keep the seeds that add coverage (a merge), so later runs
+    # start from a small corpus instead of re-reading every seed.
+    echo "fuzz.sh: $h: merging $(ls "$seeds/$(seed_of "$h")" | wc -l) seeds into $work"
+    "$build/fuzz/$h" -merge=1 "${opts[@]}" "$work" "$seeds/$(seed_of "$h")" >"$build/logs/$h-merge.log" 2>&1
+  fi
+  "$build/fuzz/$h" -max_total_time="$seconds" -print_final_stats=1 "${opts[@]}" "$work" >"$log" 2>&1
   rc=$?
   set -e
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
