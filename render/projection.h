@@ -28,10 +28,11 @@
 // field along the ray is a cubic whose maximum may lie between two faces:
 // `exact` (trilinear only) also samples the cubic's extrema inside each cell
 // (the roots of its derivative), which makes the result the true maximum of
-// the trilinear field along the ray. Macro-cells whose bound on F cannot
-// raise the running maximum (lower the running minimum) are passed without
-// sampling (section 8.1, closing paragraph); skipping never changes the
-// result, bit for bit (the bound is conservative).
+// the trilinear field along the ray. Macro-cells (and the coarsest block of
+// the bound pyramid, MacroRange) whose bound on F cannot raise the running
+// maximum (lower the running minimum) are passed without sampling (section
+// 8.1, closing paragraph); skipping never changes the result, bit for bit
+// (the bound holds every value a sample there could take).
 //
 // CVP: along each ray, the first sample above `threshold` starts the first
 // vessel; the walk follows it while the samples stay above the threshold and
