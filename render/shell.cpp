@@ -8,7 +8,8 @@
 //    rows and the two columns of a cell with 64-bit words, AND the two.
 //  - Any other filter: the samples i-1..i+2 per axis (clamped), whose
 //    range has mid-point c and half-range r, bound F by c +- L r, L the
-//    Lebesgue constant (F - c = sum w (D - c) with sum w = 1, sum |w| <= L).
+//    Lebesgue constant (F - c = sum w (D - c) with sum w = 1, sum |w| <= L^3
+//    for the per-axis constant L of a separable filter).
 //    Their min/max is reduced separably, one slab of cells at a time.
 #include "render/shell.h"
 
@@ -302,13 +303,14 @@ class ShellBuilder {
   }
 
   // The cell bound from its support range: c +- L r with a partition of
-  // unity, else +- L max|D|; kept when an iso-value lies strictly inside.
+  // unity, else +- L max|D|, where L is the 3D constant of the separable
+  // filter, sum |wx wy wz| = (sum |w|)^3, the cube of the per-axis one; kept when an iso-value lies strictly inside.
   // First a branch-free pass (it vectorises): not all below the lowest nor
   // all above the highest iso-value; then, with several, the candidates
   // must not lie between two consecutive ones; then the bits are packed.
   void set_bounded_row(std::uint64_t* out, const float* mn, const float* mx,
                        std::vector<std::uint8_t>* keep_buf) const {
-    const double L = filter_.lebesgue_constant();
+    const double L1 = filter_.lebesgue_constant(), L = L1 * L1 * L1;
     const bool unity = filter_.conditions().reproduces_constants;
     const std::vector<float>& q = s_.isos_;
     const double qmin = q.front(), qmax = q.back();

@@ -76,7 +76,9 @@ bool naive_bounded(const Grid& g, const Filter& h, int i, int j, int k, const st
         mn = std::min(mn, g.at_clamped(x, y, z));
         mx = std::max(mx, g.at_clamped(x, y, z));
       }
-  const double c = 0.5 * (double(mn) + mx), r = 0.5 * (double(mx) - mn), L = h.lebesgue_constant();
+  // A separable 3D filter: sum |wx wy wz| = (sum |w|)^3 <= L^3.
+  const double L1 = h.lebesgue_constant(), L = L1 * L1 * L1;
+  const double c = 0.5 * (double(mn) + mx), r = 0.5 * (double(mx) - mn);
   for (float q : isos)
     if (c - L * r < q && q < c + L * r) return true;
   return false;
@@ -93,6 +95,28 @@ void expect_shell_equals(const Shell& s, Pred&& pred) {
         ASSERT_EQ(s.contains(i, j, k), want) << "cell " << i << " " << j << " " << k;
       }
   EXPECT_EQ(s.stats().cells_in_shell, count);
+}
+
+// The worst case of a negative-lobe filter: samples signed like the 3D
+// weights at the cell centre, s_i s_j s_k with s = (-1, 1, 1, -1), so F there
+// is sum |wx wy wz| = (1/16 + 9/16 + 9/16 + 1/16)^3 = 1.953125, far above
+// the bound with the per-axis constant, c + L r = 1.2504. The surface F = 1.5 crosses the centre cell: the
+// shell must keep it.
+TEST(Shell, NegativeLobesBoundedByTheCubeOfTheLebesgueConstant) {
+  const auto h = make_filter("catmull-rom");
+  const float s[4] = {-1, 1, 1, -1};
+  std::vector<float> v;
+  for (int k = 0; k < 4; ++k)
+    for (int j = 0; j < 4; ++j)
+      for (int i = 0; i < 4; ++i) v.push_back(s[i] * s[j] * s[k]);
+  const Grid g = Grid::make(4, 4, 4, std::move(v));
+  const Field f(g, *h);
+  const double centre = f.value(Vec3{1.5, 1.5, 1.5});
+  ASSERT_DOUBLE_EQ(centre, 1.953125);
+  ASSERT_GT(1.5, h->lebesgue_constant());  // beyond the per-axis bound
+  ASSERT_LT(f.value(Vec3{1, 1, 1}), 1.5);  // a sample of the cell: F = 1 there
+  const Shell shell = Shell::build(g, *h, {1.5f});
+  EXPECT_TRUE(shell.contains(1, 1, 1));
 }
 
 TEST(Shell, TrilinearEqualsNaiveOnRandomVolumes) {
@@ -252,11 +276,11 @@ std::int64_t check_conservative(const Grid& g, const Filter& h, const std::vecto
 }
 
 TEST(Shell, ConservativeForEveryFilter) {
-  const Grid g = smooth_grid(13, 3);
+  const Grid g = smooth_grid(19, 3);
   for (const auto& h : all_filters()) {
     SCOPED_TRACE(h->name());
     const std::int64_t skipped = check_conservative(g, *h, {2.3f, 3.9f});
-    EXPECT_GT(skipped, 12 * 12 * 12 / 6);  // the test is not vacuous
+    EXPECT_GT(skipped, 18 * 18 * 18 / 8);  // the test is not vacuous
   }
 }
 
