@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# ThreadSanitizer run of the multi-threaded tests: the renderer and its
+# TBB-parallel parts, the DICOM loader, the HTTP service and its load and
+# fault tests. Builds build-tsan/ (RelWithDebInfo, -DISOCAST_TSAN=ON) with
+# only those targets, then runs them with halt_on_error=1: any report fails.
+#   scripts/tsan.sh               build and run
+#   scripts/tsan.sh --build-only  build only
+# JOBS=N limits the build's parallelism (default: every core).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+build_only=0
+for a in "$@"; do
+  case "$a" in
+    --build-only) build_only=1 ;;
+    *) echo "tsan.sh: unknown option $a" >&2; exit 2 ;;
+  esac
+done
+
+# The test binaries whose code runs on more than one thread.
+TARGETS=(test_render test_render_shell test_scenes test_dicom test_server test_server_faults)
+
+launcher=()
+if command -v ccache >/dev/null; then
+  launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+fi
+cmake -S . -B build-tsan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DISOCAST_TSAN=ON \
+  -DISOCAST_BENCH=OFF "${launcher[@]}" >/dev/null
+cmake --build build-tsan -j "${JOBS:-$(nproc)}" --target "${TARGETS[@]}"
+[ "$build_only" -eq 1 ] && exit 0
+
+# halt_on_error: the first race fails its test binary. The suppressions
+# file names only reports from inside libraries we do not build.
+export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 history_size=4 suppressions=$PWD/scripts/tsan.supp"
+regex="^($(IFS='|'; echo "${TARGETS[*]}"))\$"
+echo "== tests (ThreadSanitizer)"
+ctest --test-dir build-tsan --output-on-failure -R "$regex"
