@@ -561,7 +561,7 @@ bool starts_frame(const Fragment& fr, bool j2k) {
 
 // JPEG, JPEG-LS and JPEG 2000 codestreams end with the marker FF D9 (EOI /
 // EOC; ISO 10918-1 B.2.1, 14495-1, 15444-1 A.4.4), before at most a few
-// zero padding bytes: a frame without it is truncated.
+// padding bytes: a frame without it is truncated.
 void check_jpeg_ends(const FileInfo& f, const std::vector<Fragment>& frags, const std::string& name, bool j2k) {
   std::vector<std::size_t> last;  // index of each frame's last fragment
   if (f.frames == 1) {
@@ -576,7 +576,8 @@ void check_jpeg_ends(const FileInfo& f, const std::vector<Fragment>& frags, cons
   for (std::size_t n = 0; n < last.size(); ++n) {
     const Fragment& fr = frags[last[n]];
     std::size_t end = fr.size;
-    while (end > 0 && fr.size - end < 8 && fr.data[end - 1] == 0x00) --end;  // padding to even length
+    // Padding to an even length: 0x00, or 0xFF (pydicom's MR2_J2KR.dcm).
+    while (end > 2 && fr.size - end < 8 && (fr.data[end - 1] == 0x00 || fr.data[end - 1] == 0xFF)) --end;
     if (end < 2 || fr.data[end - 2] != 0xFF || fr.data[end - 1] != 0xD9)
       throw IoError(f.path.string(), describe_tag(Tag::PixelData) + ": " + name + " frame " + std::to_string(n) +
                                          " does not end with the end-of-image marker FF D9 (truncated or corrupt)");
@@ -651,6 +652,9 @@ class ByteSource {
   virtual bool skip(std::uint64_t n) = 0;
   // Bytes left when known (a file), else nullopt (a deflated stream).
   virtual std::optional<std::uint64_t> left() const = 0;
+  // After a failed read: true when the data simply ended (a file, or a
+  // deflate stream that reached its end marker), false when it is corrupt.
+  virtual bool ended_cleanly() const { return true; }
   std::uint64_t pos = 0;
 };
 
@@ -697,8 +701,12 @@ class InflateSource : public ByteSource {
     while (z_.avail_out > 0) {
       if (z_.avail_in == 0 && !refill()) return false;
       const int rc = inflate(&z_, Z_NO_FLUSH);
-      if (rc == Z_STREAM_END && z_.avail_out > 0) return false;
-      if (rc != Z_OK && rc != Z_STREAM_END && rc != Z_BUF_ERROR) return false;
+      if (rc == Z_STREAM_END) {
+        ended_ = true;
+        if (z_.avail_out > 0) return false;
+        break;
+      }
+      if (rc != Z_OK && rc != Z_BUF_ERROR) return false;  // corrupt: not ended_
       if (rc == Z_BUF_ERROR && z_.avail_in == 0 && !refill()) return false;
     }
     pos += n;
@@ -714,6 +722,7 @@ class InflateSource : public ByteSource {
     return true;
   }
   std::optional<std::uint64_t> left() const override { return std::nullopt; }
+  bool ended_cleanly() const override { return ended_; }
 
  private:
   bool refill() {
@@ -728,6 +737,7 @@ class InflateSource : public ByteSource {
   z_stream z_{};
   std::uint8_t buf_[16384];
   bool ok_ = false;
+  bool ended_ = false;  // Z_STREAM_END seen
 };
 
 enum class Syntax { ImplicitLittle, ExplicitLittle, ExplicitBig };
@@ -738,10 +748,23 @@ struct ElementHeader {
   std::uint32_t length = 0;
 };
 
+// "PixelData (7FE0,0010)", or "(0009,1001)" for a tag the dictionary lacks.
 std::string tag_text(std::uint16_t g, std::uint16_t e) {
   char buf[16];
   std::snprintf(buf, sizeof buf, "(%04X,%04X)", g, e);
-  return buf;
+  DcmTag tag(g, e);
+  const char* name = tag.getTagName();
+  if (g == 0xFFFE || !name || std::strcmp(name, DcmTag_ERROR_TagName) == 0) return buf;
+  return std::string(name) + " " + buf;
+}
+
+// Explicit VR: the VRs with a 2-byte length (PS3.5 7.1.2); every other VR,
+// including unknown ones (as DCMTK reads them), has 2 reserved bytes and a
+// 4-byte length.
+bool uses_long_length(const char* vr) {
+  static constexpr const char* kShort[] = {"AE", "AS", "AT", "CS", "DA", "DS", "DT", "FL", "FD", "IS", "LO",
+                                           "LT", "PN", "SH", "SL", "SS", "ST", "TM", "UI", "UL", "US"};
+  return std::none_of(std::begin(kShort), std::end(kShort), [&](const char* v) { return v[0] == vr[0] && v[1] == vr[1]; });
 }
 
 struct StructureError {
@@ -758,7 +781,8 @@ class StructureWalker {
     while (!end || src_.pos < *end) {
       ElementHeader h;
       if (!read_tag(h)) {
-        if (top && !end) return;  // the end of the file ends the dataset
+        if (top && !end && src_.ended_cleanly()) return;  // the end of the file ends the dataset
+        if (!src_.ended_cleanly()) fail("the deflated dataset is corrupt (zlib cannot inflate it)");
         fail("the file ends inside an item with undefined length (no item delimiter)");
       }
       if (h.group == 0xFFFE) {
@@ -794,10 +818,7 @@ class StructureWalker {
     if (!src_.read(b, 4)) fail("the file ends inside the header of " + tag_text(0xFFFE, 0));
     v = u32(b);
   }
-  static bool long_length_vr(const char* vr) {
-    static constexpr const char* kLong[] = {"OB", "OD", "OF", "OL", "OV", "OW", "SQ", "SV", "UC", "UN", "UR", "UT", "UV"};
-    return std::any_of(std::begin(kLong), std::end(kLong), [&](const char* v) { return v[0] == vr[0] && v[1] == vr[1]; });
-  }
+  static bool long_length_vr(const char* vr) { return uses_long_length(vr); }
   void read_vr_and_length(ElementHeader& h) {
     const std::string where = tag_text(h.group, h.element);
     std::uint8_t b[4];
@@ -915,7 +936,7 @@ std::optional<std::string> walk_meta(FileSource& src) {
       throw StructureError{"invalid VR bytes in the header of " + tag_text(group, element)};
     std::uint32_t length = std::uint32_t(b[7] << 8 | b[6]);
     const char vr[2] = {static_cast<char>(b[4]), static_cast<char>(b[5])};
-    if ((vr[0] == 'O' && vr[1] == 'B') || (vr[0] == 'U' && (vr[1] == 'N' || vr[1] == 'T'))) {
+    if (uses_long_length(vr)) {
       std::uint8_t l[4];
       if (!src.read(l, 4)) throw StructureError{"the file ends inside the file meta information"};
       length = std::uint32_t(l[3]) << 24 | std::uint32_t(l[2]) << 16 | std::uint32_t(l[1]) << 8 | l[0];

@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include "io/dicom.h"
+#include "io/error.h"
 #include "render/scene.h"
 #include "render/scene_json.h"
 #include "server/server.h"
@@ -63,6 +65,26 @@ TEST(FuzzRegressions, NumberOverflowNamesTheProblem) {
     FAIL() << "accepted";
   } catch (const std::invalid_argument& e) {
     EXPECT_NE(std::string(e.what()).find("number overflow"), std::string::npos) << e.what();
+  }
+}
+
+// fuzz_dicom: every input is refused with an IoError naming the file.
+// oom_deflated: (0002,0010) with the unknown VR "UA", which DCMTK reads with
+// a 4-byte length (775,040,561) and allocated when the header was read; the
+// structure pre-scan took the VR as 2-byte and missed it. Now refused first.
+TEST(FuzzRegressions, DicomInputsAreIoErrors) {
+  const auto files = inputs("dicom_");
+  ASSERT_FALSE(files.empty());
+  for (const auto& f : files) {
+    try {
+      load_dicom(f, {});
+      ADD_FAILURE() << f << ": loaded";
+    } catch (const IoError& e) {
+      EXPECT_NE(std::string(e.what()).find(f.string()), std::string::npos) << e.what();
+      if (f.filename().string().find("oom_deflated") != std::string::npos)
+        EXPECT_NE(std::string(e.what()).find("Value Length 775040561 of TransferSyntaxUID (0002,0010) exceeds"),
+                  std::string::npos) << e.what();
+    }
   }
 }
 
