@@ -43,7 +43,7 @@ void run_serve(const ServeOptions& opt, const CLI::App& cmd) {
   std::printf("isocast serve: stopping, draining requests in flight (at most %g s)\n", config.drain_timeout_s);
   std::fflush(stdout);
   const int drained = srv.drain(config.drain_timeout_s);
-  std::printf("isocast serve: stopped (%d request%s were in flight)\n", drained, drained == 1 ? "" : "s");
+  std::printf("isocast serve: stopped (%d request%s in flight when it began)\n", drained, drained == 1 ? "" : "s");
   std::fflush(stdout);
 }
 
