@@ -38,7 +38,13 @@ CC=clang CXX=clang++ cmake -S "$root" -B "$build" -G Ninja -DCMAKE_BUILD_TYPE=Re
 cmake --build "$build" -j2 --target fuzzers
 
 seeds="$build/corpus"
-bash "$root/fuzz/make_corpus.sh" "$build" "$seeds"
+# Seeds are read only when a harness's work corpus is empty (its first run).
+for h in "${harnesses[@]}"; do
+  if [ -z "$(ls -A "$build/corpus-work/$h" 2>/dev/null)" ]; then
+    bash "$root/fuzz/make_corpus.sh" "$build" "$seeds"
+    break
+  fi
+done
 
 dict_of() {
   case "$1" in
