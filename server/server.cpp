@@ -58,9 +58,11 @@ struct HttpError : std::runtime_error {
 // A superseded request is not a failure: answered 204 with X-Superseded.
 struct SupersededAnswer {};
 
+// Strings from the request (paths, keys) may be invalid UTF-8: replaced
+// by U+FFFD rather than failing the answer.
 void send_json(httplib::Response& res, const json& j, int status = 200) {
   res.status = status;
-  res.set_content(j.dump(), "application/json");
+  res.set_content(j.dump(-1, ' ', false, json::error_handler_t::replace), "application/json");
 }
 
 void send_error(httplib::Response& res, int status, const std::string& msg, const std::string& field) {

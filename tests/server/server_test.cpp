@@ -536,6 +536,16 @@ TEST_F(ServerTest, ProjectionsAnswerTheWindowedImageCachedByContent) {
   EXPECT_EQ(running->post("/v1/projections", mip)->status, 400);  // no volume
 }
 
+TEST_F(ServerTest, InvalidUtf8InAPathGetsAJsonErrorAndTheServerGoesOn) {
+  // The 404 body quotes the path: its bytes are replaced (U+FFFD), not fatal.
+  auto r = running->client->Get("/v1/\xF5\xF5nope");
+  ASSERT_TRUE(r);
+  EXPECT_EQ(r->status, 404);
+  const json e = json::parse(r->body);
+  EXPECT_NE(e["error"].get<std::string>().find("\xEF\xBF\xBD"), std::string::npos) << r->body;
+  EXPECT_EQ(running->client->Get("/v1/metrics")->status, 200);
+}
+
 TEST_F(ServerTest, ServesTheViewer) {
   auto page = running->client->Get("/");
   ASSERT_EQ(page->status, 200);
