@@ -207,8 +207,8 @@ TEST_F(HostileDicom, PixelDataValueLengthLargerThanTheFile) {
   const std::size_t at = find_element(b, 0x7FE0, 0x0010);
   set_u32(b, at + 8, 0x7FFFFFFE);
   const std::string e = load_error(b);
-  EXPECT_TRUE(has(e, "Value Length 2147483646 of (7FE0,0010) exceeds the 512 bytes left in the file")) << e;
-  EXPECT_TRUE(has(described_problem(), "Value Length 2147483646 of (7FE0,0010)"));
+  EXPECT_TRUE(has(e, "Value Length 2147483646 of PixelData (7FE0,0010) exceeds the 512 bytes left in the file")) << e;
+  EXPECT_TRUE(has(described_problem(), "Value Length 2147483646 of PixelData (7FE0,0010)"));
 }
 
 TEST_F(HostileDicom, ShortValueLengthLargerThanTheFile) {
@@ -216,7 +216,7 @@ TEST_F(HostileDicom, ShortValueLengthLargerThanTheFile) {
   const std::size_t at = find_element(b, 0x0008, 0x103E);  // SeriesDescription, LO: a 2-byte length
   set_u16(b, at + 6, 0xFFF0);
   const std::string e = load_error(b);
-  EXPECT_TRUE(has(e, "Value Length 65520 of (0008,103E) exceeds the")) << e;
+  EXPECT_TRUE(has(e, "Value Length 65520 of SeriesDescription (0008,103E) exceeds the")) << e;
 }
 
 TEST_F(HostileDicom, PixelDataShorterThanRowsColumnsFrames) {
@@ -280,7 +280,7 @@ Bytes insert_before_pixels(const Bytes& base, const Bytes& what) {
 
 TEST_F(HostileDicom, SequenceNested20000DeepUndefinedLengths) {
   const std::string e = load_error(insert_before_pixels(read_bytes(base_), nested_undefined(20000, true)));
-  EXPECT_TRUE(has(e, "sequences nested more than 64 deep (at (0040,0275))")) << e;
+  EXPECT_TRUE(has(e, "sequences nested more than 64 deep (at RequestAttributesSequence (0040,0275))")) << e;
   EXPECT_TRUE(has(described_problem(), "nested more than 64 deep"));
 }
 
@@ -324,7 +324,7 @@ TEST_F(HostileDicom, EndlessSequenceWithoutDelimiters) {
   put_tag(b, 0x0040, 0x0275), b.push_back('S'), b.push_back('Q'), put_u16(b, 0), put_u32(b, 0xFFFFFFFF);
   for (int i = 0; i < 10000; ++i) put_tag(b, 0xFFFE, 0xE000), put_u32(b, 0);
   e = load_error(b);
-  EXPECT_TRUE(has(e, "the file ends inside sequence (0040,0275) with undefined length (no sequence delimiter)")) << e;
+  EXPECT_TRUE(has(e, "the file ends inside sequence RequestAttributesSequence (0040,0275) with undefined length (no sequence delimiter)")) << e;
   EXPECT_TRUE(has(described_problem(), "no sequence delimiter"));
 }
 
