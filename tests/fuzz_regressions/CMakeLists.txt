@@ -1,3 +1,3 @@
 isocast_test(test_fuzz_regressions
   SOURCES fuzz_regressions_test.cpp
-  LIBS isocast_render isocast_server isocast_io)
+  LIBS isocast_render isocast_io)
