@@ -113,10 +113,12 @@ json parse_body(const httplib::Request& req) {
 }
 
 void only_keys(const json& j, const std::string& path, std::initializer_list<const char*> allowed) {
-  for (const auto& [key, value] : j.items())
+  for (const auto& item : j.items()) {
+    const std::string& key = item.key();
     if (std::none_of(allowed.begin(), allowed.end(), [&](const char* a) { return key == a; }))
       throw HttpError(400, (path.empty() ? key : path + "." + key) + ": unknown key",
                       path.empty() ? key : path + "." + key);
+  }
 }
 
 std::string get_string(const json& j, const char* key, bool required) {
