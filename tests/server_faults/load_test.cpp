@@ -177,11 +177,13 @@ TEST_F(LoadTest, SustainedLoadAnswersOnly200304503AndHoldsTheCacheBudget) {
         const int w = 70 + 10 * c + k, h = 96;
         const json scene = head_scene(w, h);
         std::optional<httplib::Result> answer;
-        for (int attempt = 0; attempt < 4; ++attempt) {  // a 503 is retried
+        // A 503 is retried until the render gets through (bounded), so every
+        // scene is rendered and the cache must evict, however slow the build.
+        for (int attempt = 0; attempt < 2000; ++attempt) {
           answer.emplace(post_json(*cli, "/v1/renders", scene));
           record(render_status, *answer);
           if (!*answer || (*answer)->status != 503) break;
-          std::this_thread::sleep_for(std::chrono::milliseconds(20));
+          std::this_thread::sleep_for(std::chrono::milliseconds(25));
         }
         const httplib::Result& r = *answer;
         if (!r || r->status != 200) continue;
@@ -218,7 +220,7 @@ TEST_F(LoadTest, SustainedLoadAnswersOnly200304503AndHoldsTheCacheBudget) {
   }
   for (const auto& [status, n] : composite_status)
     EXPECT_TRUE(status == 200 || status == 404 || status == 503) << n << " composites answered " << status;
-  EXPECT_GE(render_status[200], kClients);  // every client got renders through
+  EXPECT_GE(render_status[200], kClients * kRequests);  // every scene got through
   // Counters: each 503 a rejection, each miss one render.
   EXPECT_EQ(counter(after, "queue", "rejected") - counter(before, "queue", "rejected"), unavailable);
   EXPECT_EQ(counter(after, "renders_total") - counter(before, "renders_total"), misses);
