@@ -10,25 +10,6 @@ function(isocast_fuzzer name)
   target_link_options(${name} PRIVATE -fsanitize=fuzzer)
 endfunction()
 
-# clang 14 cannot capture a structured binding in a lambda (C++20 allows it,
-# P1091; clang supports it from version 16), which server/server.cpp does in
-# only_keys(). Until it does not, this build compiles a copy of server.cpp
-# with that loop spelled without the binding (same behaviour); when the
-# pattern is gone this is a no-op.
-set(_server_cpp ${PROJECT_SOURCE_DIR}/server/server.cpp)
-set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${_server_cpp})
-file(READ ${_server_cpp} _server_text)
-string(REPLACE "for (const auto& [key, value] : j.items())"
-               "for (const auto& item_ : j.items()) if (const std::string key = item_.key(); true)"
-               _server_patched "${_server_text}")
-if(NOT _server_patched STREQUAL _server_text)
-  set(_server_copy ${CMAKE_CURRENT_BINARY_DIR}/server_clang14.cpp)
-  file(CONFIGURE OUTPUT ${_server_copy} CONTENT "${_server_patched}" @ONLY)
-  get_target_property(_server_sources isocast_server SOURCES)
-  list(TRANSFORM _server_sources REPLACE "^server\\.cpp$" "${_server_copy}")
-  set_property(TARGET isocast_server PROPERTY SOURCES ${_server_sources})
-endif()
-
 isocast_fuzzer(fuzz_dicom SOURCES fuzz_dicom.cpp LIBS isocast_io)
 isocast_fuzzer(fuzz_nifti SOURCES fuzz_nifti.cpp LIBS isocast_io)
 isocast_fuzzer(fuzz_nrrd SOURCES fuzz_nrrd.cpp LIBS isocast_io)

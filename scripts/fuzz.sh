@@ -16,10 +16,11 @@ set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 build="$root/build-fuzz"
 seconds=300
+ci=0
 harnesses=()
 while [ $# -gt 0 ]; do
   case "$1" in
-    --ci) seconds=60 ;;
+    --ci) seconds=60; ci=1 ;;
     --seconds) seconds=$2; shift ;;
     --help|-h) sed -n '2,16p' "$0"; exit 0 ;;
     fuzz_*) harnesses+=("$1") ;;
@@ -73,6 +74,8 @@ for h in "${harnesses[@]}"; do
   echo "fuzz.sh: $h for $seconds s (log $log)"
   opts=(-max_len=262144 -malloc_limit_mb=64 -rss_limit_mb=2048 -timeout=30
         -dict="$root/fuzz/$(dict_of "$h").dict" -artifact_prefix="$crashes/")
+  # CI: a fixed seed, so a run explores the same inputs each time.
+  [ "$ci" -eq 1 ] && opts+=(-seed=1)
   set +e
   if [ -z "$(ls -A "$work")" ]; then
     # First run: keep the seeds that add coverage (a merge), so later runs

@@ -14,7 +14,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libcli11-dev
   dicom3tools dcm2niix python3-nibabel
   chromium nodejs orthanc orthanc-dicomweb
-  clang libclang-rt-14-dev
+  clang libclang-rt-14-dev ccache
 )
 
 want_asan=0
@@ -55,9 +55,11 @@ fi
 [ "$deps_only" -eq 1 ] && exit 0
 
 JOBS=$(nproc)
-cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
+# ccache makes rebuilds (and the TSan and fuzz builds of the same sources) cheap.
+LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "${LAUNCHER[@]}" >/dev/null
 cmake --build build -j "$JOBS"
 if [ "$want_asan" -eq 1 ]; then
-  cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DISOCAST_SANITIZE=ON >/dev/null
+  cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DISOCAST_SANITIZE=ON "${LAUNCHER[@]}" >/dev/null
   cmake --build build-asan -j "$JOBS"
 fi

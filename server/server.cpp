@@ -107,7 +107,7 @@ json parse_body(const httplib::Request& req) {
     json j = json::parse(req.body);
     if (!j.is_object()) throw HttpError(400, "the request body must be a JSON object", "body");
     return j;
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {
     throw HttpError(400, std::string("the request body is not valid JSON: ") + e.what(), "body");
   }
 }

@@ -408,6 +408,11 @@ TEST_F(ServerTest, RefusalsNameTheField) {
   auto malformed = running->client->Post("/v1/renders", "{\"volume\": ", "application/json");
   EXPECT_EQ(malformed->status, 400);
   EXPECT_EQ(json::parse(malformed->body)["field"], "body");
+  // A number beyond double is nlohmann's out_of_range, not a parse_error: still a 400.
+  auto overflow = running->client->Post("/v1/renders", "{\"volume\": \"cone\", \"width\": 1e400}",
+                                        "application/json");
+  EXPECT_EQ(overflow->status, 400);
+  EXPECT_EQ(json::parse(overflow->body)["field"], "body");
 }
 
 TEST_F(ServerTest, OversizedBodyIs413) {
