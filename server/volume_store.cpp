@@ -121,10 +121,24 @@ void VolumeStore::add_phantom(const std::string& name) {
 }
 
 std::string VolumeStore::add_file(const std::filesystem::path& resolved, const std::string& relative) {
-  return add_source(file_id(relative), relative, "file", [resolved](Progress* progress) {
+  // The data folder's absolute path, which clients never see: errors name
+  // files relative to it.
+  const std::string full = resolved.string();
+  std::string root;
+  if (full.size() > relative.size() && full.compare(full.size() - relative.size(), relative.size(), relative) == 0)
+    root = full.substr(0, full.size() - relative.size());
+  return add_source(file_id(relative), relative, "file", [resolved, root](Progress* progress) {
     LoadOptions options;
     options.progress = progress;
-    return load_volume(resolved, options);
+    try {
+      return load_volume(resolved, options);
+    } catch (const std::exception& e) {
+      std::string message = e.what();
+      if (root.size() > 1)
+        for (std::size_t at = message.find(root); at != std::string::npos; at = message.find(root, at))
+          message.erase(at, root.size());
+      throw std::runtime_error(message);
+    }
   });
 }
 
@@ -140,6 +154,14 @@ std::string VolumeStore::add_source(const std::string& id, const std::string& na
       e->loader = std::move(loader);
       entries_[id] = std::move(e);
       order_.push_back(id);
+    } else if (Entry* e = entries_[id].get(); e->snap.state == LoadState::Failed) {
+      // Asked again after a failure (files put back, server reachable
+      // again): a fresh attempt, not the cached failure.
+      e->snap.state = LoadState::Unloaded;
+      e->snap.error.clear();
+      e->snap.progress = 0;
+      e->snap.stage.clear();
+      e->loader = std::move(loader);
     }
   }
   request_load(id);
@@ -217,7 +239,12 @@ void VolumeStore::load(Entry* e) {
   } catch (const std::exception& ex) {
     std::lock_guard lock(mutex_);
     e->snap.state = LoadState::Failed;
-    e->snap.error = ex.what();
+    // Bounded: a series of many broken files can make a long message.
+    constexpr std::size_t kMaxError = 2000;
+    std::string error = ex.what();
+    if (error.size() > kMaxError)
+      error = error.substr(0, kMaxError) + "... (" + std::to_string(error.size() - kMaxError) + " more characters)";
+    e->snap.error = std::move(error);
     e->snap.stage = "failed";
   }
 }

@@ -161,6 +161,48 @@ TEST_P(SeriesFaultTest, FaultWhileLoadingFailsCleanlyAndAGoodCopyStillLoads) {
   EXPECT_EQ(snapshot(data() / "good"), good_before);
 }
 
+// Asking again after a failed load tries again (a transient fault does not
+// make the path unusable until restart).
+TEST_P(SeriesFaultTest, RestoredSeriesLoadsAgain) {
+  const std::string name = std::string(GetParam() == Fault::Truncate ? "truncated" : "deleted") + "-restored";
+  fs::copy(data() / "good", data() / name);
+  const int port = server_->port();
+  const std::string id = post_volume(name);
+  ASSERT_TRUE(wait_until([&] {
+    auto r = make_client(port)->Get(("/v1/volumes/" + id).c_str());
+    return r && json::parse(r->body, nullptr, false).value("stage", "").find("DICOM") != std::string::npos;
+  }, 120));
+  apply_fault(data() / name, GetParam());
+  ASSERT_EQ(wait_loaded(port, id, 120).value("status", ""), "failed");
+  // The files are back: asking again loads them.
+  fs::remove_all(data() / name);
+  fs::copy(data() / "good", data() / name);
+  EXPECT_EQ(post_volume(name), id);
+  const json v = wait_loaded(port, id, 120);
+  EXPECT_EQ(v.value("status", ""), "ready") << v.dump().substr(0, 300);
+}
+
+// A failed load's error is bounded and names files relative to the data
+// folder only.
+TEST_P(SeriesFaultTest, FailedLoadErrorIsBoundedAndNamesNoServerPath) {
+  const std::string name = std::string(GetParam() == Fault::Truncate ? "truncated" : "deleted") + "-error";
+  fs::copy(data() / "good", data() / name);
+  const int port = server_->port();
+  const std::string id = post_volume(name);
+  ASSERT_TRUE(wait_until([&] {
+    auto r = make_client(port)->Get(("/v1/volumes/" + id).c_str());
+    return r && json::parse(r->body, nullptr, false).value("stage", "").find("DICOM") != std::string::npos;
+  }, 120));
+  apply_fault(data() / name, GetParam());
+  const json v = wait_loaded(port, id, 120);
+  ASSERT_EQ(v.value("status", ""), "failed");
+  const std::string error = v.value("error", "");
+  EXPECT_LE(error.size(), 4096u) << "an error of " << error.size() << " bytes";
+  EXPECT_EQ(error.find(fs::weakly_canonical(data()).string()), std::string::npos)
+      << "the error names the server's data folder: " << error.substr(0, 200);
+}
+
+
 INSTANTIATE_TEST_SUITE_P(Faults, SeriesFaultTest, ::testing::Values(Fault::Truncate, Fault::Delete),
                          [](const auto& info) { return info.param == Fault::Truncate ? "Truncated" : "Deleted"; });
 
