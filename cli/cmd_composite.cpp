@@ -17,6 +17,7 @@
 #include <string>
 
 #include "cli/command.h"
+#include "cli/inputs.h"
 #include "cli/keep.h"
 #include "io/error.h"
 #include "io/image_io.h"
@@ -42,25 +43,9 @@ struct CompositeOptions {
 
 double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
 
-std::string read_text(const fs::path& path, const char* what) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw IoError(path.string(), std::string("cannot open the ") + what);
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 // The head phantom when no input is given (as `isocast render`).
 Grid load_grid(const std::string& input, const std::string& series) {
-  Volume volume;
-  if (input.empty()) {
-    volume = make_phantom("head");
-  } else {
-    LoadOptions load;
-    if (!series.empty()) load.series_uid = series;
-    volume = load_volume(input, load);
-  }
-  return Grid::from_volume(volume);
+  return Grid::from_volume(load_input(input, series));
 }
 
 // Mode 1: render the layers and keep them.

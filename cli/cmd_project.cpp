@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "cli/command.h"
+#include "cli/inputs.h"
 #include "io/error.h"
 #include "io/image_io.h"
 #include "io/load.h"
@@ -25,21 +26,6 @@ struct ProjectOptions {
   int threads = 0;
 };
 
-// The built-in default: the head phantom, or the first phantom there is.
-Volume builtin_volume() {
-  for (const PhantomInfo& p : phantom_list())
-    if (p.name == "head") return make_phantom("head");
-  return make_phantom(phantom_list().at(0).name);
-}
-
-std::string read_text(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw IoError(path, "cannot open the projection spec");
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 const char* mode_name(ProjectionMode m) {
   switch (m) {
     case ProjectionMode::Mpr: return "mpr";
@@ -54,15 +40,8 @@ void run_project(const ProjectOptions& opt) {
   if (opt.out.empty() && opt.values.empty() && !opt.stats)
     throw std::invalid_argument("nothing to do: give --out, --values or --stats");
   // The spec's text first (a missing file fails before any loading), then the volume.
-  const std::string spec_text = read_text(opt.spec);
-  Volume volume;
-  if (opt.input.empty()) {
-    volume = builtin_volume();
-  } else {
-    LoadOptions load;
-    if (!opt.series.empty()) load.series_uid = opt.series;
-    volume = load_volume(opt.input, load);
-  }
+  const std::string spec_text = read_text(opt.spec, "projection spec");
+  Volume volume = load_input(opt.input, opt.series);
   const std::optional<Window> volume_window = volume.window;
   const Grid grid = Grid::from_volume(volume);
   volume = Volume{};

@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "cli/command.h"
+#include "cli/inputs.h"
 #include "cli/keep.h"
 #include "io/error.h"
 #include "io/image_io.h"
@@ -47,21 +48,6 @@ double ms(Clock::time_point a, Clock::time_point b) {
   return std::chrono::duration<double, std::milli>(b - a).count();
 }
 
-// The built-in default: the head phantom, or the first phantom there is.
-Volume builtin_volume() {
-  for (const PhantomInfo& p : phantom_list())
-    if (p.name == "head") return make_phantom("head");
-  return make_phantom(phantom_list().at(0).name);
-}
-
-std::string read_text(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw IoError(path, "cannot open the scene file");
-  std::ostringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 Scene make_scene(const RenderOptions& opt, const Grid& grid) {
   const bool have_iso = !std::isnan(opt.iso);
   if (have_iso && !std::isfinite(opt.iso)) throw std::invalid_argument("--iso: must be finite");
@@ -72,7 +58,7 @@ Scene make_scene(const RenderOptions& opt, const Grid& grid) {
   base.tissues.clear();
   Scene s;
   try {
-    s = parse_scene(read_text(opt.scene), base);
+    s = parse_scene(read_text(opt.scene, "scene file"), base);
   } catch (const std::invalid_argument& e) {
     throw IoError(opt.scene, e.what());
   }
@@ -112,14 +98,7 @@ void run_render(const RenderOptions& opt) {
     throw std::invalid_argument("nothing to do: give --out, --depth, --keep or --stats");
   // Load.
   const auto t0 = Clock::now();
-  Volume volume;
-  if (opt.input.empty()) {
-    volume = builtin_volume();
-  } else {
-    LoadOptions load;
-    if (!opt.series.empty()) load.series_uid = opt.series;
-    volume = load_volume(opt.input, load);
-  }
+  Volume volume = load_input(opt.input, opt.series);
   const Grid grid = Grid::from_volume(volume);
   volume = Volume{};
   const auto t1 = Clock::now();

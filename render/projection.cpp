@@ -14,6 +14,7 @@
 #include <string>
 
 #include "render/field.h"
+#include "render/index_ray.h"
 
 namespace isocast {
 namespace {
@@ -147,41 +148,6 @@ bool MacroRange::matches(const Grid& grid, const FilterSpec& f) const {
 namespace {
 
 // ------------------------------------------------------------------ samplers
-
-// The ray in index space: p(t) = a + t b, t in world mm.
-struct IndexRay {
-  double a[3], b[3], inv[3];
-};
-
-IndexRay to_index_ray(const Grid& grid, const Ray& ray) {
-  IndexRay r;
-  const Vec3 a = grid.to_index.transform_point(ray.origin);
-  const Vec3 b = grid.to_index.transform_vector(ray.dir);
-  for (int ax = 0; ax < 3; ++ax) {
-    r.a[ax] = a[ax];
-    r.b[ax] = b[ax];
-    r.inv[ax] = b[ax] != 0 ? 1.0 / b[ax] : kInf;
-  }
-  return r;
-}
-
-// Clip the ray to the grid box [0, n-1]^3 within [t0, t1] (slab test).
-bool clip_to_box(const IndexRay& r, const int n[3], double t0, double t1, double* lo, double* hi) {
-  for (int ax = 0; ax < 3; ++ax) {
-    const double top = n[ax] - 1;
-    if (r.b[ax] == 0) {
-      if (r.a[ax] < 0 || r.a[ax] > top) return false;
-      continue;
-    }
-    double ta = (0 - r.a[ax]) * r.inv[ax], tb = (top - r.a[ax]) * r.inv[ax];
-    if (ta > tb) std::swap(ta, tb);
-    t0 = std::max(t0, ta);
-    t1 = std::min(t1, tb);
-  }
-  *lo = t0;
-  *hi = t1;
-  return t0 <= t1 && std::isfinite(t0) && std::isfinite(t1);
-}
 
 double lerp(double a, double b, double f) { return a + f * (b - a); }
 
@@ -600,7 +566,7 @@ void project_rays(const Grid& grid, const ProjectionSpec& spec, const Sampler& s
     const IndexRay r = to_index_ray(grid, camera.ray(px, py));
     Reduce red{spec.mode, spec.threshold};
     double t0, t1;
-    if (clip_to_box(r, n, near, far, &t0, &t1)) walk.run(r, t0, t1, &red, st);
+    if (clip_to_box(r, n, near, far, &t0, &t1) && std::isfinite(t1)) walk.run(r, t0, t1, &red, st);
     out->values[static_cast<std::size_t>(py) * spec.width + px] =
         std::isnan(red.best) ? kNaN : static_cast<float>(red.best);
   });

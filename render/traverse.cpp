@@ -6,6 +6,7 @@
 #include <type_traits>
 
 #include "render/field.h"
+#include "render/index_ray.h"
 #include "render/shell.h"
 
 namespace isocast {
@@ -15,42 +16,6 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 constexpr int kMaxRefine = 64;  // bisections never needed past double precision
 
 int sign_of(double g) { return (g > 0) - (g < 0); }
-
-// The ray in index space: p(t) = a + t b, with per-ray constants.
-struct IndexRay {
-  double a[3], b[3], inv[3];
-};
-
-IndexRay to_index_ray(const Grid& grid, const Ray& ray) {
-  IndexRay r;
-  const Vec3 a = grid.to_index.transform_point(ray.origin);
-  const Vec3 b = grid.to_index.transform_vector(ray.dir);
-  for (int ax = 0; ax < 3; ++ax) {
-    r.a[ax] = a[ax];
-    r.b[ax] = b[ax];
-    r.inv[ax] = b[ax] != 0 ? 1.0 / b[ax] : kInf;
-  }
-  return r;
-}
-
-// Clip the ray to the grid box [0, n-1]^3 (slab test); a ray starting inside
-// starts at t0. False when the ray misses the box within [t0, t1].
-bool clip_to_box(const IndexRay& r, const int n[3], double t0, double t1, double* lo, double* hi) {
-  for (int ax = 0; ax < 3; ++ax) {
-    const double top = n[ax] - 1;
-    if (r.b[ax] == 0) {
-      if (r.a[ax] < 0 || r.a[ax] > top) return false;
-      continue;
-    }
-    double ta = (0 - r.a[ax]) * r.inv[ax], tb = (top - r.a[ax]) * r.inv[ax];
-    if (ta > tb) std::swap(ta, tb);
-    t0 = std::max(t0, ta);
-    t1 = std::min(t1, tb);
-  }
-  *lo = t0;
-  *hi = t1;
-  return t0 <= t1 && std::isfinite(t0);
-}
 
 // Trilinear coefficients of one cell: F = k0 + kx x + ky y + kz z + kxy xy
 // + kxz xz + kyz yz + kxyz xyz in local coordinates x, y, z in [0, 1]
