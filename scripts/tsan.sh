@@ -31,7 +31,10 @@ cmake --build build-tsan -j "${JOBS:-$(nproc)}" --target "${TARGETS[@]}"
 
 # halt_on_error: the first race fails its test binary. The suppressions
 # file names only reports from inside libraries we do not build.
-export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 history_size=4 suppressions=$PWD/scripts/tsan.supp"
+# history_size=7 (the largest): TSan keeps enough history to restore the
+# other thread's stack; with less it prints "failed to restore the stack"
+# and the libtbb frame the suppression matches on is lost.
+export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 history_size=7 suppressions=$PWD/scripts/tsan.supp"
 regex="^($(IFS='|'; echo "${TARGETS[*]}"))\$"
 echo "== tests (ThreadSanitizer)"
 ctest --test-dir build-tsan --output-on-failure -R "$regex"
