@@ -102,7 +102,12 @@ void parse_shading(const json& j, const std::string& path, Shading* sh) {
 
 Vec3 unit_vec3(const json& j, const std::string& path) {
   const Vec3 v = vec3(j, path);
-  if (!(length(v) > 0)) fail(path, "must not be zero");
+  const double len = length(v);
+  if (!(len > 0)) fail(path, "must not be zero");
+  // Already unit to rounding (as scene_to_json writes a normalised vector):
+  // kept as is, so a scene round-trips through JSON bit for bit (normalising
+  // twice can move the last bit; found by fuzz_scene).
+  if (std::abs(len - 1) <= 1e-15) return v;
   return normalize(v);
 }
 

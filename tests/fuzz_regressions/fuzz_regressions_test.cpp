@@ -65,6 +65,18 @@ TEST(FuzzRegressions, NumberOverflowNamesTheProblem) {
   }
 }
 
+// fuzz_scene: a cut-plane normal [1, -2, 0], normalised when parsed,
+// normalised again when its JSON was parsed back, moved in the last bit: a
+// scene did not round-trip through JSON. Accepted scenes must.
+TEST(FuzzRegressions, AcceptedScenesRoundTrip) {
+  const auto files = inputs("roundtrip_");
+  ASSERT_FALSE(files.empty());
+  for (const auto& f : files) {
+    const std::string once = scene_to_json(parse_scene(read_text(f)));
+    EXPECT_EQ(scene_to_json(parse_scene(once)), once) << f;
+  }
+}
+
 // fuzz_dicom: every input is refused with an IoError naming the file.
 // oom_deflated: (0002,0010) with the unknown VR "UA", which DCMTK reads with
 // a 4-byte length (775,040,561) and allocated when the header was read; the
