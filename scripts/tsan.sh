@@ -17,8 +17,10 @@ for a in "$@"; do
   esac
 done
 
-# The test binaries whose code runs on more than one thread.
-TARGETS=(test_render test_render_shell test_scenes test_dicom test_server test_server_faults)
+# The test binaries whose code runs on more than one thread. Not test_dicom:
+# its only threads are oneTBB's (parallel decode), whose reports the
+# suppressions drop, and its real-data loads take many minutes under TSan.
+TARGETS=(test_render test_render_shell test_scenes test_server test_server_faults)
 
 launcher=()
 if command -v ccache >/dev/null; then
