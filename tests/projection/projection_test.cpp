@@ -11,19 +11,12 @@
 
 #include "render/field.h"
 #include "samples/phantoms.h"
+#include "tests/render/helpers.h"
 
 namespace isocast {
 namespace {
 
-// Samples v(i, j, k) = f(i, j, k).
-Grid grid_of(int nx, int ny, int nz, const std::function<double(int, int, int)>& f,
-             const Mat4& m = Mat4::identity()) {
-  std::vector<float> v(static_cast<std::size_t>(nx) * ny * nz);
-  for (int k = 0; k < nz; ++k)
-    for (int j = 0; j < ny; ++j)
-      for (int i = 0; i < nx; ++i) v[i + nx * (j + static_cast<std::size_t>(ny) * k)] = static_cast<float>(f(i, j, k));
-  return Grid::make(nx, ny, nz, std::move(v), m);
-}
+using test::grid_of;
 
 Mat4 diag_affine(Vec3 spacing, Vec3 origin) {
   return Mat4::from_columns({spacing.x, 0, 0}, {0, spacing.y, 0}, {0, 0, spacing.z}, origin);
