@@ -2,15 +2,20 @@
 // 256x256x113 "head" phantom at 512x512, three tissues (skin at 0.3
 // opacity, bone, teeth), two depth layers, two cut planes. Re-composite:
 // the check for missing layers (no ray: the planes are those of the render)
-// plus the 2D compositor with a changed colour and opacity. Fresh: the
-// layers cast again (shells already built) and composited into a new
-// image. The re-composite writes into one reused image, as a viewer's
-// frame buffer. Targets: the
-// re-composite >= 20x faster than the fresh render and < 5 ms.
+// plus the 2D compositor with a changed colour and opacity, as a viewer's
+// slider does: one Compositor, so its kept stages (composite.h) are used.
+// Fresh: the layers cast again (shells already built) and composited into
+// a new image. The re-composite writes into one reused image, as a
+// viewer's frame buffer. Targets: the re-composite >= 20x faster than the
+// fresh render and < 5 ms. The other kinds of re-composite are measured
+// beside it: a light dragged (geometry kept, N.L and beta looked up), a
+// cut plane dragged (missing-layer check, the rays it needs, direct
+// composite) and a first composite (direct, nothing kept).
 #include <benchmark/benchmark.h>
 
 #include <tbb/task_arena.h>
 
+#include <cmath>
 #include <memory>
 
 #include "render/composite.h"
@@ -86,6 +91,64 @@ void BM_MissingLayers(benchmark::State& state) {
   for (auto _ : state) benchmark::DoNotOptimize(missing_layers(s.frame, s.scene).size());
 }
 BENCHMARK(BM_MissingLayers)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->MinTime(0.5);
+
+// The check with the frame's completeness mark removed: every pixel looked at.
+void BM_MissingLayersFull(benchmark::State& state) {
+  Setup& s = setup();
+  LayerFrame f = s.frame;
+  f.complete.reset();
+  for (auto _ : state) benchmark::DoNotOptimize(missing_layers(f, s.scene).size());
+}
+BENCHMARK(BM_MissingLayersFull)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->MinTime(0.5);
+
+// A first composite: a new Compositor each time, nothing kept.
+void BM_CompositeDirect(benchmark::State& state) {
+  Setup& s = setup();
+  Image8 img;
+  for (auto _ : state) {
+    const Compositor compositor(s.field.get());
+    compositor.composite(s.frame, s.scene, &img);
+    benchmark::DoNotOptimize(img.pixels.data());
+  }
+}
+BENCHMARK(BM_CompositeDirect)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(0.5);
+
+// A directional light moved every frame: fragments kept, shading looked up.
+void BM_RecompositeLightDrag(benchmark::State& state) {
+  Setup& s = setup();
+  Scene changed = s.scene;
+  changed.light.type = LightType::Directional;
+  const Compositor compositor(s.field.get());
+  Image8 img;
+  int i = 0;
+  for (auto _ : state) {
+    const double a = 0.01 * (i++ % 50);
+    changed.light.direction = normalize(Vec3{std::sin(a), 1, std::cos(a) - 1});
+    compositor.composite(s.frame, changed, &img);
+    benchmark::DoNotOptimize(img.pixels.data());
+  }
+}
+BENCHMARK(BM_RecompositeLightDrag)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(0.5);
+
+// The right cut plane moved by 0.5 mm every frame (towards the camera's
+// side and back): the full missing-layer check, the pairs it names cast
+// again, then a direct composite. rays_cast: per frame.
+void BM_RecompositeCutPlaneDrag(benchmark::State& state) {
+  Setup& s = setup();
+  LayerFrame frame = s.frame;
+  Scene changed = s.scene;
+  const Compositor compositor(s.field.get());
+  Image8 img;
+  std::int64_t rays = 0, frames = 0;
+  for (auto _ : state) {
+    changed.cut_planes[0].point.x = s.scene.cut_planes[0].point.x + 0.5 * (++frames % 2);
+    rays += s.renderer->update(&frame, changed);
+    compositor.composite(frame, changed, &img);
+    benchmark::DoNotOptimize(img.pixels.data());
+  }
+  state.counters["rays_cast"] = static_cast<double>(rays) / static_cast<double>(frames);
+}
+BENCHMARK(BM_RecompositeCutPlaneDrag)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(0.5);
 
 void BM_CompositeOnly(benchmark::State& state) {
   Setup& s = setup();

@@ -17,38 +17,19 @@
 
 namespace isocast {
 
-// The shading table depends only on the light and the observer (ch. 8.4):
-// kept from the last re-composite, so a change of colour, opacity or cut
-// planes does not rebuild its (kCells + 1)^2 nodes.
-struct Compositor::Cache {
-  std::mutex mutex;
-  Vec3 to_light, to_observer;
-  std::shared_ptr<const ShadingTable> table;
-
-  std::shared_ptr<const ShadingTable> get(const Vec3& l, const Vec3& o) {
-    const std::lock_guard<std::mutex> lock(mutex);
-    const auto same = [](const Vec3& a, const Vec3& b) { return a.x == b.x && a.y == b.y && a.z == b.z; };
-    if (!table || !same(l, to_light) || !same(o, to_observer)) {
-      table = std::make_shared<const ShadingTable>(l, o);
-      to_light = l;
-      to_observer = o;
-    }
-    return table;
-  }
-};
-
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // One surface seen along a pixel's ray: a kept layer (shaded only when the
-// blend reaches it: layer >= 0) or a cut face (coloured when found).
+// blend reaches it: layer >= 0) or a cut face (layer -1, `value` the field
+// on the plane, coloured when reached).
 struct Fragment {
   float depth;
-  float alpha;
-  std::int32_t tissue;
-  std::int32_t layer;  // -1: a cut face, rgb set
-  float rgb[3];
+  std::int16_t tissue;
+  std::int8_t layer;
+  std::int8_t plane;  // a cut face's plane
+  double value;
 };
 
 // The camera's rays as affine maps of the image coordinates (u, v) in
@@ -83,6 +64,85 @@ struct RayMap {
   }
 };
 
+bool same_vec(const Vec3& a, const Vec3& b) { return a.x == b.x && a.y == b.y && a.z == b.z; }
+
+// What the fragments of a frame depend on: its content, the view, the cut
+// planes (and which draw faces) and the tissues' iso ranges (cut faces).
+struct GeometryKey {
+  std::uint64_t generation = 0;
+  CameraSpec camera;
+  std::vector<CutPlane> planes;
+  std::vector<std::array<double, 3>> isos;  // iso, has_iso_high, iso_high
+
+  GeometryKey(const LayerFrame& frame, const Scene& scene)
+      : generation(frame.generation), camera(scene.camera), planes(scene.cut_planes) {
+    for (const Tissue& t : scene.tissues) isos.push_back({t.iso, t.has_iso_high ? 1.0 : 0.0, t.iso_high});
+  }
+  bool operator==(const GeometryKey& o) const {
+    if (generation != o.generation || !same_view(camera, o.camera) || !same_cuts(planes, o.planes) ||
+        isos != o.isos)
+      return false;
+    for (std::size_t i = 0; i < planes.size(); ++i)
+      if ((planes[i].face == CutFace::None) != (o.planes[i].face == CutFace::None)) return false;
+    return true;
+  }
+};
+
+// What the layers' N.L and beta depend on besides the normals.
+struct LightKey {
+  LightType type = LightType::Head;
+  Vec3 to_light, to_observer;
+  bool operator==(const LightKey& o) const {
+    return type == o.type && same_vec(to_light, o.to_light) && same_vec(to_observer, o.to_observer);
+  }
+};
+
+}  // namespace
+
+// One frame's fragments under one view and set of cut planes, in blend
+// order (the geometry stage of fig. 8.6), and, for one light, each layer's
+// N.L and beta (the shading stage). A change of colour, opacity,
+// visibility or shading parameters re-composites from these: no plane
+// clipping, sorting, field sample or normal look-up.
+struct Compositor::Prepared {
+  GeometryKey key;
+  std::vector<std::uint32_t> first;  // per pixel, into fragments (pixels + 1)
+  std::vector<Fragment> fragments;   // every tissue's, hidden ones too
+  bool lit = false;                  // shade holds `light`'s values
+  LightKey light, last_light;
+  std::vector<NormalShade> shade;  // per fragment, NaN N.L: not looked up yet
+
+  explicit Prepared(GeometryKey k) : key(std::move(k)) {}
+  std::size_t bytes() const {
+    return first.size() * sizeof(std::uint32_t) + fragments.size() * (sizeof(Fragment) + sizeof(NormalShade));
+  }
+};
+
+// The shading table depends only on the light and the observer (ch. 8.4):
+// kept from the last re-composite, so a change of colour, opacity or cut
+// planes does not rebuild its (kCells + 1)^2 nodes. The prepared stages
+// are kept too: built the second time in a row the same frame, view and
+// planes are composited (so a dragged cut plane is composited directly).
+struct Compositor::Cache {
+  std::mutex mutex;
+  Vec3 to_light, to_observer;
+  std::shared_ptr<const ShadingTable> table;
+  std::unique_ptr<Prepared> prepared;       // out of here while a composite uses it
+  std::unique_ptr<GeometryKey> last_geometry;  // of the last composite
+
+  std::shared_ptr<const ShadingTable> get(const Vec3& l, const Vec3& o) {
+    const std::lock_guard<std::mutex> lock(mutex);
+    if (!table || !same_vec(l, to_light) || !same_vec(o, to_observer)) {
+      table = std::make_shared<const ShadingTable>(l, o);
+      to_light = l;
+      to_observer = o;
+    }
+    return table;
+  }
+};
+
+namespace {
+
 // Everything per scene the pixels share: the tables of ch. 8.4, 8.5.
 struct Tables {
   RayMap rays;
@@ -102,14 +162,26 @@ Vec3 to_light(const Scene& scene, const Camera& camera) {
 
 bool inside_tissue(const Tissue& t, double f) { return f >= t.iso && (!t.has_iso_high || f <= t.iso_high); }
 
+float unit(float v) { return v <= 0 ? 0.f : (v >= 1 ? 1.f : v); }
+std::uint8_t to_byte(float v) { return static_cast<std::uint8_t>(255 * unit(v) + 0.5f); }
+
+// Finds a pixel's fragments (the geometry stage) and blends them (the
+// shading and colour stages), directly or from a Prepared.
 class PixelCompositor {
  public:
-  PixelCompositor(const LayerFrame& frame, const Scene& scene, const Tables& tables, const Field* field)
-      : frame_(frame), scene_(scene), tables_(tables), field_(field) {
+  // all_tissues: fragments of hidden tissues too (a Prepared's).
+  PixelCompositor(const LayerFrame& frame, const Scene& scene, const Tables& tables, const Field* field,
+                  bool all_tissues = false)
+      : frame_(frame), scene_(scene), tables_(tables), field_(field), all_(all_tissues) {
     fragments_.resize(scene.tissues.size() * (frame.layers + 1));
   }
 
-  void run(int x, int y, std::uint8_t* out);
+  // The fragments of pixel (x, y) in blend order.
+  const Fragment* gather(int x, int y, const Ray& ray, std::size_t* count);
+  // Fragments in blend order -> RGBA. shade: per fragment N.L and beta,
+  // looked up where NaN and stored (null: looked up, not kept).
+  void blend(std::size_t pix, const Ray& ray, const Fragment* f, std::size_t count, NormalShade* shade,
+             std::uint8_t* out) const;
 
  private:
   NormalShade shade(float nx, float ny, float nz, const Ray& ray) const {
@@ -119,16 +191,20 @@ class PixelCompositor {
     const float ndotl = static_cast<float>(-(nx * ray.dir.x + ny * ray.dir.y + nz * ray.dir.z));
     return {ndotl, std::acos(std::clamp(2 * ndotl * ndotl - 1, -1.f, 1.f))};
   }
+  NormalShade layer_shade(std::size_t pix, const Ray& ray, const Fragment& f) const {
+    const float* n = &frame_.tissues[f.tissue].normal[3 * (f.layer * frame_.pixels() + pix)];
+    return shade(n[0], n[1], n[2], ray);
+  }
+  void face_rgb(const Ray& ray, const Fragment& f, float* rgb) const;
   bool kept(const Ray& ray, double* t0, double* t1, int* plane) const;
   void add_layers(std::size_t pix, double t0, double t1);
   void add_cut_faces(const Ray& ray, double t0, int plane);
-  void shade_layer(std::size_t pix, const Ray& ray, Fragment* f) const;
-  void blend(std::size_t pix, const Ray& ray, std::uint8_t* out);
 
   const LayerFrame& frame_;
   const Scene& scene_;
   const Tables& tables_;
   const Field* field_;
+  const bool all_;
   std::vector<Fragment> fragments_;  // at most layers + 1 per tissue
   std::size_t count_ = 0;
 };
@@ -162,38 +238,26 @@ bool PixelCompositor::kept(const Ray& ray, double* t0, double* t1, int* plane) c
   return lo <= hi;
 }
 
-// Every kept layer of every visible tissue inside [t0, t1], as a fragment
-// to shade once the blend reaches it.
+// Every kept layer of every visible tissue inside [t0, t1].
 void PixelCompositor::add_layers(std::size_t pix, double t0, double t1) {
   const std::size_t pixels = frame_.pixels();
   for (std::size_t t = 0; t < frame_.tissues.size(); ++t) {
-    const float alpha = tables_.opacity[t];
-    if (alpha <= 0) continue;
+    if (!all_ && tables_.opacity[t] <= 0) continue;
     const LayerBuffers& b = frame_.tissues[t];
     for (int l = 0; l < b.count[pix]; ++l) {
       const float d = b.depth[l * pixels + pix];
       if (d < t0 || d > t1) continue;  // removed by a cut plane
       Fragment& f = fragments_[count_++];  // fields one by one: no stack copy
       f.depth = d;
-      f.alpha = alpha;
-      f.tissue = static_cast<std::int32_t>(t);
-      f.layer = l;
+      f.tissue = static_cast<std::int16_t>(t);
+      f.layer = static_cast<std::int8_t>(l);
     }
   }
 }
 
-// A layer's colour: eq. 4.1 by tables (N.L and beta by the normal,
-// S cos(beta)^n by beta), then the tissue's colour table.
-void PixelCompositor::shade_layer(std::size_t pix, const Ray& ray, Fragment* f) const {
-  const float* nf = &frame_.tissues[f->tissue].normal[3 * (f->layer * frame_.pixels() + pix)];
-  const float g = tables_.phong[f->tissue].intensity(shade(nf[0], nf[1], nf[2], ray));
-  tables_.colour[f->tissue].lookup(g, f->rgb);
-}
-
 // Where the kept region starts on a plane inside a tissue (F in the
-// tissue's range there), the cut face: the field on the plane through the
-// plane's window and colour (MPR), or the plane flat-shaded (ch. 8.7). The
-// field is sampled only here, where a face can be drawn.
+// tissue's range there), the cut face. The field is sampled only here,
+// where a face can be drawn.
 void PixelCompositor::add_cut_faces(const Ray& ray, double t0, int plane) {
   const CutPlane& cp = scene_.cut_planes[plane];
   if (cp.face == CutFace::None) return;
@@ -204,43 +268,76 @@ void PixelCompositor::add_cut_faces(const Ray& ray, double t0, int plane) {
       p.z > grid.nz - 1 + kTol)
     return;  // outside the data
   const double value = field_->value(p);
-  Vec3 n = cp.normal;
-  if (dot(n, ray.dir) > 0) n = -n;
   for (std::size_t t = 0; t < scene_.tissues.size(); ++t) {
-    const float alpha = tables_.opacity[t];
-    if (alpha <= 0 || !inside_tissue(scene_.tissues[t], value)) continue;
+    if ((!all_ && tables_.opacity[t] <= 0) || !inside_tissue(scene_.tissues[t], value)) continue;
     Fragment& f = fragments_[count_++];
     f.depth = static_cast<float>(t0);
-    f.alpha = alpha;
-    f.tissue = static_cast<std::int32_t>(t);
+    f.tissue = static_cast<std::int16_t>(t);
     f.layer = -1;
-    if (cp.face == CutFace::Mpr) {
-      const double g = (value - tables_.window_lo[plane]) * tables_.window_scale[plane];
-      tables_.plane_colour[plane].lookup(static_cast<float>(g), f.rgb);
-    } else {
-      const NormalShade s = shade(static_cast<float>(n.x), static_cast<float>(n.y), static_cast<float>(n.z), ray);
-      tables_.colour[t].lookup(tables_.phong[t].intensity(s), f.rgb);
-    }
+    f.plane = static_cast<std::int8_t>(plane);
+    f.value = value;
   }
 }
 
-float unit(float v) { return v <= 0 ? 0.f : (v >= 1 ? 1.f : v); }
-std::uint8_t to_byte(float v) { return static_cast<std::uint8_t>(255 * unit(v) + 0.5f); }
+// A cut face's colour: the field on the plane through the plane's window
+// and colour (MPR), or the plane flat-shaded in the tissue's colour (ch. 8.7).
+void PixelCompositor::face_rgb(const Ray& ray, const Fragment& f, float* rgb) const {
+  const CutPlane& cp = scene_.cut_planes[f.plane];
+  if (cp.face == CutFace::Mpr) {
+    const double g = (f.value - tables_.window_lo[f.plane]) * tables_.window_scale[f.plane];
+    tables_.plane_colour[f.plane].lookup(static_cast<float>(g), rgb);
+    return;
+  }
+  Vec3 n = cp.normal;
+  if (dot(n, ray.dir) > 0) n = -n;
+  const NormalShade s = shade(static_cast<float>(n.x), static_cast<float>(n.y), static_cast<float>(n.z), ray);
+  tables_.colour[f.tissue].lookup(tables_.phong[f.tissue].intensity(s), rgb);
+}
 
-// Fragments sorted by depth (stable: tissue order breaks ties), blended
-// front to back: C += (1 - A) a c, A += (1 - A) a (fig. 9.3); a layer is
-// shaded only when reached, none behind an opaque one.
-void PixelCompositor::blend(std::size_t pix, const Ray& ray, std::uint8_t* out) {
+// Sorted by depth (stable: tissue order breaks ties, faces after layers).
+const Fragment* PixelCompositor::gather(int x, int y, const Ray& ray, std::size_t* count) {
+  count_ = 0;
+  const std::size_t pix = static_cast<std::size_t>(y) * frame_.width + x;
+  double t0 = 0, t1 = kInf;
+  int plane = -1;
+  if (scene_.cut_planes.empty() || kept(ray, &t0, &t1, &plane)) {
+    add_layers(pix, t0, t1);
+    if (plane >= 0) add_cut_faces(ray, t0, plane);
+  }
   // Insertion sort: a handful of fragments, already in order per tissue.
   for (std::size_t i = 1; i < count_; ++i)
     for (std::size_t j = i; j > 0 && fragments_[j].depth < fragments_[j - 1].depth; --j)
       std::swap(fragments_[j], fragments_[j - 1]);
+  *count = count_;
+  return fragments_.data();
+}
+
+// Front to back: C += (1 - A) a c, A += (1 - A) a (fig. 9.3); a layer is
+// shaded (eq. 4.1 by tables: N.L and beta by the normal, S cos(beta)^n by
+// beta, then the tissue's colour table) only when reached, none behind an
+// opaque one.
+void PixelCompositor::blend(std::size_t pix, const Ray& ray, const Fragment* frags, std::size_t count,
+                            NormalShade* shade, std::uint8_t* out) const {
   float c[3] = {0, 0, 0}, alpha = 0;
-  for (std::size_t i = 0; i < count_; ++i) {
-    Fragment& f = fragments_[i];
-    if (f.layer >= 0) shade_layer(pix, ray, &f);
-    const float w = (1 - alpha) * f.alpha;
-    for (int k = 0; k < 3; ++k) c[k] += w * f.rgb[k];
+  for (std::size_t i = 0; i < count; ++i) {
+    const Fragment& f = frags[i];
+    const float a = tables_.opacity[f.tissue];
+    if (a <= 0) continue;
+    float rgb[3];
+    if (f.layer >= 0) {
+      NormalShade s;
+      if (!shade) {
+        s = layer_shade(pix, ray, f);
+      } else {
+        if (std::isnan(shade[i].ndotl)) shade[i] = layer_shade(pix, ray, f);
+        s = shade[i];
+      }
+      tables_.colour[f.tissue].lookup(tables_.phong[f.tissue].intensity(s), rgb);
+    } else {
+      face_rgb(ray, f, rgb);
+    }
+    const float w = (1 - alpha) * a;
+    for (int k = 0; k < 3; ++k) c[k] += w * rgb[k];
     alpha += w;
     if (alpha >= 1 - 1e-6f) break;
   }
@@ -248,23 +345,23 @@ void PixelCompositor::blend(std::size_t pix, const Ray& ray, std::uint8_t* out) 
   out[3] = to_byte(alpha);
 }
 
-void PixelCompositor::run(int x, int y, std::uint8_t* out) {
-  count_ = 0;
-  const std::size_t pix = static_cast<std::size_t>(y) * frame_.width + x;
-  const Ray ray = tables_.rays.ray(x, y);
-  double t0 = 0, t1 = kInf;
-  int plane = -1;
-  if (scene_.cut_planes.empty() || kept(ray, &t0, &t1, &plane)) {
-    add_layers(pix, t0, t1);
-    if (plane >= 0) add_cut_faces(ray, t0, plane);
-  }
-  blend(pix, ray, out);
-}
-
 bool needs_field(const Scene& scene) {
   for (const CutPlane& p : scene.cut_planes)
     if (p.face != CutFace::None) return true;
   return false;
+}
+
+// A Prepared holds at most this many bytes; a larger frame is composited
+// directly every time.
+constexpr std::size_t kMaxPreparedBytes = std::size_t{256} << 20;
+
+// An upper bound of a Prepared's bytes: every kept layer, and a face per
+// tissue at every pixel when a plane draws faces.
+std::size_t prepared_bound(const LayerFrame& frame, const Scene& scene) {
+  std::size_t n = needs_field(scene) ? frame.pixels() * frame.tissues.size() : 0;
+  for (const LayerBuffers& b : frame.tissues)
+    for (std::uint8_t c : b.count) n += c;
+  return (frame.pixels() + 1) * sizeof(std::uint32_t) + n * (sizeof(Fragment) + sizeof(NormalShade));
 }
 
 }  // namespace
@@ -276,6 +373,8 @@ Compositor::Compositor(const Field* field) : field_(field), cache_(std::make_sha
     if (!(data_hi_ > data_lo_)) data_hi_ = data_lo_ + 1;
   }
 }
+
+Compositor::~Compositor() = default;
 
 Image8 Compositor::composite(const LayerFrame& frame, const Scene& scene, CompositeStats* stats) const {
   Image8 img;
@@ -293,8 +392,10 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
   // is (0, 0, -1) (ch. 8.4): O = -forward.
   const Camera camera(scene.camera, scene.width, scene.height);
   const bool point_light = scene.light.type == LightType::PointAtEye;
+  const LightKey light{scene.light.type, point_light ? Vec3{} : to_light(scene, camera),
+                       point_light ? Vec3{} : -camera.forward()};
   Tables tables{RayMap(camera), point_light,
-                point_light ? nullptr : cache_->get(to_light(scene, camera), -camera.forward()),
+                point_light ? nullptr : cache_->get(light.to_light, light.to_observer),
                 {}, {}, {}, {}, {}, {}};
   for (const Tissue& ts : scene.tissues) {
     tables.phong.emplace_back(ts.shading);
@@ -313,12 +414,92 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
   out->channels = 4;
   out->pixels.resize(frame.pixels() * 4);
   std::uint8_t* pixels = out->pixels.data();
-  // Rows in parallel, one fragment list per task.
-  tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& rows) {
-    PixelCompositor px(frame, scene, tables, field_);
-    for (int y = rows.begin(); y < rows.end(); ++y)
-      for (int x = 0; x < frame.width; ++x) px.run(x, y, pixels + 4 * (static_cast<std::size_t>(y) * frame.width + x));
-  });
+  const std::size_t width = static_cast<std::size_t>(frame.width);
+
+  // The prepared stages for this frame, view and planes: kept from the
+  // last composite, or built when the last composite had the same key.
+  std::unique_ptr<Prepared> prep;
+  bool build = false;
+  if (frame.generation != 0) {
+    GeometryKey key(frame, scene);
+    const std::lock_guard<std::mutex> lock(cache_->mutex);
+    if (cache_->prepared && cache_->prepared->key == key) prep = std::move(cache_->prepared);
+    else build = cache_->last_geometry && *cache_->last_geometry == key;
+    cache_->last_geometry = std::make_unique<GeometryKey>(std::move(key));
+  }
+  if (build && prepared_bound(frame, scene) <= kMaxPreparedBytes) {
+    // Rows in parallel into per-row lists, then joined.
+    std::vector<std::vector<Fragment>> rows(frame.height);
+    std::vector<std::vector<std::uint32_t>> counts(frame.height);
+    tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& r) {
+      PixelCompositor px(frame, scene, tables, field_, true);
+      for (int y = r.begin(); y < r.end(); ++y) {
+        counts[y].resize(width);
+        for (int x = 0; x < frame.width; ++x) {
+          std::size_t n = 0;
+          const Fragment* f = px.gather(x, y, tables.rays.ray(x, y), &n);
+          rows[y].insert(rows[y].end(), f, f + n);
+          counts[y][x] = static_cast<std::uint32_t>(n);
+        }
+      }
+    });
+    prep = std::make_unique<Prepared>(GeometryKey(frame, scene));
+    prep->last_light = light;  // composited twice in a row with the geometry
+    prep->first.reserve(frame.pixels() + 1);
+    prep->first.push_back(0);
+    for (int y = 0; y < frame.height; ++y) {
+      for (std::uint32_t n : counts[y]) prep->first.push_back(prep->first.back() + n);
+      prep->fragments.insert(prep->fragments.end(), rows[y].begin(), rows[y].end());
+    }
+  }
+
+  const bool prep_used = prep != nullptr;
+  if (!prep) {
+    // Directly: rows in parallel, one fragment list per task.
+    tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& rows) {
+      PixelCompositor px(frame, scene, tables, field_);
+      for (int y = rows.begin(); y < rows.end(); ++y)
+        for (int x = 0; x < frame.width; ++x) {
+          const Ray ray = tables.rays.ray(x, y);
+          std::size_t n = 0;
+          const Fragment* f = px.gather(x, y, ray, &n);
+          const std::size_t pix = y * width + x;
+          px.blend(pix, ray, f, n, nullptr, pixels + 4 * pix);
+        }
+    });
+  } else {
+    // The shading stage is kept for a light composited twice in a row
+    // (a dragged light is looked up, not kept).
+    Prepared& pr = *prep;
+    const bool keep_shade = (pr.lit && pr.light == light) || pr.last_light == light;
+    const bool fresh_shade = keep_shade && !(pr.lit && pr.light == light);
+    if (fresh_shade) {
+      NormalShade unknown;
+      unknown.ndotl = std::numeric_limits<float>::quiet_NaN();
+      pr.shade.assign(pr.fragments.size(), unknown);
+      pr.lit = true;
+      pr.light = light;
+    }
+    pr.last_light = light;
+    NormalShade* shade = keep_shade ? pr.shade.data() : nullptr;
+    if (stats) {
+      stats->kept_geometry = !build;
+      stats->kept_shading = keep_shade && !fresh_shade;
+    }
+    tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& rows) {
+      const PixelCompositor px(frame, scene, tables, field_);
+      for (int y = rows.begin(); y < rows.end(); ++y)
+        for (int x = 0; x < frame.width; ++x) {
+          const std::size_t pix = y * width + x;
+          const std::uint32_t b = pr.first[pix], n = pr.first[pix + 1] - b;
+          px.blend(pix, tables.rays.ray(x, y), pr.fragments.data() + b, n, shade ? shade + b : nullptr,
+                   pixels + 4 * pix);
+        }
+    });
+    const std::lock_guard<std::mutex> lock(cache_->mutex);
+    cache_->prepared = std::move(prep);
+  }
+  if (stats && !prep_used) stats->kept_geometry = stats->kept_shading = false;
   if (stats)
     stats->composite_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
 }

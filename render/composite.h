@@ -19,6 +19,10 @@ namespace isocast {
 struct CompositeStats {
   std::int64_t rays_cast = 0;  // set by the caller: LayerRenderer::update's count
   double composite_ms = 0;
+  // Whether the fragments came from the kept geometry stage (the same
+  // frame, view and cut planes composited before), and their N.L and beta
+  // from the kept shading stage (the same light too).
+  bool kept_geometry = false, kept_shading = false;
 };
 
 class Compositor {
@@ -26,19 +30,29 @@ class Compositor {
   // field: the scene's reconstruction of the volume, for cut faces; may be
   // null when no cut plane draws a face. Keeps a reference.
   explicit Compositor(const Field* field = nullptr);
+  ~Compositor();
 
   // RGBA, row 0 at the top, premultiplied over black: per pixel the kept
   // layers of every visible tissue and the cut faces, inside the part of the
   // ray the cut planes keep, blended front to back (alpha = opacity).
   // Throws std::invalid_argument when the scene does not match the frame or
   // a cut face needs the field and there is none.
+  //
+  // The second time in a row the same frame (LayerFrame::generation), view
+  // and cut planes are composited, the pixels' fragments in blend order are
+  // kept (at most 256 MB; the Compositor holds them); so are their N.L and
+  // beta the second time the same light is. Later composites that change
+  // only colours, opacity, visibility, shading or faces blend from them.
+  // The image is the same byte for byte either way. Thread-safe: concurrent
+  // composites each use the kept stages or composite directly.
   Image8 composite(const LayerFrame& frame, const Scene& scene, CompositeStats* stats = nullptr) const;
   // The same into *out, reusing its pixel storage (an interactive viewer
   // re-composites into one buffer: no allocation, no page faults).
   void composite(const LayerFrame& frame, const Scene& scene, Image8* out, CompositeStats* stats = nullptr) const;
 
  private:
-  struct Cache;  // the last shading table, by light and observer
+  struct Prepared;  // one frame's fragments in blend order, and their shading
+  struct Cache;     // the last shading table and Prepared
   const Field* field_;
   std::shared_ptr<Cache> cache_;
   double data_lo_ = 0, data_hi_ = 1;  // the default MPR window

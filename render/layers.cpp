@@ -5,6 +5,7 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -39,6 +40,11 @@ void validate(const Grid& grid, const Scene& scene) {
     if (t.has_iso_high && !(std::isfinite(t.iso_high) && t.iso_high > t.iso))
       throw std::invalid_argument(path + ".iso_high: must be finite and greater than iso");
   }
+}
+
+std::uint64_t next_generation() {
+  static std::atomic<std::uint64_t> last{0};
+  return ++last;
 }
 
 // The iso-values whose crossings bound a tissue: one, or two for an interval.
@@ -89,6 +95,9 @@ std::vector<std::pair<std::int32_t, std::int32_t>> missing_layers(const LayerFra
                                                                   const Scene& scene) {
   if (frame.width != scene.width || frame.height != scene.height || frame.tissues.size() != scene.tissues.size())
     throw std::invalid_argument("layers: the scene does not match the stored frame");
+  if (frame.complete && same_view(frame.complete->camera, scene.camera) &&
+      same_cuts(frame.complete->cut_planes, scene.cut_planes))
+    return {};
   const Camera camera(scene.camera, scene.width, scene.height);
   // Per image row in parallel, joined in row order.
   std::vector<std::vector<std::pair<std::int32_t, std::int32_t>>> rows(frame.height);
@@ -116,10 +125,11 @@ void missing_at(const LayerFrame& frame, const Scene& scene, const Camera& camer
       // The fresh cast would keep the first `layers` crossings in [n0, n1]:
       // the known crossings give them when [n0, n1] starts inside the known
       // range and either ends inside it or already holds `layers` of them.
-      // (A float tolerance of 1e-4 mm for the stored interval start.)
+      // (A float tolerance of 1e-4 mm for the stored interval, kept in
+      // float: the planes of the cast itself name no pair.)
       const double k0 = b.known_lo[p], k1 = b.known_hi[p];
-      bool ok = n0 >= k0 - 1e-4 * (1 + std::abs(k0));
-      if (ok && n1 > k1) {
+      bool ok = k0 <= k1 && n0 >= k0 - 1e-4 * (1 + std::abs(k0));
+      if (ok && n1 > k1 + 1e-4 * (1 + std::abs(k1))) {
         int inside = 0;
         for (int l = 0; l < b.count[p]; ++l) {
           const double d = b.depth[l * pixels + p];
@@ -192,8 +202,10 @@ void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t t
   const Ray ray = camera.ray(static_cast<int>(pix % frame->width), static_cast<int>(pix / frame->width));
   double t0, t1;
   if (!kept_interval(ray, planes, &t0, &t1)) {
-    b.known_lo[pix] = 0;  // nothing kept: the ray holds no visible crossing
-    b.known_hi[pix] = kNoHit;
+    // Nothing kept: not cast, so nothing of the ray is known (an empty
+    // interval), and planes that keep some of it again find it missing.
+    b.known_lo[pix] = kNoHit;
+    b.known_hi[pix] = -kNoHit;
     return;
   }
   b.known_lo[pix] = static_cast<float>(t0);
@@ -352,6 +364,8 @@ LayerFrame LayerRenderer::render(int threads) const {
   for (std::int64_t h : hits) frame.stats.hits += h;
   for (const RayCounters& c : counters) frame.stats.counters += c;
   frame.stats.render_ms = ms_since(start);
+  frame.generation = next_generation();
+  frame.complete = LayerCompleteness{m.scene.camera, m.scene.cut_planes};
   return frame;
 }
 
@@ -361,7 +375,19 @@ std::int64_t LayerRenderer::update(LayerFrame* frame, const Scene& scene, int th
       scene.tissues.size() != m.scene.tissues.size() || frame->layers != m.scene.layers)
     throw std::invalid_argument("layers: the scene does not match the renderer's");
   const auto missing = missing_layers(*frame, scene);
-  if (missing.empty()) return 0;
+  // Checked for the visible tissues: complete for these planes when they
+  // are all of them (a hidden tissue's layers may be for other planes) and
+  // the view is the renderer's.
+  const bool all_visible =
+      std::all_of(scene.tissues.begin(), scene.tissues.end(), [](const Tissue& t) { return t.visible; }) &&
+      same_view(scene.camera, m.scene.camera);
+  if (missing.empty()) {
+    if (all_visible) frame->complete = LayerCompleteness{m.scene.camera, scene.cut_planes};
+    return 0;
+  }
+  frame->generation = next_generation();
+  frame->complete.reset();
+  if (all_visible) frame->complete = LayerCompleteness{m.scene.camera, scene.cut_planes};
   // Every pair writes only its own pixel of its own tissue's buffers.
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
   arena.execute([&] {

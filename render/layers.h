@@ -12,6 +12,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <utility>
 #include <vector>
 
@@ -33,7 +34,8 @@ struct LayerBuffers {
   std::vector<std::uint8_t> count;
   // Per pixel, the ray interval [known_lo, known_hi] in which every crossing
   // is known (kept): the part of the ray the cast covered, ending at the
-  // last kept crossing when all `layers` were filled (more may follow).
+  // last kept crossing when all `layers` were filled (more may follow);
+  // empty (+inf, -inf) where the planes kept nothing and the ray was not cast.
   std::vector<float> known_lo, known_hi;
 };
 
@@ -44,11 +46,27 @@ struct LayerStats {
   double render_ms = 0;
 };
 
+// The view and cut planes a frame's layers are complete for: every
+// tissue's kept crossings are those a fresh cast of that view with those
+// planes keeps (render(), and update() when every tissue is visible).
+struct LayerCompleteness {
+  CameraSpec camera;
+  std::vector<CutPlane> cut_planes;
+};
+
 struct LayerFrame {
   int width = 0, height = 0;
   int layers = 1;
   std::vector<LayerBuffers> tissues;  // in scene order
   LayerStats stats;
+  // Identifies the buffers' content for caches (the Compositor's): a new
+  // process-wide value from render() and from each update() that casts;
+  // copies share it. 0: unknown (read from disk, built by hand), never
+  // cached. Code that edits the buffers in any other way sets it to 0.
+  std::uint64_t generation = 0;
+  // Set by render() and update(); then missing_layers() for the same view
+  // and planes is empty without looking at a pixel. Unset: unknown.
+  std::optional<LayerCompleteness> complete;
   std::size_t pixels() const { return static_cast<std::size_t>(width) * height; }
 };
 
@@ -61,7 +79,8 @@ bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* 
 
 // The (pixel, tissue) pairs whose kept layers do not give the first
 // `frame.layers` crossings of the ray part kept by scene.cut_planes
-// (visible tissues only). A 2D operation on the buffers: no ray is cast.
+// (visible tissues only). A 2D operation on the buffers: no ray is cast;
+// none at all when frame.complete names the scene's camera and planes.
 std::vector<std::pair<std::int32_t, std::int32_t>> missing_layers(const LayerFrame& frame,
                                                                   const Scene& scene);
 

@@ -63,6 +63,12 @@ struct CutPlane {
   double hue = 0, saturation = 0;
 };
 
+// Whether two views cast the same rays (every field equal, bit for bit),
+// and whether two plane lists keep the same ray parts (points and normals;
+// faces and colours aside).
+bool same_view(const CameraSpec& a, const CameraSpec& b);
+bool same_cuts(const std::vector<CutPlane>& a, const std::vector<CutPlane>& b);
+
 struct Scene {
   int width = 512;
   int height = 512;

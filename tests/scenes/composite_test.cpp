@@ -254,6 +254,169 @@ TEST_F(Composite, CutPlaneRecastsOnlyWhereLayersRunOut) {
   EXPECT_LE(max_diff(composite(stored.frame, before), fresh(before)), 1);
 }
 
+// The kept stages (composite.h): a sequence of re-composites through one
+// Compositor gives, at every step, the image a new Compositor (which
+// composites directly) gives, byte for byte; the stats say which stages
+// were kept, so a cache that is never used, or used across a change of
+// geometry, light or frame content, fails here.
+TEST_F(Composite, KeptStagesGiveTheDirectImageByteForByte) {
+  Scene s = base_scene(2);
+  s.tissues[0].opacity = 0.4;
+  CutPlane oblique;
+  oblique.point = {kC + 2, kC - 3, kC};
+  oblique.normal = normalize(Vec3{0.3, -1, 0.2});
+  oblique.face = CutFace::Mpr;
+  s.cut_planes = {oblique};
+  Rendered stored = render(grid_, s);
+  const Compositor kept(&field_);
+  struct Step {
+    const char* what;
+    Scene scene;
+    bool geometry, shading;  // expected kept_geometry, kept_shading
+  };
+  std::vector<Step> steps;
+  const auto add = [&](const char* what, const Scene& sc, bool g, bool sh) { steps.push_back({what, sc, g, sh}); };
+  add("first", s, false, false);
+  add("same again: built", s, false, false);
+  add("same: both kept", s, true, true);
+  Scene c = s;
+  c.tissues[1].hue = 30;
+  c.tissues[0].color = {0.2, 0.9, 0.4};
+  add("colour", c, true, true);
+  c.tissues[0].opacity = 0.8;
+  c.tissues[1].shading.exponent = 7;
+  add("opacity, shading", c, true, true);
+  c.tissues[0].visible = false;
+  add("hidden", c, true, true);
+  c.tissues[0].visible = true;
+  add("visible again: its fragments were kept", c, true, true);
+  c.light.type = LightType::Directional;
+  c.light.direction = normalize(Vec3{0.5, 1, -0.3});
+  add("light A once: looked up", c, true, false);
+  add("light A twice: kept from now", c, true, false);
+  add("light A", c, true, true);
+  Scene b = c;
+  b.light.direction = normalize(Vec3{-0.5, 1, 0.3});
+  add("light B", b, true, false);
+  add("light A: B was not kept", c, true, true);
+  c.cut_planes[0].face = CutFace::Flat;
+  add("flat face", c, true, true);
+  c.cut_planes[0].face = CutFace::Mpr;
+  c.cut_planes[0].window_lo = 3;
+  c.cut_planes[0].window_hi = 9;
+  c.cut_planes[0].has_window = true;
+  add("window", c, true, true);
+  c.cut_planes[0].face = CutFace::None;
+  add("no face: other fragments", c, false, false);
+  c.light.type = LightType::PointAtEye;
+  add("point light: the same geometry again, built", c, false, false);
+  add("point light again: both kept", c, true, true);
+  for (const Step& st : steps) {
+    SCOPED_TRACE(st.what);
+    CompositeStats cs;
+    const Image8 a = kept.composite(stored.frame, st.scene, &cs);
+    const Image8 direct = Compositor(&field_).composite(stored.frame, st.scene);
+    EXPECT_EQ(a.pixels, direct.pixels);
+    EXPECT_EQ(cs.kept_geometry, st.geometry);
+    EXPECT_EQ(cs.kept_shading, st.shading);
+  }
+  // A moved plane re-casts pixels: the frame's content changes, so nothing
+  // kept for it before may be used.
+  Scene moved = c;
+  moved.cut_planes[0].point = {kC - 6, kC - 3, kC};
+  const std::uint64_t before = stored.frame.generation;
+  ASSERT_GT(stored.renderer->update(&stored.frame, moved), 0);
+  EXPECT_NE(stored.frame.generation, before);
+  for (int i = 0; i < 3; ++i) {
+    CompositeStats cs;
+    const Image8 a = kept.composite(stored.frame, moved, &cs);
+    EXPECT_EQ(a.pixels, Compositor(&field_).composite(stored.frame, moved).pixels);
+    EXPECT_EQ(cs.kept_geometry, i == 2);
+    EXPECT_LE(max_diff(a, fresh(moved)), 1);
+  }
+  // A frame of unknown content (generation 0: read from disk, edited) is
+  // never kept.
+  LayerFrame unknown = stored.frame;
+  unknown.generation = 0;
+  for (int i = 0; i < 3; ++i) {
+    CompositeStats cs;
+    kept.composite(unknown, moved, &cs);
+    EXPECT_FALSE(cs.kept_geometry);
+  }
+}
+
+// render() and update() mark the frame complete for their view and
+// planes, so missing_layers() answers without a look; the full check
+// agrees (empty) for oblique planes whose clipped rays end inside the
+// volume (the stored interval end is a float).
+TEST_F(Composite, CompleteFramesNeedNoMissingLayerCheck) {
+  Scene s = base_scene(1);
+  CutPlane a, b;
+  a.point = {kC, kC - 4, kC};
+  a.normal = normalize(Vec3{0.2, -1, 0.1});
+  b.point = {kC, kC + 3, kC};
+  b.normal = normalize(Vec3{-0.1, 1, 0.3});
+  a.face = b.face = CutFace::None;
+  s.cut_planes = {a, b};
+  Rendered stored = render(grid_, s);
+  ASSERT_TRUE(stored.frame.complete.has_value());
+  LayerFrame checked = stored.frame;
+  checked.complete.reset();
+  EXPECT_TRUE(missing_layers(checked, s).empty());
+  // Other planes: the full check runs; after update, complete for them.
+  Scene t = s;
+  t.cut_planes[0].point = {kC, kC - 8, kC};
+  const auto missing = missing_layers(stored.frame, t);
+  EXPECT_FALSE(missing.empty());
+  EXPECT_EQ(stored.renderer->update(&stored.frame, t), static_cast<std::int64_t>(missing.size()));
+  checked = stored.frame;
+  checked.complete.reset();
+  EXPECT_TRUE(missing_layers(checked, t).empty());
+  EXPECT_TRUE(missing_layers(stored.frame, t).empty());
+  // A hidden tissue is not checked by update(), so the frame is then not
+  // complete for the new planes: the full check finds that tissue's pairs.
+  Scene hidden = s;
+  hidden.tissues[1].visible = false;
+  const std::int64_t cast = stored.renderer->update(&stored.frame, hidden);
+  EXPECT_EQ(stored.frame.complete.has_value(), cast == 0);
+  const auto left = missing_layers(stored.frame, s);
+  EXPECT_FALSE(left.empty());
+  for (const auto& m : left) EXPECT_EQ(m.second, 1);
+  // Another view is never answered from the mark.
+  Scene view = s;
+  view.camera.position.x += 1;
+  view.camera.look_at.x += 1;
+  LayerFrame f = stored.frame;
+  EXPECT_EQ(missing_layers(f, view), [&] {
+    f.complete.reset();
+    return missing_layers(f, view);
+  }());
+}
+
+// A plane parallel to the rays removes whole pixels: those rays are not
+// cast at all, so nothing is known of them, and moving the plane back casts
+// exactly the pixels it uncovers (here the columns of x in (kC, kC + 3]).
+TEST_F(Composite, PixelsUncoveredByAParallelPlaneAreCast) {
+  Scene before = base_scene(1);
+  CutPlane side;
+  side.point = {kC, kC, kC};
+  side.normal = {1, 0, 0};  // removes x > kC; dot(ray, normal) = 0
+  side.face = CutFace::None;
+  before.cut_planes = {side};
+  Scene after = before;
+  after.cut_planes[0].point.x = kC + 3;
+  Rendered stored = render(grid_, before);
+  // Pixel column x0 looks along x = kC + (x0 + 0.5 - kPx / 2) * 40 / kPx.
+  std::int64_t uncovered = 0;
+  for (int px = 0; px < kPx; ++px) {
+    const double x = kC + (px + 0.5 - kPx / 2.0) * 40.0 / kPx;
+    if (x > kC && x <= kC + 3) uncovered += kPx * 2;  // every row, both tissues
+  }
+  EXPECT_GT(uncovered, 0);
+  EXPECT_EQ(stored.renderer->update(&stored.frame, after), uncovered);
+  EXPECT_LE(max_diff(composite(stored.frame, after), fresh(after)), 1);
+}
+
 TEST_F(Composite, MismatchedSceneAndMissingFieldThrow) {
   const Scene s = base_scene(1);
   const Rendered r = render(grid_, s);
