@@ -22,14 +22,13 @@ namespace {
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
 // One surface seen along a pixel's ray: a kept layer (shaded only when the
-// blend reaches it: layer >= 0) or a cut face (layer -1, `value` the field
-// on the plane, coloured when reached).
+// blend reaches it: layer >= 0) or a cut face (layer -1, coloured when
+// reached from the field on the plane, one value per pixel).
 struct Fragment {
   float depth;
   std::int16_t tissue;
   std::int8_t layer;
   std::int8_t plane;  // a cut face's plane
-  double value;
 };
 
 // The camera's rays as affine maps of the image coordinates (u, v) in
@@ -66,26 +65,23 @@ struct RayMap {
 
 bool same_vec(const Vec3& a, const Vec3& b) { return a.x == b.x && a.y == b.y && a.z == b.z; }
 
-// What the fragments of a frame depend on: its content, the view, the cut
-// planes (and which draw faces) and the tissues' iso ranges (cut faces).
+// What a frame's layers in depth order depend on: its content and the view
+// (the rays, for the shading of a point light).
 struct GeometryKey {
   std::uint64_t generation = 0;
   CameraSpec camera;
-  std::vector<CutPlane> planes;
-  std::vector<std::array<double, 3>> isos;  // iso, has_iso_high, iso_high
 
-  GeometryKey(const LayerFrame& frame, const Scene& scene)
-      : generation(frame.generation), camera(scene.camera), planes(scene.cut_planes) {
-    for (const Tissue& t : scene.tissues) isos.push_back({t.iso, t.has_iso_high ? 1.0 : 0.0, t.iso_high});
-  }
-  bool operator==(const GeometryKey& o) const {
-    if (generation != o.generation || !same_view(camera, o.camera) || !same_cuts(planes, o.planes) ||
-        isos != o.isos)
-      return false;
-    for (std::size_t i = 0; i < planes.size(); ++i)
-      if ((planes[i].face == CutFace::None) != (o.planes[i].face == CutFace::None)) return false;
-    return true;
-  }
+  GeometryKey(const LayerFrame& frame, const Scene& scene) : generation(frame.generation), camera(scene.camera) {}
+  bool operator==(const GeometryKey& o) const { return generation == o.generation && same_view(camera, o.camera); }
+};
+
+// The part of a pixel's ray the cut planes keep, [t0, t1] (kept), the
+// plane it enters through (-1: none) and, where that point is inside the
+// data, the field there (has_value).
+struct PixelClip {
+  double t0, t1, value;
+  std::int32_t plane;
+  bool kept, has_value;
 };
 
 // What the layers' N.L and beta depend on besides the normals.
@@ -99,41 +95,92 @@ struct LightKey {
 
 }  // namespace
 
-// One frame's fragments under one view and set of cut planes, in blend
-// order (the geometry stage of fig. 8.6), and, for one light, each layer's
-// N.L and beta (the shading stage). A change of colour, opacity,
-// visibility or shading parameters re-composites from these: no plane
-// clipping, sorting, field sample or normal look-up.
+// One frame's layers of every tissue, per pixel in depth order (the
+// geometry stage of fig. 8.6), and, for one light, each layer's N.L and
+// beta (the shading stage). A change of colour, opacity, visibility,
+// shading parameters or cut planes re-composites from these: the planes
+// clip the ordered list and add their faces, with no sorting and, for the
+// same light, no normal look-up.
 struct Compositor::Prepared {
   GeometryKey key;
   std::vector<std::uint32_t> first;  // per pixel, into fragments (pixels + 1)
-  std::vector<Fragment> fragments;   // every tissue's, hidden ones too
+  std::vector<Fragment> fragments;   // every tissue's layers, hidden ones too
   bool lit = false;                  // shade holds `light`'s values
   LightKey light, last_light;
   std::vector<NormalShade> shade;  // per fragment, NaN N.L: not looked up yet
+  // The clipping stage, for one list of cut planes (kept the second time
+  // in a row it is composited): per pixel the kept ray part and the field
+  // where its cut face would be.
+  bool clipped = false;
+  std::vector<CutPlane> clip_planes, last_planes;
+  std::vector<PixelClip> clip;
 
   explicit Prepared(GeometryKey k) : key(std::move(k)) {}
-  std::size_t bytes() const {
-    return first.size() * sizeof(std::uint32_t) + fragments.size() * (sizeof(Fragment) + sizeof(NormalShade));
-  }
 };
+
+namespace {
+// The last few shading tables of the process, most recent first: a new
+// Compositor (one per request in the service) for a light and observer
+// seen before builds none.
+std::shared_ptr<const ShadingTable> shared_shading_table(const Vec3& l, const Vec3& o) {
+  constexpr std::size_t kKept = 8;  // about 0.5 MB each
+  struct Entry {
+    Vec3 l, o;
+    std::shared_ptr<const ShadingTable> table;
+  };
+  static std::mutex mutex;
+  static std::vector<Entry> recent;
+  {
+    const std::lock_guard<std::mutex> lock(mutex);
+    for (std::size_t i = 0; i < recent.size(); ++i)
+      if (same_vec(recent[i].l, l) && same_vec(recent[i].o, o)) {
+        std::rotate(recent.begin(), recent.begin() + i, recent.begin() + i + 1);
+        return recent.front().table;
+      }
+  }
+  auto table = std::make_shared<const ShadingTable>(l, o);  // built unlocked
+  const std::lock_guard<std::mutex> lock(mutex);
+  recent.insert(recent.begin(), Entry{l, o, table});
+  if (recent.size() > kKept) recent.pop_back();
+  return table;
+}
+}  // namespace
 
 // The shading table depends only on the light and the observer (ch. 8.4):
 // kept from the last re-composite, so a change of colour, opacity or cut
 // planes does not rebuild its (kCells + 1)^2 nodes. The prepared stages
-// are kept too: built the second time in a row the same frame, view and
-// planes are composited (so a dragged cut plane is composited directly).
+// are kept too: built the second time in a row the same frame and view
+// are composited (a frame composited once is composited directly).
 struct Compositor::Cache {
   std::mutex mutex;
   Vec3 to_light, to_observer;
   std::shared_ptr<const ShadingTable> table;
   std::unique_ptr<Prepared> prepared;       // out of here while a composite uses it
   std::unique_ptr<GeometryKey> last_geometry;  // of the last composite
+  bool has_range = false;
+  double data_lo = 0, data_hi = 1;
+
+  // The default MPR window, the data's range: found the first time a face
+  // needs it (a pass over every sample).
+  void data_range(const Grid& grid, double* lo, double* hi) {
+    const std::lock_guard<std::mutex> lock(mutex);
+    if (!has_range) {
+      if (!grid.v.empty()) {
+        const auto [mn, mx] = std::minmax_element(grid.v.begin(), grid.v.end());
+        data_lo = *mn;
+        data_hi = *mx;
+      }
+      if (!(data_hi > data_lo)) data_hi = data_lo + 1;
+      has_range = true;
+    }
+    *lo = data_lo;
+    *hi = data_hi;
+  }
 
   std::shared_ptr<const ShadingTable> get(const Vec3& l, const Vec3& o) {
     const std::lock_guard<std::mutex> lock(mutex);
     if (!table || !same_vec(l, to_light) || !same_vec(o, to_observer)) {
-      table = std::make_shared<const ShadingTable>(l, o);
+      table = shared_shading_table(l, o);
       to_light = l;
       to_observer = o;
     }
@@ -165,6 +212,22 @@ bool inside_tissue(const Tissue& t, double f) { return f >= t.iso && (!t.has_iso
 float unit(float v) { return v <= 0 ? 0.f : (v >= 1 ? 1.f : v); }
 std::uint8_t to_byte(float v) { return static_cast<std::uint8_t>(255 * unit(v) + 0.5f); }
 
+// Front to back: C += (1 - A) a c, A += (1 - A) a (fig. 9.3).
+struct Blend {
+  float c[3] = {0, 0, 0}, alpha = 0;
+  // False once opaque: nothing behind is seen (or shaded).
+  bool add(float a, const float* rgb) {
+    const float w = (1 - alpha) * a;
+    for (int k = 0; k < 3; ++k) c[k] += w * rgb[k];
+    alpha += w;
+    return alpha < 1 - 1e-6f;
+  }
+  void write(std::uint8_t* out) const {
+    for (int k = 0; k < 3; ++k) out[k] = to_byte(c[k]);
+    out[3] = to_byte(alpha);
+  }
+};
+
 // Finds a pixel's fragments (the geometry stage) and blends them (the
 // shading and colour stages), directly or from a Prepared.
 class PixelCompositor {
@@ -176,12 +239,17 @@ class PixelCompositor {
     fragments_.resize(scene.tissues.size() * (frame.layers + 1));
   }
 
-  // The fragments of pixel (x, y) in blend order.
-  const Fragment* gather(int x, int y, const Ray& ray, std::size_t* count);
-  // Fragments in blend order -> RGBA. shade: per fragment N.L and beta,
-  // looked up where NaN and stored (null: looked up, not kept).
-  void blend(std::size_t pix, const Ray& ray, const Fragment* f, std::size_t count, NormalShade* shade,
-             std::uint8_t* out) const;
+  // Directly: the pixel's kept layers and cut faces, sorted, blended.
+  void composite(int x, int y, std::uint8_t* out);
+  // Every layer of every tissue of pixel (x, y), unclipped, in depth order.
+  const Fragment* layers(int x, int y, std::size_t* count);
+  // From a Prepared's ordered layers (shade: theirs, looked up where NaN
+  // and stored; null: looked up, not kept): clipped by the planes, the cut
+  // faces put where the sort would put them.
+  // clip: the pixel's clipping stage, read (fill false) or computed and
+  // written (fill true); null: computed.
+  void composite_ordered(int x, int y, const Fragment* ordered, std::size_t count, NormalShade* shade,
+                         PixelClip* clip, bool fill, std::uint8_t* out);
 
  private:
   NormalShade shade(float nx, float ny, float nz, const Ray& ray) const {
@@ -195,10 +263,15 @@ class PixelCompositor {
     const float* n = &frame_.tissues[f.tissue].normal[3 * (f.layer * frame_.pixels() + pix)];
     return shade(n[0], n[1], n[2], ray);
   }
+  void layer_rgb(const NormalShade& s, const Fragment& f, float* rgb) const {
+    tables_.colour[f.tissue].lookup(tables_.phong[f.tissue].intensity(s), rgb);
+  }
   void face_rgb(const Ray& ray, const Fragment& f, float* rgb) const;
   bool kept(const Ray& ray, double* t0, double* t1, int* plane) const;
   void add_layers(std::size_t pix, double t0, double t1);
-  void add_cut_faces(const Ray& ray, double t0, int plane);
+  bool sample_face(const Ray& ray, double t0, double* value) const;
+  void add_cut_faces(double t0, int plane, double value);
+  void sort();
 
   const LayerFrame& frame_;
   const Scene& scene_;
@@ -207,6 +280,7 @@ class PixelCompositor {
   const bool all_;
   std::vector<Fragment> fragments_;  // at most layers + 1 per tissue
   std::size_t count_ = 0;
+  double face_value_ = 0;  // the field where this pixel's cut face is
 };
 
 // The part of the ray the cut planes keep: kept_interval (layers.h) with
@@ -238,7 +312,8 @@ bool PixelCompositor::kept(const Ray& ray, double* t0, double* t1, int* plane) c
   return lo <= hi;
 }
 
-// Every kept layer of every visible tissue inside [t0, t1].
+// Every kept layer of every visible tissue (every tissue: all_) inside
+// [t0, t1].
 void PixelCompositor::add_layers(std::size_t pix, double t0, double t1) {
   const std::size_t pixels = frame_.pixels();
   for (std::size_t t = 0; t < frame_.tissues.size(); ++t) {
@@ -255,27 +330,31 @@ void PixelCompositor::add_layers(std::size_t pix, double t0, double t1) {
   }
 }
 
-// Where the kept region starts on a plane inside a tissue (F in the
-// tissue's range there), the cut face. The field is sampled only here,
-// where a face can be drawn.
-void PixelCompositor::add_cut_faces(const Ray& ray, double t0, int plane) {
-  const CutPlane& cp = scene_.cut_planes[plane];
-  if (cp.face == CutFace::None) return;
+// The field where the kept region starts on a plane, when that point is
+// inside the data. Sampled only where a face can be drawn.
+bool PixelCompositor::sample_face(const Ray& ray, double t0, double* value) const {
   const Grid& grid = field_->grid();
   const Vec3 p = grid.to_index.transform_point(ray.origin + t0 * ray.dir);
   constexpr double kTol = 1e-9;
   if (p.x < -kTol || p.y < -kTol || p.z < -kTol || p.x > grid.nx - 1 + kTol || p.y > grid.ny - 1 + kTol ||
       p.z > grid.nz - 1 + kTol)
-    return;  // outside the data
-  const double value = field_->value(p);
+    return false;  // outside the data
+  *value = field_->value(p);
+  return true;
+}
+
+// Where the kept region starts on a plane inside a tissue (F in the
+// tissue's range there), the cut face of each visible such tissue.
+void PixelCompositor::add_cut_faces(double t0, int plane, double value) {
+  if (scene_.cut_planes[plane].face == CutFace::None) return;
+  face_value_ = value;
   for (std::size_t t = 0; t < scene_.tissues.size(); ++t) {
-    if ((!all_ && tables_.opacity[t] <= 0) || !inside_tissue(scene_.tissues[t], value)) continue;
+    if (tables_.opacity[t] <= 0 || !inside_tissue(scene_.tissues[t], value)) continue;
     Fragment& f = fragments_[count_++];
     f.depth = static_cast<float>(t0);
     f.tissue = static_cast<std::int16_t>(t);
     f.layer = -1;
     f.plane = static_cast<std::int8_t>(plane);
-    f.value = value;
   }
 }
 
@@ -284,7 +363,7 @@ void PixelCompositor::add_cut_faces(const Ray& ray, double t0, int plane) {
 void PixelCompositor::face_rgb(const Ray& ray, const Fragment& f, float* rgb) const {
   const CutPlane& cp = scene_.cut_planes[f.plane];
   if (cp.face == CutFace::Mpr) {
-    const double g = (f.value - tables_.window_lo[f.plane]) * tables_.window_scale[f.plane];
+    const double g = (face_value_ - tables_.window_lo[f.plane]) * tables_.window_scale[f.plane];
     tables_.plane_colour[f.plane].lookup(static_cast<float>(g), rgb);
     return;
   }
@@ -294,55 +373,113 @@ void PixelCompositor::face_rgb(const Ray& ray, const Fragment& f, float* rgb) co
   tables_.colour[f.tissue].lookup(tables_.phong[f.tissue].intensity(s), rgb);
 }
 
-// Sorted by depth (stable: tissue order breaks ties, faces after layers).
-const Fragment* PixelCompositor::gather(int x, int y, const Ray& ray, std::size_t* count) {
+// By depth, stable (tissue order breaks ties, faces after layers): an
+// insertion sort of a handful of fragments, already in order per tissue.
+void PixelCompositor::sort() {
+  for (std::size_t i = 1; i < count_; ++i)
+    for (std::size_t j = i; j > 0 && fragments_[j].depth < fragments_[j - 1].depth; --j)
+      std::swap(fragments_[j], fragments_[j - 1]);
+}
+
+// A layer is shaded (eq. 4.1 by tables: N.L and beta by the normal,
+// S cos(beta)^n by beta, then the tissue's colour table) only when the
+// blend reaches it, none behind an opaque one.
+void PixelCompositor::composite(int x, int y, std::uint8_t* out) {
   count_ = 0;
   const std::size_t pix = static_cast<std::size_t>(y) * frame_.width + x;
+  const Ray ray = tables_.rays.ray(x, y);
   double t0 = 0, t1 = kInf;
   int plane = -1;
   if (scene_.cut_planes.empty() || kept(ray, &t0, &t1, &plane)) {
     add_layers(pix, t0, t1);
-    if (plane >= 0) add_cut_faces(ray, t0, plane);
+    double value;
+    if (plane >= 0 && scene_.cut_planes[plane].face != CutFace::None && sample_face(ray, t0, &value))
+      add_cut_faces(t0, plane, value);
   }
-  // Insertion sort: a handful of fragments, already in order per tissue.
-  for (std::size_t i = 1; i < count_; ++i)
-    for (std::size_t j = i; j > 0 && fragments_[j].depth < fragments_[j - 1].depth; --j)
-      std::swap(fragments_[j], fragments_[j - 1]);
+  sort();
+  Blend blend;
+  for (std::size_t i = 0; i < count_; ++i) {
+    const Fragment& f = fragments_[i];
+    float rgb[3];
+    if (f.layer >= 0) layer_rgb(layer_shade(pix, ray, f), f, rgb);
+    else face_rgb(ray, f, rgb);
+    if (!blend.add(tables_.opacity[f.tissue], rgb)) break;
+  }
+  blend.write(out);
+}
+
+const Fragment* PixelCompositor::layers(int x, int y, std::size_t* count) {
+  count_ = 0;
+  add_layers(static_cast<std::size_t>(y) * frame_.width + x, -kInf, kInf);
+  sort();
   *count = count_;
   return fragments_.data();
 }
 
-// Front to back: C += (1 - A) a c, A += (1 - A) a (fig. 9.3); a layer is
-// shaded (eq. 4.1 by tables: N.L and beta by the normal, S cos(beta)^n by
-// beta, then the tissue's colour table) only when reached, none behind an
-// opaque one.
-void PixelCompositor::blend(std::size_t pix, const Ray& ray, const Fragment* frags, std::size_t count,
-                            NormalShade* shade, std::uint8_t* out) const {
-  float c[3] = {0, 0, 0}, alpha = 0;
-  for (std::size_t i = 0; i < count; ++i) {
-    const Fragment& f = frags[i];
-    const float a = tables_.opacity[f.tissue];
-    if (a <= 0) continue;
-    float rgb[3];
-    if (f.layer >= 0) {
-      NormalShade s;
-      if (!shade) {
-        s = layer_shade(pix, ray, f);
-      } else {
-        if (std::isnan(shade[i].ndotl)) shade[i] = layer_shade(pix, ray, f);
-        s = shade[i];
-      }
-      tables_.colour[f.tissue].lookup(tables_.phong[f.tissue].intensity(s), rgb);
+// The same blend order as composite(): the ordered layers inside [t0, t1],
+// and the faces (all at depth t0 in float) after the layers of depth <= it.
+void PixelCompositor::composite_ordered(int x, int y, const Fragment* ordered, std::size_t count,
+                                        NormalShade* shade, PixelClip* clip, bool fill, std::uint8_t* out) {
+  count_ = 0;
+  const std::size_t pix = static_cast<std::size_t>(y) * frame_.width + x;
+  const Ray ray = tables_.rays.ray(x, y);
+  double t0 = -kInf, t1 = kInf;
+  Blend blend;
+  if (!scene_.cut_planes.empty()) {
+    PixelClip c;
+    if (clip && !fill) {
+      c = *clip;
     } else {
-      face_rgb(ray, f, rgb);
+      c.t0 = 0;
+      c.t1 = kInf;
+      c.value = 0;
+      c.plane = -1;
+      c.kept = kept(ray, &c.t0, &c.t1, &c.plane);
+      c.has_value = c.kept && c.plane >= 0 && (fill || scene_.cut_planes[c.plane].face != CutFace::None) &&
+                    sample_face(ray, c.t0, &c.value);
+      if (clip) *clip = c;
     }
-    const float w = (1 - alpha) * a;
-    for (int k = 0; k < 3; ++k) c[k] += w * rgb[k];
-    alpha += w;
-    if (alpha >= 1 - 1e-6f) break;
+    if (!c.kept) {
+      blend.write(out);
+      return;
+    }
+    t0 = c.t0;
+    t1 = c.t1;
+    if (c.has_value) add_cut_faces(t0, c.plane, c.value);
   }
-  for (int k = 0; k < 3; ++k) out[k] = to_byte(c[k]);
-  out[3] = to_byte(alpha);
+  std::size_t face = 0;  // the next face to blend
+  const auto faces_up_to = [&](float depth) {
+    for (; face < count_ && fragments_[face].depth <= depth; ++face) {
+      float rgb[3];
+      face_rgb(ray, fragments_[face], rgb);
+      if (!blend.add(tables_.opacity[fragments_[face].tissue], rgb)) return false;
+    }
+    return true;
+  };
+  for (std::size_t i = 0; i < count; ++i) {
+    const Fragment& f = ordered[i];
+    const float a = tables_.opacity[f.tissue];
+    if (a <= 0 || f.depth < t0 || f.depth > t1) continue;
+    if (count_ > face && f.depth > fragments_[face].depth && !faces_up_to(f.depth)) {
+      blend.write(out);
+      return;
+    }
+    NormalShade s;
+    if (!shade) {
+      s = layer_shade(pix, ray, f);
+    } else {
+      if (std::isnan(shade[i].ndotl)) shade[i] = layer_shade(pix, ray, f);
+      s = shade[i];
+    }
+    float rgb[3];
+    layer_rgb(s, f, rgb);
+    if (!blend.add(a, rgb)) {
+      blend.write(out);
+      return;
+    }
+  }
+  faces_up_to(kInf);
+  blend.write(out);
 }
 
 bool needs_field(const Scene& scene) {
@@ -355,10 +492,9 @@ bool needs_field(const Scene& scene) {
 // directly every time.
 constexpr std::size_t kMaxPreparedBytes = std::size_t{256} << 20;
 
-// An upper bound of a Prepared's bytes: every kept layer, and a face per
-// tissue at every pixel when a plane draws faces.
-std::size_t prepared_bound(const LayerFrame& frame, const Scene& scene) {
-  std::size_t n = needs_field(scene) ? frame.pixels() * frame.tissues.size() : 0;
+// A Prepared's bytes: every kept layer.
+std::size_t prepared_bound(const LayerFrame& frame) {
+  std::size_t n = 0;
   for (const LayerBuffers& b : frame.tissues)
     for (std::uint8_t c : b.count) n += c;
   return (frame.pixels() + 1) * sizeof(std::uint32_t) + n * (sizeof(Fragment) + sizeof(NormalShade));
@@ -366,13 +502,7 @@ std::size_t prepared_bound(const LayerFrame& frame, const Scene& scene) {
 
 }  // namespace
 
-Compositor::Compositor(const Field* field) : field_(field), cache_(std::make_shared<Cache>()) {
-  if (field_) {
-    data_lo_ = field_->grid().min_value();
-    data_hi_ = field_->grid().max_value();
-    if (!(data_hi_ > data_lo_)) data_hi_ = data_lo_ + 1;
-  }
-}
+Compositor::Compositor(const Field* field) : field_(field), cache_(std::make_shared<Cache>()) {}
 
 Compositor::~Compositor() = default;
 
@@ -404,7 +534,8 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
   }
   for (const CutPlane& p : scene.cut_planes) {
     tables.plane_colour.push_back(ColourTable::for_plane(p));
-    const double lo = p.has_window ? p.window_lo : data_lo_, hi = p.has_window ? p.window_hi : data_hi_;
+    double lo = p.window_lo, hi = p.window_hi;
+    if (!p.has_window && field_) cache_->data_range(field_->grid(), &lo, &hi);
     tables.window_lo.push_back(lo);
     tables.window_scale.push_back(1 / (hi - lo));
   }
@@ -427,7 +558,7 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
     else build = cache_->last_geometry && *cache_->last_geometry == key;
     cache_->last_geometry = std::make_unique<GeometryKey>(std::move(key));
   }
-  if (build && prepared_bound(frame, scene) <= kMaxPreparedBytes) {
+  if (build && prepared_bound(frame) <= kMaxPreparedBytes) {
     // Rows in parallel into per-row lists, then joined.
     std::vector<std::vector<Fragment>> rows(frame.height);
     std::vector<std::vector<std::uint32_t>> counts(frame.height);
@@ -437,7 +568,7 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
         counts[y].resize(width);
         for (int x = 0; x < frame.width; ++x) {
           std::size_t n = 0;
-          const Fragment* f = px.gather(x, y, tables.rays.ray(x, y), &n);
+          const Fragment* f = px.layers(x, y, &n);
           rows[y].insert(rows[y].end(), f, f + n);
           counts[y][x] = static_cast<std::uint32_t>(n);
         }
@@ -445,6 +576,7 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
     });
     prep = std::make_unique<Prepared>(GeometryKey(frame, scene));
     prep->last_light = light;  // composited twice in a row with the geometry
+    prep->last_planes = scene.cut_planes;
     prep->first.reserve(frame.pixels() + 1);
     prep->first.push_back(0);
     for (int y = 0; y < frame.height; ++y) {
@@ -459,13 +591,7 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
     tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& rows) {
       PixelCompositor px(frame, scene, tables, field_);
       for (int y = rows.begin(); y < rows.end(); ++y)
-        for (int x = 0; x < frame.width; ++x) {
-          const Ray ray = tables.rays.ray(x, y);
-          std::size_t n = 0;
-          const Fragment* f = px.gather(x, y, ray, &n);
-          const std::size_t pix = y * width + x;
-          px.blend(pix, ray, f, n, nullptr, pixels + 4 * pix);
-        }
+        for (int x = 0; x < frame.width; ++x) px.composite(x, y, pixels + 4 * (y * width + x));
     });
   } else {
     // The shading stage is kept for a light composited twice in a row
@@ -482,24 +608,36 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
     }
     pr.last_light = light;
     NormalShade* shade = keep_shade ? pr.shade.data() : nullptr;
+    // Likewise the clipping stage for planes composited twice in a row.
+    const bool same_clip = pr.clipped && same_cuts(pr.clip_planes, scene.cut_planes);
+    const bool fill_clip = !same_clip && !scene.cut_planes.empty() && !pr.last_planes.empty() &&
+                           same_cuts(pr.last_planes, scene.cut_planes);
+    if (fill_clip) {
+      pr.clip.resize(frame.pixels());
+      pr.clip_planes = scene.cut_planes;
+      pr.clipped = true;
+    }
+    pr.last_planes = scene.cut_planes;
+    PixelClip* clip = same_clip || fill_clip ? pr.clip.data() : nullptr;
     if (stats) {
       stats->kept_geometry = !build;
       stats->kept_shading = keep_shade && !fresh_shade;
+      stats->kept_clipping = same_clip;
     }
     tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& rows) {
-      const PixelCompositor px(frame, scene, tables, field_);
+      PixelCompositor px(frame, scene, tables, field_);
       for (int y = rows.begin(); y < rows.end(); ++y)
         for (int x = 0; x < frame.width; ++x) {
           const std::size_t pix = y * width + x;
           const std::uint32_t b = pr.first[pix], n = pr.first[pix + 1] - b;
-          px.blend(pix, tables.rays.ray(x, y), pr.fragments.data() + b, n, shade ? shade + b : nullptr,
-                   pixels + 4 * pix);
+          px.composite_ordered(x, y, pr.fragments.data() + b, n, shade ? shade + b : nullptr,
+                               clip ? clip + pix : nullptr, fill_clip, pixels + 4 * pix);
         }
     });
     const std::lock_guard<std::mutex> lock(cache_->mutex);
     cache_->prepared = std::move(prep);
   }
-  if (stats && !prep_used) stats->kept_geometry = stats->kept_shading = false;
+  if (stats && !prep_used) stats->kept_geometry = stats->kept_shading = stats->kept_clipping = false;
   if (stats)
     stats->composite_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
 }

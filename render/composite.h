@@ -19,10 +19,10 @@ namespace isocast {
 struct CompositeStats {
   std::int64_t rays_cast = 0;  // set by the caller: LayerRenderer::update's count
   double composite_ms = 0;
-  // Whether the fragments came from the kept geometry stage (the same
-  // frame, view and cut planes composited before), and their N.L and beta
-  // from the kept shading stage (the same light too).
-  bool kept_geometry = false, kept_shading = false;
+  // Which kept stages the composite used: the layers in depth order (the
+  // same frame and view), their N.L and beta (the same light too), the
+  // clipped rays and cut-face samples (the same cut planes too).
+  bool kept_geometry = false, kept_shading = false, kept_clipping = false;
 };
 
 class Compositor {
@@ -38,13 +38,14 @@ class Compositor {
   // Throws std::invalid_argument when the scene does not match the frame or
   // a cut face needs the field and there is none.
   //
-  // The second time in a row the same frame (LayerFrame::generation), view
-  // and cut planes are composited, the pixels' fragments in blend order are
+  // The second time in a row the same frame (LayerFrame::generation) and
+  // view are composited, every tissue's layers per pixel in depth order are
   // kept (at most 256 MB; the Compositor holds them); so are their N.L and
-  // beta the second time the same light is. Later composites that change
-  // only colours, opacity, visibility, shading or faces blend from them.
-  // The image is the same byte for byte either way. Thread-safe: concurrent
-  // composites each use the kept stages or composite directly.
+  // beta the second time in a row the same light is, and the clipped rays
+  // with their cut-face samples the second time the same cut planes are.
+  // Later composites blend from what is kept. The image is the same byte
+  // for byte either way. Thread-safe: concurrent composites each use the
+  // kept stages or composite directly.
   Image8 composite(const LayerFrame& frame, const Scene& scene, CompositeStats* stats = nullptr) const;
   // The same into *out, reusing its pixel storage (an interactive viewer
   // re-composites into one buffer: no allocation, no page faults).
@@ -55,7 +56,6 @@ class Compositor {
   struct Cache;     // the last shading table and Prepared
   const Field* field_;
   std::shared_ptr<Cache> cache_;
-  double data_lo_ = 0, data_hi_ = 1;  // the default MPR window
 };
 
 }  // namespace isocast

@@ -272,45 +272,61 @@ TEST_F(Composite, KeptStagesGiveTheDirectImageByteForByte) {
   struct Step {
     const char* what;
     Scene scene;
-    bool geometry, shading;  // expected kept_geometry, kept_shading
+    bool geometry, shading, clipping;  // expected kept_geometry, kept_shading, kept_clipping
   };
   std::vector<Step> steps;
-  const auto add = [&](const char* what, const Scene& sc, bool g, bool sh) { steps.push_back({what, sc, g, sh}); };
-  add("first", s, false, false);
-  add("same again: built", s, false, false);
-  add("same: both kept", s, true, true);
+  const auto add = [&](const char* what, const Scene& sc, bool g, bool sh, bool cl) {
+    steps.push_back({what, sc, g, sh, cl});
+  };
+  add("first", s, false, false, false);
+  add("same again: built", s, false, false, false);
+  add("same: both kept", s, true, true, true);
   Scene c = s;
   c.tissues[1].hue = 30;
   c.tissues[0].color = {0.2, 0.9, 0.4};
-  add("colour", c, true, true);
+  add("colour", c, true, true, true);
   c.tissues[0].opacity = 0.8;
   c.tissues[1].shading.exponent = 7;
-  add("opacity, shading", c, true, true);
+  add("opacity, shading", c, true, true, true);
   c.tissues[0].visible = false;
-  add("hidden", c, true, true);
+  add("hidden", c, true, true, true);
   c.tissues[0].visible = true;
-  add("visible again: its fragments were kept", c, true, true);
+  add("visible again: its fragments were kept", c, true, true, true);
   c.light.type = LightType::Directional;
   c.light.direction = normalize(Vec3{0.5, 1, -0.3});
-  add("light A once: looked up", c, true, false);
-  add("light A twice: kept from now", c, true, false);
-  add("light A", c, true, true);
+  add("light A once: looked up", c, true, false, true);
+  add("light A twice: kept from now", c, true, false, true);
+  add("light A", c, true, true, true);
   Scene b = c;
   b.light.direction = normalize(Vec3{-0.5, 1, 0.3});
-  add("light B", b, true, false);
-  add("light A: B was not kept", c, true, true);
+  add("light B", b, true, false, true);
+  add("light A: B was not kept", c, true, true, true);
   c.cut_planes[0].face = CutFace::Flat;
-  add("flat face", c, true, true);
+  add("flat face", c, true, true, true);
   c.cut_planes[0].face = CutFace::Mpr;
   c.cut_planes[0].window_lo = 3;
   c.cut_planes[0].window_hi = 9;
   c.cut_planes[0].has_window = true;
-  add("window", c, true, true);
+  add("window", c, true, true, true);
   c.cut_planes[0].face = CutFace::None;
-  add("no face: other fragments", c, false, false);
+  add("no face", c, true, true, true);
+  Scene two = c;
+  CutPlane second;
+  second.point = {kC, kC + 4, kC};
+  second.normal = {0, 1, 0};
+  second.face = CutFace::Flat;
+  two.cut_planes.push_back(second);
+  two.cut_planes[0].point.x += 1.5;
+  add("planes moved and added: the layers are clipped anew", two, true, true, false);
+  add("the same planes again: clipping stage filled", two, true, true, false);
+  two.cut_planes[1].face = CutFace::Mpr;
+  add("the same planes: kept (a face kind changed)", two, true, true, true);
+  two.cut_planes.clear();
+  add("no planes", two, true, true, false);
   c.light.type = LightType::PointAtEye;
-  add("point light: the same geometry again, built", c, false, false);
-  add("point light again: both kept", c, true, true);
+  add("point light once, the first planes again", c, true, false, false);
+  add("point light twice: both stages filled", c, true, false, false);
+  add("point light: both kept", c, true, true, true);
   for (const Step& st : steps) {
     SCOPED_TRACE(st.what);
     CompositeStats cs;
@@ -319,6 +335,7 @@ TEST_F(Composite, KeptStagesGiveTheDirectImageByteForByte) {
     EXPECT_EQ(a.pixels, direct.pixels);
     EXPECT_EQ(cs.kept_geometry, st.geometry);
     EXPECT_EQ(cs.kept_shading, st.shading);
+    EXPECT_EQ(cs.kept_clipping, st.clipping);
   }
   // A moved plane re-casts pixels: the frame's content changes, so nothing
   // kept for it before may be used.
