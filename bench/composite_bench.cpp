@@ -130,25 +130,37 @@ void BM_RecompositeLightDrag(benchmark::State& state) {
 }
 BENCHMARK(BM_RecompositeLightDrag)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(0.5);
 
-// The right cut plane moved by 0.5 mm every frame (towards the camera's
-// side and back): the full missing-layer check, the pairs it names cast
-// again, then a direct composite. rays_cast: per frame.
+// The right cut plane dragged 0.25 mm per frame, over 40 mm and again:
+// range 0 towards the side it removes (each frame uncovers a strip whose
+// rays were never cast: the full missing-layer check, those pairs cast,
+// and a composite from nothing kept, the frame being new); range 1 back
+// (it covers more: the check names nothing, the kept stages are used).
+// rays_cast: per frame.
 void BM_RecompositeCutPlaneDrag(benchmark::State& state) {
   Setup& s = setup();
+  const double step = state.range(0) == 0 ? 0.25 : -0.25;
   LayerFrame frame = s.frame;
   Scene changed = s.scene;
   const Compositor compositor(s.field.get());
   Image8 img;
   std::int64_t rays = 0, frames = 0;
+  int at = 0;
   for (auto _ : state) {
-    changed.cut_planes[0].point.x = s.scene.cut_planes[0].point.x + 0.5 * (++frames % 2);
+    if (at == 160) {
+      state.PauseTiming();
+      frame = s.frame;
+      at = 0;
+      state.ResumeTiming();
+    }
+    changed.cut_planes[0].point.x = s.scene.cut_planes[0].point.x + step * ++at;
     rays += s.renderer->update(&frame, changed);
     compositor.composite(frame, changed, &img);
     benchmark::DoNotOptimize(img.pixels.data());
+    ++frames;
   }
   state.counters["rays_cast"] = static_cast<double>(rays) / static_cast<double>(frames);
 }
-BENCHMARK(BM_RecompositeCutPlaneDrag)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(0.5);
+BENCHMARK(BM_RecompositeCutPlaneDrag)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(0.5);
 
 void BM_CompositeOnly(benchmark::State& state) {
   Setup& s = setup();

@@ -3,7 +3,9 @@
 // scene.json, keep.json ({"input": path, "series": uid}) and per tissue t
 // and layer l the EXRs tissue<t>_layer<l>_depth, tissue<t>_layer<l>_normal
 // {x,y,z}, tissue<t>_count, tissue<t>_known_lo and tissue<t>_known_hi
-// (CONVENTIONS.md: mm along the ray, +inf where there is no layer).
+// (CONVENTIONS.md: mm along the ray, +inf where there is no layer; the
+// known interval is +inf, -inf where the cut planes kept nothing of the ray
+// and it was not cast, render/layers.h).
 #pragma once
 
 #include <filesystem>

@@ -492,12 +492,14 @@ bool needs_field(const Scene& scene) {
 // directly every time.
 constexpr std::size_t kMaxPreparedBytes = std::size_t{256} << 20;
 
-// A Prepared's bytes: every kept layer.
+// A Prepared's bytes: every kept layer with its shading, and the clipping
+// stage.
 std::size_t prepared_bound(const LayerFrame& frame) {
   std::size_t n = 0;
   for (const LayerBuffers& b : frame.tissues)
     for (std::uint8_t c : b.count) n += c;
-  return (frame.pixels() + 1) * sizeof(std::uint32_t) + n * (sizeof(Fragment) + sizeof(NormalShade));
+  return (frame.pixels() + 1) * sizeof(std::uint32_t) + n * (sizeof(Fragment) + sizeof(NormalShade)) +
+         frame.pixels() * sizeof(PixelClip);
 }
 
 }  // namespace
@@ -505,6 +507,11 @@ std::size_t prepared_bound(const LayerFrame& frame) {
 Compositor::Compositor(const Field* field) : field_(field), cache_(std::make_shared<Cache>()) {}
 
 Compositor::~Compositor() = default;
+
+std::size_t Compositor::kept_bytes_bound(const LayerFrame& frame) {
+  const std::size_t b = prepared_bound(frame);
+  return b <= kMaxPreparedBytes ? b : 0;
+}
 
 Image8 Compositor::composite(const LayerFrame& frame, const Scene& scene, CompositeStats* stats) const {
   Image8 img;

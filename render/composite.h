@@ -51,6 +51,10 @@ class Compositor {
   // re-composites into one buffer: no allocation, no page faults).
   void composite(const LayerFrame& frame, const Scene& scene, Image8* out, CompositeStats* stats = nullptr) const;
 
+  // The most the kept stages hold for this frame, in bytes (0 when over
+  // the 256 MB limit: then nothing is kept).
+  static std::size_t kept_bytes_bound(const LayerFrame& frame);
+
  private:
   struct Prepared;  // one frame's fragments in blend order, and their shading
   struct Cache;     // the last shading table and Prepared

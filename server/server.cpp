@@ -179,9 +179,15 @@ struct RenderEntry {
   int png_level = 6;
   double shell_ms = 0, composite_ms = 0, encode_ms = 0;
   int shells_built = 0;               // 0 when every shell came from the cache
+  // The render's compositor, over the scene's field (cut faces): its kept
+  // stages make a run of composites of this render (a slider dragged)
+  // cheaper than the first (render/composite.h).
+  std::unique_ptr<Filter> filter;
+  std::unique_ptr<Field> field;
+  std::unique_ptr<Compositor> compositor;
 
   std::int64_t bytes() const {
-    std::int64_t b = static_cast<std::int64_t>(png.size() + sizeof(*this));
+    std::int64_t b = static_cast<std::int64_t>(png.size() + sizeof(*this) + Compositor::kept_bytes_bound(frame));
     for (const LayerBuffers& t : frame.tissues)
       b += static_cast<std::int64_t>((t.depth.size() + t.normal.size() + t.known_lo.size() + t.known_hi.size()) *
                                          sizeof(float) +
@@ -603,9 +609,11 @@ RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& v
     std::vector<ShellPtr> shells = shells_for(volume, *grid, scene, &e->shells_built, &e->shell_ms);
     const LayerRenderer renderer(*grid, scene, std::move(shells));
     e->frame = renderer.render(threads);
-    const CutFaceField faces(*grid, scene);
+    e->filter = make_filter(scene.filter);
+    e->field = std::make_unique<Field>(*grid, *e->filter);
+    e->compositor = std::make_unique<Compositor>(e->field.get());
     CompositeStats cs;
-    const Image8 image = Compositor(faces.field.get()).composite(e->frame, scene, &cs);
+    const Image8 image = e->compositor->composite(e->frame, scene, &cs);
     e->composite_ms = cs.composite_ms;
     const auto t0 = Clock::now();
     e->png = encode_png(image, e->png_level);
@@ -791,8 +799,7 @@ void Server::Impl::post_composite(const httplib::Request& req, httplib::Response
   std::int64_t rays = 0;
   Image8 image;
   if (missing_layers(e->frame, scene).empty()) {
-    const CutFaceField faces(*e->grid, scene);
-    image = Compositor(faces.field.get()).composite(e->frame, scene);
+    image = e->compositor->composite(e->frame, scene);
   } else {
     // Kept layers run out under the new cut planes: cast those pairs again,
     // on the render pool, into a copy of the stored frame. The job owns all

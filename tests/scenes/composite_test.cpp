@@ -4,8 +4,10 @@
 // 8-bit output), with the rays each one casts counted.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <memory>
+#include <thread>
 
 #include "render/composite.h"
 #include "render/filter.h"
@@ -360,6 +362,38 @@ TEST_F(Composite, KeptStagesGiveTheDirectImageByteForByte) {
     kept.composite(unknown, moved, &cs);
     EXPECT_FALSE(cs.kept_geometry);
   }
+}
+
+// One Compositor from several threads (the service shares a render's):
+// each composite uses the kept stages or composites directly, and every
+// image is the direct one. Under ThreadSanitizer this checks the hand-off.
+TEST_F(Composite, ConcurrentCompositesShareTheKeptStages) {
+  Scene s = with_cut(base_scene(2), CutFace::Mpr);
+  s.tissues[0].opacity = 0.5;
+  const Rendered stored = render(grid_, s);
+  std::vector<Scene> scenes(3, s);
+  scenes[1].tissues[1].hue = 100;
+  scenes[2].light.type = LightType::Directional;
+  scenes[2].light.direction = normalize(Vec3{0.3, 1, 0.2});
+  std::vector<std::vector<std::uint8_t>> expected;
+  for (const Scene& sc : scenes) expected.push_back(Compositor(&field_).composite(stored.frame, sc).pixels);
+  const Compositor shared(&field_);
+  std::atomic<int> wrong{0};
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] {
+      for (int i = 0; i < 12; ++i) {
+        const std::size_t k = static_cast<std::size_t>(i / 4 + t) % scenes.size();
+        wrong += shared.composite(stored.frame, scenes[k]).pixels != expected[k];
+      }
+    });
+  for (std::thread& th : threads) th.join();
+  EXPECT_EQ(wrong.load(), 0);
+  // Every composite after the first built or used kept stages and handed
+  // them back: the next one finds them.
+  CompositeStats cs;
+  EXPECT_EQ(shared.composite(stored.frame, scenes[0], &cs).pixels, expected[0]);
+  EXPECT_TRUE(cs.kept_geometry);
 }
 
 // render() and update() mark the frame complete for their view and
