@@ -477,6 +477,18 @@ Plan analyse(const Part& part, const LoadOptions& options) {
   for (const auto& note : f0.notes) s.warnings.push_back(note);
   s.dims = {f0.columns, f0.rows, static_cast<std::int64_t>(plan.slices.size())};
   s.spacing = {length(s.affine.column(0)), length(s.affine.column(1)), length(s.affine.column(2))};
+  // A zero spacing (a PixelSpacing of 0, or unreadable as a number) or a
+  // degenerate plane makes the voxel-to-patient affine singular: no volume.
+  const bool finite = std::all_of(std::begin(s.affine.m), std::end(s.affine.m), [](double v) { return std::isfinite(v); });
+  if (!finite || !(std::abs(s.affine.determinant3()) > 0)) {
+    const auto num = [](double v) {
+      std::ostringstream o;
+      o << v;
+      return o.str();
+    };
+    s.problems.push_back("pixel spacing " + num(s.spacing[1]) + " x " + num(s.spacing[0]) + " mm, slice step " +
+                         num(s.spacing[2]) + " mm: the voxel-to-patient affine is singular");
+  }
   s.type = expected_type(part.frames);
   if (!plan.slices.empty()) plan.window = plan.slices.front().info().window;
   plan.invert_display = f0.photometric == "MONOCHROME1";
@@ -621,7 +633,11 @@ Volume load_dicom(const std::filesystem::path& path, const LoadOptions& options)
   if (!plan.info.problems.empty())
     throw IoError(path.string(), "series " + part.id + ": " + join(plan.info.problems, "; "));
   if (plan.slices.empty()) throw IoError(path.string(), "series " + part.id + " has no frames");
-  return decode(plan, options);
+  try {
+    return decode(plan, options);
+  } catch (const std::invalid_argument& e) {  // Volume::validate: a load error like any other
+    throw IoError(path.string(), "series " + part.id + ": " + e.what());
+  }
 }
 
 }  // namespace isocast

@@ -81,6 +81,9 @@ TEST(FuzzRegressions, AcceptedScenesRoundTrip) {
 // oom_deflated: (0002,0010) with the unknown VR "UA", which DCMTK reads with
 // a 4-byte length (775,040,561) and allocated when the header was read; the
 // structure pre-scan took the VR as 2-byte and missed it. Now refused first.
+// zero_pixel_spacing: PixelSpacing "0.9\0<byte>9" reads as 0.9 and 0, so the
+// affine was singular and Volume::validate's std::invalid_argument escaped
+// load_dicom; now a problem of the series, named before decoding.
 TEST(FuzzRegressions, DicomInputsAreIoErrors) {
   const auto files = inputs("dicom_");
   ASSERT_FALSE(files.empty());
@@ -92,6 +95,11 @@ TEST(FuzzRegressions, DicomInputsAreIoErrors) {
       EXPECT_NE(std::string(e.what()).find(f.string()), std::string::npos) << e.what();
       if (f.filename().string().find("oom_deflated") != std::string::npos) {
         EXPECT_NE(std::string(e.what()).find("Value Length 775040561 of TransferSyntaxUID (0002,0010) exceeds"),
+                  std::string::npos) << e.what();
+      }
+      if (f.filename().string().find("zero_pixel_spacing") != std::string::npos) {
+        EXPECT_NE(std::string(e.what()).find("pixel spacing 0.9 x 0 mm, slice step 2 mm: the voxel-to-patient affine "
+                                             "is singular"),
                   std::string::npos) << e.what();
       }
     }
