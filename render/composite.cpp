@@ -103,8 +103,9 @@ struct LightKey {
 // same light, no normal look-up.
 struct Compositor::Prepared {
   GeometryKey key;
-  std::vector<std::uint32_t> first;  // per pixel, into fragments (pixels + 1)
-  std::vector<Fragment> fragments;   // every tissue's layers, hidden ones too
+  std::size_t capacity = 0;          // per pixel: tissues x layers
+  std::vector<std::uint8_t> count;   // per pixel
+  std::vector<Fragment> fragments;   // pixel p's at p * capacity: every tissue's layers, hidden ones too
   bool lit = false;                  // shade holds `light`'s values
   LightKey light, last_light;
   std::vector<NormalShade> shade;  // per fragment, NaN N.L: not looked up yet
@@ -116,6 +117,16 @@ struct Compositor::Prepared {
   std::vector<PixelClip> clip;
 
   explicit Prepared(GeometryKey k) : key(std::move(k)) {}
+  // Pixel p's layers into its slots (and their shading marked unknown).
+  template <class Gatherer>
+  void gather(Gatherer& px, const LayerFrame& frame, std::size_t p) {
+    std::size_t n = 0;
+    const auto* f = px.layers(static_cast<int>(p % frame.width), static_cast<int>(p / frame.width), &n);
+    std::copy(f, f + n, fragments.begin() + static_cast<std::ptrdiff_t>(p * capacity));
+    count[p] = static_cast<std::uint8_t>(n);
+    if (!shade.empty())
+      for (std::size_t i = 0; i < capacity; ++i) shade[p * capacity + i].ndotl = std::numeric_limits<float>::quiet_NaN();
+  }
 };
 
 namespace {
@@ -492,14 +503,11 @@ bool needs_field(const Scene& scene) {
 // directly every time.
 constexpr std::size_t kMaxPreparedBytes = std::size_t{256} << 20;
 
-// A Prepared's bytes: every kept layer with its shading, and the clipping
-// stage.
+// A Prepared's bytes: every pixel's slots for all its layers with their
+// shading, and the clipping stage.
 std::size_t prepared_bound(const LayerFrame& frame) {
-  std::size_t n = 0;
-  for (const LayerBuffers& b : frame.tissues)
-    for (std::uint8_t c : b.count) n += c;
-  return (frame.pixels() + 1) * sizeof(std::uint32_t) + n * (sizeof(Fragment) + sizeof(NormalShade)) +
-         frame.pixels() * sizeof(PixelClip);
+  const std::size_t slots = frame.pixels() * frame.tissues.size() * static_cast<std::size_t>(frame.layers);
+  return frame.pixels() * (1 + sizeof(PixelClip)) + slots * (sizeof(Fragment) + sizeof(NormalShade));
 }
 
 }  // namespace
@@ -556,40 +564,50 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
 
   // The prepared stages for this frame, view and planes: kept from the
   // last composite, or built when the last composite had the same key.
+  if (stats) stats->patched_pixels = 0;
   std::unique_ptr<Prepared> prep;
-  bool build = false;
+  bool build = false, patch = false;
   if (frame.generation != 0) {
     GeometryKey key(frame, scene);
     const std::lock_guard<std::mutex> lock(cache_->mutex);
-    if (cache_->prepared && cache_->prepared->key == key) prep = std::move(cache_->prepared);
-    else build = cache_->last_geometry && *cache_->last_geometry == key;
+    Prepared* kept = cache_->prepared.get();
+    if (kept && kept->key == key) {
+      prep = std::move(cache_->prepared);
+    } else if (kept && frame.parent_generation != 0 && kept->key.generation == frame.parent_generation &&
+               same_view(kept->key.camera, scene.camera) && frame.changed_pixels.size() <= frame.pixels() / 4) {
+      prep = std::move(cache_->prepared);
+      patch = true;
+    } else {
+      build = cache_->last_geometry && *cache_->last_geometry == key;
+    }
     cache_->last_geometry = std::make_unique<GeometryKey>(std::move(key));
   }
+  // A frame that update() made from the kept one: only its re-cast pixels
+  // are gathered again.
+  if (patch) {
+    const std::vector<std::int32_t>& changed = frame.changed_pixels;
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, changed.size(), 64),
+                      [&](const tbb::blocked_range<std::size_t>& r) {
+                        PixelCompositor px(frame, scene, tables, field_, true);
+                        for (std::size_t i = r.begin(); i < r.end(); ++i)
+                          prep->gather(px, frame, static_cast<std::size_t>(changed[i]));
+                      });
+    prep->key.generation = frame.generation;
+    if (stats) stats->patched_pixels = static_cast<std::int64_t>(changed.size());
+  }
   if (build && prepared_bound(frame) <= kMaxPreparedBytes) {
-    // Rows in parallel into per-row lists, then joined.
-    std::vector<std::vector<Fragment>> rows(frame.height);
-    std::vector<std::vector<std::uint32_t>> counts(frame.height);
-    tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& r) {
-      PixelCompositor px(frame, scene, tables, field_, true);
-      for (int y = r.begin(); y < r.end(); ++y) {
-        counts[y].resize(width);
-        for (int x = 0; x < frame.width; ++x) {
-          std::size_t n = 0;
-          const Fragment* f = px.layers(x, y, &n);
-          rows[y].insert(rows[y].end(), f, f + n);
-          counts[y][x] = static_cast<std::uint32_t>(n);
-        }
-      }
-    });
+    // Rows in parallel, each pixel into its own slots.
     prep = std::make_unique<Prepared>(GeometryKey(frame, scene));
     prep->last_light = light;  // composited twice in a row with the geometry
     prep->last_planes = scene.cut_planes;
-    prep->first.reserve(frame.pixels() + 1);
-    prep->first.push_back(0);
-    for (int y = 0; y < frame.height; ++y) {
-      for (std::uint32_t n : counts[y]) prep->first.push_back(prep->first.back() + n);
-      prep->fragments.insert(prep->fragments.end(), rows[y].begin(), rows[y].end());
-    }
+    prep->capacity = static_cast<std::size_t>(frame.layers) * frame.tissues.size();
+    prep->count.resize(frame.pixels());
+    prep->fragments.resize(frame.pixels() * prep->capacity);
+    tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& r) {
+      PixelCompositor px(frame, scene, tables, field_, true);
+      for (int y = r.begin(); y < r.end(); ++y)
+        for (int x = 0; x < frame.width; ++x) prep->gather(px, frame, y * width + x);
+    });
   }
 
   const bool prep_used = prep != nullptr;
@@ -627,7 +645,7 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
     pr.last_planes = scene.cut_planes;
     PixelClip* clip = same_clip || fill_clip ? pr.clip.data() : nullptr;
     if (stats) {
-      stats->kept_geometry = !build;
+      stats->kept_geometry = !build && !patch;
       stats->kept_shading = keep_shade && !fresh_shade;
       stats->kept_clipping = same_clip;
     }
@@ -636,8 +654,8 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
       for (int y = rows.begin(); y < rows.end(); ++y)
         for (int x = 0; x < frame.width; ++x) {
           const std::size_t pix = y * width + x;
-          const std::uint32_t b = pr.first[pix], n = pr.first[pix + 1] - b;
-          px.composite_ordered(x, y, pr.fragments.data() + b, n, shade ? shade + b : nullptr,
+          const std::size_t b = pix * pr.capacity;
+          px.composite_ordered(x, y, pr.fragments.data() + b, pr.count[pix], shade ? shade + b : nullptr,
                                clip ? clip + pix : nullptr, fill_clip, pixels + 4 * pix);
         }
     });

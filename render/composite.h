@@ -23,6 +23,9 @@ struct CompositeStats {
   // same frame and view), their N.L and beta (the same light too), the
   // clipped rays and cut-face samples (the same cut planes too).
   bool kept_geometry = false, kept_shading = false, kept_clipping = false;
+  // Pixels gathered again into the kept layers because update() re-cast
+  // them (the rest of the kept stages used as they were).
+  std::int64_t patched_pixels = 0;
 };
 
 class Compositor {
@@ -43,7 +46,9 @@ class Compositor {
   // kept (at most 256 MB; the Compositor holds them); so are their N.L and
   // beta the second time in a row the same light is, and the clipped rays
   // with their cut-face samples the second time the same cut planes are.
-  // Later composites blend from what is kept. The image is the same byte
+  // A frame update() re-cast from the kept one patches the kept layers at
+  // the re-cast pixels only. Later composites blend from what is kept. The
+  // image is the same byte
   // for byte either way. Thread-safe: concurrent composites each use the
   // kept stages or composite directly.
   Image8 composite(const LayerFrame& frame, const Scene& scene, CompositeStats* stats = nullptr) const;

@@ -56,8 +56,10 @@ std::vector<float> tissue_isos(const Tissue& t) {
 
 }  // namespace
 
-bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
-                   int* entry_plane) {
+namespace {
+// kept_interval, inline for the per-pixel loops here.
+inline bool kept_part(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
+                      int* entry_plane) {
   // Kept: dot(p - point, normal) <= 0 for every plane (a convex region, so
   // one interval of the ray).
   double lo = 0, hi = kInf;
@@ -83,6 +85,12 @@ bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* 
   *t1 = hi;
   if (entry_plane) *entry_plane = entry;
   return lo <= hi;
+}
+}  // namespace
+
+bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
+                   int* entry_plane) {
+  return kept_part(ray, planes, t0, t1, entry_plane);
 }
 
 namespace {
@@ -118,7 +126,7 @@ void missing_at(const LayerFrame& frame, const Scene& scene, const Camera& camer
   {
     double n0, n1;
     const Ray ray = camera.ray(static_cast<int>(p % frame.width), static_cast<int>(p / frame.width));
-    if (!kept_interval(ray, scene.cut_planes, &n0, &n1)) return;
+    if (!kept_part(ray, scene.cut_planes, &n0, &n1, nullptr)) return;
     for (std::size_t t = 0; t < frame.tissues.size(); ++t) {
       if (!scene.tissues[t].visible) continue;
       const LayerBuffers& b = frame.tissues[t];
@@ -385,7 +393,12 @@ std::int64_t LayerRenderer::update(LayerFrame* frame, const Scene& scene, int th
     if (all_visible) frame->complete = LayerCompleteness{m.scene.camera, scene.cut_planes};
     return 0;
   }
+  frame->parent_generation = frame->generation;
   frame->generation = next_generation();
+  frame->changed_pixels.clear();
+  for (const auto& pair : missing)  // in pixel order (missing_layers joins rows in order)
+    if (frame->changed_pixels.empty() || frame->changed_pixels.back() != pair.first)
+      frame->changed_pixels.push_back(pair.first);
   frame->complete.reset();
   if (all_visible) frame->complete = LayerCompleteness{m.scene.camera, scene.cut_planes};
   // Every pair writes only its own pixel of its own tissue's buffers.

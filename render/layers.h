@@ -64,6 +64,11 @@ struct LayerFrame {
   // copies share it. 0: unknown (read from disk, built by hand), never
   // cached. Code that edits the buffers in any other way sets it to 0.
   std::uint64_t generation = 0;
+  // After an update() that cast: the generation it started from and the
+  // pixels it cast (ascending), so a cache of that generation can patch
+  // just those. 0 and empty otherwise.
+  std::uint64_t parent_generation = 0;
+  std::vector<std::int32_t> changed_pixels;
   // Set by render() and update(); then missing_layers() for the same view
   // and planes is empty without looking at a pixel. Unset: unknown.
   std::optional<LayerCompleteness> complete;

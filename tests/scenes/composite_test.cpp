@@ -4,6 +4,7 @@
 // 8-bit output), with the rays each one casts counted.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <memory>
@@ -339,19 +340,27 @@ TEST_F(Composite, KeptStagesGiveTheDirectImageByteForByte) {
     EXPECT_EQ(cs.kept_shading, st.shading);
     EXPECT_EQ(cs.kept_clipping, st.clipping);
   }
-  // A moved plane re-casts pixels: the frame's content changes, so nothing
-  // kept for it before may be used.
+  // A moved plane re-casts pixels: the frame's content changes there, so
+  // the kept layers are gathered again at exactly those pixels (patched),
+  // then kept; twice in a row.
   Scene moved = c;
-  moved.cut_planes[0].point = {kC - 6, kC - 3, kC};
-  const std::uint64_t before = stored.frame.generation;
-  ASSERT_GT(stored.renderer->update(&stored.frame, moved), 0);
-  EXPECT_NE(stored.frame.generation, before);
-  for (int i = 0; i < 3; ++i) {
-    CompositeStats cs;
-    const Image8 a = kept.composite(stored.frame, moved, &cs);
-    EXPECT_EQ(a.pixels, Compositor(&field_).composite(stored.frame, moved).pixels);
-    EXPECT_EQ(cs.kept_geometry, i == 2);
-    EXPECT_LE(max_diff(a, fresh(moved)), 1);
+  for (double x : {kC - 6.0, kC - 9.0}) {
+    moved.cut_planes[0].point = {x, kC - 3, kC};
+    const std::uint64_t before = stored.frame.generation;
+    ASSERT_GT(stored.renderer->update(&stored.frame, moved), 0);
+    EXPECT_NE(stored.frame.generation, before);
+    EXPECT_EQ(stored.frame.parent_generation, before);
+    ASSERT_FALSE(stored.frame.changed_pixels.empty());
+    EXPECT_TRUE(std::is_sorted(stored.frame.changed_pixels.begin(), stored.frame.changed_pixels.end()));
+    for (int i = 0; i < 3; ++i) {
+      SCOPED_TRACE(i);
+      CompositeStats cs;
+      const Image8 a = kept.composite(stored.frame, moved, &cs);
+      EXPECT_EQ(a.pixels, Compositor(&field_).composite(stored.frame, moved).pixels);
+      EXPECT_EQ(cs.kept_geometry, i > 0);
+      EXPECT_EQ(cs.patched_pixels, i == 0 ? static_cast<std::int64_t>(stored.frame.changed_pixels.size()) : 0);
+      EXPECT_LE(max_diff(a, fresh(moved)), 1);
+    }
   }
   // A frame of unknown content (generation 0: read from disk, edited) is
   // never kept.
