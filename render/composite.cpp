@@ -63,8 +63,6 @@ struct RayMap {
   }
 };
 
-bool same_vec(const Vec3& a, const Vec3& b) { return a.x == b.x && a.y == b.y && a.z == b.z; }
-
 // What a frame's layers in depth order depend on: its content and the view
 // (the rays, for the shading of a point light).
 struct GeometryKey {
@@ -89,7 +87,7 @@ struct LightKey {
   LightType type = LightType::Head;
   Vec3 to_light, to_observer;
   bool operator==(const LightKey& o) const {
-    return type == o.type && same_vec(to_light, o.to_light) && same_vec(to_observer, o.to_observer);
+    return type == o.type && to_light == o.to_light && to_observer == o.to_observer;
   }
 };
 
@@ -130,9 +128,11 @@ struct Compositor::Prepared {
 };
 
 namespace {
-// The last few shading tables of the process, most recent first: a new
-// Compositor (one per request in the service) for a light and observer
-// seen before builds none.
+// The shading table depends only on the light and the observer (ch. 8.4):
+// the last few of the process are kept, most recent first, so a change of
+// colour, opacity or cut planes, or a new Compositor (one per render in the
+// service), for a light and observer seen before builds none of its
+// (kCells + 1)^2 nodes.
 std::shared_ptr<const ShadingTable> shared_shading_table(const Vec3& l, const Vec3& o) {
   constexpr std::size_t kKept = 8;  // about 0.5 MB each
   struct Entry {
@@ -144,7 +144,7 @@ std::shared_ptr<const ShadingTable> shared_shading_table(const Vec3& l, const Ve
   {
     const std::lock_guard<std::mutex> lock(mutex);
     for (std::size_t i = 0; i < recent.size(); ++i)
-      if (same_vec(recent[i].l, l) && same_vec(recent[i].o, o)) {
+      if (recent[i].l == l && recent[i].o == o) {
         std::rotate(recent.begin(), recent.begin() + i, recent.begin() + i + 1);
         return recent.front().table;
       }
@@ -157,15 +157,12 @@ std::shared_ptr<const ShadingTable> shared_shading_table(const Vec3& l, const Ve
 }
 }  // namespace
 
-// The shading table depends only on the light and the observer (ch. 8.4):
-// kept from the last re-composite, so a change of colour, opacity or cut
-// planes does not rebuild its (kCells + 1)^2 nodes. The prepared stages
-// are kept too: built the second time in a row the same frame and view
-// are composited (a frame composited once is composited directly).
+// What a Compositor keeps between composites: the prepared stages, built
+// the second time in a row the same frame and view are composited (a frame
+// composited once is composited directly), and the data range. (Shading
+// tables are kept process-wide: shared_shading_table.)
 struct Compositor::Cache {
   std::mutex mutex;
-  Vec3 to_light, to_observer;
-  std::shared_ptr<const ShadingTable> table;
   std::unique_ptr<Prepared> prepared;       // out of here while a composite uses it
   std::unique_ptr<GeometryKey> last_geometry;  // of the last composite
   bool has_range = false;
@@ -186,16 +183,6 @@ struct Compositor::Cache {
     }
     *lo = data_lo;
     *hi = data_hi;
-  }
-
-  std::shared_ptr<const ShadingTable> get(const Vec3& l, const Vec3& o) {
-    const std::lock_guard<std::mutex> lock(mutex);
-    if (!table || !same_vec(l, to_light) || !same_vec(o, to_observer)) {
-      table = shared_shading_table(l, o);
-      to_light = l;
-      to_observer = o;
-    }
-    return table;
   }
 };
 
@@ -278,7 +265,6 @@ class PixelCompositor {
     tables_.colour[f.tissue].lookup(tables_.phong[f.tissue].intensity(s), rgb);
   }
   void face_rgb(const Ray& ray, const Fragment& f, float* rgb) const;
-  bool kept(const Ray& ray, double* t0, double* t1, int* plane) const;
   void add_layers(std::size_t pix, double t0, double t1);
   bool sample_face(const Ray& ray, double t0, double* value) const;
   void add_cut_faces(double t0, int plane, double value);
@@ -293,35 +279,6 @@ class PixelCompositor {
   std::size_t count_ = 0;
   double face_value_ = 0;  // the field where this pixel's cut face is
 };
-
-// The part of the ray the cut planes keep: kept_interval (layers.h) with
-// the same arithmetic, inline.
-bool PixelCompositor::kept(const Ray& ray, double* t0, double* t1, int* plane) const {
-  double lo = 0, hi = kInf;
-  int entry = -1;
-  const std::vector<CutPlane>& planes = scene_.cut_planes;
-  for (std::size_t i = 0; i < planes.size(); ++i) {
-    const double s0 = dot(ray.origin - planes[i].point, planes[i].normal);
-    const double ds = dot(ray.dir, planes[i].normal);
-    if (ds == 0) {
-      if (s0 > 0) return false;
-      continue;
-    }
-    const double t = -s0 / ds;
-    if (ds < 0) {
-      if (t > lo) {
-        lo = t;
-        entry = static_cast<int>(i);
-      }
-    } else {
-      hi = std::min(hi, t);
-    }
-  }
-  *t0 = lo;
-  *t1 = hi;
-  *plane = entry;
-  return lo <= hi;
-}
 
 // Every kept layer of every visible tissue (every tissue: all_) inside
 // [t0, t1].
@@ -401,7 +358,7 @@ void PixelCompositor::composite(int x, int y, std::uint8_t* out) {
   const Ray ray = tables_.rays.ray(x, y);
   double t0 = 0, t1 = kInf;
   int plane = -1;
-  if (scene_.cut_planes.empty() || kept(ray, &t0, &t1, &plane)) {
+  if (scene_.cut_planes.empty() || kept_interval(ray, scene_.cut_planes, &t0, &t1, &plane)) {
     add_layers(pix, t0, t1);
     double value;
     if (plane >= 0 && scene_.cut_planes[plane].face != CutFace::None && sample_face(ray, t0, &value))
@@ -445,7 +402,7 @@ void PixelCompositor::composite_ordered(int x, int y, const Fragment* ordered, s
       c.t1 = kInf;
       c.value = 0;
       c.plane = -1;
-      c.kept = kept(ray, &c.t0, &c.t1, &c.plane);
+      c.kept = kept_interval(ray, scene_.cut_planes, &c.t0, &c.t1, &c.plane);
       c.has_value = c.kept && c.plane >= 0 && (fill || scene_.cut_planes[c.plane].face != CutFace::None) &&
                     sample_face(ray, c.t0, &c.value);
       if (clip) *clip = c;
@@ -540,7 +497,7 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
   const LightKey light{scene.light.type, point_light ? Vec3{} : to_light(scene, camera),
                        point_light ? Vec3{} : -camera.forward()};
   Tables tables{RayMap(camera), point_light,
-                point_light ? nullptr : cache_->get(light.to_light, light.to_observer),
+                point_light ? nullptr : shared_shading_table(light.to_light, light.to_observer),
                 {}, {}, {}, {}, {}, {}};
   for (const Tissue& ts : scene.tissues) {
     tables.phong.emplace_back(ts.shading);

@@ -57,43 +57,6 @@ std::vector<float> tissue_isos(const Tissue& t) {
 }  // namespace
 
 namespace {
-// kept_interval, inline for the per-pixel loops here.
-inline bool kept_part(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
-                      int* entry_plane) {
-  // Kept: dot(p - point, normal) <= 0 for every plane (a convex region, so
-  // one interval of the ray).
-  double lo = 0, hi = kInf;
-  int entry = -1;
-  for (std::size_t i = 0; i < planes.size(); ++i) {
-    const double s0 = dot(ray.origin - planes[i].point, planes[i].normal);
-    const double ds = dot(ray.dir, planes[i].normal);
-    if (ds == 0) {
-      if (s0 > 0) return false;  // parallel, in the removed half-space
-      continue;
-    }
-    const double t = -s0 / ds;  // where the ray meets the plane
-    if (ds < 0) {               // entering the kept half-space
-      if (t > lo) {
-        lo = t;
-        entry = static_cast<int>(i);
-      }
-    } else {
-      hi = std::min(hi, t);
-    }
-  }
-  *t0 = lo;
-  *t1 = hi;
-  if (entry_plane) *entry_plane = entry;
-  return lo <= hi;
-}
-}  // namespace
-
-bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
-                   int* entry_plane) {
-  return kept_part(ray, planes, t0, t1, entry_plane);
-}
-
-namespace {
 // The missing pairs of one pixel (missing_layers).
 void missing_at(const LayerFrame& frame, const Scene& scene, const Camera& camera, std::size_t p,
                 std::vector<std::pair<std::int32_t, std::int32_t>>* out);
@@ -126,7 +89,7 @@ void missing_at(const LayerFrame& frame, const Scene& scene, const Camera& camer
   {
     double n0, n1;
     const Ray ray = camera.ray(static_cast<int>(p % frame.width), static_cast<int>(p / frame.width));
-    if (!kept_part(ray, scene.cut_planes, &n0, &n1, nullptr)) return;
+    if (!kept_interval(ray, scene.cut_planes, &n0, &n1)) return;
     for (std::size_t t = 0; t < frame.tissues.size(); ++t) {
       if (!scene.tissues[t].visible) continue;
       const LayerBuffers& b = frame.tissues[t];

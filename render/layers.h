@@ -10,7 +10,9 @@
 // pixels cast again, here (LayerRenderer::update).
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <optional>
 #include <utility>
@@ -79,8 +81,35 @@ struct LayerFrame {
 // normal points into), intersected with t >= 0: [*t0, *t1], t1 may be +inf.
 // False when nothing of the ray is kept. *entry_plane: the plane the ray
 // enters the kept region through at t0 (-1: t0 = 0, no plane).
-bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
-                   int* entry_plane = nullptr);
+// Inline: the per-pixel loops of missing_layers() and the compositor.
+inline bool kept_interval(const Ray& ray, const std::vector<CutPlane>& planes, double* t0, double* t1,
+                          int* entry_plane = nullptr) {
+  // Kept: dot(p - point, normal) <= 0 for every plane (a convex region, so
+  // one interval of the ray).
+  double lo = 0, hi = std::numeric_limits<double>::infinity();
+  int entry = -1;
+  for (std::size_t i = 0; i < planes.size(); ++i) {
+    const double s0 = dot(ray.origin - planes[i].point, planes[i].normal);
+    const double ds = dot(ray.dir, planes[i].normal);
+    if (ds == 0) {
+      if (s0 > 0) return false;  // parallel, in the removed half-space
+      continue;
+    }
+    const double t = -s0 / ds;  // where the ray meets the plane
+    if (ds < 0) {               // entering the kept half-space
+      if (t > lo) {
+        lo = t;
+        entry = static_cast<int>(i);
+      }
+    } else {
+      hi = std::min(hi, t);
+    }
+  }
+  *t0 = lo;
+  *t1 = hi;
+  if (entry_plane) *entry_plane = entry;
+  return lo <= hi;
+}
 
 // The (pixel, tissue) pairs whose kept layers do not give the first
 // `frame.layers` crossings of the ray part kept by scene.cut_planes

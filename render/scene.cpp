@@ -11,19 +11,15 @@ float default_iso(const Grid& grid) {
   return 0.5f * (lo + hi);
 }
 
-namespace {
-bool same_vec(const Vec3& a, const Vec3& b) { return a.x == b.x && a.y == b.y && a.z == b.z; }
-}  // namespace
-
 bool same_view(const CameraSpec& a, const CameraSpec& b) {
-  return a.projection == b.projection && same_vec(a.position, b.position) && same_vec(a.look_at, b.look_at) &&
-         same_vec(a.up, b.up) && a.height_mm == b.height_mm && a.fov_deg == b.fov_deg;
+  return a.projection == b.projection && a.position == b.position && a.look_at == b.look_at &&
+         a.up == b.up && a.height_mm == b.height_mm && a.fov_deg == b.fov_deg;
 }
 
 bool same_cuts(const std::vector<CutPlane>& a, const std::vector<CutPlane>& b) {
   if (a.size() != b.size()) return false;
   for (std::size_t i = 0; i < a.size(); ++i)
-    if (!same_vec(a[i].point, b[i].point) || !same_vec(a[i].normal, b[i].normal)) return false;
+    if (a[i].point != b[i].point || a[i].normal != b[i].normal) return false;
   return true;
 }
 

@@ -39,6 +39,8 @@ Volume ball_volume() {
 
 enum class Fault { Truncate, Delete };
 
+void apply_fault(const fs::path& dir, Fault fault);
+
 class SeriesFaultTest : public ::testing::TestWithParam<Fault> {
  protected:
   static void SetUpTestSuite() {
@@ -66,6 +68,21 @@ class SeriesFaultTest : public ::testing::TestWithParam<Fault> {
     auto r = post_json(*c, "/v1/volumes", {{"path", relative}});
     EXPECT_TRUE(r && (r->status == 202 || r->status == 200)) << (r ? r->body : "no answer");
     return r ? json::parse(r->body, nullptr, false).value("id", "") : "";
+  }
+  // A copy of the good series as data/<name>, loaded, and the fault applied
+  // once the loader reads its files; the volume's id ("" when the loader
+  // never got there).
+  std::string load_then_fault(const std::string& name) const {
+    fs::copy(data() / "good", data() / name);
+    const std::string id = post_volume(name);
+    const bool reading = wait_until([&] {
+      auto r = make_client(server_->port())->Get(("/v1/volumes/" + id).c_str());
+      return r && json::parse(r->body, nullptr, false).value("stage", "").find("DICOM") != std::string::npos;
+    }, 120);
+    EXPECT_TRUE(reading) << "the loader never reached the DICOM stage";
+    if (!reading) return "";
+    apply_fault(data() / name, GetParam());
+    return id;
   }
 
   static fs::path* root_;
@@ -165,14 +182,9 @@ TEST_P(SeriesFaultTest, FaultWhileLoadingFailsCleanlyAndAGoodCopyStillLoads) {
 // make the path unusable until restart).
 TEST_P(SeriesFaultTest, RestoredSeriesLoadsAgain) {
   const std::string name = std::string(GetParam() == Fault::Truncate ? "truncated" : "deleted") + "-restored";
-  fs::copy(data() / "good", data() / name);
   const int port = server_->port();
-  const std::string id = post_volume(name);
-  ASSERT_TRUE(wait_until([&] {
-    auto r = make_client(port)->Get(("/v1/volumes/" + id).c_str());
-    return r && json::parse(r->body, nullptr, false).value("stage", "").find("DICOM") != std::string::npos;
-  }, 120));
-  apply_fault(data() / name, GetParam());
+  const std::string id = load_then_fault(name);
+  ASSERT_FALSE(id.empty());
   ASSERT_EQ(wait_loaded(port, id, 120).value("status", ""), "failed");
   // The files are back: asking again loads them.
   fs::remove_all(data() / name);
@@ -186,14 +198,9 @@ TEST_P(SeriesFaultTest, RestoredSeriesLoadsAgain) {
 // folder only.
 TEST_P(SeriesFaultTest, FailedLoadErrorIsBoundedAndNamesNoServerPath) {
   const std::string name = std::string(GetParam() == Fault::Truncate ? "truncated" : "deleted") + "-error";
-  fs::copy(data() / "good", data() / name);
   const int port = server_->port();
-  const std::string id = post_volume(name);
-  ASSERT_TRUE(wait_until([&] {
-    auto r = make_client(port)->Get(("/v1/volumes/" + id).c_str());
-    return r && json::parse(r->body, nullptr, false).value("stage", "").find("DICOM") != std::string::npos;
-  }, 120));
-  apply_fault(data() / name, GetParam());
+  const std::string id = load_then_fault(name);
+  ASSERT_FALSE(id.empty());
   const json v = wait_loaded(port, id, 120);
   ASSERT_EQ(v.value("status", ""), "failed");
   const std::string error = v.value("error", "");
