@@ -25,6 +25,7 @@
 #include "render/composite.h"
 #include "render/filter.h"
 #include "render/grid.h"
+#include "render/json_text.h"
 #include "render/layers.h"
 #include "render/scene_json.h"
 #include "samples/phantoms.h"
@@ -83,7 +84,7 @@ void run_recomposite(const CompositeOptions& opt) {
   }
   nlohmann::json keep;
   try {
-    keep = nlohmann::json::parse(read_text(keep_path, "keep file"));
+    keep = parse_json(read_text(keep_path, "keep file"), "keep file");
     if (!keep.at("input").is_string() || !keep.at("series").is_string()) throw std::invalid_argument("");
   } catch (const std::exception&) {
     throw IoError(keep_path.string(), "must be {\"input\": path, \"series\": uid}");

@@ -3,6 +3,7 @@
 #include <chrono>
 #include <csignal>
 #include <cstdio>
+#include <cstdlib>
 #include <memory>
 #include <thread>
 
@@ -14,7 +15,7 @@ namespace isocast::cli {
 namespace {
 
 struct ServeOptions {
-  std::string data, bind, config, token, orthanc, dicomweb;
+  std::string data, bind, config, token, token_file, orthanc, dicomweb;
   int port = 8080;
 };
 
@@ -28,15 +29,32 @@ void run_serve(const ServeOptions& opt, const CLI::App& cmd) {
   if (cmd.count("--data")) config.data = opt.data;
   if (cmd.count("--bind")) config.bind = opt.bind;
   if (cmd.count("--port")) config.port = opt.port;
-  if (cmd.count("--token")) config.token = opt.token;
+  // The token: --token or --token-file, else $ISOCAST_TOKEN, else the
+  // configuration file's token or token_file.
+  if (cmd.count("--token")) {
+    config.token = opt.token;
+    std::fprintf(stderr,
+                 "isocast serve: warning: --token is visible to every user of this machine (ps); "
+                 "prefer ISOCAST_TOKEN or --token-file\n");
+  } else if (cmd.count("--token-file")) {
+    config.token_file = opt.token_file;
+  } else if (const char* env = std::getenv("ISOCAST_TOKEN"); env && *env) {
+    config.token = env;
+    config.token_file.clear();
+  }
+  server::load_token(&config);
   if (cmd.count("--orthanc")) config.orthanc = opt.orthanc;
   if (cmd.count("--dicomweb")) config.dicomweb = opt.dicomweb;
   server::Server srv(config);
   srv.start();
   std::signal(SIGINT, on_signal);
   std::signal(SIGTERM, on_signal);
-  const std::string fragment = config.token.empty() ? "" : "#token=" + config.token;
-  std::printf("isocast serve: viewer at %s%s\n", srv.url().c_str(), fragment.c_str());
+  // The token is never printed whole (logs keep stdout): the viewer takes it
+  // from the URL fragment the operator adds.
+  std::printf("isocast serve: viewer at %s\n", srv.url().c_str());
+  if (!config.token.empty())
+    std::printf("isocast serve: a bearer token is required on /v1; open the viewer at %s#token=<token>\n",
+                srv.url().c_str());
   std::fflush(stdout);
   while (!g_stop && srv.running()) std::this_thread::sleep_for(std::chrono::milliseconds(100));
   // Drain: stop accepting, let the requests in flight answer (bounded).
@@ -57,7 +75,9 @@ void add_serve_command(CLI::App& app) {
                   "DICOMweb root to retrieve series from (default: the Orthanc URL + /dicom-web)");
   cmd->add_option("--bind", opt->bind, "Address to listen on (default 127.0.0.1)");
   cmd->add_option("--config", opt->config, "JSON configuration file (server/README.md)");
-  cmd->add_option("--token", opt->token, "Require 'Authorization: Bearer TOKEN' on /v1");
+  cmd->add_option("--token", opt->token,
+                  "Require 'Authorization: Bearer TOKEN' on /v1 (visible in ps: prefer ISOCAST_TOKEN or --token-file)");
+  cmd->add_option("--token-file", opt->token_file, "Read the bearer token from this file");
   cmd->callback([opt, cmd] { run_serve(*opt, *cmd); });
 }
 

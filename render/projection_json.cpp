@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "render/json_text.h"
 #include "render/scene.h"
 #include "render/scene_json.h"
 
@@ -153,12 +154,7 @@ json vec_json(const Vec3& v) { return json::array({v.x, v.y, v.z}); }
 }  // namespace
 
 ProjectionSpec parse_projection(const std::string& json_text, const Grid& grid) {
-  json j;
-  try {
-    j = json::parse(json_text);
-  } catch (const json::parse_error& e) {
-    throw std::invalid_argument(std::string("projection: not valid JSON: ") + e.what());
-  }
+  json j = parse_json(json_text, "projection");
   only_keys(j, "projection", {"mode", "width", "height", "filter", "window", "plane", "camera", "slab",
                               "threshold", "exact", "skip"});
   if (!j.contains("mode")) fail("mode", "required");

@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "render/gradient.h"
+#include "render/json_text.h"
 
 namespace isocast {
 namespace {
@@ -284,12 +285,7 @@ json cut_planes_json(const std::vector<CutPlane>& planes) {
 }  // namespace
 
 Scene parse_scene(const std::string& json_text, const Scene& base) {
-  json j;
-  try {
-    j = json::parse(json_text);
-  } catch (const json::exception& e) {  // parse_error, and out_of_range for numbers such as 1e400
-    throw std::invalid_argument(std::string("scene: not valid JSON: ") + e.what());
-  }
+  json j = parse_json(json_text, "scene");
   only_keys(j, "", {"width", "height", "camera", "tissues", "filter", "gradient", "accuracy",
                     "method", "step_voxels", "exact", "light", "cut_planes", "layers"});
   Scene s = base;
@@ -340,12 +336,7 @@ Scene parse_scene(const std::string& json_text, const Scene& base) {
 }
 
 Scene apply_changes(const Scene& base, const std::string& changes_text) {
-  json j;
-  try {
-    j = json::parse(changes_text);
-  } catch (const json::exception& e) {  // parse_error, and out_of_range for numbers such as 1e400
-    throw std::invalid_argument(std::string("changes: not valid JSON: ") + e.what());
-  }
+  json j = parse_json(changes_text, "changes");
   only_keys(j, "changes", {"tissues", "cut_planes", "light"});
   Scene s = base;
   if (j.contains("tissues")) {

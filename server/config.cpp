@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "io/error.h"
+#include "render/json_text.h"
 
 namespace isocast::server {
 namespace {
@@ -30,15 +31,23 @@ std::string text(const json& v, const std::string& origin, const std::string& ke
   return v.get<std::string>();
 }
 
+double seconds(const json& v, const std::string& origin, const std::string& key, int lo, int hi) {
+  if (!v.is_number() || !(v.get<double>() > lo && v.get<double>() <= hi))
+    fail(origin, key, "must be a number in (" + std::to_string(lo) + ", " + std::to_string(hi) + "]");
+  return v.get<double>();
+}
+
+std::vector<std::string> texts(const json& v, const std::string& origin, const std::string& key) {
+  if (!v.is_array()) fail(origin, key, "must be an array of strings");
+  std::vector<std::string> out;
+  for (const json& e : v) out.push_back(text(e, origin, key));
+  return out;
+}
+
 }  // namespace
 
 void apply_config_json(const std::string& input, ServerConfig* c, const std::string& origin) {
-  json j;
-  try {
-    j = json::parse(input);
-  } catch (const json::parse_error& e) {
-    throw std::invalid_argument(origin + ": not valid JSON: " + e.what());
-  }
+  const json j = parse_json(input, origin);
   if (!j.is_object()) throw std::invalid_argument(origin + ": must be a JSON object");
   constexpr std::int64_t kTiB = 1ll << 40;
   for (const auto& [key, v] : j.items()) {
@@ -46,6 +55,7 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
     else if (key == "port") c->port = static_cast<int>(integer(v, origin, key, 0, 65535));
     else if (key == "data") c->data = std::filesystem::path(text(v, origin, key));
     else if (key == "token") c->token = text(v, origin, key);
+    else if (key == "token_file") c->token_file = text(v, origin, key);
     else if (key == "orthanc") c->orthanc = text(v, origin, key);
     else if (key == "dicomweb") c->dicomweb = text(v, origin, key);
     else if (key == "phantoms") {
@@ -60,15 +70,21 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
     else if (key == "render_workers") c->render_workers = static_cast<int>(integer(v, origin, key, 1, 64));
     else if (key == "render_threads") c->render_threads = static_cast<int>(integer(v, origin, key, 0, 1024));
     else if (key == "http_threads") c->http_threads = static_cast<int>(integer(v, origin, key, 1, 1024));
-    else if (key == "render_timeout_s") {
-      if (!v.is_number() || !(v.get<double>() > 0 && v.get<double>() <= 3600))
-        fail(origin, key, "must be a number in (0, 3600]");
-      c->render_timeout_s = v.get<double>();
-    } else if (key == "drain_timeout_s") {
+    else if (key == "render_timeout_s") c->render_timeout_s = seconds(v, origin, key, 0, 3600);
+    else if (key == "drain_timeout_s") {
       if (!v.is_number() || !(v.get<double>() >= 0 && v.get<double>() <= 3600))
         fail(origin, key, "must be a number in [0, 3600]");
       c->drain_timeout_s = v.get<double>();
-    } else fail(origin, key, "unknown key");
+    } else if (key == "header_timeout_s") c->header_timeout_s = seconds(v, origin, key, 0, 3600);
+    else if (key == "body_timeout_s") c->body_timeout_s = seconds(v, origin, key, 0, 3600);
+    else if (key == "idle_timeout_s") c->idle_timeout_s = seconds(v, origin, key, 0, 3600);
+    else if (key == "write_timeout_s") c->write_timeout_s = seconds(v, origin, key, 0, 3600);
+    else if (key == "max_connections") c->max_connections = static_cast<int>(integer(v, origin, key, 1, 512));
+    else if (key == "max_connections_per_client")
+      c->max_connections_per_client = static_cast<int>(integer(v, origin, key, 1, 512));
+    else if (key == "allowed_origins") c->allowed_origins = texts(v, origin, key);
+    else if (key == "allowed_hosts") c->allowed_hosts = texts(v, origin, key);
+    else fail(origin, key, "unknown key");
   }
 }
 
@@ -80,6 +96,19 @@ void apply_config_file(const std::filesystem::path& file, ServerConfig* config) 
   apply_config_json(s.str(), config, file.string());
 }
 
+void load_token(ServerConfig* config) {
+  if (config->token_file.empty()) return;
+  std::ifstream in(config->token_file, std::ios::binary);
+  if (!in) throw IoError(config->token_file.string(), "cannot open the token file");
+  std::ostringstream s;
+  s << in.rdbuf();
+  std::string token = s.str();
+  const auto b = token.find_first_not_of(" \t\r\n");
+  if (b == std::string::npos) throw std::invalid_argument("token_file: " + config->token_file.string() + " is empty");
+  token = token.substr(b, token.find_last_not_of(" \t\r\n") - b + 1);
+  config->token = token;
+}
+
 void validate(const ServerConfig& c) {
   if (c.port < 0 || c.port > 65535) throw std::invalid_argument("port: must be in [0, 65535]");
   if (c.bind.empty()) throw std::invalid_argument("bind: must not be empty");
@@ -88,6 +117,11 @@ void validate(const ServerConfig& c) {
     throw std::invalid_argument("orthanc: must be an http:// or https:// URL");
   if (!c.dicomweb.empty() && c.dicomweb.rfind("http://", 0) != 0 && c.dicomweb.rfind("https://", 0) != 0)
     throw std::invalid_argument("dicomweb: must be an http:// or https:// URL");
+  for (const std::string& o : c.allowed_origins)
+    if (o.rfind("http://", 0) != 0 && o.rfind("https://", 0) != 0)
+      throw std::invalid_argument("allowed_origins: " + o + " is not an http:// or https:// origin");
+  if (c.token.find_first_of(" \t\r\n") != std::string::npos)
+    throw std::invalid_argument("token: must not contain white space");
   if (c.data && !std::filesystem::is_directory(*c.data))
     throw IoError(c.data->string(), "the data folder does not exist or is not a folder");
 }

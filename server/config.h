@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <optional>
 #include <string>
+#include <vector>
 
 namespace isocast::server {
 
@@ -14,6 +15,7 @@ struct ServerConfig {
   int port = 8080;                          // 0: any free port
   std::optional<std::filesystem::path> data;  // volumes only from here
   std::string token;                        // non-empty: bearer token required on /v1
+  std::filesystem::path token_file;         // the token read from this file (load_token)
   std::string orthanc;                      // "http://host:port": the one Orthanc server to load from
   std::string dicomweb;                     // the one DICOMweb root (default: orthanc + "/dicom-web")
   bool phantoms = true;                     // list the built-in phantoms
@@ -28,6 +30,17 @@ struct ServerConfig {
   int http_threads = 8;
   double render_timeout_s = 60;             // a request waits this long, then 503
   double drain_timeout_s = 10;              // SIGTERM/SIGINT: in-flight requests get this long
+  // The HTTP front (server/http_guard.h).
+  double header_timeout_s = 10;             // a request's line and headers, from its first byte
+  double body_timeout_s = 30;               // its body, after the headers
+  double idle_timeout_s = 5;                // a kept-alive connection waits this long for a request
+  double write_timeout_s = 30;              // to write one answer
+  int max_connections = 128;                // open connections; past this: 503 and close
+  int max_connections_per_client = 16;      // open connections from one address
+  // Origins (scheme://host:port) whose requests are accepted besides the
+  // server's own; Host names accepted besides IP literals and localhost.
+  std::vector<std::string> allowed_origins;
+  std::vector<std::string> allowed_hosts;
 };
 
 // Applies the keys of a JSON object over `config` (strict: unknown keys,
@@ -36,6 +49,10 @@ struct ServerConfig {
 void apply_config_json(const std::string& text, ServerConfig* config, const std::string& origin);
 // Reads FILE.json and applies it; IoError when the file cannot be read.
 void apply_config_file(const std::filesystem::path& file, ServerConfig* config);
+// When config->token_file is set, reads the token from it (surrounding
+// whitespace dropped); IoError when it cannot be read, std::invalid_argument
+// when it is empty.
+void load_token(ServerConfig* config);
 // Range checks of the whole configuration (std::invalid_argument).
 void validate(const ServerConfig& config);
 

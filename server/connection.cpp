@@ -32,18 +32,15 @@ bool address_of(const sockaddr_storage& a, std::string* host, int* port) {
   return true;
 }
 
-bool matches(int fd, const std::string& remote_addr, int remote_port, int local_port) {
+}  // namespace
+
+bool socket_endpoints(int fd, std::string* peer_host, int* peer_port, std::string* local_host, int* local_port) {
   sockaddr_storage peer{}, local{};
   socklen_t pl = sizeof peer, ll = sizeof local;
   if (getpeername(fd, reinterpret_cast<sockaddr*>(&peer), &pl) != 0) return false;
   if (getsockname(fd, reinterpret_cast<sockaddr*>(&local), &ll) != 0) return false;
-  std::string host, lhost;
-  int port = -1, lport = -1;
-  if (!address_of(peer, &host, &port) || !address_of(local, &lhost, &lport)) return false;
-  return port == remote_port && lport == local_port && host == remote_addr;
+  return address_of(peer, peer_host, peer_port) && address_of(local, local_host, local_port);
 }
-
-}  // namespace
 
 int connection_fd(const std::string& remote_addr, int remote_port, int local_port) {
   if (remote_port <= 0 || local_port <= 0) return -1;
@@ -57,7 +54,10 @@ int connection_fd(const std::string& remote_addr, int remote_port, int local_por
     if (end == e->d_name || *end != '\0' || fd == own) continue;
     struct stat st{};
     if (fstat(static_cast<int>(fd), &st) != 0 || !S_ISSOCK(st.st_mode)) continue;
-    if (matches(static_cast<int>(fd), remote_addr, remote_port, local_port)) {
+    std::string host, lhost;
+    int port = -1, lport = -1;
+    if (socket_endpoints(static_cast<int>(fd), &host, &port, &lhost, &lport) && port == remote_port &&
+        lport == local_port && host == remote_addr) {
       found = static_cast<int>(fd);
       break;
     }

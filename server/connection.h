@@ -13,6 +13,10 @@
 
 namespace isocast::server {
 
+// The numeric address and port of both ends of a connected socket (IPv4 or
+// IPv6); false when either is unknown.
+bool socket_endpoints(int fd, std::string* peer_host, int* peer_port, std::string* local_host, int* local_port);
+
 // The descriptor of the TCP socket connected from remote_addr:remote_port
 // to local_port, or -1 when none is found (Linux: /proc/self/fd).
 int connection_fd(const std::string& remote_addr, int remote_port, int local_port);

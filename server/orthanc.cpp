@@ -10,6 +10,7 @@
 
 #include "io/error.h"
 #include "io/load.h"
+#include "render/json_text.h"
 
 namespace isocast::server {
 namespace {
@@ -28,8 +29,8 @@ std::string fetch(httplib::Client& cli, const std::string& url, const std::strin
 json fetch_json(httplib::Client& cli, const std::string& url, const std::string& path,
                 const std::string* post_body = nullptr) {
   try {
-    return json::parse(fetch(cli, url, path, post_body));
-  } catch (const json::parse_error&) {
+    return parse_json(fetch(cli, url, path, post_body), "Orthanc's answer");
+  } catch (const std::invalid_argument&) {
     throw IoError(url + path, "Orthanc's answer is not JSON");
   }
 }

@@ -2,6 +2,8 @@
 
 #include <httplib.h>
 
+#include <arpa/inet.h>
+
 #include <algorithm>
 #include <atomic>
 #include <condition_variable>
@@ -11,6 +13,7 @@
 #include <limits>
 #include <mutex>
 #include <nlohmann/json.hpp>
+#include <regex>
 #include <stdexcept>
 #include <thread>
 
@@ -19,6 +22,7 @@
 #include "render/composite.h"
 #include "render/field.h"
 #include "render/filter.h"
+#include "render/json_text.h"
 #include "render/layers.h"
 #include "render/projection.h"
 #include "render/projection_json.h"
@@ -27,6 +31,7 @@
 #include "samples/phantoms.h"
 #include "server/connection.h"
 #include "server/dicomweb.h"
+#include "server/http_guard.h"
 #include "server/lru_cache.h"
 #include "server/orthanc.h"
 #include "server/paths.h"
@@ -102,14 +107,33 @@ Handler guarded(Handler h) {
   };
 }
 
+std::string lower(std::string s) {
+  std::transform(s.begin(), s.end(), s.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  return s;
+}
+
+// The media type of a Content-Type value, lower case, parameters dropped.
+std::string media_type(const std::string& content_type) {
+  std::string m = content_type.substr(0, content_type.find(';'));
+  const auto b = m.find_first_not_of(" \t"), e = m.find_last_not_of(" \t");
+  return b == std::string::npos ? "" : lower(m.substr(b, e - b + 1));
+}
+
+// A JSON route's body: application/json only (a charset parameter is fine),
+// so a page elsewhere cannot post it as a cross-site "simple" request
+// (text/plain, form types); nesting bounded before a tree is built
+// (render/json_text.h); errors in the service's words.
 json parse_body(const httplib::Request& req) {
+  if (media_type(req.get_header_value("Content-Type")) != "application/json")
+    throw HttpError(415, "Content-Type: the request body must be sent as application/json", "Content-Type");
+  json j;
   try {
-    json j = json::parse(req.body);
-    if (!j.is_object()) throw HttpError(400, "the request body must be a JSON object", "body");
-    return j;
-  } catch (const json::exception& e) {
-    throw HttpError(400, std::string("the request body is not valid JSON: ") + e.what(), "body");
+    j = parse_json(req.body, "body");
+  } catch (const std::invalid_argument& e) {
+    throw HttpError(400, e.what(), "body");
   }
+  if (!j.is_object()) throw HttpError(400, "body: must be a JSON object", "body");
+  return j;
 }
 
 void only_keys(const json& j, const std::string& path, std::initializer_list<const char*> allowed) {
@@ -218,14 +242,28 @@ struct Server::Impl {
       : config(std::move(c)),
         render_cache(config.render_cache_bytes),
         shell_cache(config.shell_cache_bytes),
+        http(guard_limits(config)),
         queue(config.render_workers, config.max_queue) {}
+
+  static GuardLimits guard_limits(const ServerConfig& c) {
+    GuardLimits g;
+    g.max_body_bytes = c.max_body_bytes;
+    g.header_timeout_s = c.header_timeout_s;
+    g.body_timeout_s = c.body_timeout_s;
+    g.idle_timeout_s = c.idle_timeout_s;
+    g.write_timeout_s = c.write_timeout_s;
+    g.max_connections = c.max_connections;
+    g.max_connections_per_client = c.max_connections_per_client;
+    g.workers = c.http_threads;
+    return g;
+  }
 
   ServerConfig config;
   VolumeStore volumes;
   LruCache<RenderPtr> render_cache;
   LruCache<ShellPtr> shell_cache;
   Metrics metrics;
-  httplib::Server http;
+  GuardedServer http;
   std::thread thread;
   int bound_port = -1;
   // Draining (Server::drain): new requests are refused; `abandon` tells
@@ -236,8 +274,15 @@ struct Server::Impl {
   int in_flight = 0;
   RenderQueue queue;  // last: destroyed first, while everything it uses lives
 
+  // Known paths and their methods, for 405 with Allow.
+  std::vector<std::pair<std::regex, std::string>> known_routes;
+
   void routes();
+  void route(const char* method, const std::string& pattern, httplib::Server::Handler h);
   bool authorised(const httplib::Request& req, httplib::Response& res) const;
+  bool host_allowed(const std::string& host) const;
+  bool same_site(const httplib::Request& req, httplib::Response& res) const;
+  std::string allowed_methods(const std::string& path) const;
 
   // Runs `job` on the render pool and waits for it (bounded): 503 when the
   // queue is full, the wait times out or the server drains, 204 when
@@ -314,19 +359,81 @@ T Server::Impl::run_on_pool(const httplib::Request* req, const std::string& clie
   }
 }
 
+// Health checks need no token.
+constexpr const char* kHealthPath = "/v1/health";
+
 bool Server::Impl::authorised(const httplib::Request& req, httplib::Response& res) const {
-  if (config.token.empty() || req.path.rfind("/v1", 0) != 0) return true;
-  const std::string want = "Bearer " + config.token;
+  if (config.token.empty() || req.path.rfind("/v1", 0) != 0 || req.path == kHealthPath) return true;
+  // "Bearer" is case-insensitive (RFC 7235 2.1), then one or more spaces.
   const std::string got = req.get_header_value("Authorization");
+  std::string token;
+  if (got.size() > 7 && lower(got.substr(0, 7)) == "bearer ")
+    token = got.substr(std::min(got.find_first_not_of(' ', 7), got.size()));
   // Compare every byte, whatever the first difference.
-  bool same = got.size() == want.size();
-  unsigned diff = 0;
-  for (std::size_t i = 0; i < std::min(got.size(), want.size()); ++i)
-    diff |= static_cast<unsigned char>(got[i] ^ want[i]);
-  if (same && diff == 0) return true;
+  const std::string& want = config.token;
+  unsigned diff = token.size() == want.size() ? 0u : 1u;
+  for (std::size_t i = 0; i < std::min(token.size(), want.size()); ++i)
+    diff |= static_cast<unsigned char>(token[i] ^ want[i]);
+  if (diff == 0) return true;
   res.set_header("WWW-Authenticate", "Bearer");
   send_error(res, 401, "a bearer token is required (Authorization: Bearer <token>)", "Authorization");
   return false;
+}
+
+// DNS rebinding: a page whose name is made to resolve to this address
+// reaches the service with its own name in Host. IP literals cannot be
+// rebound, so Host must be one (any: the service may be bound to all
+// addresses), localhost, the bind address or a name of allowed_hosts; the
+// port is not compared.
+bool Server::Impl::host_allowed(const std::string& host) const {
+  std::string name = host;
+  if (!name.empty() && name[0] == '[') {
+    name = name.substr(1, name.find(']') == std::string::npos ? std::string::npos : name.find(']') - 1);
+    in6_addr a6{};
+    return inet_pton(AF_INET6, name.c_str(), &a6) == 1;
+  }
+  name = lower(name.substr(0, name.find(':')));
+  in_addr a4{};
+  if (inet_pton(AF_INET, name.c_str(), &a4) == 1) return true;
+  if (name == "localhost" || name == lower(config.bind)) return true;
+  return std::any_of(config.allowed_hosts.begin(), config.allowed_hosts.end(),
+                     [&](const std::string& h) { return lower(h) == name; });
+}
+
+// Host as above; an Origin, when the client sends one, must be the server's
+// own ("http://" + Host) or one of allowed_origins (answered with
+// Access-Control-Allow-Origin, and its CORS preflight 204). 403 otherwise.
+bool Server::Impl::same_site(const httplib::Request& req, httplib::Response& res) const {
+  if (req.path == kHealthPath) return true;
+  if (!req.has_header("Host")) {
+    if (req.version == "HTTP/1.0") return true;
+    send_error(res, 400, "Host: required", "Host");
+    return false;
+  }
+  const std::string host = req.get_header_value("Host");
+  if (!host_allowed(host)) {
+    send_error(res, 403, "Host: " + host + " is not a name of this server (allowed_hosts)", "Host");
+    return false;
+  }
+  if (!req.has_header("Origin")) return true;
+  const std::string origin = req.get_header_value("Origin");
+  if (lower(origin) == "http://" + lower(host)) return true;
+  if (std::find(config.allowed_origins.begin(), config.allowed_origins.end(), origin) !=
+      config.allowed_origins.end()) {
+    res.set_header("Access-Control-Allow-Origin", origin);
+    res.set_header("Vary", "Origin");
+    return true;
+  }
+  send_error(res, 403, "Origin: " + origin + " may not use this server (allowed_origins)", "Origin");
+  return false;
+}
+
+std::string Server::Impl::allowed_methods(const std::string& path) const {
+  std::string allow;
+  for (const auto& [re, method] : known_routes)
+    if (std::regex_match(path, re) && allow.find(method) == std::string::npos)
+      allow += (allow.empty() ? "" : ", ") + method + (method == "GET" ? ", HEAD" : "");
+  return allow;
 }
 
 // ---------------------------------------------------------------------------
@@ -950,6 +1057,12 @@ void Server::Impl::post_projection(const httplib::Request& req, httplib::Respons
   res.set_content(std::string(e->png.begin(), e->png.end()), "image/png");
 }
 
+json http_json(const GuardCounters& c) {
+  return {{"connections_open", c.connections_open},   {"connections_total", c.connections_total},
+          {"connections_refused", c.connections_refused}, {"timeouts", c.timeouts},
+          {"refusals", c.refusals},                   {"workers_busy", c.workers_busy}};
+}
+
 void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) {
   const QueueCounters q = queue.counters();
   json j{{"requests_total", metrics.requests.load()},
@@ -961,6 +1074,7 @@ void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) 
          {"disconnects_total", metrics.disconnects.load()},
          {"projections_total", metrics.projections.load()},
          {"draining", draining.load()},
+         {"http", http_json(http.counters())},
          {"render_cache", cache_json(render_cache.counters())},
          {"shell_cache", cache_json(shell_cache.counters())},
          {"queue",
@@ -1004,18 +1118,23 @@ void Server::Impl::routes() {
     });
   };
   const std::string id = "([0-9a-f]{16})";
-  http.Get("/v1/volumes", bind(&Impl::get_volumes));
-  http.Get(R"(/v1/volumes/([A-Za-z0-9_.\-]+))", bind(&Impl::get_volume));
-  http.Post("/v1/volumes", bind(&Impl::post_volume));
-  http.Post("/v1/renders", bind(&Impl::post_render));
-  http.Get("/v1/renders/" + id, bind(&Impl::get_render));
-  http.Get("/v1/renders/" + id + "/image.png", bind(&Impl::get_render_png));
-  http.Get("/v1/renders/" + id + "/depth.exr", bind(&Impl::get_depth_exr));
-  http.Get("/v1/renders/" + id + "/depth", bind(&Impl::get_depth_pixel));
-  http.Post("/v1/renders/" + id + "/composite", bind(&Impl::post_composite));
-  http.Post("/v1/shells", bind(&Impl::post_shell));
-  http.Post("/v1/projections", bind(&Impl::post_projection));
-  http.Get("/v1/metrics", bind(&Impl::get_metrics));
+  route("GET", "/v1/volumes", bind(&Impl::get_volumes));
+  route("GET", R"(/v1/volumes/([A-Za-z0-9_.\-]+))", bind(&Impl::get_volume));
+  route("POST", "/v1/volumes", bind(&Impl::post_volume));
+  route("POST", "/v1/renders", bind(&Impl::post_render));
+  route("GET", "/v1/renders/" + id, bind(&Impl::get_render));
+  route("GET", "/v1/renders/" + id + "/image.png", bind(&Impl::get_render_png));
+  route("GET", "/v1/renders/" + id + "/depth.exr", bind(&Impl::get_depth_exr));
+  route("GET", "/v1/renders/" + id + "/depth", bind(&Impl::get_depth_pixel));
+  route("POST", "/v1/renders/" + id + "/composite", bind(&Impl::post_composite));
+  route("POST", "/v1/shells", bind(&Impl::post_shell));
+  route("POST", "/v1/projections", bind(&Impl::post_projection));
+  route("GET", "/v1/metrics", bind(&Impl::get_metrics));
+  // Health: no token, no worker (answered even when every worker is busy).
+  route("GET", kHealthPath, [](const httplib::Request&, httplib::Response& res) {
+    send_json(res, {{"status", "ok"}});
+  });
+  http.set_priority_path(kHealthPath);
   // The viewer's static files, from the binary.
   for (const WebAsset& a : web_assets()) {
     const std::string body(reinterpret_cast<const char*>(a.data), a.size);
@@ -1023,11 +1142,15 @@ void Server::Impl::routes() {
     auto serve = [body, mime](const httplib::Request&, httplib::Response& res) {
       res.set_content(body, mime);
     };
-    std::string route(1, '/');
-    route += a.name;
-    http.Get(route, serve);
-    if (std::string(a.name) == "index.html") http.Get("/", serve);
+    route("GET", "/" + std::string(a.name), serve);
+    if (std::string(a.name) == "index.html") route("GET", "/", serve);
   }
+}
+
+void Server::Impl::route(const char* method, const std::string& pattern, httplib::Server::Handler h) {
+  if (std::string(method) == "GET") http.Get(pattern, std::move(h));
+  else http.Post(pattern, std::move(h));
+  known_routes.emplace_back(std::regex(pattern), method);
 }
 
 Server::Server(ServerConfig config) {
@@ -1036,11 +1159,6 @@ Server::Server(ServerConfig config) {
   Impl& im = *impl_;
   if (im.config.phantoms)
     for (const PhantomInfo& p : phantom_list()) im.volumes.add_phantom(p.name);
-  const int threads = im.config.http_threads;
-  im.http.new_task_queue = [threads] { return new httplib::ThreadPool(threads); };
-  // Idle kept-alive connections end sooner, so a drain does not wait long for them.
-  im.http.set_keep_alive_timeout(2);
-  im.http.set_payload_max_length(static_cast<std::size_t>(im.config.max_body_bytes));
   im.http.set_pre_routing_handler([&im](const httplib::Request& req, httplib::Response& res) {
     ++im.metrics.requests;
     if (im.draining) {  // a new request on a kept-alive connection
@@ -1049,13 +1167,25 @@ Server::Server(ServerConfig config) {
       send_error(res, 503, "the server is shutting down", "");
       return httplib::Server::HandlerResponse::Handled;
     }
-    return im.authorised(req, res) ? httplib::Server::HandlerResponse::Unhandled
-                                   : httplib::Server::HandlerResponse::Handled;
+    if (!im.same_site(req, res) || !im.authorised(req, res)) return httplib::Server::HandlerResponse::Handled;
+    // The CORS preflight of an allowed origin (same_site set its header).
+    if (req.method == "OPTIONS" && res.has_header("Access-Control-Allow-Origin")) {
+      res.status = 204;
+      res.set_header("Access-Control-Allow-Methods", "GET, POST");
+      res.set_header("Access-Control-Allow-Headers", "Authorization, Content-Type");
+      res.set_header("Access-Control-Max-Age", "600");
+      return httplib::Server::HandlerResponse::Handled;
+    }
+    return httplib::Server::HandlerResponse::Unhandled;
   });
   // Refusals httplib makes itself (413, 404 of unknown paths) get a JSON body too.
-  im.http.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req, httplib::Response& res) {
+  im.http.set_error_handler(httplib::Server::HandlerWithResponse([&im](const httplib::Request& req, httplib::Response& res) {
     if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
-    if (res.status == 413) send_error(res, 413, "the request body is too large (max_body_bytes)", "body");
+    const std::string allow = res.status == 404 ? im.allowed_methods(req.path) : "";
+    if (!allow.empty()) {
+      res.set_header("Allow", allow);
+      send_error(res, 405, req.method + " is not allowed on " + req.path + " (Allow: " + allow + ")", "method");
+    } else if (res.status == 413) send_error(res, 413, "the request body is too large (max_body_bytes)", "body");
     else if (res.status == 404) send_error(res, 404, "no such resource: " + req.path, "");
     else send_error(res, res.status, "HTTP error " + std::to_string(res.status), "");
     return httplib::Server::HandlerResponse::Handled;
@@ -1131,6 +1261,7 @@ void Server::start() {
   }
   if (im.bound_port <= 0)
     throw std::runtime_error("cannot listen on " + im.config.bind + ":" + std::to_string(im.config.port));
+  im.http.widen_backlog();
   im.thread = std::thread([&im] { im.http.listen_after_bind(); });
   // httplib has no wait_until_ready: poll, bounded.
   for (int i = 0; i < 500 && !im.http.is_running(); ++i)
