@@ -8,6 +8,8 @@
 //
 // The data folder (a private temporary folder) holds two small volumes,
 // cube.nii and voxel.nii; images are capped at 64 x 64 so renders stay fast.
+// The body limit is the default (1 MiB): scripts/fuzz.sh lets inputs grow
+// past it (-max_len) so the limits of server/http_guard.h are reached.
 // With ISOCAST_FUZZ_HTTP_SEEDS=DIR set, the harness instead writes seed
 // requests into DIR (after loading both volumes and making one render, so
 // the seeds name real volume and render ids) and exits.
@@ -118,6 +120,13 @@ void write_seeds(const fs::path& dir) {
   const std::string cube = load_volume_id("cube.nii"), voxel = load_volume_id("voxel.nii");
   const std::string scene = "{\"volume\": \"" + cube + "\", \"width\": 32, \"height\": 32, \"tissues\": [{\"iso\": 5}]}";
   const std::string render = field(exchange(post("/v1/renders", scene)), "X-Render-Id: ", '\r');
+  const auto nested = [](std::size_t n) { return std::string(n, '[') + std::string(n, ']'); };
+  const std::string shell_tail = "ume\": \"" + cube + "\", \"iso\": 5}";
+  const auto chunk = [](const std::string& data) {
+    char size[16];
+    std::snprintf(size, sizeof size, "%zx\r\n", data.size());
+    return size + data + "\r\n";
+  };
   const std::vector<std::string> seeds = {
       get("/v1/volumes"),
       get("/v1/volumes/" + cube),
@@ -140,6 +149,18 @@ void write_seeds(const fs::path& dir) {
            "\"phong\": {\"ambient\": 0.1, \"diffuse\": 0.7, \"specular\": 0.2, \"shininess\": 8}}"),
       post("/v1/shells", "{\"volume\": \"" + cube + "\", \"iso\": 5, \"filter\": \"trilinear\"}"),
       get("/v1/volumes") + get("/v1/metrics"),  // two requests on one connection
+      get("/v1/health"),
+      post("/v1/projections", "{\"volume\": \"" + cube + "\", \"mode\": \"mip\", \"width\": 16, \"height\": 16}"),
+      // Issue 12: nesting at and far past the limit, chunked framing,
+      // conflicting lengths, a coded body, a foreign Origin.
+      post("/v1/renders", "{\"volume\": \"" + cube + "\", \"x\": " + nested(63) + "}"),
+      post("/v1/renders", "{\"volume\": \"" + cube + "\", \"x\": " + nested(100000) + "}"),
+      "POST /v1/shells HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+      "Transfer-Encoding: chunked\r\n\r\n5\r\n{\"vol\r\n" + chunk(shell_tail) + "0\r\n\r\n",
+      "GET /v1/volumes HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 0\r\nContent-Length: 2\r\n\r\n{}",
+      "POST /v1/renders HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\nContent-Encoding: gzip\r\n"
+      "Content-Length: 2\r\n\r\n{}",
+      "GET /v1/volumes HTTP/1.1\r\nHost: 127.0.0.1\r\nOrigin: http://elsewhere.example\r\n\r\n",
   };
   for (std::size_t i = 0; i < seeds.size(); ++i)
     std::ofstream(dir / ("seed_" + std::to_string(i) + ".http"), std::ios::binary) << seeds[i];

@@ -72,6 +72,11 @@ void write_scenes(const fs::path& out) {
       R"({"tissues": [{"visible": true}], "light": {}})",
   };
   for (std::size_t i = 0; i < texts.size(); ++i) write_text(out / ("text_" + std::to_string(i) + ".json"), texts[i]);
+  // Nesting at the limit (64 levels) and far past it (100k, 200 KB: the
+  // inputs that overflowed the stack before render/json_text.h).
+  const auto nested = [](std::size_t n) { return std::string(n, '[') + std::string(n, ']'); };
+  write_text(out / "nested_63.json", R"({"tissues": [{"iso": 1}], "x": )" + nested(63) + "}");
+  write_text(out / "nested_100k.json", R"({"tissues": )" + nested(100000) + "}");
   // Every accepted scene as scene_to_json writes it (all fields present).
   for (std::size_t i = 0; i < texts.size(); ++i) {
     try {

@@ -35,7 +35,7 @@ nlohmann::json parse_json(std::string_view text, const std::string& what) {
     const std::size_t at = e.byte > 0 ? e.byte - 1 : 0;
     throw std::invalid_argument(what + ": not valid JSON (at byte " + std::to_string(at) + ")");
   } catch (const nlohmann::json::exception&) {  // out_of_range: numbers such as 1e400
-    throw std::invalid_argument(what + ": not valid JSON (a number is out of range)");
+    throw std::invalid_argument(what + ": not valid JSON (number overflow: a number past the range of a double)");
   }
 }
 

@@ -23,7 +23,8 @@ std::size_t json_too_deep_at(std::string_view text, int max_depth = kMaxJsonDept
 
 // json_too_deep_at, then nlohmann's parser. Throws std::invalid_argument
 // "<what>: nests deeper than 64 levels of arrays and objects (at byte N)",
-// "<what>: not valid JSON (at byte N)" or "<what>: a number is out of range".
+// "<what>: not valid JSON (at byte N)" or "<what>: not valid JSON (number
+// overflow: ...)" (1e400).
 nlohmann::json parse_json(std::string_view text, const std::string& what);
 
 }  // namespace isocast

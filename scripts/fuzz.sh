@@ -8,10 +8,13 @@
 #   bash scripts/fuzz.sh --seconds 900 fuzz_dicom fuzz_nifti
 #
 # Caps (DCMTK's OSS-Fuzz harness style): inputs of at most 256 KiB
-# (-max_len=262144), one allocation at most 64 MiB (-malloc_limit_mb=64;
-# see fuzz/README.md for why not 8), 2 GiB resident (-rss_limit_mb=2048), 30 s
-# per input (-timeout=30). Inputs that grew the coverage stay in
-# build-fuzz/corpus-work/<harness>/ and seed the next run.
+# (-max_len=262144) for the file formats; fuzz_http and fuzz_scene take
+# inputs up to the server's body limit plus headers (1 MiB + 8 KiB), so
+# over-long, deeply nested and chunked bodies reach the limits; one
+# allocation at most 64 MiB (-malloc_limit_mb=64; see fuzz/README.md for why
+# not 8), 2 GiB resident (-rss_limit_mb=2048), 30 s per input (-timeout=30).
+# Inputs that grew the coverage stay in build-fuzz/corpus-work/<harness>/ and
+# seed the next run.
 set -euo pipefail
 root=$(cd "$(dirname "$0")/.." && pwd)
 build="$root/build-fuzz"
@@ -22,7 +25,7 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --ci) seconds=60; ci=1 ;;
     --seconds) seconds=$2; shift ;;
-    --help|-h) sed -n '2,16p' "$0"; exit 0 ;;
+    --help|-h) sed -n '2,17p' "$0"; exit 0 ;;
     fuzz_*) harnesses+=("$1") ;;
     *) echo "fuzz.sh: unknown argument $1" >&2; exit 2 ;;
   esac
@@ -53,6 +56,14 @@ dict_of() {
     fuzz_scene) echo json ;; fuzz_http) echo http ;;
   esac
 }
+# The largest input: the file formats as DCMTK's OSS-Fuzz harness; JSON and
+# HTTP up to max_body_bytes (1 MiB, the default) plus a head.
+max_len_of() {
+  case "$1" in
+    fuzz_http|fuzz_scene) echo $(((1 << 20) + 8192)) ;;
+    *) echo 262144 ;;
+  esac
+}
 seed_of() {
   case "$1" in
     fuzz_dicom) echo dicom ;; fuzz_nifti) echo nifti ;; fuzz_nrrd) echo nrrd ;;
@@ -72,7 +83,7 @@ for h in "${harnesses[@]}"; do
   mkdir -p "$work" "$crashes"
   log="$build/logs/$h.log"
   echo "fuzz.sh: $h for $seconds s (log $log)"
-  opts=(-max_len=262144 -malloc_limit_mb=64 -rss_limit_mb=2048 -timeout=30
+  opts=(-max_len="$(max_len_of "$h")" -malloc_limit_mb=64 -rss_limit_mb=2048 -timeout=30
         -dict="$root/fuzz/$(dict_of "$h").dict" -artifact_prefix="$crashes/")
   # CI: a fixed seed, so a run explores the same inputs each time.
   [ "$ci" -eq 1 ] && opts+=(-seed=1)

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # ThreadSanitizer run of the multi-threaded tests: the renderer and its
-# TBB-parallel parts, the DICOM loader, the HTTP service and its load and
-# fault tests. Builds build-tsan/ (RelWithDebInfo, -DISOCAST_TSAN=ON) with
-# only those targets, then runs them with halt_on_error=1: any report fails.
+# TBB-parallel parts, the DICOM loader, the HTTP service and its load,
+# fault and hostile-client tests. Builds build-tsan/ (RelWithDebInfo,
+# -DISOCAST_TSAN=ON) with only those targets, then runs them with halt_on_error=1: any report fails.
 #   scripts/tsan.sh               build and run
 #   scripts/tsan.sh --build-only  build only
 # JOBS=N limits the build's parallelism (default: every core).
@@ -20,7 +20,7 @@ done
 # The test binaries whose code runs on more than one thread. Not test_dicom:
 # its only threads are oneTBB's (parallel decode), whose reports the
 # suppressions drop, and its real-data loads take many minutes under TSan.
-TARGETS=(test_render test_render_shell test_scenes test_server test_server_faults)
+TARGETS=(test_render test_render_shell test_scenes test_server test_server_faults test_hostile_http)
 
 launcher=()
 if command -v ccache >/dev/null; then
