@@ -117,6 +117,13 @@ void validate(const ServerConfig& c) {
     throw std::invalid_argument("orthanc: must be an http:// or https:// URL");
   if (!c.dicomweb.empty() && c.dicomweb.rfind("http://", 0) != 0 && c.dicomweb.rfind("https://", 0) != 0)
     throw std::invalid_argument("dicomweb: must be an http:// or https:// URL");
+  for (const double t : {c.header_timeout_s, c.body_timeout_s, c.idle_timeout_s, c.write_timeout_s})
+    if (!(t > 0 && t <= 3600)) throw std::invalid_argument("header/body/idle/write_timeout_s: must be in (0, 3600]");
+  if (c.max_connections < 1 || c.max_connections > 512)
+    throw std::invalid_argument("max_connections: must be in [1, 512]");
+  if (c.max_connections_per_client < 1 || c.max_connections_per_client > 512)
+    throw std::invalid_argument("max_connections_per_client: must be in [1, 512]");
+  if (c.http_threads < 1) throw std::invalid_argument("http_threads: must be at least 1");
   for (const std::string& o : c.allowed_origins)
     if (o.rfind("http://", 0) != 0 && o.rfind("https://", 0) != 0)
       throw std::invalid_argument("allowed_origins: " + o + " is not an http:// or https:// origin");

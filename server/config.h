@@ -35,6 +35,7 @@ struct ServerConfig {
   double body_timeout_s = 30;               // its body, after the headers
   double idle_timeout_s = 5;                // a kept-alive connection waits this long for a request
   double write_timeout_s = 30;              // to write one answer
+  // At most 512: cpp-httplib 0.11.4 select()s, so sockets stay below FD_SETSIZE.
   int max_connections = 128;                // open connections; past this: 503 and close
   int max_connections_per_client = 16;      // open connections from one address
   // Origins (scheme://host:port) whose requests are accepted besides the

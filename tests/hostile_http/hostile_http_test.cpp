@@ -288,6 +288,42 @@ TEST(HostileHttp, LibraryJsonEntryPointsRefuseDeepNesting) {
   EXPECT_EQ(json_too_deep_at(nested(65)), 64u);
 }
 
+// The limits are configuration keys, checked like the others.
+TEST(HostileHttp, LimitsAreConfigurationKeys) {
+  ServerConfig c;
+  apply_config_json(R"({"header_timeout_s": 2.5, "body_timeout_s": 7, "idle_timeout_s": 1, "write_timeout_s": 9,
+                        "max_connections": 40, "max_connections_per_client": 4, "token_file": "t.txt",
+                        "allowed_origins": ["https://viewer.example"], "allowed_hosts": ["isocast.internal"]})",
+                    &c, "serve.json");
+  EXPECT_EQ(c.header_timeout_s, 2.5);
+  EXPECT_EQ(c.body_timeout_s, 7);
+  EXPECT_EQ(c.idle_timeout_s, 1);
+  EXPECT_EQ(c.write_timeout_s, 9);
+  EXPECT_EQ(c.max_connections, 40);
+  EXPECT_EQ(c.max_connections_per_client, 4);
+  EXPECT_EQ(c.token_file, "t.txt");
+  EXPECT_EQ(c.allowed_origins, std::vector<std::string>{"https://viewer.example"});
+  EXPECT_EQ(c.allowed_hosts, std::vector<std::string>{"isocast.internal"});
+  for (const char* bad : {R"({"header_timeout_s": 0})", R"({"max_connections": 513})", R"({"allowed_origins": "x"})",
+                          R"({"idle_timeout_s": "5"})"}) {
+    ServerConfig d;
+    EXPECT_THROW(apply_config_json(bad, &d, "serve.json"), std::invalid_argument) << bad;
+  }
+  ServerConfig o;
+  o.allowed_origins = {"viewer.example"};
+  EXPECT_THROW(validate(o), std::invalid_argument);
+  // A token file: surrounding white space dropped; an empty one refused.
+  const fs::path dir = testing::scratch_dir("hostile_http_token_file");
+  std::ofstream(dir / "t.txt") << "  abc123\n";
+  std::ofstream(dir / "empty.txt") << "\n";
+  ServerConfig t;
+  t.token_file = dir / "t.txt";
+  load_token(&t);
+  EXPECT_EQ(t.token, "abc123");
+  t.token_file = dir / "empty.txt";
+  EXPECT_THROW(load_token(&t), std::invalid_argument);
+}
+
 // ---------------------------------------------------------------------------
 // Finding 4: the body limit held only for Content-Length.
 
