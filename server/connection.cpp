@@ -1,14 +1,11 @@
 #include "server/connection.h"
 
 #include <arpa/inet.h>
-#include <dirent.h>
 #include <netinet/in.h>
 #include <poll.h>
 #include <sys/socket.h>
-#include <sys/stat.h>
 
 #include <cerrno>
-#include <cstdlib>
 #include <cstring>
 
 namespace isocast::server {
@@ -40,30 +37,6 @@ bool socket_endpoints(int fd, std::string* peer_host, int* peer_port, std::strin
   if (getpeername(fd, reinterpret_cast<sockaddr*>(&peer), &pl) != 0) return false;
   if (getsockname(fd, reinterpret_cast<sockaddr*>(&local), &ll) != 0) return false;
   return address_of(peer, peer_host, peer_port) && address_of(local, local_host, local_port);
-}
-
-int connection_fd(const std::string& remote_addr, int remote_port, int local_port) {
-  if (remote_port <= 0 || local_port <= 0) return -1;
-  DIR* dir = opendir("/proc/self/fd");
-  if (!dir) return -1;
-  int found = -1;
-  const int own = dirfd(dir);
-  while (const dirent* e = readdir(dir)) {
-    char* end = nullptr;
-    const long fd = std::strtol(e->d_name, &end, 10);
-    if (end == e->d_name || *end != '\0' || fd == own) continue;
-    struct stat st{};
-    if (fstat(static_cast<int>(fd), &st) != 0 || !S_ISSOCK(st.st_mode)) continue;
-    std::string host, lhost;
-    int port = -1, lport = -1;
-    if (socket_endpoints(static_cast<int>(fd), &host, &port, &lhost, &lport) && port == remote_port &&
-        lport == local_port && host == remote_addr) {
-      found = static_cast<int>(fd);
-      break;
-    }
-  }
-  closedir(dir);
-  return found;
 }
 
 bool peer_closed(int fd) {

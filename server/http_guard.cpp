@@ -27,6 +27,8 @@ Clock::time_point after(double seconds) {
 
 // Set on the accept thread while it refuses a connection past max_connections.
 thread_local bool t_over_capacity = false;
+// The socket whose request this thread is handling (connection_socket).
+thread_local int t_socket = -1;
 
 // Once the server stops, reads and idle waits end within this.
 constexpr double kStopGraceS = 1.0;
@@ -227,7 +229,9 @@ class GuardedServer::Connection {
           }
         } release{priority ? nullptr : &server_};
         const bool last = served + 1 == server_.keep_alive_max_count_;
+        t_socket = sock_;
         ok = server_.handle(stream, last, closed);
+        t_socket = -1;
         answer = std::move(stream.answer());
       }
       if (!write_all(answer) || !ok || closed || answer_closes(answer)) return;
@@ -465,6 +469,8 @@ void GuardedServer::widen_backlog() {
 }
 
 void GuardedServer::set_priority_path(const std::string& path) { priority_paths_.insert(path); }
+
+int GuardedServer::connection_socket() { return t_socket; }
 
 GuardCounters GuardedServer::counters() const {
   GuardCounters c;

@@ -26,10 +26,12 @@
 //   request 408, a large one 413 or 431.
 // - Only then does it take one of `workers` slots (http_threads) and hand
 //   httplib's process_request a Stream over the rebuilt request (decoded
-//   body, Content-Length) that reports the real peer and local address, so
-//   the handler's connection_fd/peer_closed (server/connection.h) find the
-//   live socket. The answer is buffered, the slot released, then written
-//   within write_timeout_s. A slow client holds a thread, never a worker.
+//   body, Content-Length) that reports the real peer and local address.
+//   The handler runs on the connection's thread, so connection_socket()
+//   gives it its own socket (to notice a client that hung up, with
+//   peer_closed of server/connection.h). The answer is buffered, the slot
+//   released, then written within write_timeout_s. A slow client holds a
+//   thread, never a worker.
 // - Paths given to set_priority_path (health checks) skip the slots: they
 //   are answered even when every worker is busy.
 #pragma once
@@ -75,6 +77,9 @@ class GuardedServer : public httplib::Server {
   // Requests for this path (without query) do not wait for a worker.
   void set_priority_path(const std::string& path);
   GuardCounters counters() const;
+  // The socket of the request this thread is handling (-1 outside a
+  // handler): open, and owned by this thread, until the handler returns.
+  static int connection_socket();
   const GuardLimits& limits() const { return limits_; }
 
  private:

@@ -331,7 +331,7 @@ T Server::Impl::run_on_pool(const httplib::Request* req, const std::string& clie
       [promise] { promise->set_exception(std::make_exception_ptr(Superseded())); });
   if (ticket == 0) throw HttpError(503, "the render queue is full; retry later", "");
   // Wait in slices, watching the client's connection and the drain.
-  const int fd = req ? connection_fd(req->remote_addr, req->remote_port, req->local_port) : -1;
+  const int fd = req ? GuardedServer::connection_socket() : -1;
   const auto deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(
                                            std::chrono::duration<double>(config.render_timeout_s));
   while (result.wait_for(std::chrono::milliseconds(20)) != std::future_status::ready) {
