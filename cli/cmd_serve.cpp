@@ -33,6 +33,7 @@ void run_serve(const ServeOptions& opt, const CLI::App& cmd) {
   // configuration file's token or token_file.
   if (cmd.count("--token")) {
     config.token = opt.token;
+    config.token_file.clear();
     std::fprintf(stderr,
                  "isocast serve: warning: --token is visible to every user of this machine (ps); "
                  "prefer ISOCAST_TOKEN or --token-file\n");
