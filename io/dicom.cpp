@@ -138,12 +138,14 @@ std::vector<fs::path> list_files(const fs::path& root) {
 }
 
 // Header pass over every file, in parallel (Bosma-independent plumbing).
-Scan scan_path(const fs::path& path, Progress* progress) {
+Scan scan_path(const fs::path& path, const LoadOptions& options) {
+  Progress* progress = options.progress;
   if (!fs::exists(path)) throw IoError(path.string(), "no such file or folder");
   const auto paths = list_files(path);
   std::vector<std::optional<FileInfo>> headers(paths.size());
   SharedProgress bar(progress, paths.size(), "reading DICOM headers");
   parallel_jobs(paths.size(), [&](std::size_t i) {
+    note_read(options, paths[i]);
     headers[i] = dicom::read_header(paths[i]);
     bar.step();
   });
@@ -616,7 +618,7 @@ std::string join(const std::vector<std::string>& items, const std::string& sep) 
 }  // namespace
 
 std::vector<SeriesInfo> describe_dicom(const std::filesystem::path& path, const LoadOptions& options) {
-  const Scan scan = scan_path(path, options.progress);
+  const Scan scan = scan_path(path, options);
   const auto parts = build_parts(scan);
   std::vector<SeriesInfo> out;
   for (const auto& p : parts) out.push_back(analyse(p, options).info);
@@ -624,7 +626,7 @@ std::vector<SeriesInfo> describe_dicom(const std::filesystem::path& path, const 
 }
 
 Volume load_dicom(const std::filesystem::path& path, const LoadOptions& options) {
-  const Scan scan = scan_path(path, options.progress);
+  const Scan scan = scan_path(path, options);
   const auto parts = build_parts(scan);
   if (parts.empty())
     throw IoError(path.string(), "no DICOM images found (" + std::to_string(scan.scanned) + " files scanned)");

@@ -6,6 +6,7 @@
 
 #include "io/dicom.h"
 #include "io/error.h"
+#include "io/load_identity.h"
 #include "io/nifti.h"
 #include "io/nrrd.h"
 
@@ -36,6 +37,10 @@ SeriesInfo summarise(const Volume& v, std::optional<std::string> uid) {
 }
 
 }  // namespace
+
+void note_read(const LoadOptions& options, const std::filesystem::path& path) {
+  if (options.read_log) options.read_log->opened(path);
+}
 
 Format detect_format(const std::filesystem::path& path) {
   namespace fs = std::filesystem;

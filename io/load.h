@@ -11,6 +11,8 @@
 
 namespace isocast {
 
+class ReadLog;  // io/load_identity.h
+
 // What to do with NaN or infinite samples (NIfTI float data). They never
 // reach the renderer: either replaced by the finite minimum with a warning
 // that counts them, or the load is refused.
@@ -22,7 +24,11 @@ struct LoadOptions {
   NonFinitePolicy non_finite = NonFinitePolicy::ReplaceWithMinimum;
   bool allow_nonuniform = false;          // DICOM: load series with irregular slice spacing
   Progress* progress = nullptr;           // may be null
+  ReadLog* read_log = nullptr;            // may be null: told of every file before it is read
 };
+
+// Tells options.read_log (when set) that the loader is about to read path.
+void note_read(const LoadOptions& options, const std::filesystem::path& path);
 
 // One series (DICOM) or one file (NIfTI/NRRD), as `isocast info` lists it.
 struct SeriesInfo {

@@ -271,10 +271,12 @@ Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options)
   nifti_set_debug_level(0);  // errors are reported through IoError instead
   report(options.progress, 0.0, "reading NIfTI header");
   const std::string hdr_file = header_file(path);
+  note_read(options, hdr_file);
   const RawHeader raw = check_raw_header(hdr_file);
   check_dims_and_type(raw, hdr_file);
   NimPtr nim(nifti_image_read(hdr_file.c_str(), 0));
   if (!nim) throw IoError(file, "niftilib could not read the header");
+  if (nim->iname) note_read(options, nim->iname);
   check_sizes(raw, hdr_file, nim->iname ? nim->iname : hdr_file, nim->iname_offset);
   const Scalar type = scalar_of(nim->datatype, file);
 

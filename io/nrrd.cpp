@@ -444,7 +444,7 @@ void read_chunk(Header& h, const fs::path& data, std::streamoff offset, std::siz
 }
 
 // All samples of all data files, as bytes of h.type (float64 for ascii).
-std::vector<unsigned char> read_all(Header& h, std::int64_t total, Progress* progress) {
+std::vector<unsigned char> read_all(Header& h, std::int64_t total, const LoadOptions& options) {
   const int bytes = h.encoding == Encoding::Ascii ? 8 : detail::scalar_size(h.type);
   std::vector<fs::path> files = h.data_files;
   if (files.empty()) files.push_back(h.file);
@@ -459,9 +459,10 @@ std::vector<unsigned char> read_all(Header& h, std::int64_t total, Progress* pro
   std::vector<unsigned char> chunk(static_cast<std::size_t>(per_file * bytes));
   for (std::int64_t f = 0; f < n; ++f) {
     const std::streamoff offset = h.data_files.empty() ? h.attached_offset : 0;
+    note_read(options, files[f]);
     read_chunk(h, files[f], offset, static_cast<std::size_t>(per_file), chunk);
     std::memcpy(all.data() + f * chunk.size(), chunk.data(), chunk.size());
-    report(progress, 0.05 + 0.8 * double(f + 1) / double(n), "reading NRRD data");
+    report(options.progress, 0.05 + 0.8 * double(f + 1) / double(n), "reading NRRD data");
   }
   return all;
 }
@@ -484,13 +485,14 @@ std::vector<unsigned char> select_volume(const std::vector<unsigned char>& all, 
 
 Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options) {
   report(options.progress, 0.0, "reading NRRD header");
+  note_read(options, path);
   Header h = parse_header(path);
   require_fields(h);
   const int bytes = h.encoding == Encoding::Ascii ? 8 : detail::scalar_size(h.type);
   const std::int64_t total = detail::checked_voxel_count(h.file, h.sizes, bytes);
   const Mat4 affine = affine_of(h);
 
-  std::vector<unsigned char> data = read_all(h, total, options.progress);
+  std::vector<unsigned char> data = read_all(h, total, options);
   std::array<std::int64_t, 3> dims{1, 1, 1};
   const int skip = non_spatial_axis(h);
   for (int a = 0, n = 0; a < h.dimension; ++a)

@@ -9,6 +9,7 @@
 #include <string>
 #include <unordered_map>
 #include <utility>
+#include <vector>
 
 namespace isocast::server {
 
@@ -60,6 +61,17 @@ class LruCache {
       ++counters_.evictions;
     }
     counters_.entries = static_cast<std::int64_t>(order_.size());
+  }
+
+  // Removes every entry for which pred(key, value) holds; how many.
+  template <class Pred>
+  std::int64_t erase_if(Pred pred) {
+    std::lock_guard lock(mutex_);
+    std::vector<std::string> doomed;
+    for (const Node& n : order_)
+      if (pred(n.key, n.value)) doomed.push_back(n.key);
+    for (const std::string& k : doomed) erase_locked(k);
+    return static_cast<std::int64_t>(doomed.size());
   }
 
   CacheCounters counters() const {

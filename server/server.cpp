@@ -218,7 +218,10 @@ struct Server::Impl {
       : config(std::move(c)),
         render_cache(config.render_cache_bytes),
         shell_cache(config.shell_cache_bytes),
-        queue(config.render_workers, config.max_queue) {}
+        queue(config.render_workers, config.max_queue) {
+    // A volume whose source changed: nothing made from it is served again.
+    volumes.on_gone([this](const std::string& id) { drop_volume(id); });
+  }
 
   ServerConfig config;
   VolumeStore volumes;
@@ -248,6 +251,7 @@ struct Server::Impl {
   T run_on_pool(const httplib::Request* req, const std::string& client, std::function<T()> job);
 
   VolumeSnapshot ready_volume(const std::string& id);
+  void drop_volume(const std::string& id);
   std::vector<ShellPtr> shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
                                    int* built, double* build_ms);
   RenderPtr render(const httplib::Request* req, const std::string& volume, Scene scene,
@@ -335,7 +339,7 @@ bool Server::Impl::authorised(const httplib::Request& req, httplib::Response& re
 json volume_summary(const VolumeSnapshot& v) {
   json j{{"id", v.id},       {"name", v.name},         {"source", v.source},
          {"status", to_string(v.state)}, {"progress", v.progress}, {"stage", v.stage}};
-  if (v.state == LoadState::Failed) j["error"] = v.error;
+  if (v.state == LoadState::Failed || v.state == LoadState::Gone) j["error"] = v.error;
   return j;
 }
 
@@ -347,6 +351,7 @@ void Server::Impl::get_volumes(const httplib::Request&, httplib::Response& res) 
 
 void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& res) {
   const std::string id = req.matches[1];
+  if (const std::string gone = volumes.verify(id); !gone.empty()) throw HttpError(410, gone, "id");
   volumes.request_load(id);
   VolumeSnapshot v;
   if (!volumes.find(id, &v)) throw HttpError(404, "no volume with id \"" + id + "\"", "id");
@@ -457,9 +462,19 @@ void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
   send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
 }
 
+// Renders, frames, projections and shells of a volume whose source changed.
+void Server::Impl::drop_volume(const std::string& id) {
+  render_cache.erase_if([&](const std::string&, const RenderPtr& e) { return e->volume == id; });
+  const std::string prefix = id + "\n";
+  shell_cache.erase_if([&](const std::string& key, const ShellPtr&) { return key.rfind(prefix, 0) == 0; });
+}
+
+// The volume, Ready and with its source unchanged (a stat of its files).
 VolumeSnapshot Server::Impl::ready_volume(const std::string& id) {
+  if (const std::string gone = volumes.verify(id); !gone.empty()) throw HttpError(410, "volume: " + gone, "volume");
   VolumeSnapshot v;
   if (!volumes.find(id, &v)) throw HttpError(404, "volume: no volume with id \"" + id + "\"", "volume");
+  if (v.state == LoadState::Gone) throw HttpError(410, "volume: " + v.error, "volume");
   if (v.state == LoadState::Unloaded) volumes.request_load(id);
   if (v.state == LoadState::Failed) throw HttpError(422, "volume: failed to load: " + v.error, "volume");
   if (v.state != LoadState::Ready)
@@ -543,6 +558,9 @@ std::string shell_key(const std::string& volume, const std::vector<float>& isos,
   return hex64(fnv1a(key));
 }
 
+// Where a shell is cached: under its volume, so that a volume gone drops its shells.
+std::string shell_slot(const std::string& volume, const std::string& key) { return volume + "\n" + key; }
+
 // The shells of a scene's tissues, from the cache or built (and cached).
 std::vector<ShellPtr> Server::Impl::shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
                                                int* built, double* build_ms) {
@@ -551,7 +569,7 @@ std::vector<ShellPtr> Server::Impl::shells_for(const std::string& volume, const 
   std::unique_ptr<Filter> filter;
   for (const Tissue& t : scene.tissues) {
     const std::vector<float> isos = LayerRenderer::shell_isos(t);
-    const std::string key = shell_key(volume, isos, scene.filter);
+    const std::string key = shell_slot(volume, shell_key(volume, isos, scene.filter));
     ShellPtr shell;
     if (!shell_cache.get(key, &shell)) {
       if (!filter) filter = make_filter(scene.filter);
@@ -654,6 +672,11 @@ RenderPtr Server::Impl::stored(const std::string& id) {
   RenderPtr e;
   if (!render_cache.peek(id, &e) || e->projection)
     throw HttpError(404, "no stored render with id " + id + " (never made, or evicted)", "id");
+  // Never a frame of data its volume's source no longer holds.
+  if (const std::string gone = volumes.verify(e->volume); !gone.empty()) {
+    drop_volume(e->volume);
+    throw HttpError(410, "render " + id + " is of a volume that is gone: " + gone, "id");
+  }
   return e;
 }
 
@@ -856,7 +879,7 @@ void Server::Impl::post_shell(const httplib::Request& req, httplib::Response& re
   const VolumeSnapshot v = ready_volume(volume);
   const std::vector<float> isos = LayerRenderer::shell_isos(s.tissues[0]);
   ShellPtr probe_shell;
-  const bool cached = shell_cache.peek(shell_key(volume, isos, s.filter), &probe_shell);
+  const bool cached = shell_cache.peek(shell_slot(volume, shell_key(volume, isos, s.filter)), &probe_shell);
   std::shared_ptr<const Grid> grid = v.grid;
   auto build = [=, this] {
     int built = 0;

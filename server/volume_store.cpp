@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "io/load.h"
+#include "io/load_identity.h"
 #include "io/progress.h"
 #include "render/scene.h"
 #include "samples/phantoms.h"
@@ -19,13 +20,25 @@ const char* to_string(LoadState s) {
     case LoadState::Loading: return "loading";
     case LoadState::Ready: return "ready";
     case LoadState::Failed: return "failed";
+    case LoadState::Gone: return "gone";
   }
   return "unknown";
 }
 
+// A file or folder volume's source: stamped when named (the id derives
+// from it) and by the loader as it read each file.
+struct VolumeStore::FileSource {
+  SourceIdentity named;
+  std::shared_ptr<ReadLog> read;
+  std::filesystem::path root;  // the data folder: changes are named relative to it
+  std::string relative;
+};
+
 struct VolumeStore::Entry {
   VolumeSnapshot snap;
   std::function<Volume(Progress*)> loader;  // null for phantoms
+  std::shared_ptr<const FileSource> file;   // null for phantoms and remote sources
+  std::uint64_t generation = 0;             // a load publishes only into its own generation
 };
 
 namespace {
@@ -38,6 +51,7 @@ class EntryProgress : public Progress {
   void update(double fraction, std::string_view stage) override {
     if (stop_->load()) throw std::runtime_error("the server is stopping");
     std::lock_guard lock(*mutex_);
+    if (snap_->state == LoadState::Gone) return;
     snap_->progress = std::clamp(fraction, 0.0, 1.0);
     snap_->stage = std::string(stage);
   }
@@ -48,8 +62,9 @@ class EntryProgress : public Progress {
   const std::atomic<bool>* stop_;
 };
 
-// A short, URL-safe id for a relative path: its slug plus a hash.
-std::string file_id(const std::string& relative) {
+// A short, URL-safe id for a relative path and the identity of its files:
+// the path's slug plus a hash of both.
+std::string file_id(const std::string& relative, std::uint64_t identity) {
   std::string slug;
   for (char c : relative) {
     const bool ok = std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.';
@@ -58,8 +73,9 @@ std::string file_id(const std::string& relative) {
   if (slug.size() > 40) slug = slug.substr(slug.size() - 40);
   std::uint64_t h = 1469598103934665603ull;
   for (unsigned char c : relative) h = (h ^ c) * 1099511628211ull;
-  char buf[9];
-  std::snprintf(buf, sizeof buf, "%08llx", static_cast<unsigned long long>(h & 0xffffffffull));
+  for (int b = 0; b < 8; ++b) h = (h ^ ((identity >> (8 * b)) & 0xff)) * 1099511628211ull;
+  char buf[13];
+  std::snprintf(buf, sizeof buf, "%012llx", static_cast<unsigned long long>(h & 0xffffffffffffull));
   return "f-" + slug + "-" + buf;
 }
 
@@ -127,9 +143,52 @@ std::string VolumeStore::add_file(const std::filesystem::path& resolved, const s
   std::string root;
   if (full.size() > relative.size() && full.compare(full.size() - relative.size(), relative.size(), relative) == 0)
     root = full.substr(0, full.size() - relative.size());
-  return add_source(file_id(relative), relative, "file", [resolved, root](Progress* progress) {
+  // The last volume of this path keeps its id while what it read is
+  // unchanged (headers hashed again, not only a stat); the files it read
+  // are stamped into the new identity otherwise (a NIfTI .img, an NRRD
+  // data file).
+  std::string previous;
+  std::shared_ptr<const FileSource> before;
+  {
+    std::lock_guard lock(mutex_);
+    if (auto it = latest_.find("file\n" + relative); it != latest_.end()) {
+      previous = it->second;
+      before = entries_.at(previous)->file;
+    }
+  }
+  std::vector<std::filesystem::path> also;
+  if (!previous.empty()) {
+    if (check(previous, true).empty()) {
+      {
+        std::lock_guard lock(mutex_);
+        Entry* e = entries_.at(previous).get();
+        if (e->snap.state == LoadState::Failed) {
+          // Asked again after a failure with the files unchanged: a fresh
+          // attempt, not the cached failure.
+          e->snap.state = LoadState::Unloaded;
+          e->snap.error.clear();
+          e->snap.progress = 0;
+          e->snap.stage.clear();
+          ++e->generation;
+        }
+      }
+      request_load(previous);
+      return previous;
+    }
+    if (before)
+      for (const FileStamp& f : before->read->files()) also.push_back(f.path);
+  }
+  auto file = std::make_shared<FileSource>();
+  file->named = identify(resolved, also);
+  file->read = std::make_shared<ReadLog>();
+  file->root = root;
+  file->relative = relative;
+  const std::string id = file_id(relative, file->named.digest());
+  std::shared_ptr<ReadLog> log = file->read;
+  return add_entry(id, relative, "file", [resolved, root, log](Progress* progress) {
     LoadOptions options;
     options.progress = progress;
+    options.read_log = log.get();
     try {
       return load_volume(resolved, options);
     } catch (const std::exception& e) {
@@ -139,33 +198,107 @@ std::string VolumeStore::add_file(const std::filesystem::path& resolved, const s
           message.erase(at, root.size());
       throw std::runtime_error(message);
     }
-  });
+  }, std::move(file));
 }
 
-std::string VolumeStore::add_source(const std::string& id, const std::string& name,
-                                    const std::string& source, std::function<Volume(Progress*)> loader) {
+std::string VolumeStore::add_source(const std::string& id, const std::string& name, const std::string& source,
+                                    std::function<Volume(Progress*)> loader, const std::string& key,
+                                    const std::string& gone_reason) {
+  std::string went;
+  if (!key.empty()) {
+    std::lock_guard lock(mutex_);
+    auto it = latest_.find("source\n" + key);
+    if (it != latest_.end() && it->second != id && make_gone_locked(entries_.at(it->second).get(), gone_reason))
+      went = it->second;
+    latest_["source\n" + key] = id;
+  }
+  if (!went.empty() && on_gone_) on_gone_(went);
+  return add_entry(id, name, source, std::move(loader), nullptr);
+}
+
+std::string VolumeStore::add_entry(const std::string& id, const std::string& name, const std::string& source,
+                                   std::function<Volume(Progress*)> loader, std::shared_ptr<const FileSource> file) {
   {
     std::lock_guard lock(mutex_);
+    if (file) latest_["file\n" + file->relative] = id;
     if (!entries_.count(id)) {
       auto e = std::make_unique<Entry>();
       e->snap.id = id;
       e->snap.name = name;
       e->snap.source = source;
       e->loader = std::move(loader);
+      e->file = std::move(file);
       entries_[id] = std::move(e);
       order_.push_back(id);
-    } else if (Entry* e = entries_[id].get(); e->snap.state == LoadState::Failed) {
+    } else if (Entry* e = entries_[id].get(); e->snap.state == LoadState::Failed || e->snap.state == LoadState::Gone) {
       // Asked again after a failure (files put back, server reachable
-      // again): a fresh attempt, not the cached failure.
+      // again), or a source back to exactly the identity of this id: a
+      // fresh attempt, not the cached failure.
       e->snap.state = LoadState::Unloaded;
       e->snap.error.clear();
       e->snap.progress = 0;
       e->snap.stage.clear();
       e->loader = std::move(loader);
+      if (file) e->file = std::move(file);
+      ++e->generation;
     }
   }
   request_load(id);
   return id;
+}
+
+void VolumeStore::on_gone(std::function<void(const std::string& id)> callback) {
+  std::lock_guard lock(mutex_);
+  on_gone_ = std::move(callback);
+}
+
+// Marks e Gone (its grid released: renders in flight hold their own
+// reference); false when it already was.
+bool VolumeStore::make_gone_locked(Entry* e, const std::string& reason) {
+  if (e->snap.state == LoadState::Gone) return false;
+  e->snap.state = LoadState::Gone;
+  e->snap.error = reason;
+  e->snap.stage = "gone";
+  e->snap.progress = 0;
+  e->snap.grid.reset();
+  e->snap.info.reset();
+  ++e->generation;
+  return true;
+}
+
+std::string VolumeStore::verify(const std::string& id) { return check(id, false); }
+
+std::string VolumeStore::check(const std::string& id, bool rehash) {
+  std::shared_ptr<const FileSource> file;
+  {
+    std::lock_guard lock(mutex_);
+    auto it = entries_.find(id);
+    if (it == entries_.end()) return "";
+    if (it->second->snap.state == LoadState::Gone) return it->second->snap.error;
+    file = it->second->file;
+  }
+  if (!file) return "";
+  // Outside the lock: stats (and a folder listing) of the files as named
+  // and as the load read them.
+  SourceIdentity now = file->named;
+  now.add(file->read->files());
+  const std::vector<SourceChange> changes = find_changes(now, rehash);
+  if (changes.empty()) return "";
+  const std::string reason = "the source of volume \"" + id + "\" changed since it was loaded (" +
+                             describe_changes(changes, file->root) + "): POST /v1/volumes {\"path\": \"" +
+                             file->relative + "\"} again for the new data's id";
+  bool went = false;
+  std::function<void(const std::string&)> notify;
+  std::string error;
+  {
+    std::lock_guard lock(mutex_);
+    Entry* e = entries_.at(id).get();
+    went = make_gone_locked(e, reason);
+    error = e->snap.error;
+    notify = on_gone_;
+  }
+  if (went && notify) notify(id);
+  return error;
 }
 
 std::vector<VolumeSnapshot> VolumeStore::list() const {
@@ -201,7 +334,8 @@ bool VolumeStore::wait_loaded(const std::string& id, double seconds) {
   if (it == entries_.end()) return false;
   const Entry* e = it->second.get();
   return cv_.wait_for(lock, std::chrono::duration<double>(seconds), [e] {
-    return e->snap.state == LoadState::Ready || e->snap.state == LoadState::Failed;
+    return e->snap.state == LoadState::Ready || e->snap.state == LoadState::Failed ||
+           e->snap.state == LoadState::Gone;
   });
 }
 
@@ -223,6 +357,11 @@ void VolumeStore::loader_loop() {
 // Loads one volume (outside the lock: entries are never removed) and
 // publishes its grid and description.
 void VolumeStore::load(Entry* e) {
+  std::uint64_t generation = 0;
+  {
+    std::lock_guard lock(mutex_);
+    generation = e->generation;
+  }
   EntryProgress progress(&mutex_, &e->snap, &stop_);
   try {
     progress.update(0, "loading");
@@ -231,6 +370,7 @@ void VolumeStore::load(Entry* e) {
     auto grid = std::make_shared<const Grid>(Grid::from_volume(v));
     auto info = std::make_shared<const VolumeInfo>(describe_volume(v, *grid));
     std::lock_guard lock(mutex_);
+    if (e->generation != generation) return;  // gone (source changed) or asked again meanwhile
     e->snap.grid = std::move(grid);
     e->snap.info = std::move(info);
     e->snap.state = LoadState::Ready;
@@ -238,6 +378,7 @@ void VolumeStore::load(Entry* e) {
     e->snap.stage = "ready";
   } catch (const std::exception& ex) {
     std::lock_guard lock(mutex_);
+    if (e->generation != generation) return;
     e->snap.state = LoadState::Failed;
     // Bounded: a series of many broken files can make a long message.
     constexpr std::size_t kMaxError = 2000;

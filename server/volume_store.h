@@ -23,7 +23,9 @@
 
 namespace isocast::server {
 
-enum class LoadState { Unloaded, Loading, Ready, Failed };
+// Gone: the source changed since this id was given (its files, or the
+// remote series); the id answers 410 and a new POST gets a new id.
+enum class LoadState { Unloaded, Loading, Ready, Failed, Gone };
 const char* to_string(LoadState s);
 
 struct Histogram {
@@ -48,7 +50,7 @@ struct VolumeSnapshot {
   std::string id, name, source;  // source: "phantom", "file" or "orthanc"
   LoadState state = LoadState::Unloaded;
   double progress = 0;
-  std::string stage, error;
+  std::string stage, error;          // error: also why a Gone volume went
   std::shared_ptr<const Grid> grid;  // set when Ready
   std::shared_ptr<const VolumeInfo> info;
 };
@@ -62,14 +64,29 @@ class VolumeStore {
 
   // Registers a built-in phantom (loaded on first use) under its name.
   void add_phantom(const std::string& name);
-  // Registers a confined file or folder under an id derived from its path
-  // relative to the data folder, queues its load and returns the id (the
-  // same id again for the same path).
+  // Registers a confined file or folder, queues its load and returns its
+  // id: derived from its path relative to the data folder and the identity
+  // of its files (io/load_identity.h). The same id again while the files
+  // the last load of this path read are unchanged; when they changed, that
+  // volume is Gone and the path gets a new id.
   std::string add_file(const std::filesystem::path& resolved, const std::string& relative);
   // Registers a volume made by `loader` (run on the loader thread) under
-  // `id`, queues its load and returns the id.
+  // `id`, queues its load and returns the id. `key` (when not empty) names
+  // the remote series; a new id for the same key makes its previous id
+  // Gone, with `gone_reason` as its error.
   std::string add_source(const std::string& id, const std::string& name, const std::string& source,
-                         std::function<Volume(Progress*)> loader);
+                         std::function<Volume(Progress*)> loader, const std::string& key = "",
+                         const std::string& gone_reason = "");
+
+  // Checks a file or folder volume's source against what was stamped when
+  // it was named and when its load read it (a stat of each file, a
+  // re-listing of a folder): "" when unchanged (and for phantoms and
+  // remote sources), else why it is gone; the volume is then Gone (its
+  // grid released). A Gone volume answers its reason again.
+  std::string verify(const std::string& id);
+  // Called (outside the store's lock) with the id of each volume that goes
+  // Gone, so that what was cached for it can be dropped.
+  void on_gone(std::function<void(const std::string& id)> callback);
 
   std::vector<VolumeSnapshot> list() const;
   bool find(const std::string& id, VolumeSnapshot* out) const;
@@ -80,6 +97,11 @@ class VolumeStore {
 
  private:
   struct Entry;
+  struct FileSource;
+  std::string add_entry(const std::string& id, const std::string& name, const std::string& source,
+                        std::function<Volume(Progress*)> loader, std::shared_ptr<const FileSource> file);
+  std::string check(const std::string& id, bool rehash);
+  bool make_gone_locked(Entry* e, const std::string& reason);
   void loader_loop();
   void load(Entry* e);
 
@@ -87,7 +109,9 @@ class VolumeStore {
   std::condition_variable cv_;
   std::map<std::string, std::unique_ptr<Entry>> entries_;
   std::vector<std::string> order_;
+  std::map<std::string, std::string> latest_;  // path relative to the data folder, or a source key -> id
   std::deque<std::string> queue_;
+  std::function<void(const std::string&)> on_gone_;
   std::atomic<bool> stop_{false};
   std::thread loader_;
 };
