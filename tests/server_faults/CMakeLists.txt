@@ -7,3 +7,10 @@ isocast_test(test_server_faults
   TIMEOUT 600)
 # The SIGTERM tests run the isocast executable.
 add_dependencies(test_server_faults isocast)
+
+# Identity by content (issue 18): sources replaced on disk after a load.
+isocast_test(test_server_identity
+  SOURCES fault_util.cpp identity_test.cpp
+  LIBS isocast_server isocast_samples isocast_io PkgConfig::HTTPLIB nlohmann_json::nlohmann_json
+       Threads::Threads
+  TIMEOUT 300)
