@@ -266,6 +266,8 @@ bool VolumeStore::make_gone_locked(Entry* e, const std::string& reason) {
   return true;
 }
 
+// Only a Ready volume has data to serve: the others are checked when their
+// path is posted again (rehash), so a failed load keeps its error.
 std::string VolumeStore::verify(const std::string& id) { return check(id, false); }
 
 std::string VolumeStore::check(const std::string& id, bool rehash) {
@@ -275,6 +277,7 @@ std::string VolumeStore::check(const std::string& id, bool rehash) {
     auto it = entries_.find(id);
     if (it == entries_.end()) return "";
     if (it->second->snap.state == LoadState::Gone) return it->second->snap.error;
+    if (!rehash && it->second->snap.state != LoadState::Ready) return "";
     file = it->second->file;
   }
   if (!file) return "";

@@ -78,11 +78,13 @@ class VolumeStore {
                          std::function<Volume(Progress*)> loader, const std::string& key = "",
                          const std::string& gone_reason = "");
 
-  // Checks a file or folder volume's source against what was stamped when
-  // it was named and when its load read it (a stat of each file, a
-  // re-listing of a folder): "" when unchanged (and for phantoms and
-  // remote sources), else why it is gone; the volume is then Gone (its
-  // grid released). A Gone volume answers its reason again.
+  // Checks a Ready file or folder volume's source against what was stamped
+  // when it was named and when its load read it (a stat of each file, a
+  // re-listing of a folder): "" when unchanged (and for phantoms, remote
+  // sources and volumes not Ready: they serve no data, and a failed load
+  // keeps its error until its path is posted again), else why it is gone;
+  // the volume is then Gone (its grid released). A Gone volume answers its
+  // reason again.
   std::string verify(const std::string& id);
   // Called (outside the store's lock) with the id of each volume that goes
   // Gone, so that what was cached for it can be dropped.

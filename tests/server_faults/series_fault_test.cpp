@@ -186,12 +186,17 @@ TEST_P(SeriesFaultTest, RestoredSeriesLoadsAgain) {
   const std::string id = load_then_fault(name);
   ASSERT_FALSE(id.empty());
   ASSERT_EQ(wait_loaded(port, id, 120).value("status", ""), "failed");
-  // The files are back: asking again loads them.
+  // The files are back: asking again loads them, under a new id (they are
+  // new files); the failed id is gone.
   fs::remove_all(data() / name);
   fs::copy(data() / "good", data() / name);
-  EXPECT_EQ(post_volume(name), id);
-  const json v = wait_loaded(port, id, 120);
+  const std::string again = post_volume(name);
+  EXPECT_NE(again, id);
+  const json v = wait_loaded(port, again, 120);
   EXPECT_EQ(v.value("status", ""), "ready") << v.dump().substr(0, 300);
+  auto old = make_client(port)->Get(("/v1/volumes/" + id).c_str());
+  ASSERT_TRUE(old);
+  EXPECT_EQ(old->status, 410) << old->body;
 }
 
 // A failed load's error is bounded and names files relative to the data
