@@ -44,13 +44,14 @@ struct CompositeOptions {
 double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
 
 // The head phantom when no input is given (as `isocast render`).
-Grid load_grid(const std::string& input, const std::string& series) {
-  return Grid::from_volume(load_input(input, series));
+Grid load_grid(const std::string& input, const std::string& series, SourceIdentity* identity = nullptr) {
+  return Grid::from_volume(load_input(input, series, identity));
 }
 
 // Mode 1: render the layers and keep them.
 void run_keep(const CompositeOptions& opt) {
-  const Grid grid = load_grid(opt.input, opt.series);
+  SourceIdentity identity;
+  const Grid grid = load_grid(opt.input, opt.series, &identity);
   Scene base = default_scene(grid, default_iso(grid));
   Scene scene = base;
   if (!opt.scene.empty()) {
@@ -63,7 +64,7 @@ void run_keep(const CompositeOptions& opt) {
   }
   const LayerRenderer renderer(grid, scene);
   const LayerFrame frame = renderer.render(opt.threads);
-  write_kept(opt.keep, scene, frame, opt.input, opt.series);
+  write_kept(opt.keep, scene, frame, opt.input, opt.series, identity);
   if (opt.stats)
     std::cout << nlohmann::json{{"rays", frame.stats.rays}, {"hits", frame.stats.hits},
                                 {"render_ms", frame.stats.render_ms}}.dump()
@@ -74,20 +75,15 @@ void run_keep(const CompositeOptions& opt) {
 void run_recomposite(const CompositeOptions& opt) {
   if (opt.out.empty()) throw std::invalid_argument("--out: required to re-composite");
   const fs::path dir = opt.dir;
-  const fs::path scene_path = dir / "scene.json", keep_path = dir / "keep.json";
+  const fs::path scene_path = dir / "scene.json";
   Scene stored;
   try {
     stored = parse_scene(read_text(scene_path, "kept scene"));
   } catch (const std::invalid_argument& e) {
     throw IoError(scene_path.string(), e.what());
   }
-  nlohmann::json keep;
-  try {
-    keep = nlohmann::json::parse(read_text(keep_path, "keep file"));
-    if (!keep.at("input").is_string() || !keep.at("series").is_string()) throw std::invalid_argument("");
-  } catch (const std::exception&) {
-    throw IoError(keep_path.string(), "must be {\"input\": path, \"series\": uid}");
-  }
+  // Refused when the input changed since the layers were kept.
+  const KeptInput kept = read_kept_input(dir);
   Scene scene = stored;
   if (!opt.changes.empty()) {
     try {
@@ -106,7 +102,7 @@ void run_recomposite(const CompositeOptions& opt) {
   std::int64_t rays_cast = 0;
   const auto t0 = Clock::now();
   if (need_volume) {
-    grid = std::make_unique<Grid>(load_grid(keep["input"].get<std::string>(), keep["series"].get<std::string>()));
+    grid = std::make_unique<Grid>(load_grid(kept.input, kept.series));
     filter = make_filter(stored.filter);
     field = std::make_unique<Field>(*grid, *filter);
   }

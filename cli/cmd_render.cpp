@@ -98,7 +98,8 @@ void run_render(const RenderOptions& opt) {
     throw std::invalid_argument("nothing to do: give --out, --depth, --keep or --stats");
   // Load.
   const auto t0 = Clock::now();
-  Volume volume = load_input(opt.input, opt.series);
+  SourceIdentity identity;
+  Volume volume = load_input(opt.input, opt.series, opt.keep.empty() ? nullptr : &identity);
   const Grid grid = Grid::from_volume(volume);
   volume = Volume{};
   const auto t1 = Clock::now();
@@ -127,7 +128,7 @@ void run_render(const RenderOptions& opt) {
   const auto t3 = Clock::now();
   if (!opt.out.empty()) write_png(rgb(image), opt.out);
   if (!opt.depth.empty()) write_depth_exr(nearest_depth(frame), frame.width, frame.height, opt.depth);
-  if (!opt.keep.empty()) write_kept(opt.keep, scene, frame, opt.input, opt.series);
+  if (!opt.keep.empty()) write_kept(opt.keep, scene, frame, opt.input, opt.series, identity);
   const auto t4 = Clock::now();
   if (!opt.stats) return;
   const LayerStats& st = frame.stats;

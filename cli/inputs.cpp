@@ -17,7 +17,7 @@ std::string read_text(const std::filesystem::path& path, const char* what) {
   return s.str();
 }
 
-Volume load_input(const std::string& input, const std::string& series) {
+Volume load_input(const std::string& input, const std::string& series, SourceIdentity* identity) {
   if (input.empty()) {
     for (const PhantomInfo& p : phantom_list())
       if (p.name == "head") return make_phantom("head");
@@ -25,7 +25,16 @@ Volume load_input(const std::string& input, const std::string& series) {
   }
   LoadOptions load;
   if (!series.empty()) load.series_uid = series;
-  return load_volume(input, load);
+  if (!identity) return load_volume(input, load);
+  ReadLog read;
+  load.read_log = &read;
+  SourceIdentity named = identify(std::filesystem::absolute(input));
+  Volume v = load_volume(input, load);
+  std::vector<FileStamp> files = read.files();
+  for (FileStamp& f : files) f.path = std::filesystem::absolute(f.path);
+  named.add(files);
+  *identity = std::move(named);
+  return v;
 }
 
 }  // namespace isocast::cli

@@ -5,6 +5,7 @@
 
 #include "io/error.h"
 #include "io/image_io.h"
+#include "cli/inputs.h"
 #include "render/scene_json.h"
 
 namespace isocast::cli {
@@ -88,11 +89,75 @@ LayerFrame read_kept_frame(const fs::path& dir, const Scene& scene) {
   return f;
 }
 
+namespace {
+
+nlohmann::json identity_json(const SourceIdentity& id) {
+  nlohmann::json files = nlohmann::json::array();
+  for (const FileStamp& f : id.files)
+    files.push_back({{"path", f.path.string()}, {"exists", f.exists}, {"device", f.device}, {"inode", f.inode},
+                     {"size", f.size}, {"mtime_ns", f.mtime_ns}, {"ctime_ns", f.ctime_ns},
+                     {"header_hash", f.header_hash}});
+  return {{"source", id.source.string()}, {"folder", id.folder}, {"entries", id.entries}, {"files", files}};
+}
+
+SourceIdentity identity_of(const nlohmann::json& j) {
+  SourceIdentity id;
+  id.source = j.at("source").get<std::string>();
+  id.folder = j.at("folder").get<bool>();
+  id.entries = j.at("entries").get<std::vector<std::string>>();
+  for (const nlohmann::json& f : j.at("files")) {
+    FileStamp s;
+    s.path = f.at("path").get<std::string>();
+    s.exists = f.at("exists").get<bool>();
+    s.device = f.at("device").get<std::uint64_t>();
+    s.inode = f.at("inode").get<std::uint64_t>();
+    s.size = f.at("size").get<std::int64_t>();
+    s.mtime_ns = f.at("mtime_ns").get<std::int64_t>();
+    s.ctime_ns = f.at("ctime_ns").get<std::int64_t>();
+    s.header_hash = f.at("header_hash").get<std::uint64_t>();
+    id.files.push_back(std::move(s));
+  }
+  return id;
+}
+
+}  // namespace
+
+KeptInput read_kept_input(const fs::path& dir) {
+  const fs::path keep_path = dir / "keep.json";
+  nlohmann::json keep;
+  KeptInput in;
+  try {
+    keep = nlohmann::json::parse(read_text(keep_path, "keep file"));
+    in.input = keep.at("input").get<std::string>();
+    in.series = keep.at("series").get<std::string>();
+  } catch (const std::exception&) {
+    throw IoError(keep_path.string(), "must be {\"input\": path, \"series\": uid, \"identity\": ...}");
+  }
+  if (in.input.empty()) return in;  // a built-in phantom
+  if (!keep.contains("identity"))
+    throw IoError(keep_path.string(), "records no identity of its input " + in.input +
+                                          " (kept by an older isocast): render --keep again");
+  SourceIdentity identity;
+  try {
+    identity = identity_of(keep["identity"]);
+  } catch (const std::exception&) {
+    throw IoError(keep_path.string(), "identity: malformed");
+  }
+  const std::vector<SourceChange> changes = find_changes(identity, true);
+  if (!changes.empty())
+    throw IoError(in.input, "changed since its layers were kept in " + dir.string() + " (" +
+                                describe_changes(changes, identity.folder ? identity.source
+                                                                          : identity.source.parent_path()) +
+                                "): refusing to composite another volume's layers; render --keep again");
+  return in;
+}
+
 void write_kept(const fs::path& dir, const Scene& scene, const LayerFrame& frame, const std::string& input,
-                const std::string& series) {
+                const std::string& series, const SourceIdentity& identity) {
   fs::create_directories(dir);
   write_text(dir / "scene.json", scene_to_json(scene));
-  const nlohmann::json keep{{"input", input.empty() ? "" : fs::absolute(input).string()}, {"series", series}};
+  nlohmann::json keep{{"input", input.empty() ? "" : fs::absolute(input).string()}, {"series", series}};
+  if (!input.empty()) keep["identity"] = identity_json(identity);
   write_text(dir / "keep.json", keep.dump());
   write_frame(frame, dir);
 }

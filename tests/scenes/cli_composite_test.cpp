@@ -1,6 +1,8 @@
 // `isocast composite` end to end: keep layers, re-composite them with and
 // without changes, against the same scenes rendered in-process from scratch.
 #include <gtest/gtest.h>
+#include <fcntl.h>
+#include <sys/stat.h>
 
 #include <algorithm>
 #include <cmath>
@@ -182,6 +184,68 @@ TEST(CliRender, HonoursTheSceneAndKeepsWhatCompositeKeeps) {
   ASSERT_EQ(testing::run(exe + " composite " + (dir / "r").string() + " --out " + (dir / "a.png").string(), &out), 0)
       << out;
   EXPECT_LE(max_diff(rgb_of(read_png(dir / "a.png")), png), 1);
+}
+
+// A kept folder records its input's identity: once the input is replaced
+// (another volume renamed over it), or rewritten in place keeping its size
+// and modification time, composite refuses the folder, naming the file and
+// the change, and writes no image.
+TEST(CliComposite, RefusesAKeptFolderWhoseInputChanged) {
+  const fs::path dir = testing::scratch_dir("cli_composite_identity");
+  const std::string exe = testing::isocast_exe().string();
+  const fs::path input = ball(dir);
+  write(dir / "scene.json", R"({"width": 24, "height": 24, "tissues": [{"iso": 0}]})");
+  std::string out;
+  ASSERT_EQ(testing::run(exe + " render --input " + input.string() + " --scene " + (dir / "scene.json").string() +
+                             " --keep " + (dir / "kept").string(), &out), 0) << out;
+  ASSERT_EQ(testing::run(exe + " composite " + (dir / "kept").string() + " --out " + (dir / "a.png").string(), &out), 0)
+      << out;
+  // Rewritten in place with other bytes of the same size, mtime set back.
+  struct stat before {};
+  ASSERT_EQ(::stat(input.c_str(), &before), 0);
+  std::string bytes = read(input);
+  bytes[bytes.size() / 2] ^= 0x5a;
+  {
+    std::ofstream rewrite(input, std::ios::binary | std::ios::in | std::ios::out);
+    rewrite.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  }
+  const timespec times[2] = {{0, UTIME_OMIT}, before.st_mtim};
+  ASSERT_EQ(::utimensat(AT_FDCWD, input.c_str(), times, 0), 0);
+  struct stat after {};
+  ASSERT_EQ(::stat(input.c_str(), &after), 0);
+  ASSERT_EQ(after.st_size, before.st_size);
+  ASSERT_EQ(after.st_ino, before.st_ino);
+  ASSERT_EQ(after.st_mtim.tv_nsec, before.st_mtim.tv_nsec);
+  EXPECT_EQ(testing::run(exe + " composite " + (dir / "kept").string() + " --out " + (dir / "b.png").string(), &out), 1)
+      << out;
+  EXPECT_NE(out.find("ball.nii.gz"), std::string::npos) << out;
+  EXPECT_NE(out.find("ctime"), std::string::npos) << out;
+  EXPECT_NE(out.find("changed since"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir / "b.png"));
+  // The original bytes back (in place): still another write, still refused.
+  bytes[bytes.size() / 2] ^= 0x5a;
+  {
+    std::ofstream rewrite(input, std::ios::binary | std::ios::in | std::ios::out);
+    rewrite.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  }
+  EXPECT_EQ(testing::run(exe + " composite " + (dir / "kept").string() + " --out " + (dir / "b.png").string(), &out), 1)
+      << out;
+  // Kept again: accepted; then another volume renamed over the input.
+  ASSERT_EQ(testing::run(exe + " composite --input " + input.string() + " --keep " + (dir / "kept2").string(), &out), 0)
+      << out;
+  ASSERT_EQ(testing::run(exe + " composite " + (dir / "kept2").string() + " --out " + (dir / "c.png").string(), &out), 0)
+      << out;
+  save_volume(Volume::from_float_compact({8, 8, 8}, std::vector<float>(512, 5.0f)), input);
+  EXPECT_EQ(testing::run(exe + " composite " + (dir / "kept2").string() + " --out " + (dir / "d.png").string(), &out), 1)
+      << out;
+  EXPECT_NE(out.find("ball.nii.gz"), std::string::npos) << out;
+  EXPECT_NE(out.find("inode"), std::string::npos) << out;
+  EXPECT_FALSE(fs::exists(dir / "d.png"));
+  // Gone altogether.
+  fs::remove(input);
+  EXPECT_EQ(testing::run(exe + " composite " + (dir / "kept2").string() + " --out " + (dir / "d.png").string(), &out), 1)
+      << out;
+  EXPECT_NE(out.find("missing"), std::string::npos) << out;
 }
 
 TEST(CliComposite, BadInputsFailWithTheFileNamed) {
