@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <nlohmann/json.hpp>
 
 #include "io/error.h"
 #include "server/orthanc.h"
@@ -144,6 +145,34 @@ std::vector<MimePart> split_multipart(std::string_view body, const std::string& 
   }
   if (parts.empty()) throw IoError(what, "the multipart answer holds no part");
   return parts;
+}
+
+std::string dicomweb_series_state(const std::string& root, const std::string& study, const std::string& series) {
+  std::string origin, prefix;
+  split_url(root, &origin, &prefix);
+  check_uid(study, root + " (study)");
+  check_uid(series, root + " (series)");
+  httplib::Client cli(origin);
+  if (!cli.is_valid()) throw IoError(root, "not a valid DICOMweb URL");
+  cli.set_connection_timeout(5, 0);
+  cli.set_read_timeout(10, 0);
+  const std::string path = prefix + "/studies/" + study + "/series/" + series + "/instances";
+  const auto r = cli.Get(path.c_str(), {{"Accept", "application/dicom+json"}});
+  if (!r || r->status != 200) throw IoError(origin + path, "no QIDO-RS answer");
+  const nlohmann::json list = nlohmann::json::parse(r->body, nullptr, false);
+  if (!list.is_array() || list.empty()) throw IoError(origin + path, "the QIDO-RS answer lists no instance");
+  std::vector<std::string> uids;
+  for (const nlohmann::json& i : list) {
+    const nlohmann::json* v = i.is_object() && i.contains("00080018") ? &i["00080018"] : nullptr;
+    if (!v || !v->is_object() || !v->contains("Value") || !(*v)["Value"].is_array() || (*v)["Value"].empty() ||
+        !(*v)["Value"][0].is_string())
+      throw IoError(origin + path, "an instance without SOPInstanceUID (0008,0018)");
+    uids.push_back((*v)["Value"][0].get<std::string>());
+  }
+  std::string extra;
+  if (r->has_header("ETag")) extra += ", ETag " + r->get_header_value("ETag");
+  if (r->has_header("Last-Modified")) extra += ", Last-Modified " + r->get_header_value("Last-Modified");
+  return series_state(std::move(uids), extra);
 }
 
 Volume load_dicomweb_series(const std::string& root, const std::string& study, const std::string& series,

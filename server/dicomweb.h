@@ -34,6 +34,14 @@ struct MimePart {
 std::vector<MimePart> split_multipart(std::string_view body, const std::string& boundary,
                                       const std::string& what);
 
+// What the DICOMweb server says of the series now: QIDO-RS GET
+// {root}/studies/{study}/series/{series}/instances (application/dicom+json),
+// the SOP Instance UIDs (0008,0018) and the answer's ETag and Last-Modified
+// when given, as series_state (server/orthanc.h). Throws IoError when the
+// server cannot be asked or does not answer QIDO-RS.
+std::string dicomweb_series_state(const std::string& root, const std::string& study_uid,
+                                  const std::string& series_uid);
+
 // root: "http://host:port/path" (the DICOMweb service root, e.g. Orthanc's
 // ".../dicom-web"). Throws IoError naming the URL and the problem.
 Volume load_dicomweb_series(const std::string& root, const std::string& study_uid,

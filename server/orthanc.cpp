@@ -3,6 +3,8 @@
 #include <httplib.h>
 #include <stdlib.h>
 
+#include <algorithm>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
@@ -43,7 +45,38 @@ std::string series_id(httplib::Client& cli, const std::string& url, const std::s
   throw IoError(url, "Orthanc has no series with SeriesInstanceUID " + uid);
 }
 
+std::string state_of(const json& series, const std::string& url) {
+  if (!series.contains("Instances") || !series["Instances"].is_array())
+    throw IoError(url, "the series lists no instances");
+  std::vector<std::string> ids;
+  for (const json& i : series["Instances"])
+    if (i.is_string()) ids.push_back(i);
+  const std::string last = series.contains("LastUpdate") && series["LastUpdate"].is_string()
+                               ? ", LastUpdate " + series["LastUpdate"].get<std::string>()
+                               : "";
+  return series_state(std::move(ids), last);
+}
+
 }  // namespace
+
+std::string series_state(std::vector<std::string> ids, const std::string& extra) {
+  std::sort(ids.begin(), ids.end());
+  std::uint64_t h = 1469598103934665603ull;
+  for (const std::string& id : ids)
+    for (const char c : id + "\n") h = (h ^ static_cast<unsigned char>(c)) * 1099511628211ull;
+  char hex[17];
+  std::snprintf(hex, sizeof hex, "%016llx", static_cast<unsigned long long>(h));
+  return std::to_string(ids.size()) + " instances #" + hex + extra;
+}
+
+std::string orthanc_series_state(const std::string& url, const std::string& uid) {
+  httplib::Client cli(url);
+  if (!cli.is_valid()) throw IoError(url, "not a valid Orthanc URL");
+  cli.set_connection_timeout(5, 0);
+  cli.set_read_timeout(10, 0);
+  const std::string id = series_id(cli, url, uid);
+  return state_of(fetch_json(cli, url, "/series/" + id), url + "/series/" + id);
+}
 
 // A fresh private folder under the system temporary folder.
 InstanceFolder::InstanceFolder() {
@@ -71,7 +104,8 @@ Volume InstanceFolder::load(const std::string& series_uid) const {
   return load_volume(path_, options);
 }
 
-Volume load_orthanc_series(const std::string& url, const std::string& uid, Progress* progress) {
+Volume load_orthanc_series(const std::string& url, const std::string& uid, Progress* progress,
+                           const std::string& expected_state) {
   httplib::Client cli(url);
   if (!cli.is_valid()) throw IoError(url, "not a valid Orthanc URL");
   cli.set_connection_timeout(10, 0);
@@ -81,6 +115,9 @@ Volume load_orthanc_series(const std::string& url, const std::string& uid, Progr
   const json series = fetch_json(cli, url, "/series/" + id);
   if (!series.contains("Instances") || !series["Instances"].is_array() || series["Instances"].empty())
     throw IoError(url + "/series/" + id, "the series lists no instances");
+  if (const std::string now = state_of(series, url + "/series/" + id); !expected_state.empty() && now != expected_state)
+    throw IoError(url + "/series/" + id, "the series changed since its id was given (then: " + expected_state +
+                                             "; now: " + now + "): POST /v1/volumes again");
   // Download every instance, then load the folder like a local series.
   InstanceFolder dir;
   const json& instances = series["Instances"];

@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "io/progress.h"
 #include "io/volume.h"
@@ -36,9 +37,21 @@ class InstanceFolder {
   int count_ = 0;
 };
 
+// A remote series' state as its id keys on it: "N instances #hash" of the
+// sorted instance ids (Orthanc's, which derive from the UIDs, or the SOP
+// Instance UIDs), then `extra` (", LastUpdate ...", ", ETag ...").
+std::string series_state(std::vector<std::string> instance_ids, const std::string& extra);
+
+// What Orthanc says of the series now (GET /series/{id}: its Instances
+// and LastUpdate), as series_state. Throws IoError when Orthanc cannot be
+// asked or has no such series.
+std::string orthanc_series_state(const std::string& base_url, const std::string& series_uid);
+
 // base_url: "http://host:port" (no trailing path). Throws IoError naming
-// the URL and the problem (unreachable, unknown series, bad answer).
+// the URL and the problem (unreachable, unknown series, bad answer), and
+// when `expected_state` is given and the series downloaded is no longer in
+// that state (changed since its id was given).
 Volume load_orthanc_series(const std::string& base_url, const std::string& series_uid,
-                           Progress* progress);
+                           Progress* progress, const std::string& expected_state = "");
 
 }  // namespace isocast::server

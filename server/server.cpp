@@ -417,11 +417,20 @@ void Server::Impl::post_orthanc_volume(const json& o, httplib::Response& res) {
   if (!o.contains("series") || !o["series"].is_string() || o["series"].get<std::string>().empty())
     throw HttpError(400, "orthanc.series: a SeriesInstanceUID is required", "orthanc.series");
   const std::string uid = o["series"];
-  const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid)).substr(0, 12);
-  volumes.add_source(id, "Orthanc series " + uid, "orthanc",
-                     [url, uid](Progress* p) { return load_orthanc_series(url, uid, p); });
+  // The id keys on the series' instances and LastUpdate as Orthanc says now
+  // (none when it cannot be asked: the load then reports why).
+  std::string state;
+  try {
+    state = orthanc_series_state(url, uid);
+  } catch (const IoError&) {
+  }
+  const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid + "\n" + state)).substr(0, 12);
+  const std::string key = "orthanc\n" + url + "\n" + uid;
+  const std::string got = volumes.add_source(
+      id, "Orthanc series " + uid, "orthanc",
+      [url, uid, state](Progress* p) { return load_orthanc_series(url, uid, p, state); }, key, state);
   VolumeSnapshot v;
-  volumes.find(id, &v);
+  volumes.find(got, &v);
   send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
 }
 
@@ -453,12 +462,20 @@ void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
       throw HttpError(400, field + ": not a DICOM UID (digits and dots, at most 64)", field);
   }
   const std::string study = uids[0], series = uids[1];
-  const std::string id = "w-" + hex64(fnv1a(root + "\n" + study + "\n" + series)).substr(0, 12);
-  volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
+  // The id keys on the SOP Instance UIDs and the ETag / Last-Modified of a
+  // QIDO-RS answer (none when the server does not answer QIDO-RS).
+  std::string state;
+  try {
+    state = dicomweb_series_state(root, study, series);
+  } catch (const IoError&) {
+  }
+  const std::string id = "w-" + hex64(fnv1a(root + "\n" + study + "\n" + series + "\n" + state)).substr(0, 12);
+  const std::string key = "dicomweb\n" + root + "\n" + study + "\n" + series;
+  const std::string got = volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
     return load_dicomweb_series(root, study, series, p);
-  });
+  }, key, state);
   VolumeSnapshot v;
-  volumes.find(id, &v);
+  volumes.find(got, &v);
   send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
 }
 

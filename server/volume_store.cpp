@@ -39,6 +39,7 @@ struct VolumeStore::Entry {
   std::function<Volume(Progress*)> loader;  // null for phantoms
   std::shared_ptr<const FileSource> file;   // null for phantoms and remote sources
   std::uint64_t generation = 0;             // a load publishes only into its own generation
+  std::string remote_state;                 // remote sources: what the source said when named
 };
 
 namespace {
@@ -203,17 +204,32 @@ std::string VolumeStore::add_file(const std::filesystem::path& resolved, const s
 
 std::string VolumeStore::add_source(const std::string& id, const std::string& name, const std::string& source,
                                     std::function<Volume(Progress*)> loader, const std::string& key,
-                                    const std::string& gone_reason) {
+                                    const std::string& state) {
   std::string went;
+  std::function<void(const std::string&)> notify;
   if (!key.empty()) {
     std::lock_guard lock(mutex_);
     auto it = latest_.find("source\n" + key);
-    if (it != latest_.end() && it->second != id && make_gone_locked(entries_.at(it->second).get(), gone_reason))
-      went = it->second;
+    if (it != latest_.end() && it->second != id) {
+      Entry* e = entries_.at(it->second).get();
+      const bool usable = e->snap.state != LoadState::Failed && e->snap.state != LoadState::Gone;
+      // Not known to have changed: the latest id stands.
+      if (state.empty() && usable) return it->second;
+      if (!state.empty()) {
+        const std::string reason = "the series changed at its source since volume \"" + it->second +
+                                   "\" was loaded (then: " + (e->remote_state.empty() ? "unknown" : e->remote_state) +
+                                   "; now: " + state + "): POST /v1/volumes again for the new data's id";
+        if (make_gone_locked(e, reason)) went = it->second;
+      }
+    }
     latest_["source\n" + key] = id;
+    notify = on_gone_;
   }
-  if (!went.empty() && on_gone_) on_gone_(went);
-  return add_entry(id, name, source, std::move(loader), nullptr);
+  if (!went.empty() && notify) notify(went);
+  add_entry(id, name, source, std::move(loader), nullptr);
+  std::lock_guard lock(mutex_);
+  entries_.at(id)->remote_state = state;
+  return id;
 }
 
 std::string VolumeStore::add_entry(const std::string& id, const std::string& name, const std::string& source,

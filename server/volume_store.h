@@ -72,11 +72,13 @@ class VolumeStore {
   std::string add_file(const std::filesystem::path& resolved, const std::string& relative);
   // Registers a volume made by `loader` (run on the loader thread) under
   // `id`, queues its load and returns the id. `key` (when not empty) names
-  // the remote series; a new id for the same key makes its previous id
-  // Gone, with `gone_reason` as its error.
+  // a remote series and `state` what its source said of it (instances,
+  // LastUpdate, ETag; the id derives from it): a new id for the same key
+  // makes the key's previous id Gone, naming both states. An empty state
+  // (the source could not be asked) keeps the key's latest id, if any.
   std::string add_source(const std::string& id, const std::string& name, const std::string& source,
                          std::function<Volume(Progress*)> loader, const std::string& key = "",
-                         const std::string& gone_reason = "");
+                         const std::string& state = "");
 
   // Checks a Ready file or folder volume's source against what was stamped
   // when it was named and when its load read it (a stat of each file, a

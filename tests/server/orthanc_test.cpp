@@ -126,8 +126,8 @@ class OrthancProcess {
 };
 
 // A small int16 CT volume with structure on every axis and a non-trivial affine.
-Volume test_volume() {
-  const std::array<std::int64_t, 3> dims{24, 20, 12};
+Volume test_volume(std::int64_t slices = 12) {
+  const std::array<std::int64_t, 3> dims{24, 20, slices};
   std::vector<std::int16_t> v(dims[0] * dims[1] * dims[2]);
   for (std::int64_t k = 0; k < dims[2]; ++k)
     for (std::int64_t j = 0; j < dims[1]; ++j)
@@ -225,6 +225,35 @@ TEST(ServerOrthanc, SeriesFromOrthancEqualsTheSeriesOnDisk) {
     auto rw = cli.Post("/v1/renders", sw.dump(), "application/json");
     ASSERT_EQ(rw->status, 200) << rw->body;
     EXPECT_EQ(rw->body, rb->body);
+    // Identity (issue 18): posted again unchanged, the same ids; once the
+    // series gains an instance in Orthanc, new ids (keyed on the instances
+    // and LastUpdate, or the QIDO-RS instance UIDs), the old ones 410.
+    EXPECT_EQ(json::parse(post({{"orthanc", {{"series", kSeriesUid}}}})->body)["id"], oid);
+    EXPECT_EQ(json::parse(post({{"dicomweb", {{"study", kStudyUid}, {"series", kSeriesUid}}}})->body)["id"], wid);
+    {
+      const std::vector<fs::path> longer = write_dicom_series(test_volume(13), data / "longer", opt);
+      std::ifstream in(longer.back(), std::ios::binary);
+      std::ostringstream extra;
+      extra << in.rdbuf();
+      auto r = up.Post("/instances", extra.str(), "application/dicom");
+      ASSERT_TRUE(r);
+      ASSERT_EQ(r->status, 200) << r->body;
+    }
+    const std::string oid2 = json::parse(post({{"orthanc", {{"series", kSeriesUid}}}})->body)["id"];
+    const std::string wid2 =
+        json::parse(post({{"dicomweb", {{"study", kStudyUid}, {"series", kSeriesUid}}}})->body)["id"];
+    EXPECT_NE(oid2, oid);
+    EXPECT_NE(wid2, wid);
+    for (const std::string& gone : {oid, wid}) {
+      auto g = cli.Get("/v1/volumes/" + gone);
+      ASSERT_TRUE(g);
+      EXPECT_EQ(g->status, 410) << g->body;
+      EXPECT_NE(g->body.find("13 instances"), std::string::npos) << g->body;
+      auto rr = cli.Post("/v1/renders", json({{"volume", gone}, {"width", 8}, {"height", 8}}).dump(), "application/json");
+      EXPECT_EQ(rr->status, 410) << rr->body;
+    }
+    EXPECT_EQ(wait_ready(cli, oid2)["dims"], json({24, 20, 13}));
+    EXPECT_EQ(wait_ready(cli, wid2)["dims"], json({24, 20, 13}));
     // DICOMweb: only the configured root; an unknown series fails by name.
     auto web_other = post({{"dicomweb", {{"url", "http://127.0.0.1:1/dicom-web"}, {"study", kStudyUid}, {"series", kSeriesUid}}}});
     EXPECT_EQ(web_other->status, 403);
