@@ -73,7 +73,8 @@ std::string difference(const FileStamp& was, const FileStamp& now) {
 FileStamp stamp_file(const fs::path& path, bool hash_header) {
   FileStamp s;
   s.path = path;
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOCTTY | O_NONBLOCK);
+  // Only to hash the header: the stat alone is one system call.
+  const int fd = hash_header ? ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NOCTTY | O_NONBLOCK) : -1;
   struct stat st {};
   if (fd < 0) {
     // Not readable (or gone): the stat alone, when there is one.
