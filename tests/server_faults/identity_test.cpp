@@ -246,6 +246,24 @@ TEST_F(Identity, NiftiPairWithItsImageReplaced) {
   expect_replaced("pair.hdr", id, first, "pair.img", "inode", json({32, 32, 32}));
 }
 
+// A detached NRRD header (.nhdr) naming its samples (.raw): only the
+// samples replaced, the header untouched.
+TEST_F(Identity, NrrdWithItsDataFileReplaced) {
+  auto write_raw = [](const Volume& v, const fs::path& p) {
+    const auto& samples = std::get<std::vector<std::int16_t>>(v.samples);
+    std::ofstream(p, std::ios::binary)
+        .write(reinterpret_cast<const char*>(samples.data()), static_cast<std::streamsize>(samples.size() * 2));
+  };
+  std::ofstream(data() / "vol.nhdr") << "NRRD0004\ntype: short\ndimension: 3\nsizes: 32 32 32\nendian: little\n"
+                                        "encoding: raw\nspacings: 1 1 1\ndata file: vol.raw\n";
+  write_raw(ball(10), data() / "vol.raw");
+  std::string id;
+  const auto first = load_and_render("vol.nhdr", &id, json({32, 32, 32}));
+  write_raw(ball(13), elsewhere() / "vol.raw");
+  fs::rename(elsewhere() / "vol.raw", data() / "vol.raw");
+  expect_replaced("vol.nhdr", id, first, "vol.raw", "inode", json({32, 32, 32}));
+}
+
 enum class Instance { Replaced, Added, Removed };
 
 class IdentityDicom : public Identity, public ::testing::WithParamInterface<Instance> {};
