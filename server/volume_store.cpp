@@ -162,16 +162,9 @@ std::string VolumeStore::add_file(const std::filesystem::path& resolved, const s
     if (check(previous, true).empty()) {
       {
         std::lock_guard lock(mutex_);
-        Entry* e = entries_.at(previous).get();
-        if (e->snap.state == LoadState::Failed) {
-          // Asked again after a failure with the files unchanged: a fresh
-          // attempt, not the cached failure.
-          e->snap.state = LoadState::Unloaded;
-          e->snap.error.clear();
-          e->snap.progress = 0;
-          e->snap.stage.clear();
-          ++e->generation;
-        }
+        // Asked again after a failure with the files unchanged: a fresh
+        // attempt, not the cached failure.
+        if (Entry* e = entries_.at(previous).get(); e->snap.state == LoadState::Failed) reset_locked(e);
       }
       request_load(previous);
       return previous;
@@ -250,13 +243,9 @@ std::string VolumeStore::add_entry(const std::string& id, const std::string& nam
       // Asked again after a failure (files put back, server reachable
       // again), or a source back to exactly the identity of this id: a
       // fresh attempt, not the cached failure.
-      e->snap.state = LoadState::Unloaded;
-      e->snap.error.clear();
-      e->snap.progress = 0;
-      e->snap.stage.clear();
+      reset_locked(e);
       e->loader = std::move(loader);
       if (file) e->file = std::move(file);
-      ++e->generation;
     }
   }
   request_load(id);
@@ -266,6 +255,15 @@ std::string VolumeStore::add_entry(const std::string& id, const std::string& nam
 void VolumeStore::on_gone(std::function<void(const std::string& id)> callback) {
   std::lock_guard lock(mutex_);
   on_gone_ = std::move(callback);
+}
+
+// Back to Unloaded, for a fresh load (a load still running is not published).
+void VolumeStore::reset_locked(Entry* e) {
+  e->snap.state = LoadState::Unloaded;
+  e->snap.error.clear();
+  e->snap.progress = 0;
+  e->snap.stage.clear();
+  ++e->generation;
 }
 
 // Marks e Gone (its grid released: renders in flight hold their own

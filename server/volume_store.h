@@ -106,6 +106,7 @@ class VolumeStore {
                         std::function<Volume(Progress*)> loader, std::shared_ptr<const FileSource> file);
   std::string check(const std::string& id, bool rehash);
   bool make_gone_locked(Entry* e, const std::string& reason);
+  void reset_locked(Entry* e);
   void loader_loop();
   void load(Entry* e);
 
