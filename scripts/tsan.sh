@@ -20,7 +20,7 @@ done
 # The test binaries whose code runs on more than one thread. Not test_dicom:
 # its only threads are oneTBB's (parallel decode), whose reports the
 # suppressions drop, and its real-data loads take many minutes under TSan.
-TARGETS=(test_render test_render_shell test_scenes test_server test_server_faults)
+TARGETS=(test_render test_render_shell test_scenes test_server test_server_faults test_server_identity)
 
 launcher=()
 if command -v ccache >/dev/null; then
