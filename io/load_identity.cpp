@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <set>
+#include <tuple>
 
 namespace isocast {
 namespace {
@@ -122,9 +123,14 @@ std::vector<FileStamp> ReadLog::files() const {
 }
 
 void SourceIdentity::add(const std::vector<FileStamp>& stamps) {
-  for (const FileStamp& s : stamps)
-    if (std::find(files.begin(), files.end(), s) == files.end()) files.push_back(s);
-  std::stable_sort(files.begin(), files.end(), [](const FileStamp& a, const FileStamp& b) { return a.path < b.path; });
+  // Sorted by path, then stamp, with equal stamps once: n log n, as checks
+  // of a large series run before every render.
+  files.insert(files.end(), stamps.begin(), stamps.end());
+  auto key = [](const FileStamp& f) {
+    return std::tie(f.path, f.exists, f.device, f.inode, f.size, f.mtime_ns, f.ctime_ns, f.header_hash);
+  };
+  std::sort(files.begin(), files.end(), [&](const FileStamp& a, const FileStamp& b) { return key(a) < key(b); });
+  files.erase(std::unique(files.begin(), files.end()), files.end());
 }
 
 std::uint64_t SourceIdentity::digest() const {
