@@ -5,7 +5,7 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <set>
+#include <iterator>
 #include <tuple>
 
 namespace isocast {
@@ -38,7 +38,11 @@ std::vector<std::string> list_entries(const fs::path& dir) {
   for (fs::recursive_directory_iterator it(dir, fs::directory_options::skip_permission_denied, ec), end;
        !ec && it != end; it.increment(ec)) {
     std::error_code fe;
-    if (it->is_regular_file(fe)) out.push_back(it->path().lexically_relative(dir).generic_string());
+    if (!it->is_regular_file(fe)) continue;
+    // Relative by its prefix: lexically_relative per entry is slow on a large series.
+    const std::string& full = it->path().native();
+    const std::size_t skip = dir.native().size() + (dir.native().ends_with('/') ? 0 : 1);
+    out.push_back(full.size() > skip ? full.substr(skip) : it->path().lexically_relative(dir).generic_string());
   }
   std::sort(out.begin(), out.end());
   return out;
@@ -127,7 +131,7 @@ void SourceIdentity::add(const std::vector<FileStamp>& stamps) {
   // of a large series run before every render.
   files.insert(files.end(), stamps.begin(), stamps.end());
   auto key = [](const FileStamp& f) {
-    return std::tie(f.path, f.exists, f.device, f.inode, f.size, f.mtime_ns, f.ctime_ns, f.header_hash);
+    return std::tie(f.path.native(), f.exists, f.device, f.inode, f.size, f.mtime_ns, f.ctime_ns, f.header_hash);
   };
   std::sort(files.begin(), files.end(), [&](const FileStamp& a, const FileStamp& b) { return key(a) < key(b); });
   files.erase(std::unique(files.begin(), files.end()), files.end());
@@ -172,11 +176,17 @@ std::vector<SourceChange> find_changes(const SourceIdentity& recorded, bool reha
   std::vector<SourceChange> out;
   if (recorded.folder) {
     const std::vector<std::string> now = list_entries(recorded.source);
-    const std::set<std::string> was(recorded.entries.begin(), recorded.entries.end()), is(now.begin(), now.end());
-    for (const std::string& e : recorded.entries)
-      if (!is.count(e) && out.size() < limit) out.push_back({recorded.source / e, "removed"});
-    for (const std::string& e : now)
-      if (!was.count(e) && out.size() < limit) out.push_back({recorded.source / e, "added"});
+    if (now != recorded.entries) {
+      std::vector<std::string> removed, added;  // both lists are sorted
+      std::set_difference(recorded.entries.begin(), recorded.entries.end(), now.begin(), now.end(),
+                          std::back_inserter(removed));
+      std::set_difference(now.begin(), now.end(), recorded.entries.begin(), recorded.entries.end(),
+                          std::back_inserter(added));
+      for (const std::string& e : removed)
+        if (out.size() < limit) out.push_back({recorded.source / e, "removed"});
+      for (const std::string& e : added)
+        if (out.size() < limit) out.push_back({recorded.source / e, "added"});
+    }
   }
   for (const FileStamp& f : recorded.files) {
     if (out.size() >= limit) break;

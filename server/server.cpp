@@ -250,7 +250,8 @@ struct Server::Impl {
   template <class T>
   T run_on_pool(const httplib::Request* req, const std::string& client, std::function<T()> job);
 
-  VolumeSnapshot ready_volume(const std::string& id);
+  // check: stat its source first (false only right after a check of the same request).
+  VolumeSnapshot ready_volume(const std::string& id, bool check = true);
   void drop_volume(const std::string& id);
   std::vector<ShellPtr> shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
                                    int* built, double* build_ms);
@@ -487,8 +488,9 @@ void Server::Impl::drop_volume(const std::string& id) {
 }
 
 // The volume, Ready and with its source unchanged (a stat of its files).
-VolumeSnapshot Server::Impl::ready_volume(const std::string& id) {
-  if (const std::string gone = volumes.verify(id); !gone.empty()) throw HttpError(410, "volume: " + gone, "volume");
+VolumeSnapshot Server::Impl::ready_volume(const std::string& id, bool check) {
+  if (const std::string gone = check ? volumes.verify(id) : ""; !gone.empty())
+    throw HttpError(410, "volume: " + gone, "volume");
   VolumeSnapshot v;
   if (!volumes.find(id, &v)) throw HttpError(404, "volume: no volume with id \"" + id + "\"", "volume");
   if (v.state == LoadState::Gone) throw HttpError(410, "volume: " + v.error, "volume");
@@ -621,7 +623,7 @@ struct CutFaceField {
 
 RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& volume, Scene scene,
                                const std::string& quality, const std::string& client, bool* cache_hit) {
-  const VolumeSnapshot v = ready_volume(volume);
+  const VolumeSnapshot v = ready_volume(volume, false);  // post_render checked it
   scene = effective_scene(std::move(scene), quality);
   const std::string key = volume + "\n" + quality + "\n" + scene_to_json(scene);
   const std::string id = hex64(fnv1a(key));
