@@ -243,7 +243,10 @@ struct Server::Impl {
         render_cache(config.render_cache_bytes),
         shell_cache(config.shell_cache_bytes),
         http(guard_limits(config)),
-        queue(config.render_workers, config.max_queue) {}
+        queue(config.render_workers, config.max_queue) {
+    // A volume whose source changed: nothing made from it is served again.
+    volumes.on_gone([this](const std::string& id) { drop_volume(id); });
+  }
 
   static GuardLimits guard_limits(const ServerConfig& c) {
     GuardLimits g;
@@ -292,7 +295,9 @@ struct Server::Impl {
   template <class T>
   T run_on_pool(const httplib::Request* req, const std::string& client, std::function<T()> job);
 
-  VolumeSnapshot ready_volume(const std::string& id);
+  // check: stat its source first (false only right after a check of the same request).
+  VolumeSnapshot ready_volume(const std::string& id, bool check = true);
+  void drop_volume(const std::string& id);
   std::vector<ShellPtr> shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
                                    int* built, double* build_ms);
   RenderPtr render(const httplib::Request* req, const std::string& volume, Scene scene,
@@ -442,7 +447,7 @@ std::string Server::Impl::allowed_methods(const std::string& path) const {
 json volume_summary(const VolumeSnapshot& v) {
   json j{{"id", v.id},       {"name", v.name},         {"source", v.source},
          {"status", to_string(v.state)}, {"progress", v.progress}, {"stage", v.stage}};
-  if (v.state == LoadState::Failed) j["error"] = v.error;
+  if (v.state == LoadState::Failed || v.state == LoadState::Gone) j["error"] = v.error;
   return j;
 }
 
@@ -454,6 +459,7 @@ void Server::Impl::get_volumes(const httplib::Request&, httplib::Response& res) 
 
 void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& res) {
   const std::string id = req.matches[1];
+  if (const std::string gone = volumes.verify(id); !gone.empty()) throw HttpError(410, gone, "id");
   volumes.request_load(id);
   VolumeSnapshot v;
   if (!volumes.find(id, &v)) throw HttpError(404, "no volume with id \"" + id + "\"", "id");
@@ -519,11 +525,20 @@ void Server::Impl::post_orthanc_volume(const json& o, httplib::Response& res) {
   if (!o.contains("series") || !o["series"].is_string() || o["series"].get<std::string>().empty())
     throw HttpError(400, "orthanc.series: a SeriesInstanceUID is required", "orthanc.series");
   const std::string uid = o["series"];
-  const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid)).substr(0, 12);
-  volumes.add_source(id, "Orthanc series " + uid, "orthanc",
-                     [url, uid](Progress* p) { return load_orthanc_series(url, uid, p); });
+  // The id keys on the series' instances and LastUpdate as Orthanc says now
+  // (none when it cannot be asked: the load then reports why).
+  std::string state;
+  try {
+    state = orthanc_series_state(url, uid);
+  } catch (const IoError&) {
+  }
+  const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid + "\n" + state)).substr(0, 12);
+  const std::string key = "orthanc\n" + url + "\n" + uid;
+  const std::string got = volumes.add_source(
+      id, "Orthanc series " + uid, "orthanc",
+      [url, uid, state](Progress* p) { return load_orthanc_series(url, uid, p, state); }, key, state);
   VolumeSnapshot v;
-  volumes.find(id, &v);
+  volumes.find(got, &v);
   send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
 }
 
@@ -555,18 +570,37 @@ void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
       throw HttpError(400, field + ": not a DICOM UID (digits and dots, at most 64)", field);
   }
   const std::string study = uids[0], series = uids[1];
-  const std::string id = "w-" + hex64(fnv1a(root + "\n" + study + "\n" + series)).substr(0, 12);
-  volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
+  // The id keys on the SOP Instance UIDs and the ETag / Last-Modified of a
+  // QIDO-RS answer (none when the server does not answer QIDO-RS).
+  std::string state;
+  try {
+    state = dicomweb_series_state(root, study, series);
+  } catch (const IoError&) {
+  }
+  const std::string id = "w-" + hex64(fnv1a(root + "\n" + study + "\n" + series + "\n" + state)).substr(0, 12);
+  const std::string key = "dicomweb\n" + root + "\n" + study + "\n" + series;
+  const std::string got = volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
     return load_dicomweb_series(root, study, series, p);
-  });
+  }, key, state);
   VolumeSnapshot v;
-  volumes.find(id, &v);
+  volumes.find(got, &v);
   send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
 }
 
-VolumeSnapshot Server::Impl::ready_volume(const std::string& id) {
+// Renders, frames, projections and shells of a volume whose source changed.
+void Server::Impl::drop_volume(const std::string& id) {
+  render_cache.erase_if([&](const std::string&, const RenderPtr& e) { return e->volume == id; });
+  const std::string prefix = id + "\n";
+  shell_cache.erase_if([&](const std::string& key, const ShellPtr&) { return key.rfind(prefix, 0) == 0; });
+}
+
+// The volume, Ready and with its source unchanged (a stat of its files).
+VolumeSnapshot Server::Impl::ready_volume(const std::string& id, bool check) {
+  if (const std::string gone = check ? volumes.verify(id) : ""; !gone.empty())
+    throw HttpError(410, "volume: " + gone, "volume");
   VolumeSnapshot v;
   if (!volumes.find(id, &v)) throw HttpError(404, "volume: no volume with id \"" + id + "\"", "volume");
+  if (v.state == LoadState::Gone) throw HttpError(410, "volume: " + v.error, "volume");
   if (v.state == LoadState::Unloaded) volumes.request_load(id);
   if (v.state == LoadState::Failed) throw HttpError(422, "volume: failed to load: " + v.error, "volume");
   if (v.state != LoadState::Ready)
@@ -650,6 +684,9 @@ std::string shell_key(const std::string& volume, const std::vector<float>& isos,
   return hex64(fnv1a(key));
 }
 
+// Where a shell is cached: under its volume, so that a volume gone drops its shells.
+std::string shell_slot(const std::string& volume, const std::string& key) { return volume + "\n" + key; }
+
 // The shells of a scene's tissues, from the cache or built (and cached).
 std::vector<ShellPtr> Server::Impl::shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
                                                int* built, double* build_ms) {
@@ -658,7 +695,7 @@ std::vector<ShellPtr> Server::Impl::shells_for(const std::string& volume, const 
   std::unique_ptr<Filter> filter;
   for (const Tissue& t : scene.tissues) {
     const std::vector<float> isos = LayerRenderer::shell_isos(t);
-    const std::string key = shell_key(volume, isos, scene.filter);
+    const std::string key = shell_slot(volume, shell_key(volume, isos, scene.filter));
     ShellPtr shell;
     if (!shell_cache.get(key, &shell)) {
       if (!filter) filter = make_filter(scene.filter);
@@ -693,7 +730,7 @@ struct CutFaceField {
 
 RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& volume, Scene scene,
                                const std::string& quality, const std::string& client, bool* cache_hit) {
-  const VolumeSnapshot v = ready_volume(volume);
+  const VolumeSnapshot v = ready_volume(volume, false);  // post_render checked it
   scene = effective_scene(std::move(scene), quality);
   const std::string key = volume + "\n" + quality + "\n" + scene_to_json(scene);
   const std::string id = hex64(fnv1a(key));
@@ -761,6 +798,11 @@ RenderPtr Server::Impl::stored(const std::string& id) {
   RenderPtr e;
   if (!render_cache.peek(id, &e) || e->projection)
     throw HttpError(404, "no stored render with id " + id + " (never made, or evicted)", "id");
+  // Never a frame of data its volume's source no longer holds.
+  if (const std::string gone = volumes.verify(e->volume); !gone.empty()) {
+    drop_volume(e->volume);
+    throw HttpError(410, "render " + id + " is of a volume that is gone: " + gone, "id");
+  }
   return e;
 }
 
@@ -963,7 +1005,7 @@ void Server::Impl::post_shell(const httplib::Request& req, httplib::Response& re
   const VolumeSnapshot v = ready_volume(volume);
   const std::vector<float> isos = LayerRenderer::shell_isos(s.tissues[0]);
   ShellPtr probe_shell;
-  const bool cached = shell_cache.peek(shell_key(volume, isos, s.filter), &probe_shell);
+  const bool cached = shell_cache.peek(shell_slot(volume, shell_key(volume, isos, s.filter)), &probe_shell);
   std::shared_ptr<const Grid> grid = v.grid;
   auto build = [=, this] {
     int built = 0;
