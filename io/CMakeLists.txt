@@ -5,6 +5,7 @@ target_compile_features(isocast_core PUBLIC cxx_std_20)
 
 # isocast_io: the loaders and writers (NIfTI, NRRD, DICOM).
 file(GLOB ISOCAST_IO_SOURCES CONFIGURE_DEPENDS
+  ${CMAKE_CURRENT_SOURCE_DIR}/file_access.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/load*.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/nifti*.cpp
   ${CMAKE_CURRENT_SOURCE_DIR}/nrrd*.cpp

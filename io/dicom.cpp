@@ -19,6 +19,7 @@
 #include "io/dicom_file.h"
 #include "io/dicom_tags.h"
 #include "io/error.h"
+#include "io/file_access.h"
 
 namespace isocast {
 namespace {
@@ -60,6 +61,7 @@ struct Part {
 struct Scan {
   std::vector<FileInfo> files;  // DICOM images, in path order
   std::size_t scanned = 0;      // every file looked at
+  std::vector<std::string> skipped;  // folder entries left out (outside the root, FIFOs, ...)
 };
 
 // A series laid out in space: frames[t][k] is slice k of time point t.
@@ -120,39 +122,46 @@ void parallel_jobs(std::size_t n, Job job) {
 
 // --- Scan -----------------------------------------------------------------
 
-std::vector<fs::path> list_files(const fs::path& root) {
-  std::vector<fs::path> out;
-  std::error_code ec;
-  if (fs::is_regular_file(root, ec)) return {root};
-  for (fs::recursive_directory_iterator it(root, fs::directory_options::skip_permission_denied, ec), end;
-       !ec && it != end; it.increment(ec)) {
-    if (!it->is_regular_file(ec)) continue;
-    std::string name = it->path().filename().string();
+// The files of a folder (every regular file below it, inside the root,
+// except DICOMDIR), or the file itself.
+std::vector<fs::path> list_files(const fs::path& path, const InputRoot* root, bool* folder,
+                                 std::vector<std::string>* skipped) {
+  *folder = open_input(path, root, InputKind::FileOrFolder).is_folder();
+  if (!*folder) return {path};
+  std::vector<fs::path> out = list_input_files(path, root, skipped);
+  std::erase_if(out, [](const fs::path& p) {
+    std::string name = p.filename().string();
     std::transform(name.begin(), name.end(), name.begin(), [](unsigned char c) { return std::tolower(c); });
-    if (name == "dicomdir") continue;
-    out.push_back(it->path());
-  }
-  if (ec) throw IoError(root.string(), "cannot list folder: " + ec.message());
-  std::sort(out.begin(), out.end());
+    return name == "dicomdir";
+  });
   return out;
 }
 
 // Header pass over every file, in parallel (Bosma-independent plumbing).
-Scan scan_path(const fs::path& path, Progress* progress) {
-  if (!fs::exists(path)) throw IoError(path.string(), "no such file or folder");
-  const auto paths = list_files(path);
+Scan scan_path(const fs::path& path, const LoadOptions& options) {
+  Scan scan;
+  bool folder = false;
+  const auto paths = list_files(path, options.root, &folder, &scan.skipped);
   std::vector<std::optional<FileInfo>> headers(paths.size());
-  SharedProgress bar(progress, paths.size(), "reading DICOM headers");
+  SharedProgress bar(options.progress, paths.size(), "reading DICOM headers");
   parallel_jobs(paths.size(), [&](std::size_t i) {
-    headers[i] = dicom::read_header(paths[i]);
+    headers[i] = dicom::read_header(paths[i], options.root);
     bar.step();
   });
-  Scan scan;
   scan.scanned = paths.size();
   for (auto& h : headers)
     if (h) scan.files.push_back(std::move(*h));
-  if (fs::is_regular_file(path) && scan.files.empty()) throw IoError(path.string(), "not a DICOM image file");
+  if (!folder && scan.files.empty()) throw IoError(path.string(), "not a DICOM image file");
   return scan;
+}
+
+// What the scan left out, for the warnings of a series and for errors.
+std::string skipped_note(const Scan& scan) {
+  constexpr std::size_t kNamed = 5;
+  std::string s = std::to_string(scan.skipped.size()) + " folder entr" + (scan.skipped.size() == 1 ? "y" : "ies") +
+                  " left out (";
+  for (std::size_t i = 0; i < scan.skipped.size() && i < kNamed; ++i) s += (i ? "; " : "") + scan.skipped[i];
+  return s + (scan.skipped.size() > kNamed ? "; ...)" : ")");
 }
 
 // --- Grouping -------------------------------------------------------------
@@ -616,20 +625,25 @@ std::string join(const std::vector<std::string>& items, const std::string& sep) 
 }  // namespace
 
 std::vector<SeriesInfo> describe_dicom(const std::filesystem::path& path, const LoadOptions& options) {
-  const Scan scan = scan_path(path, options.progress);
+  const Scan scan = scan_path(path, options);
   const auto parts = build_parts(scan);
   std::vector<SeriesInfo> out;
-  for (const auto& p : parts) out.push_back(analyse(p, options).info);
+  for (const auto& p : parts) {
+    out.push_back(analyse(p, options).info);
+    if (!scan.skipped.empty()) out.back().warnings.push_back(skipped_note(scan));
+  }
   return out;
 }
 
 Volume load_dicom(const std::filesystem::path& path, const LoadOptions& options) {
-  const Scan scan = scan_path(path, options.progress);
+  const Scan scan = scan_path(path, options);
   const auto parts = build_parts(scan);
   if (parts.empty())
-    throw IoError(path.string(), "no DICOM images found (" + std::to_string(scan.scanned) + " files scanned)");
+    throw IoError(path.string(), "no DICOM images found (" + std::to_string(scan.scanned) + " files scanned" +
+                                     (scan.skipped.empty() ? "" : "; " + skipped_note(scan)) + ")");
   const Part& part = choose(parts, options, path);
-  const Plan plan = analyse(part, options);
+  Plan plan = analyse(part, options);
+  if (!scan.skipped.empty()) plan.info.warnings.push_back(skipped_note(scan));
   if (!plan.info.problems.empty())
     throw IoError(path.string(), "series " + part.id + ": " + join(plan.info.problems, "; "));
   if (plan.slices.empty()) throw IoError(path.string(), "series " + part.id + " has no frames");

@@ -26,6 +26,7 @@
 
 #include "io/dicom_tags.h"
 #include "io/error.h"
+#include "io/file_access.h"
 
 namespace isocast::dicom {
 namespace {
@@ -997,12 +998,13 @@ bool can_decode(const std::string& xfer, std::string* name) {
   return std::find(std::begin(kDecodable), std::end(kDecodable), xfer) != std::end(kDecodable);
 }
 
-std::string check_structure(const std::filesystem::path& path) {
+namespace {
+
+// check_structure of an open file (read through its /proc/self/fd name).
+std::string check_open_structure(const InputFile& input) {
   initialise_dcmtk();  // the data dictionary tells implicit-VR sequences
-  std::error_code ec;
-  const std::uint64_t size = std::filesystem::file_size(path, ec);
-  if (ec) return "cannot be read: " + ec.message();
-  FileSource file(path, size);
+  const std::string path = input.name_for_libraries();
+  FileSource file(path, input.size());
   if (!file.ok()) return "cannot be opened";
   try {
     const bool part10 = has_dicm_magic(path);
@@ -1022,24 +1024,39 @@ std::string check_structure(const std::filesystem::path& path) {
   return {};
 }
 
-std::optional<FileInfo> read_header(const std::filesystem::path& path) {
+}  // namespace
+
+std::string check_structure(const std::filesystem::path& path) {
+  try {
+    return check_open_structure(open_input(path, nullptr));
+  } catch (const IoError& e) {
+    return std::string("cannot be read: ") + e.what();
+  }
+}
+
+std::optional<FileInfo> read_header(const std::filesystem::path& path, const InputRoot* root) {
   initialise_dcmtk();
-  std::error_code ec;
-  const std::uintmax_t file_size = std::filesystem::file_size(path, ec);
-  if (ec) return std::nullopt;
-  const bool part10 = has_dicm_magic(path);
+  // One open for every read of the pass; gone meanwhile: not an image.
+  const std::optional<InputFile> input = open_input_if_exists(path, root);
+  if (!input) return std::nullopt;
+  const std::string name = input->name_for_libraries();
+  const std::uintmax_t file_size = input->size();
+  const bool part10 = has_dicm_magic(name);
   // Step 1: the structure pre-scan, before DCMTK parses (and recurses).
-  if (std::string bad = check_structure(path); !bad.empty()) {
+  if (std::string bad = check_open_structure(*input); !bad.empty()) {
     if (!part10) return std::nullopt;  // not DICOM (or not recognisably so)
     FileInfo f;
     f.path = path;
     f.problem = "cannot be read as DICOM: " + bad;
     return f;
   }
+  // DCMTK reads long elements later through the same name: `input` outlives ff.
   DcmFileFormat ff;
-  const OFCondition c = ff.loadFile(OFFilename(path.c_str()), EXS_Unknown, EGL_noChange, kMaxReadLength, ERM_autoDetect);
+  const OFCondition c = ff.loadFile(OFFilename(name.c_str()), EXS_Unknown, EGL_noChange, kMaxReadLength, ERM_autoDetect);
   FileInfo f;
   f.path = path;
+  f.root = root;
+  f.identity = identity_of(input->stat());
   read_identity(ff, f);
   if (!c.good()) {
     if (!part10) return std::nullopt;  // not DICOM at all
@@ -1066,11 +1083,17 @@ namespace {
 // Decodes frames of the image as stored (a mosaic as one image).
 void decode_stored(const FileInfo& f, std::span<const std::int64_t> frames,
                    const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink) {
-  // The file may have changed since its header was read: check it again.
-  if (std::string bad = check_structure(f.path); !bad.empty())
+  // Opened again (inside the root): it must be the file whose header was
+  // read, unchanged, so the slice's geometry and samples come from one file.
+  const InputFile input = open_input(f.path, f.root);
+  if (identity_of(input.stat()) != f.identity)
+    throw IoError(f.path.string(), "changed since its header was read (replaced or rewritten during the load)");
+  if (std::string bad = check_open_structure(input); !bad.empty())
     throw IoError(f.path.string(), "cannot be read as DICOM: " + bad);
+  // DCMTK reads the pixel data later through the same name: `input` outlives ff.
   DcmFileFormat ff;
-  const OFCondition c = ff.loadFile(OFFilename(f.path.c_str()), EXS_Unknown, EGL_noChange, DCM_MaxReadLength, ERM_autoDetect);
+  const OFCondition c = ff.loadFile(OFFilename(input.name_for_libraries().c_str()), EXS_Unknown, EGL_noChange,
+                                    DCM_MaxReadLength, ERM_autoDetect);
   if (!c.good()) throw IoError(f.path.string(), std::string("cannot be read as DICOM (truncated or corrupt): ") + c.text() + last_element(ff));
   DcmDataset* ds = ff.getDataset();
   DcmElement* el = nullptr;

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "io/file_access.h"
 #include "io/geometry.h"
 #include "io/volume.h"
 
@@ -33,6 +34,8 @@ struct FrameInfo {
 
 struct FileInfo {
   std::filesystem::path path;
+  const InputRoot* root = nullptr;  // where path must resolve when decoded (null: anywhere)
+  FileIdentity identity;            // of the file whose header was read
   std::string problem;  // non-empty: the file is broken (names the file's tag)
   std::string sop_class_uid;
   std::string series_uid;
@@ -62,8 +65,10 @@ struct FileInfo {
 
 // Reads the header of one file (pixel data left on disk). Returns nullopt
 // when the file is not a DICOM image (not DICOM, DICOMDIR, a structure set
-// ...); a DICOM file that cannot be read comes back with `problem` set.
-std::optional<FileInfo> read_header(const std::filesystem::path& path);
+// ...) or no longer exists; a DICOM file that cannot be read comes back
+// with `problem` set. With a root, path must resolve inside it (IoError
+// otherwise, as for FIFOs and devices).
+std::optional<FileInfo> read_header(const std::filesystem::path& path, const InputRoot* root = nullptr);
 
 // Walks the file's element headers without DCMTK (which recurses into
 // nested sequences without limit) and returns what makes it unreadable, or
@@ -79,7 +84,9 @@ bool can_decode(const std::string& xfer, std::string* name);
 // Decodes the requested frames of a file to stored values (after masking
 // to BitsStored and sign extension, before rescale). `sink(n, values)` is
 // called once per requested frame, in the order requested, with
-// rows * columns values. Throws IoError naming the file and tag.
+// rows * columns values. Throws IoError naming the file and tag. The file
+// is opened again (inside file.root) and must be the one whose header was
+// read, unchanged (file.identity), else IoError: changed during the load.
 void decode_frames(const FileInfo& file, std::span<const std::int64_t> frames,
                    const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink);
 

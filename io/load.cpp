@@ -6,6 +6,7 @@
 
 #include "io/dicom.h"
 #include "io/error.h"
+#include "io/file_access.h"
 #include "io/nifti.h"
 #include "io/nrrd.h"
 
@@ -51,9 +52,22 @@ Format detect_format(const std::filesystem::path& path) {
   return Format::Unknown;
 }
 
+namespace {
+
+// The format of an opened input: a folder is a DICOM series, a file goes by
+// its name (detect_format), and any other regular file is tried as DICOM.
+Format format_of(const std::filesystem::path& path, const LoadOptions& options) {
+  // Refuses what does not exist, FIFOs, devices and paths leading out of the root.
+  const InputFile input = open_input(path, options.root, InputKind::FileOrFolder);
+  if (input.is_folder()) return Format::Dicom;
+  const Format f = detect_format(path);
+  return f == Format::Unknown ? Format::Dicom : f;
+}
+
+}  // namespace
+
 Volume load_volume(const std::filesystem::path& path, const LoadOptions& options) {
-  if (!std::filesystem::exists(path)) throw IoError(path.string(), "no such file or folder");
-  switch (detect_format(path)) {
+  switch (format_of(path, options)) {
     case Format::Nifti: return load_nifti(path, options);
     case Format::Nrrd: return load_nrrd(path, options);
     case Format::Dicom: return load_dicom(path, options);
@@ -63,8 +77,7 @@ Volume load_volume(const std::filesystem::path& path, const LoadOptions& options
 }
 
 std::vector<SeriesInfo> describe(const std::filesystem::path& path, const LoadOptions& options) {
-  if (!std::filesystem::exists(path)) throw IoError(path.string(), "no such file or folder");
-  switch (detect_format(path)) {
+  switch (format_of(path, options)) {
     case Format::Nifti: return {summarise(load_nifti(path, options), std::nullopt)};
     case Format::Nrrd: return {summarise(load_nrrd(path, options), std::nullopt)};
     case Format::Dicom: return describe_dicom(path, options);

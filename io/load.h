@@ -11,6 +11,8 @@
 
 namespace isocast {
 
+class InputRoot;  // io/file_access.h
+
 // What to do with NaN or infinite samples (NIfTI float data). They never
 // reach the renderer: either replaced by the finite minimum with a warning
 // that counts them, or the load is refused.
@@ -22,6 +24,11 @@ struct LoadOptions {
   NonFinitePolicy non_finite = NonFinitePolicy::ReplaceWithMinimum;
   bool allow_nonuniform = false;          // DICOM: load series with irregular slice spacing
   Progress* progress = nullptr;           // may be null
+  // Non-null: every file the loader opens (the path itself, folder entries,
+  // NIfTI pairs, NRRD data files, DICOM instances) must resolve inside this
+  // folder (io/file_access.h). Null: any file, as the CLI opens them. Either
+  // way only regular files (and folders to scan) are opened, never blocking.
+  const InputRoot* root = nullptr;
 };
 
 // One series (DICOM) or one file (NIfTI/NRRD), as `isocast info` lists it.
@@ -42,7 +49,8 @@ struct SeriesInfo {
 enum class Format { Nifti, Nrrd, Dicom, Unknown };
 Format detect_format(const std::filesystem::path& path);
 
-// Loads a volume; throws IoError naming the file and the problem.
+// Loads a volume; throws IoError naming the file and the problem (also for
+// FIFOs, devices and, with options.root, files outside the root).
 Volume load_volume(const std::filesystem::path& path, const LoadOptions& options = {});
 
 // Describes every series/file found at path; throws IoError only when the

@@ -4,6 +4,7 @@
 #include "io/nifti.h"
 
 #include <nifti2_io.h>
+#include <unistd.h>
 #include <zlib.h>
 
 #include <algorithm>
@@ -11,8 +12,10 @@
 #include <cstdlib>
 #include <cstring>
 #include <memory>
+#include <optional>
 
 #include "io/error.h"
+#include "io/file_access.h"
 #include "io/load_samples.h"
 
 namespace isocast {
@@ -27,6 +30,8 @@ struct RawHeader {
   bool swapped = false;
   std::array<std::int64_t, 8> dim{};
   int datatype = 0;
+  bool one_file = true;  // magic "n+1"/"n+2"; "ni1"/"ni2" name a .hdr/.img pair
+  unsigned char bytes[540] = {};
 };
 
 template <typename T>
@@ -39,34 +44,74 @@ T field(const unsigned char* bytes, std::size_t offset, bool swap) {
   return v;
 }
 
-// The header file of a .hdr/.img pair, or the .nii itself.
-std::string header_file(const fs::path& path) {
+std::string lower_name(const fs::path& path) {
   std::string name = path.filename().string();
   std::transform(name.begin(), name.end(), name.begin(), ::tolower);
-  const bool img = name.ends_with(".img") || name.ends_with(".img.gz");
-  if (!img) return path.string();
-  std::unique_ptr<char, decltype(&std::free)> hdr(nifti_findhdrname(path.c_str()), &std::free);
-  if (!hdr) throw IoError(path.string(), "no .hdr header found next to this .img file");
-  return hdr.get();
+  return name;
 }
 
-// Reads up to 540 header bytes (zlib reads plain and gzip files alike).
-std::size_t read_header_bytes(const std::string& file, unsigned char* buf, std::size_t size) {
-  gzFile gz = gzopen(file.c_str(), "rb");
-  if (!gz) throw IoError(file, std::string("cannot open: ") + std::strerror(errno));
+// The other file of a .hdr/.img pair: `path` with its extension (before
+// any .gz) replaced by `ext` ("hdr" or "img", upper case when path's is),
+// compressed or not, the spelling of `path` first; opened through
+// open_input (inside the root, regular). nullopt when there is none.
+std::optional<InputFile> open_sibling(const fs::path& path, const std::string& ext, const InputRoot* root) {
+  std::string name = path.filename().string();
+  const bool gz = lower_name(path).ends_with(".gz");
+  if (gz) name.resize(name.size() - 3);
+  const auto dot = name.rfind('.');
+  if (dot == std::string::npos || dot == 0 || dot + 1 == name.size()) return std::nullopt;
+  const bool upper = std::isupper(static_cast<unsigned char>(name[dot + 1]));
+  std::string e = ext;
+  if (upper) std::transform(e.begin(), e.end(), e.begin(), ::toupper);
+  const std::string base = name.substr(0, dot + 1) + e;
+  const std::string first = gz ? base + ".gz" : base, second = gz ? base : base + ".gz";
+  for (const std::string& candidate : {first, second})
+    if (auto f = open_input_if_exists(path.parent_path() / candidate, root)) return f;
+  return std::nullopt;
+}
+
+// The header: the .nii itself, or the .hdr next to an .img.
+InputFile open_header(const fs::path& path, const InputRoot* root) {
+  const std::string name = lower_name(path);
+  const bool img = name.ends_with(".img") || name.ends_with(".img.gz");
+  if (!img) return open_input(path, root);
+  auto hdr = open_sibling(path, "hdr", root);
+  if (!hdr) throw IoError(path.string(), "no .hdr header found next to this .img file");
+  return std::move(*hdr);
+}
+
+// zlib reading an open file from its start (plain and gzip files alike).
+gzFile open_gz(const InputFile& f, const std::string& what) {
+  const int fd = ::dup(f.fd());
+  if (fd < 0 || ::lseek(fd, 0, SEEK_SET) != 0) {
+    if (fd >= 0) ::close(fd);
+    throw IoError(f.path().string(), "cannot " + what + ": " + std::strerror(errno));
+  }
+  gzFile gz = gzdopen(fd, "rb");
+  if (!gz) {
+    ::close(fd);
+    throw IoError(f.path().string(), "cannot " + what);
+  }
+  return gz;
+}
+
+// Reads up to 540 header bytes.
+std::size_t read_header_bytes(const InputFile& file, unsigned char* buf, std::size_t size) {
+  gzFile gz = open_gz(file, "read the header");
   const int n = gzread(gz, buf, static_cast<unsigned>(size));
   gzclose(gz);
-  if (n < 0) throw IoError(file, "cannot read the header (corrupt compressed data)");
+  if (n < 0) throw IoError(file.path().string(), "cannot read the header (corrupt compressed data)");
   return static_cast<std::size_t>(n);
 }
 
 // Step 1 of loading: sizeof_hdr tells NIfTI-1 (348) from NIfTI-2 (540) and
 // the byte order; then the magic, dim[] and datatype are checked.
-RawHeader check_raw_header(const std::string& file) {
-  unsigned char b[540] = {};
-  const std::size_t n = read_header_bytes(file, b, sizeof b);
-  if (n < 348) throw IoError(file, "file too short for a NIfTI header (" + std::to_string(n) + " bytes)");
+RawHeader check_raw_header(const InputFile& input) {
+  const std::string file = input.path().string();
   RawHeader h;
+  unsigned char* b = h.bytes;
+  const std::size_t n = read_header_bytes(input, b, sizeof h.bytes);
+  if (n < 348) throw IoError(file, "file too short for a NIfTI header (" + std::to_string(n) + " bytes)");
   const std::int32_t size = field<std::int32_t>(b, 0, false);
   const std::int32_t size_swapped = field<std::int32_t>(b, 0, true);
   if (size == 348 || size == 540) {
@@ -81,13 +126,15 @@ RawHeader check_raw_header(const std::string& file) {
   if (h.version == 2 && n < 540) throw IoError(file, "NIfTI-2 header is truncated");
   const bool swap = h.swapped;
   if (h.version == 1) {
-    const bool ok = std::memcmp(b + 344, "n+1\0", 4) == 0 || std::memcmp(b + 344, "ni1\0", 4) == 0;
+    h.one_file = std::memcmp(b + 344, "n+1\0", 4) == 0;
+    const bool ok = h.one_file || std::memcmp(b + 344, "ni1\0", 4) == 0;
     if (!ok) throw IoError(file, "bad magic: not a NIfTI-1 header (expected \"n+1\" or \"ni1\")");
     for (int a = 0; a < 8; ++a) h.dim[a] = field<std::int16_t>(b, 40 + 2 * a, swap);
     h.datatype = field<std::int16_t>(b, 70, swap);
   } else {
     // Only the first 4 bytes: niftilib 3.0 writes zeros for "\r\n\032\n".
-    const bool ok = std::memcmp(b + 4, "n+2\0", 4) == 0 || std::memcmp(b + 4, "ni2\0", 4) == 0;
+    h.one_file = std::memcmp(b + 4, "n+2\0", 4) == 0;
+    const bool ok = h.one_file || std::memcmp(b + 4, "ni2\0", 4) == 0;
     if (!ok) throw IoError(file, "bad magic: not a NIfTI-2 header (expected \"n+2\" or \"ni2\")");
     h.datatype = field<std::int16_t>(b, 12, swap);
     for (int a = 0; a < 8; ++a) h.dim[a] = field<std::int64_t>(b, 16 + 8 * a, swap);
@@ -125,8 +172,9 @@ void check_dims_and_type(const RawHeader& h, const std::string& file) {
 
 // Step 2: sizes. Every dim[1..dim[0]] at least 1, the product must not
 // overflow, and an uncompressed file must hold all the samples it promises.
-void check_sizes(const RawHeader& h, const std::string& file, const std::string& data_file,
+void check_sizes(const RawHeader& h, const std::string& file, const InputFile& data,
                  std::int64_t data_offset) {
+  const std::string data_file = data.path().string();
   const std::vector<std::int64_t> dims(h.dim.begin() + 1, h.dim.begin() + 1 + h.dim[0]);
   const int bytes = detail::scalar_size(scalar_of(h.datatype, file));
   const std::int64_t total = detail::checked_voxel_count(file, dims, bytes) * bytes;
@@ -134,9 +182,7 @@ void check_sizes(const RawHeader& h, const std::string& file, const std::string&
   std::transform(lower.begin(), lower.end(), lower.begin(), ::tolower);
   if (lower.ends_with(".gz")) return;  // checked when the data is inflated
   const double offset = static_cast<double>(data_offset);
-  std::error_code ec;
-  const auto have = fs::file_size(data_file, ec);
-  if (ec) throw IoError(data_file, "cannot read the sample data: " + ec.message());
+  const auto have = data.size();
   if (static_cast<double>(have) < offset + static_cast<double>(total))
     throw IoError(data_file, "file is truncated: " + std::to_string(have) + " bytes, but the header "
                              "promises " + std::to_string(total) + " bytes of samples from offset " +
@@ -213,6 +259,20 @@ struct NimDeleter {
 };
 using NimPtr = std::unique_ptr<nifti_image, NimDeleter>;
 
+// niftilib's image description of the header bytes read from the opened
+// file (nifti_image_read would open the file again by name); `name` only
+// gives niftilib the file names it records.
+nifti_image* nim_of(const RawHeader& raw, const std::string& name) {
+  if (raw.version == 1) {
+    nifti_1_header h;
+    std::memcpy(&h, raw.bytes, sizeof h);
+    return nifti_convert_n1hdr2nim(h, name.c_str());
+  }
+  nifti_2_header h;
+  std::memcpy(&h, raw.bytes, sizeof h);
+  return nifti_convert_n2hdr2nim(h, name.c_str());
+}
+
 // Step 4: which volume of a 4D (or higher) file; warns when others exist.
 std::int64_t pick_volume(const nifti_image& nim, int volume_index,
                                         const std::string& file,
@@ -240,10 +300,10 @@ std::pair<double, double> rescale_of(const nifti_image& nim) {
 
 // Reads volume `index` (of volume_bytes each) from offset of a plain or
 // gzip-compressed file.
-std::vector<unsigned char> read_volume_bytes(const std::string& file, std::int64_t offset,
+std::vector<unsigned char> read_volume_bytes(const InputFile& data, std::int64_t offset,
                                              std::int64_t volume_bytes, std::int64_t index) {
-  gzFile gz = gzopen(file.c_str(), "rb");
-  if (!gz) throw IoError(file, std::string("cannot open the sample data: ") + std::strerror(errno));
+  const std::string file = data.path().string();
+  gzFile gz = open_gz(data, "open the sample data");
   std::unique_ptr<gzFile_s, decltype(&gzclose)> closer(gz, &gzclose);
   gzbuffer(gz, 1 << 17);
   const std::int64_t start = offset + index * volume_bytes;
@@ -270,12 +330,21 @@ Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options)
   const std::string file = path.string();
   nifti_set_debug_level(0);  // errors are reported through IoError instead
   report(options.progress, 0.0, "reading NIfTI header");
-  const std::string hdr_file = header_file(path);
-  const RawHeader raw = check_raw_header(hdr_file);
+  // Each file opened once, inside the root: header and samples come from
+  // these descriptors, whatever happens to the names meanwhile.
+  const InputFile header = open_header(path, options.root);
+  const std::string hdr_file = header.path().string();
+  const RawHeader raw = check_raw_header(header);
   check_dims_and_type(raw, hdr_file);
-  NimPtr nim(nifti_image_read(hdr_file.c_str(), 0));
+  NimPtr nim(nim_of(raw, hdr_file));
   if (!nim) throw IoError(file, "niftilib could not read the header");
-  check_sizes(raw, hdr_file, nim->iname ? nim->iname : hdr_file, nim->iname_offset);
+  std::optional<InputFile> pair_data;
+  if (!raw.one_file) {
+    pair_data = open_sibling(header.path(), "img", options.root);
+    if (!pair_data) throw IoError(hdr_file, "no .img file with the samples found next to this header");
+  }
+  const InputFile& data = pair_data ? *pair_data : header;
+  check_sizes(raw, hdr_file, data, nim->iname_offset);
   const Scalar type = scalar_of(nim->datatype, file);
 
   std::vector<std::string> warnings;
@@ -287,9 +356,8 @@ Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options)
   // alike): niftilib would silently turn NaN and infinite samples into 0.
   report(options.progress, 0.1, "reading NIfTI samples");
   const std::int64_t voxels = dims[0] * dims[1] * dims[2];
-  const std::string data_file = nim->iname ? nim->iname : hdr_file;
   const std::vector<unsigned char> bytes =
-      read_volume_bytes(data_file, nim->iname_offset, voxels * detail::scalar_size(type), pick);
+      read_volume_bytes(data, nim->iname_offset, voxels * detail::scalar_size(type), pick);
   const bool swap = nim->byteorder != nifti_short_order();
 
   // Step 6: rescale, replace non-finite samples, store compactly.

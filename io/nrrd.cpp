@@ -15,6 +15,7 @@
 #include <sstream>
 
 #include "io/error.h"
+#include "io/file_access.h"
 #include "io/load_samples.h"
 
 namespace isocast {
@@ -28,6 +29,8 @@ enum class Encoding { Raw, Gzip, Ascii };
 // Everything the header says that the loader uses.
 struct Header {
   std::string file;  // the header's path, for messages
+  InputFile input;   // the header, open (attached data is read from it)
+  const InputRoot* root = nullptr;  // data files must resolve inside (null: anywhere)
   bool has_type = false;
   Scalar type = Scalar::U8;
   int dimension = 0;
@@ -156,6 +159,7 @@ Encoding parse_encoding(const Header& h, const std::string& text) {
 
 // A relative data file is looked up in the header's folder and must stay
 // inside it, after resolving ".." and symlinks; absolute names are allowed.
+// (With a root, read_chunk opens either only inside the root.)
 fs::path resolve_data_file(const Header& h, const std::string& name) {
   const fs::path p(name);
   if (p.is_absolute()) return p;
@@ -251,10 +255,12 @@ void parse_field(Header& h, const std::string& key, const std::string& value, st
 }
 
 // Reads the header lines up to the blank line (attached) or the end.
-Header parse_header(const fs::path& path) {
+Header parse_header(const fs::path& path, const InputRoot* root) {
   Header h;
   h.file = path.string();
-  std::ifstream in(path, std::ios::binary);
+  h.root = root;
+  h.input = open_input(path, root);
+  std::ifstream in(h.input.name_for_libraries(), std::ios::binary);
   if (!in) throw IoError(h.file, "cannot open: " + std::string(std::strerror(errno)));
   std::string line;
   std::getline(in, line);
@@ -413,12 +419,20 @@ void read_ascii(std::istream& in, std::vector<unsigned char>& out, std::size_t c
 }
 
 // Reads the bytes of one data file (or the attached data) into out.
-void read_chunk(Header& h, const fs::path& data, std::streamoff offset, std::size_t count,
+// `data` null: the attached data, from the open header.
+void read_chunk(Header& h, const fs::path* data, std::streamoff offset, std::size_t count,
                 std::vector<unsigned char>& out) {
-  const std::string name = data.string();
-  std::error_code ec;
-  if (!fs::is_regular_file(data, ec)) throw IoError(h.file, "data file " + name + " does not exist");
-  std::ifstream in(data, std::ios::binary);
+  const std::string name = data ? data->string() : h.file;
+  std::optional<InputFile> file;
+  if (data) {
+    try {
+      file = open_input_if_exists(*data, h.root);
+    } catch (const IoError& e) {  // outside the root, a FIFO, ...
+      throw IoError(h.file, std::string("data file ") + e.what());
+    }
+    if (!file) throw IoError(h.file, "data file " + name + " does not exist");
+  }
+  std::ifstream in((file ? *file : h.input).name_for_libraries(), std::ios::binary);
   if (!in) throw IoError(name, "cannot open data file: " + std::string(std::strerror(errno)));
   in.seekg(offset);
   skip_lines(in, h.line_skip, name);
@@ -446,9 +460,7 @@ void read_chunk(Header& h, const fs::path& data, std::streamoff offset, std::siz
 // All samples of all data files, as bytes of h.type (float64 for ascii).
 std::vector<unsigned char> read_all(Header& h, std::int64_t total, Progress* progress) {
   const int bytes = h.encoding == Encoding::Ascii ? 8 : detail::scalar_size(h.type);
-  std::vector<fs::path> files = h.data_files;
-  if (files.empty()) files.push_back(h.file);
-  const std::int64_t n = static_cast<std::int64_t>(files.size());
+  const std::int64_t n = h.data_files.empty() ? 1 : static_cast<std::int64_t>(h.data_files.size());
   if (h.subdim != 0 && (h.subdim < 1 || h.subdim > h.dimension))
     throw IoError(h.file, "data file subdim " + std::to_string(h.subdim) + " is out of range");
   if (total % n != 0)
@@ -459,7 +471,8 @@ std::vector<unsigned char> read_all(Header& h, std::int64_t total, Progress* pro
   std::vector<unsigned char> chunk(static_cast<std::size_t>(per_file * bytes));
   for (std::int64_t f = 0; f < n; ++f) {
     const std::streamoff offset = h.data_files.empty() ? h.attached_offset : 0;
-    read_chunk(h, files[f], offset, static_cast<std::size_t>(per_file), chunk);
+    const fs::path* data = h.data_files.empty() ? nullptr : &h.data_files[f];
+    read_chunk(h, data, offset, static_cast<std::size_t>(per_file), chunk);
     std::memcpy(all.data() + f * chunk.size(), chunk.data(), chunk.size());
     report(progress, 0.05 + 0.8 * double(f + 1) / double(n), "reading NRRD data");
   }
@@ -484,7 +497,7 @@ std::vector<unsigned char> select_volume(const std::vector<unsigned char>& all, 
 
 Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options) {
   report(options.progress, 0.0, "reading NRRD header");
-  Header h = parse_header(path);
+  Header h = parse_header(path, options.root);
   require_fields(h);
   const int bytes = h.encoding == Encoding::Ascii ? 8 : detail::scalar_size(h.type);
   const std::int64_t total = detail::checked_voxel_count(h.file, h.sizes, bytes);
