@@ -68,6 +68,11 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
       if (!v.is_number() || !(v.get<double>() >= 0 && v.get<double>() <= 3600))
         fail(origin, key, "must be a number in [0, 3600]");
       c->drain_timeout_s = v.get<double>();
+    } else if (key == "load_workers") c->load_workers = static_cast<int>(integer(v, origin, key, 1, 64));
+    else if (key == "load_timeout_s") {
+      if (!v.is_number() || !(v.get<double>() > 0 && v.get<double>() <= 86400))
+        fail(origin, key, "must be a number in (0, 86400]");
+      c->load_timeout_s = v.get<double>();
     } else fail(origin, key, "unknown key");
   }
 }

@@ -28,6 +28,8 @@ struct ServerConfig {
   int http_threads = 8;
   double render_timeout_s = 60;             // a request waits this long, then 503
   double drain_timeout_s = 10;              // SIGTERM/SIGINT: in-flight requests get this long
+  int load_workers = 2;                     // volume loads at once
+  double load_timeout_s = 300;              // a load running longer ends failed, its thread replaced
 };
 
 // Applies the keys of a JSON object over `config` (strict: unknown keys,

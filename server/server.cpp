@@ -209,6 +209,15 @@ struct Metrics {
   double render_ms_total = 0, render_ms_max = 0, composite_ms_total = 0;
 };
 
+// The loader pool's settings; files only from inside the data folder.
+VolumeStore::Options volume_store_options(const ServerConfig& c) {
+  VolumeStore::Options o;
+  o.workers = c.load_workers;
+  o.timeout_s = c.load_timeout_s;
+  if (c.data) o.root = std::make_shared<const InputRoot>(*c.data);
+  return o;
+}
+
 }  // namespace
 
 // ---------------------------------------------------------------------------
@@ -216,6 +225,7 @@ struct Metrics {
 struct Server::Impl {
   explicit Impl(ServerConfig c)
       : config(std::move(c)),
+        volumes(volume_store_options(config)),
         render_cache(config.render_cache_bytes),
         shell_cache(config.shell_cache_bytes),
         queue(config.render_workers, config.max_queue) {}

@@ -4,6 +4,8 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
+#include <optional>
 #include <stdexcept>
 
 #include "io/load.h"
@@ -23,30 +25,110 @@ const char* to_string(LoadState s) {
   return "unknown";
 }
 
+using Clock = std::chrono::steady_clock;
+
 struct VolumeStore::Entry {
   VolumeSnapshot snap;
   std::function<Volume(Progress*)> loader;  // null for phantoms
+  std::uint64_t attempt = 0;                // of the load queued or running
+  std::shared_ptr<Job> job;                 // that load, while Loading
+  std::optional<Clock::time_point> running_since;  // while a loader thread runs it
 };
 
-namespace {
+// One load attempt, shared by the store and the loader thread running it
+// (which may outlive the store when it is stuck).
+struct VolumeStore::Job {
+  enum Cancel : int { None = 0, TimedOut = 1, Stopping = 2 };
+  std::string id, name;
+  std::uint64_t attempt = 0;
+  std::function<Volume(Progress*)> loader;  // null: the phantom `name`
+  std::atomic<int> cancel{None};
+};
 
-// Forwards loader progress into the entry; aborts the load when stopping.
-class EntryProgress : public Progress {
+// What the store and its loader threads share.
+struct VolumeStore::Pool {
+  std::mutex mutex;             // guards the members below and every Worker's fields
+  std::condition_variable cv;   // pending work, stop, a thread ending
+  std::deque<std::shared_ptr<Job>> pending;
+  bool stop = false;
+  // The store while it exists: loader threads reach it only through this
+  // pointer, holding store_mutex, so the destructor can cut them off.
+  std::mutex store_mutex;
+  VolumeStore* store = nullptr;
+};
+
+struct VolumeStore::Worker {
+  std::thread thread;         // touched by the store only (under its mutex_)
+  std::shared_ptr<Job> job;   // the job it runs
+  bool abandoned = false;     // replaced: ends after its job
+  bool ended = false;         // its thread function is returning
+};
+
+// Forwards loader progress into the entry; aborts the load (throws) once
+// the load is cancelled: past its deadline, or the store stopping.
+class VolumeStore::JobProgress : public Progress {
  public:
-  EntryProgress(std::mutex* m, VolumeSnapshot* snap, const std::atomic<bool>* stop)
-      : mutex_(m), snap_(snap), stop_(stop) {}
+  JobProgress(Pool& pool, const Job& job) : pool_(pool), job_(job) {}
   void update(double fraction, std::string_view stage) override {
-    if (stop_->load()) throw std::runtime_error("the server is stopping");
-    std::lock_guard lock(*mutex_);
-    snap_->progress = std::clamp(fraction, 0.0, 1.0);
-    snap_->stage = std::string(stage);
+    check();
+    with_entry([&](VolumeStore&, Entry& e) {
+      e.snap.progress = std::clamp(fraction, 0.0, 1.0);
+      e.snap.stage = std::string(stage);
+    });
+  }
+  void check() const {
+    if (job_.cancel == Job::Stopping) throw std::runtime_error("the server is stopping");
+    if (job_.cancel == Job::TimedOut) throw std::runtime_error("the load ran past its deadline");
+  }
+  // The load starts: its deadline runs from now.
+  void begin() {
+    with_entry([&](VolumeStore& s, Entry& e) {
+      e.running_since = Clock::now();
+      e.snap.stage = "loading";
+      s.cv_.notify_all();  // the watchdog learns the new deadline
+    });
+    check();
+  }
+  void finish(std::shared_ptr<const Grid> grid, std::shared_ptr<const VolumeInfo> info, std::string error) {
+    with_entry([&](VolumeStore& s, Entry& e) {
+      e.job.reset();
+      e.running_since.reset();
+      if (error.empty()) {
+        e.snap.grid = std::move(grid);
+        e.snap.info = std::move(info);
+        e.snap.state = LoadState::Ready;
+        e.snap.progress = 1;
+        e.snap.stage = "ready";
+      } else {
+        e.snap.state = LoadState::Failed;
+        e.snap.error = std::move(error);
+        e.snap.stage = "failed";
+      }
+      s.cv_.notify_all();
+    });
   }
 
  private:
-  std::mutex* mutex_;
-  VolumeSnapshot* snap_;
-  const std::atomic<bool>* stop_;
+  // Runs f(store, entry) under the store's lock when the store still exists
+  // and the entry still waits for this attempt (not failed past its
+  // deadline, not asked again meanwhile).
+  template <class F>
+  void with_entry(F f) {
+    std::lock_guard link(pool_.store_mutex);
+    VolumeStore* s = pool_.store;
+    if (!s) return;
+    std::lock_guard lock(s->mutex_);
+    const auto it = s->entries_.find(job_.id);
+    if (it == s->entries_.end()) return;
+    Entry& e = *it->second;
+    if (e.attempt == job_.attempt && e.snap.state == LoadState::Loading) f(*s, e);
+  }
+
+  Pool& pool_;
+  const Job& job_;
 };
+
+namespace {
 
 // A short, URL-safe id for a relative path: its slug plus a hash.
 std::string file_id(const std::string& relative) {
@@ -99,7 +181,17 @@ Histogram histogram(const Grid& grid, int bins) {
   return h;
 }
 
-VolumeStore::VolumeStore() : loader_([this] { loader_loop(); }) {}
+VolumeStore::VolumeStore() : VolumeStore(Options{}) {}
+
+VolumeStore::VolumeStore(Options options) : options_(std::move(options)), pool_(std::make_shared<Pool>()) {
+  options_.workers = std::max(1, options_.workers);
+  pool_->store = this;
+  {
+    std::lock_guard lock(mutex_);
+    for (int n = 0; n < options_.workers; ++n) start_worker();
+  }
+  watchdog_ = std::thread([this] { watchdog_loop(); });
+}
 
 VolumeStore::~VolumeStore() {
   {
@@ -107,7 +199,139 @@ VolumeStore::~VolumeStore() {
     stop_ = true;
   }
   cv_.notify_all();
-  loader_.join();
+  watchdog_.join();
+  // Queued loads are dropped, running ones told to stop ...
+  {
+    std::lock_guard lock(pool_->mutex);
+    pool_->stop = true;
+    pool_->pending.clear();
+    for (const auto& w : workers_)
+      if (w->job) {
+        int none = Job::None;
+        w->job->cancel.compare_exchange_strong(none, Job::Stopping);
+      }
+  }
+  pool_->cv.notify_all();
+  // ... and get a little while to end (they end Failed) ...
+  {
+    std::unique_lock lock(pool_->mutex);
+    pool_->cv.wait_for(lock, std::chrono::duration<double>(options_.stop_grace_s), [this] {
+      return std::all_of(workers_.begin(), workers_.end(), [](const auto& w) { return w->ended; });
+    });
+  }
+  // ... then the threads lose the store: one stuck in the kernel is left behind.
+  {
+    std::lock_guard link(pool_->store_mutex);
+    pool_->store = nullptr;
+  }
+  for (const auto& w : workers_) {
+    bool ended = false;
+    {
+      std::lock_guard lock(pool_->mutex);
+      ended = w->ended;
+    }
+    if (ended) w->thread.join();
+    else w->thread.detach();
+  }
+}
+
+void VolumeStore::start_worker() {
+  auto w = std::make_shared<Worker>();
+  w->thread = std::thread(worker_main, pool_, w);
+  workers_.push_back(std::move(w));
+}
+
+void VolumeStore::worker_main(std::shared_ptr<Pool> pool, std::shared_ptr<Worker> self) {
+  for (;;) {
+    std::shared_ptr<Job> job;
+    {
+      std::unique_lock lock(pool->mutex);
+      pool->cv.wait(lock, [&] { return pool->stop || !pool->pending.empty(); });
+      if (pool->stop) break;
+      job = pool->pending.front();
+      pool->pending.pop_front();
+      self->job = job;
+    }
+    run_job(*pool, job);
+    std::lock_guard lock(pool->mutex);
+    self->job.reset();
+    if (self->abandoned) break;  // its replacement serves the queue
+  }
+  std::lock_guard lock(pool->mutex);
+  self->ended = true;
+  pool->cv.notify_all();
+}
+
+// Loads one volume (outside every lock) and publishes its grid and
+// description, or its error.
+void VolumeStore::run_job(Pool& pool, const std::shared_ptr<Job>& job) {
+  JobProgress progress(pool, *job);
+  std::shared_ptr<const Grid> grid;
+  std::shared_ptr<const VolumeInfo> info;
+  std::string error;
+  try {
+    progress.begin();
+    {
+      Volume v = job->loader ? job->loader(&progress) : make_phantom(job->name);
+      progress.update(1, "preparing");
+      grid = std::make_shared<const Grid>(Grid::from_volume(v));
+      info = std::make_shared<const VolumeInfo>(describe_volume(v, *grid));
+    }
+    progress.check();
+  } catch (const std::exception& ex) {
+    // Bounded: a series of many broken files can make a long message.
+    constexpr std::size_t kMaxError = 2000;
+    error = ex.what();
+    if (error.size() > kMaxError)
+      error = error.substr(0, kMaxError) + "... (" + std::to_string(error.size() - kMaxError) + " more characters)";
+    if (error.empty()) error = "the load failed";
+  } catch (...) {
+    error = "the load failed (an unknown error)";
+  }
+  progress.finish(std::move(grid), std::move(info), std::move(error));
+}
+
+// Fails the loads that run past their deadline and replaces their threads.
+void VolumeStore::watchdog_loop() {
+  const auto timeout = std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(options_.timeout_s));
+  std::unique_lock lock(mutex_);
+  while (!stop_) {
+    const auto now = Clock::now();
+    auto next = now + std::chrono::seconds(1);
+    bool failed = false;
+    for (auto& [id, e] : entries_) {
+      if (e->snap.state != LoadState::Loading || !e->running_since) continue;
+      const auto deadline = *e->running_since + timeout;
+      if (deadline > now) {
+        next = std::min(next, deadline);
+        continue;
+      }
+      char seconds[32];
+      std::snprintf(seconds, sizeof seconds, "%g", options_.timeout_s);
+      e->snap.state = LoadState::Failed;
+      e->snap.error = "the load did not finish within " + std::string(seconds) + " s (load_timeout_s; it was at \"" +
+                      e->snap.stage + "\") and was abandoned";
+      e->snap.stage = "failed";
+      e->running_since.reset();
+      failed = true;
+      const std::shared_ptr<Job> job = std::move(e->job);
+      if (!job) continue;
+      int none = Job::None;
+      job->cancel.compare_exchange_strong(none, Job::TimedOut);
+      // Its thread may be stuck for good: left to end on its own, replaced.
+      std::lock_guard pool_lock(pool_->mutex);
+      for (auto w = workers_.begin(); w != workers_.end(); ++w)
+        if ((*w)->job == job) {
+          (*w)->abandoned = true;
+          (*w)->thread.detach();
+          workers_.erase(w);
+          start_worker();
+          break;
+        }
+    }
+    if (failed) cv_.notify_all();  // wait_loaded
+    cv_.wait_until(lock, next);
+  }
 }
 
 void VolumeStore::add_phantom(const std::string& name) {
@@ -121,23 +345,20 @@ void VolumeStore::add_phantom(const std::string& name) {
 }
 
 std::string VolumeStore::add_file(const std::filesystem::path& resolved, const std::string& relative) {
-  // The data folder's absolute path, which clients never see: errors name
-  // files relative to it.
-  const std::string full = resolved.string();
-  std::string root;
-  if (full.size() > relative.size() && full.compare(full.size() - relative.size(), relative.size(), relative) == 0)
-    root = full.substr(0, full.size() - relative.size());
+  // Files open only inside the data folder, whose absolute path clients
+  // never see: errors name files relative to it.
+  std::shared_ptr<const InputRoot> root = options_.root;
   return add_source(file_id(relative), relative, "file", [resolved, root](Progress* progress) {
     LoadOptions options;
     options.progress = progress;
+    options.root = root.get();
     try {
-      return load_volume(resolved, options);
+      Volume v = load_volume(resolved, options);
+      if (root)
+        for (std::string& w : v.warnings) w = root->relative_message(w);
+      return v;
     } catch (const std::exception& e) {
-      std::string message = e.what();
-      if (root.size() > 1)
-        for (std::size_t at = message.find(root); at != std::string::npos; at = message.find(root, at))
-          message.erase(at, root.size());
-      throw std::runtime_error(message);
+      throw std::runtime_error(root ? root->relative_message(e.what()) : e.what());
     }
   });
 }
@@ -184,15 +405,25 @@ bool VolumeStore::find(const std::string& id, VolumeSnapshot* out) const {
 }
 
 void VolumeStore::request_load(const std::string& id) {
+  auto job = std::make_shared<Job>();
   {
     std::lock_guard lock(mutex_);
     auto it = entries_.find(id);
-    if (it == entries_.end() || it->second->snap.state != LoadState::Unloaded) return;
-    it->second->snap.state = LoadState::Loading;
-    it->second->snap.stage = "queued";
-    queue_.push_back(id);
+    if (stop_ || it == entries_.end() || it->second->snap.state != LoadState::Unloaded) return;
+    Entry& e = *it->second;
+    e.snap.state = LoadState::Loading;
+    e.snap.stage = "queued";
+    job->id = id;
+    job->name = e.snap.name;
+    job->attempt = ++e.attempt;
+    job->loader = e.loader;
+    e.job = job;
   }
-  cv_.notify_all();
+  {
+    std::lock_guard lock(pool_->mutex);
+    pool_->pending.push_back(std::move(job));
+  }
+  pool_->cv.notify_all();
 }
 
 bool VolumeStore::wait_loaded(const std::string& id, double seconds) {
@@ -203,50 +434,6 @@ bool VolumeStore::wait_loaded(const std::string& id, double seconds) {
   return cv_.wait_for(lock, std::chrono::duration<double>(seconds), [e] {
     return e->snap.state == LoadState::Ready || e->snap.state == LoadState::Failed;
   });
-}
-
-void VolumeStore::loader_loop() {
-  for (;;) {
-    Entry* e = nullptr;
-    {
-      std::unique_lock lock(mutex_);
-      cv_.wait(lock, [this] { return stop_ || !queue_.empty(); });
-      if (stop_) return;
-      e = entries_.at(queue_.front()).get();
-      queue_.pop_front();
-    }
-    load(e);
-    cv_.notify_all();
-  }
-}
-
-// Loads one volume (outside the lock: entries are never removed) and
-// publishes its grid and description.
-void VolumeStore::load(Entry* e) {
-  EntryProgress progress(&mutex_, &e->snap, &stop_);
-  try {
-    progress.update(0, "loading");
-    Volume v = e->loader ? e->loader(&progress) : make_phantom(e->snap.name);
-    progress.update(1, "preparing");
-    auto grid = std::make_shared<const Grid>(Grid::from_volume(v));
-    auto info = std::make_shared<const VolumeInfo>(describe_volume(v, *grid));
-    std::lock_guard lock(mutex_);
-    e->snap.grid = std::move(grid);
-    e->snap.info = std::move(info);
-    e->snap.state = LoadState::Ready;
-    e->snap.progress = 1;
-    e->snap.stage = "ready";
-  } catch (const std::exception& ex) {
-    std::lock_guard lock(mutex_);
-    e->snap.state = LoadState::Failed;
-    // Bounded: a series of many broken files can make a long message.
-    constexpr std::size_t kMaxError = 2000;
-    std::string error = ex.what();
-    if (error.size() > kMaxError)
-      error = error.substr(0, kMaxError) + "... (" + std::to_string(error.size() - kMaxError) + " more characters)";
-    e->snap.error = std::move(error);
-    e->snap.stage = "failed";
-  }
 }
 
 }  // namespace isocast::server

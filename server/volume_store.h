@@ -1,6 +1,12 @@
 // The volumes the service knows: built-in phantoms and files from the data
-// folder, each loaded on a background thread into a render Grid, with its
-// load status, progress, geometry and value histogram.
+// folder, each loaded on a small pool of loader threads into a render Grid,
+// with its load status, progress, geometry and value histogram.
+//
+// A load that runs past its deadline ends Failed; its thread is abandoned
+// (told to stop, and left to end on its own when it is stuck in the
+// kernel) and replaced, so the pool keeps serving. Loader threads share
+// only reference-counted state with the store, so the store (and the
+// process) can stop without waiting for a stuck load.
 #pragma once
 
 #include <atomic>
@@ -16,6 +22,7 @@
 #include <thread>
 #include <vector>
 
+#include "io/file_access.h"
 #include "io/geometry.h"
 #include "io/progress.h"
 #include "io/volume.h"
@@ -55,8 +62,18 @@ struct VolumeSnapshot {
 
 class VolumeStore {
  public:
+  struct Options {
+    int workers = 2;          // loads at once (load_workers)
+    double timeout_s = 300;   // a load running longer ends Failed (load_timeout_s)
+    double stop_grace_s = 2;  // the destructor waits this long for running loads
+    // add_file: every file a load opens must resolve inside this folder.
+    std::shared_ptr<const InputRoot> root;
+  };
   VolumeStore();
-  ~VolumeStore();  // stops the loader (an interrupted load ends as Failed)
+  explicit VolumeStore(Options options);
+  // Stops the loaders: running loads are told to stop (and end Failed);
+  // those that do not end within stop_grace_s are left behind, detached.
+  ~VolumeStore();
   VolumeStore(const VolumeStore&) = delete;
   VolumeStore& operator=(const VolumeStore&) = delete;
 
@@ -64,9 +81,10 @@ class VolumeStore {
   void add_phantom(const std::string& name);
   // Registers a confined file or folder under an id derived from its path
   // relative to the data folder, queues its load and returns the id (the
-  // same id again for the same path).
+  // same id again for the same path). The load opens files only inside
+  // Options::root (when set), and its errors name files relative to it.
   std::string add_file(const std::filesystem::path& resolved, const std::string& relative);
-  // Registers a volume made by `loader` (run on the loader thread) under
+  // Registers a volume made by `loader` (run on a loader thread) under
   // `id`, queues its load and returns the id.
   std::string add_source(const std::string& id, const std::string& name, const std::string& source,
                          std::function<Volume(Progress*)> loader);
@@ -80,16 +98,24 @@ class VolumeStore {
 
  private:
   struct Entry;
-  void loader_loop();
-  void load(Entry* e);
+  struct Job;
+  struct Pool;
+  struct Worker;
+  class JobProgress;
+  static void worker_main(std::shared_ptr<Pool> pool, std::shared_ptr<Worker> self);
+  static void run_job(Pool& pool, const std::shared_ptr<Job>& job);
+  void start_worker();  // with mutex_ held
+  void watchdog_loop();
 
+  Options options_;
   mutable std::mutex mutex_;
   std::condition_variable cv_;
   std::map<std::string, std::unique_ptr<Entry>> entries_;
   std::vector<std::string> order_;
-  std::deque<std::string> queue_;
   std::atomic<bool> stop_{false};
-  std::thread loader_;
+  std::shared_ptr<Pool> pool_;                     // shared with the loader threads
+  std::vector<std::shared_ptr<Worker>> workers_;   // the pool's threads (abandoned ones detached)
+  std::thread watchdog_;                           // deadlines; last: started after the rest
 };
 
 // The value histogram of a grid (bins equal-width over [min, max]).

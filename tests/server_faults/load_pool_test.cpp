@@ -1,0 +1,121 @@
+// The loader pool of server/volume_store.h: a load past its deadline ends
+// failed with a clear error and the pool keeps serving (its thread, stuck
+// for good, is replaced); a load that reports progress is stopped at its
+// next report; and the store stops within its grace period even while a
+// loader is stuck.
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <chrono>
+#include <future>
+#include <optional>
+#include <thread>
+
+#include "samples/phantoms.h"
+#include "server/volume_store.h"
+#include "tests/server_faults/fault_util.h"
+
+namespace isocast::faults {
+namespace {
+
+using server::LoadState;
+using server::VolumeSnapshot;
+using server::VolumeStore;
+using Clock = std::chrono::steady_clock;
+
+double seconds_since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+VolumeSnapshot snapshot_of(const VolumeStore& store, const std::string& id) {
+  VolumeSnapshot v;
+  EXPECT_TRUE(store.find(id, &v)) << id;
+  return v;
+}
+
+// A loader stuck until `gate` opens, reporting nothing (as one blocked in
+// the kernel would).
+std::function<Volume(Progress*)> stuck_until(std::shared_future<void> gate) {
+  return [gate](Progress*) -> Volume {
+    gate.wait();
+    throw std::runtime_error("released");
+  };
+}
+
+Volume small_volume() { return Volume::from_int16({4, 4, 4}, std::vector<std::int16_t>(64, 7)); }
+
+TEST(LoadPool, StuckLoadTimesOutItsThreadIsReplacedAndStopIsBounded) {
+  std::promise<void> release;
+  const std::shared_future<void> gate = release.get_future().share();
+  std::optional<VolumeStore> store;
+  store.emplace(VolumeStore::Options{.workers = 1, .timeout_s = 0.5, .stop_grace_s = 0.5, .root = nullptr});
+
+  // One loader thread: the quick load queues behind the stuck one.
+  store->add_source("stuck", "stuck", "test", stuck_until(gate));
+  store->add_source("quick", "quick", "test", [](Progress*) { return small_volume(); });
+  ASSERT_TRUE(store->wait_loaded("stuck", 20)) << "the stuck load never ended";
+  const VolumeSnapshot stuck = snapshot_of(*store, "stuck");
+  EXPECT_EQ(stuck.state, LoadState::Failed);
+  EXPECT_NE(stuck.error.find("did not finish within 0.5 s"), std::string::npos) << stuck.error;
+  ASSERT_TRUE(store->wait_loaded("quick", 20)) << "the pool stopped serving";
+  EXPECT_EQ(snapshot_of(*store, "quick").state, LoadState::Ready) << snapshot_of(*store, "quick").error;
+
+  // Asked again, it is tried again (and times out again).
+  store->add_source("stuck", "stuck", "test", stuck_until(gate));
+  ASSERT_TRUE(store->wait_loaded("stuck", 20));
+  EXPECT_EQ(snapshot_of(*store, "stuck").state, LoadState::Failed);
+
+  // Stopping while a load is stuck: bounded by the grace period.
+  store->add_source("stuck-at-stop", "stuck-at-stop", "test", stuck_until(gate));
+  ASSERT_TRUE(wait_until([&] { return snapshot_of(*store, "stuck-at-stop").stage == "loading"; }, 20));
+  const auto t0 = Clock::now();
+  store.reset();
+  const double stop_s = seconds_since(t0);
+  EXPECT_LT(stop_s, 3.0) << "the store waited for a stuck load";
+  std::printf("[ pool ] stopped in %.3f s with a stuck load (grace 0.5 s)\n", stop_s);
+  release.set_value();  // the abandoned threads end now, without a store
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+}
+
+TEST(LoadPool, LoadsThatReportProgressAreStoppedAtTheDeadlineAndAtStop) {
+  std::atomic<int> stopped{0};
+  auto spinning = [&stopped](Progress* p) -> Volume {
+    try {
+      for (;;) {
+        p->update(0.5, "spinning");
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      }
+    } catch (...) {
+      ++stopped;
+      throw;
+    }
+  };
+  std::optional<VolumeStore> store;
+  store.emplace(VolumeStore::Options{.workers = 2, .timeout_s = 0.3, .stop_grace_s = 5, .root = nullptr});
+  store->add_source("a", "a", "test", spinning);
+  ASSERT_TRUE(store->wait_loaded("a", 20));
+  EXPECT_EQ(snapshot_of(*store, "a").state, LoadState::Failed);
+  EXPECT_NE(snapshot_of(*store, "a").error.find("spinning"), std::string::npos) << snapshot_of(*store, "a").error;
+  EXPECT_TRUE(wait_until([&] { return stopped == 1; }, 10)) << "the load went on past its deadline";
+
+  // Two loads at once on two threads.
+  std::promise<void> release;
+  const std::shared_future<void> gate = release.get_future().share();
+  store.emplace(VolumeStore::Options{.workers = 2, .timeout_s = 300, .stop_grace_s = 5, .root = nullptr});
+  store->add_source("held", "held", "test", [gate](Progress*) {
+    gate.wait();
+    return small_volume();
+  });
+  store->add_source("b", "b", "test", spinning);
+  ASSERT_TRUE(wait_until([&] { return snapshot_of(*store, "b").stage == "spinning"; }, 20))
+      << "the second load did not run beside the first";
+  release.set_value();
+  ASSERT_TRUE(store->wait_loaded("held", 20));
+  EXPECT_EQ(snapshot_of(*store, "held").state, LoadState::Ready);
+  // Stopping tells the spinning load to stop; it ends within the grace.
+  const auto t0 = Clock::now();
+  store.reset();
+  EXPECT_LT(seconds_since(t0), 5.0);
+  EXPECT_EQ(stopped, 2);
+}
+
+}  // namespace
+}  // namespace isocast::faults
