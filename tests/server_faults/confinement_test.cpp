@@ -21,7 +21,6 @@
 #include "io/load.h"
 #include "samples/dicom_writer.h"
 #include "samples/phantoms.h"
-#include "server/config.h"
 #include "server/server.h"
 #include "tests/common/testing.h"
 #include "tests/server_faults/fault_util.h"
@@ -99,14 +98,7 @@ class Confinement : public ::testing::Test {
     write_bytes(data / "link-out.nhdr", std::string(kNhdr) + "data file: dlink.raw\n");
     // A hard link to a file outside (same file system): inside by definition.
     fs::create_hard_link(out / "sphere.nii", data / "hard.nii");
-
-    server::ServerConfig c;
-    c.port = 0;
-    c.phantoms = false;
-    c.data = data;
-    c.render_threads = 1;
-    server_ = new server::Server(c);
-    server_->start();
+    server_ = start_data_server(data);
   }
   static void TearDownTestSuite() {
     delete server_;
@@ -224,15 +216,10 @@ TEST_F(Confinement, CharacterDeviceIsRefused) {
 TEST(ConfinementRoot, FailedLoadOfTheDataFolderNamesNoAbsolutePath) {
   const fs::path data = testing::scratch_dir("server_faults_confinement_root");
   write_bytes(data / "notes.txt", "not an image\n");
-  server::ServerConfig c;
-  c.port = 0;
-  c.phantoms = false;
-  c.data = data;
-  server::Server server(c);
-  server.start();
-  auto r = post_json(*make_client(server.port()), "/v1/volumes", {{"path", "."}});
+  const std::unique_ptr<server::Server> server(start_data_server(data));
+  auto r = post_json(*make_client(server->port()), "/v1/volumes", {{"path", "."}});
   ASSERT_TRUE(r);
-  const json v = wait_loaded(server.port(), json::parse(r->body, nullptr, false).value("id", ""), 60);
+  const json v = wait_loaded(server->port(), json::parse(r->body, nullptr, false).value("id", ""), 60);
   ASSERT_EQ(v.value("status", ""), "failed") << v.dump();
   const std::string error = v.value("error", "");
   EXPECT_FALSE(error.empty());

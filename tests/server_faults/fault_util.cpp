@@ -53,6 +53,17 @@ std::int64_t counter(const json& m, const std::string& key) {
   return m[key].get<std::int64_t>();
 }
 
+server::Server* start_data_server(const fs::path& data) {
+  server::ServerConfig c;
+  c.port = 0;
+  c.phantoms = false;
+  c.data = data;
+  c.render_threads = 1;
+  auto server = std::make_unique<server::Server>(c);
+  server->start();
+  return server.release();
+}
+
 bool wait_until(const std::function<bool()>& done, double seconds) {
   const auto end = Clock::now() + std::chrono::duration<double>(seconds);
   while (!done()) {

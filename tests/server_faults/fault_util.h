@@ -16,6 +16,8 @@
 #include <string>
 #include <vector>
 
+#include "server/server.h"
+
 namespace isocast::faults {
 
 using nlohmann::json;
@@ -34,6 +36,10 @@ json metrics(int port);
 // the key is missing.
 std::int64_t counter(const json& m, const std::string& group, const std::string& key);
 std::int64_t counter(const json& m, const std::string& key);
+
+// A started in-process service on a free loopback port serving the files of
+// `data` only (no phantoms, one render thread). Delete it to stop it.
+server::Server* start_data_server(const fs::path& data);
 
 // Polls `done` every 5 ms until it holds or `seconds` pass.
 bool wait_until(const std::function<bool()>& done, double seconds);

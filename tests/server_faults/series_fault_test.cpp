@@ -13,7 +13,6 @@
 
 #include "io/volume.h"
 #include "samples/dicom_writer.h"
-#include "server/config.h"
 #include "server/server.h"
 #include "tests/common/testing.h"
 #include "tests/server_faults/fault_util.h"
@@ -47,13 +46,7 @@ class SeriesFaultTest : public ::testing::TestWithParam<Fault> {
     root_ = new fs::path(testing::scratch_dir("server_faults_series"));
     fs::create_directories(*root_ / "data" / "good");
     files_ = write_dicom_series(ball_volume(), *root_ / "data" / "good").size();
-    server::ServerConfig c;
-    c.port = 0;
-    c.phantoms = false;
-    c.data = *root_ / "data";
-    c.render_threads = 1;
-    server_ = new server::Server(c);
-    server_->start();
+    server_ = start_data_server(*root_ / "data");
   }
   static void TearDownTestSuite() {
     delete server_;

@@ -4,9 +4,11 @@
 // folder, its working folder or its temporary folder.
 #include <gtest/gtest.h>
 #include <signal.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 
 #include <atomic>
+#include <chrono>
 #include <fstream>
 #include <optional>
 #include <regex>
@@ -104,6 +106,40 @@ TEST(ServeProcess, SigtermDrainsTheRunningRenderRefusesNewConnectionsAndExitsZer
   EXPECT_EQ(snapshot(data), data_before);
   EXPECT_TRUE(fs::is_empty(cwd));
   EXPECT_TRUE(fs::is_empty(tmp));
+}
+
+// A FIFO in the data folder: its load fails at once naming it, a load
+// posted after it succeeds, and SIGTERM ends the process promptly. (It used
+// to block the one loader thread in open() for good, queue every later load
+// behind it and keep the process from exiting after "stopped".)
+TEST(ServeProcess, FifoInTheDataFolderBlocksNeitherLoadingNorTheExit) {
+  const fs::path root = testing::scratch_dir("server_faults_sigterm_fifo");
+  const fs::path data = root / "data";
+  fs::create_directories(data);
+  save_volume(make_phantom("cone"), data / "cone.nii");
+  ASSERT_EQ(::mkfifo((data / "fifo.nii").c_str(), 0600), 0);
+  Child serve(testing::isocast_exe(), {"serve", "--port", "0", "--data", data.string()}, root);
+  std::string line;
+  ASSERT_TRUE(serve.read_line(&line, 60)) << "isocast serve printed nothing";
+  const int port = port_of(line);
+  ASSERT_GT(port, 0) << line;
+  auto client = make_client(port);
+  auto id_of = [&](const char* path) {
+    auto r = post_json(*client, "/v1/volumes", {{"path", path}});
+    return r ? json::parse(r->body, nullptr, false).value("id", "") : "";
+  };
+  const json fifo = wait_loaded(port, id_of("fifo.nii"), 10);
+  EXPECT_EQ(fifo.value("status", ""), "failed") << "the FIFO load did not end: " << fifo.dump();
+  EXPECT_NE(fifo.value("error", "").find("fifo.nii: is a FIFO"), std::string::npos) << fifo.dump();
+  const json cone = wait_loaded(port, id_of("cone.nii"), 20);
+  EXPECT_EQ(cone.value("status", ""), "ready") << "a later load never ran: " << cone.dump().substr(0, 200);
+  serve.signal(SIGTERM);
+  const auto t0 = std::chrono::steady_clock::now();
+  int status = 0;
+  ASSERT_TRUE(serve.wait_exit(10, &status)) << "isocast serve did not exit within 10 s of SIGTERM";
+  std::printf("[ fifo ] exited %.2f s after SIGTERM\n",
+              std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+  EXPECT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << status;
 }
 
 // SIGINT (Ctrl-C) stops an idle server the same way: exit status 0.
