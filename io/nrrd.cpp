@@ -159,7 +159,7 @@ Encoding parse_encoding(const Header& h, const std::string& text) {
 
 // A relative data file is looked up in the header's folder and must stay
 // inside it, after resolving ".." and symlinks; absolute names are allowed.
-// (With a root, read_chunk opens either only inside the root.)
+// (With a root, read_chunk then opens either kind only inside the root.)
 fs::path resolve_data_file(const Header& h, const std::string& name) {
   const fs::path p(name);
   if (p.is_absolute()) return p;
