@@ -12,6 +12,7 @@
 namespace isocast {
 
 class ReadLog;  // io/load_identity.h
+class InputRoot;  // io/file_access.h
 
 // What to do with NaN or infinite samples (NIfTI float data). They never
 // reach the renderer: either replaced by the finite minimum with a warning
@@ -25,6 +26,11 @@ struct LoadOptions {
   bool allow_nonuniform = false;          // DICOM: load series with irregular slice spacing
   Progress* progress = nullptr;           // may be null
   ReadLog* read_log = nullptr;            // may be null: told of every file before it is read
+  // Non-null: every file the loader opens (the path itself, folder entries,
+  // NIfTI pairs, NRRD data files, DICOM instances) must resolve inside this
+  // folder (io/file_access.h). Null: any file, as the CLI opens them. Either
+  // way only regular files (and folders to scan) are opened, never blocking.
+  const InputRoot* root = nullptr;
 };
 
 // Tells options.read_log (when set) that the loader is about to read path.
@@ -48,7 +54,8 @@ struct SeriesInfo {
 enum class Format { Nifti, Nrrd, Dicom, Unknown };
 Format detect_format(const std::filesystem::path& path);
 
-// Loads a volume; throws IoError naming the file and the problem.
+// Loads a volume; throws IoError naming the file and the problem (also for
+// FIFOs, devices and, with options.root, files outside the root).
 Volume load_volume(const std::filesystem::path& path, const LoadOptions& options = {});
 
 // Describes every series/file found at path; throws IoError only when the

@@ -84,7 +84,12 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
       c->max_connections_per_client = static_cast<int>(integer(v, origin, key, 1, 512));
     else if (key == "allowed_origins") c->allowed_origins = texts(v, origin, key);
     else if (key == "allowed_hosts") c->allowed_hosts = texts(v, origin, key);
-    else fail(origin, key, "unknown key");
+    else if (key == "load_workers") c->load_workers = static_cast<int>(integer(v, origin, key, 1, 64));
+    else if (key == "load_timeout_s") {
+      if (!v.is_number() || !(v.get<double>() > 0 && v.get<double>() <= 86400))
+        fail(origin, key, "must be a number in (0, 86400]");
+      c->load_timeout_s = v.get<double>();
+    } else fail(origin, key, "unknown key");
   }
 }
 

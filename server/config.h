@@ -42,6 +42,8 @@ struct ServerConfig {
   // server's own; Host names accepted besides IP literals and localhost.
   std::vector<std::string> allowed_origins;
   std::vector<std::string> allowed_hosts;
+  int load_workers = 2;                     // volume loads at once
+  double load_timeout_s = 300;              // a load running longer ends failed, its thread replaced
 };
 
 // Applies the keys of a JSON object over `config` (strict: unknown keys,
