@@ -22,7 +22,15 @@ function(isocast_test name)
   if(NOT T_TIMEOUT)
     set(T_TIMEOUT 900)
   endif()
-  set_tests_properties(${name} PROPERTIES TIMEOUT ${T_TIMEOUT})
+  # A binary whose tests skipped (tests/common/testing.h: ISOCAST_REQUIRE)
+  # shows as Skipped in ctest's summary, not as Passed. Each binary has a
+  # temporary folder of its own, so the temporary folders one binary makes
+  # (the service's, Orthanc's) are never counted by another under ctest -j.
+  set(_tmp ${CMAKE_CURRENT_BINARY_DIR}/tmp-${name})
+  file(MAKE_DIRECTORY ${_tmp})
+  set_tests_properties(${name} PROPERTIES TIMEOUT ${T_TIMEOUT}
+                       SKIP_REGULAR_EXPRESSION "isocast-skip: "
+                       ENVIRONMENT "TMPDIR=${_tmp}")
 endfunction()
 
 file(GLOB _test_dirs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*/CMakeLists.txt)

@@ -5,6 +5,8 @@
 #include <array>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
+#include <iostream>
 
 namespace isocast::testing {
 
@@ -16,8 +18,28 @@ std::filesystem::path real_data(const std::string& relative) {
 
 bool have_real_data() { return std::filesystem::is_directory(real_data()); }
 
+bool in_ci() {
+  const char* ci = std::getenv("CI");
+  return ci && std::strcmp(ci, "true") == 0;
+}
+
+namespace {
+// "Suite.Test" of the running test, "" outside one.
+std::string current_test() {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  return info ? std::string(info->test_suite_name()) + "." + info->name() : "";
+}
+}  // namespace
+
+std::string announce_skip(const std::string& reason) {
+  const std::string line = "isocast-skip: " + current_test() + ": " + reason;
+  std::cerr << line << std::endl;
+  return line;
+}
+
 std::filesystem::path scratch_dir(const std::string& name) {
-  auto dir = std::filesystem::path(ISOCAST_BINARY_DIR) / "test-scratch" / name;
+  const std::string test = current_test();
+  auto dir = std::filesystem::path(ISOCAST_BINARY_DIR) / "test-scratch" / (test.empty() ? "no-test" : test) / name;
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
   return dir;

@@ -24,7 +24,7 @@ const char* kCt = "ibsi-sts001/ibsi_validation/dicom/STS_001/CT/image";
 class DicomBadInput : public ::testing::Test {
  protected:
   void SetUp() override {
-    if (!fs::exists(testing::real_data(kCt))) GTEST_SKIP() << "no real data";
+    ISOCAST_REQUIRE_REAL(kCt);
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
     dir_ = testing::scratch_dir(std::string("dicom_") + info->name());
     files_ = testing::copy_series(testing::real_data(kCt), dir_);
@@ -104,8 +104,8 @@ TEST_F(DicomBadInput, HostileRowsColumnsAndFramesAreCheckedBeforeAllocating) {
 }
 
 TEST_F(DicomBadInput, HostileRowsColumnsOfCompressedDataAreRefusedBeforeDecoding) {
+  ISOCAST_REQUIRE_REAL("pydicom-data/data_store/data/693_J2KR.dcm");
   const auto src = testing::real_data("pydicom-data/data_store/data/693_J2KR.dcm");
-  if (!fs::exists(src)) GTEST_SKIP();
   const auto one = testing::scratch_dir("dicom_hostile_j2k");
   fs::copy_file(src, one / "j.dcm");
   testing::edit_dicom(one / "j.dcm", [](DcmDataset& d) {
@@ -238,8 +238,8 @@ TEST_F(DicomBadInput, SliceOfOtherSizeIsSplitOff) {
 }
 
 TEST_F(DicomBadInput, UndecodableTransferSyntaxIsNamed) {
+  ISOCAST_REQUIRE_REAL("pydicom-data/data_store/data/JPEG-LL.dcm");
   const auto src = testing::real_data("pydicom-data/data_store/data/JPEG-LL.dcm");
-  if (!fs::exists(src)) GTEST_SKIP();
   const auto one = testing::scratch_dir("dicom_xfer");
   // Re-label JPEG Lossless (.4.70) as JPEG 2000 Part 2 (.4.92), same length.
   std::ifstream in(src, std::ios::binary);

@@ -135,7 +135,7 @@ TEST(DicomPhantom, HeadTiltedLoadsExactly) {
 // dcm2niix keeps an oblique, untilted series on its own grid: the same
 // world points must hold the same samples.
 TEST(DicomPhantom, AgreesWithDcm2niix) {
-  if (testing::run("command -v dcm2niix") != 0) GTEST_SKIP() << "dcm2niix not installed";
+  ISOCAST_REQUIRE(testing::run("command -v dcm2niix") == 0, "dcm2niix not installed (scripts/setup.sh installs it)");
   for (const auto& g : kGeometries) {
     if (g.tilted) continue;  // dcm2niix resamples tilted series
     const Volume v = pattern(g.affine());

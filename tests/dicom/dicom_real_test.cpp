@@ -19,8 +19,7 @@ namespace {
 
 using testing::real_data;
 
-#define REQUIRE_REAL(rel)                                                   \
-  if (!std::filesystem::exists(real_data(rel))) GTEST_SKIP() << "no real data " << (rel)
+#define REQUIRE_REAL(rel) ISOCAST_REQUIRE_REAL(rel)
 
 bool contains(const std::vector<std::string>& v, const std::string& needle) {
   for (const auto& s : v)
@@ -175,11 +174,13 @@ TEST(DicomReal, EnhancedPhilipsSplitsMagnitudeAndFieldMap) {
   }
   const std::string uid = *listed[0].uid;
   EXPECT_EQ(*listed[1].uid, uid + "#2");
-  struct Case { std::string id, ref; double slope; };
-  // The magnitude frames carry RescaleSlope 1.27985347985347 (dcmdump); the
-  // field map's slope is whatever maps its stored integers linearly.
-  const Case cases[] = {{uid, "dcm_qa_enh/Ref/Philips_WIP_B0_NS_801_e1.nii", 1.27985347985347},
-                        {uid + "#2", "dcm_qa_enh/Ref/Philips_WIP_B0_NS_801_e2_fieldmaphz.nii", 0}};
+  struct Case { std::string id, ref; double slope, intercept; };
+  // The frames' own Pixel Value Transformation (dcmdump +P 0028,1053 +P
+  // 0028,1052): magnitude RescaleSlope 1.27985347985347, RescaleIntercept 0;
+  // field map (B0 MAP) RescaleSlope 0.24420024420024, RescaleIntercept -500.
+  const Case cases[] = {
+      {uid, "dcm_qa_enh/Ref/Philips_WIP_B0_NS_801_e1.nii", 1.27985347985347, 0},
+      {uid + "#2", "dcm_qa_enh/Ref/Philips_WIP_B0_NS_801_e2_fieldmaphz.nii", 0.24420024420024, -500}};
   for (const auto& c : cases) {
     LoadOptions o;
     o.series_uid = c.id;
@@ -193,18 +194,18 @@ TEST(DicomReal, EnhancedPhilipsSplitsMagnitudeAndFieldMap) {
       if (raw > rmax) rmax = raw, omax = ours;
       return true;
     });
-    ASSERT_GT(rmax, rmin);
+    // The stored integers span a real range (not one constant value).
+    ASSERT_GT(rmax - rmin, 1000) << c.ref;
     const double slope = (omax - omin) / (rmax - rmin), intercept = omin - slope * rmin;
-    if (c.slope > 0) {
-      EXPECT_NEAR(slope, c.slope, 1e-6);  // our samples are float32
-      EXPECT_NEAR(intercept, 0, 1e-6);
-    }
-    // Every other voxel must follow the same map exactly (float rounding).
+    EXPECT_NEAR(slope, c.slope, 1e-6) << c.ref;  // our samples are float32
+    EXPECT_NEAR(intercept, c.intercept, 1e-3) << c.ref;
+    // Every voxel follows the DICOM's own map (float32 rounding).
     const auto a = testing::compare_with_reference(v, nii, 0, [&](double ours, double raw) {
-      return std::abs(ours - (slope * raw + intercept)) <= 1e-4 * std::max(1.0, std::abs(ours));
+      return std::abs(ours - (c.slope * raw + c.intercept)) <= 1e-4 * std::max(1.0, std::abs(ours));
     });
     ASSERT_TRUE(a.error.empty()) << a.error;
     EXPECT_LE(a.max_corner_distance_mm, 0.05) << c.ref;
+    EXPECT_EQ(a.compared, 64 * 64 * 32) << c.ref;
     EXPECT_EQ(a.differing, 0) << c.ref << " slope " << slope << " intercept " << intercept;
   }
 }
@@ -344,6 +345,7 @@ TEST(DicomReal, EveryRealSeriesLoadsOrFailsAsDocumented) {
   REQUIRE_REAL("dcm_qa_ct");
   const char* folders[] = {"dcm_qa_ct/In", "dcm_qa_enh/In", "dcm_qa_frag/In", "dcm_qa_nih/In", "dcm_qa_sag/In",
                            "dcm_qa_ts/In", "ibsi-sts001/ibsi_validation/dicom"};
+  std::map<std::string, int> loaded, refused;
   for (const char* folder : folders) {
     for (const auto& s : describe_dicom(real_data(folder), {})) {
       LoadOptions o;
@@ -351,8 +353,10 @@ TEST(DicomReal, EveryRealSeriesLoadsOrFailsAsDocumented) {
       if (!s.problems.empty()) {
         EXPECT_EQ(std::string(folder), "dcm_qa_ct/In") << *s.uid << ": " << s.problems[0];
         EXPECT_THROW(load_dicom(real_data(folder), o), IoError);
+        ++refused[folder];
         continue;
       }
+      ++loaded[folder];
       const Volume v = load_dicom(real_data(folder), o);
       EXPECT_EQ(v.dims, s.dims) << folder << " " << *s.uid;
       EXPECT_EQ(v.affine, s.affine) << folder << " " << *s.uid;
@@ -360,6 +364,17 @@ TEST(DicomReal, EveryRealSeriesLoadsOrFailsAsDocumented) {
       EXPECT_EQ(v.warnings, s.warnings) << folder << " " << *s.uid;
     }
   }
+  // Not a pass on an empty listing: the series each folder holds, counted
+  // from the data itself: one per dcm2niix reference in Ref/ (enh 3, frag 2,
+  // nih 1, ts 9), the IBSI patient's CT, MR_T1 and PET folders, the XA30
+  // sagittal series as classic and as enhanced, and dcm_qa_ct's Philips
+  // series loaded beside its GE series, the one refused (non-uniform tilt).
+  const std::map<std::string, int> want_loaded = {{"dcm_qa_ct/In", 1},  {"dcm_qa_enh/In", 3}, {"dcm_qa_frag/In", 2},
+                                                  {"dcm_qa_nih/In", 1}, {"dcm_qa_sag/In", 2}, {"dcm_qa_ts/In", 9},
+                                                  {"ibsi-sts001/ibsi_validation/dicom", 3}};
+  const std::map<std::string, int> want_refused = {{"dcm_qa_ct/In", 1}};
+  EXPECT_EQ(loaded, want_loaded);
+  EXPECT_EQ(refused, want_refused);
 }
 
 }  // namespace

@@ -355,7 +355,7 @@ TEST_F(HostileDicom, JpegFragmentTruncated) {
 // The pre-scan refuses nothing DCMTK reads: every real DICOM file that
 // DCMTK loads passes check_structure.
 TEST(HostileDicomRealData, EveryReadableRealFilePassesTheStructureCheck) {
-  if (!testing::have_real_data()) GTEST_SKIP() << "no real data";
+  ISOCAST_REQUIRE_REAL("");
   dicom::initialise_dcmtk();
   int checked = 0;
   for (const auto& entry : fs::recursive_directory_iterator(testing::real_data())) {

@@ -51,8 +51,8 @@ print(json.dumps(out))
 )";
 
 TEST(RealNifti, AffinesMatchNibabel) {
+  ISOCAST_REQUIRE_REAL("ibsi-sts001/ibsi_validation/nifti/STS_001");
   const auto files = real_nifti_files();
-  if (files.empty()) GTEST_SKIP() << "no real data at " << testing::real_data();
   if (testing::run("/usr/bin/python3 -c 'import nibabel'") != 0)
     FAIL() << "python3-nibabel is missing under /usr/bin/python3 (scripts/setup.sh installs it)";
   const auto dir = testing::scratch_dir("real_nifti");
@@ -125,7 +125,7 @@ void check_cthead(const Volume& v) {
 }
 
 TEST(RealNrrd, CtHeadThroughListedSlices) {
-  if (!fs::exists(cthead_slice(1))) GTEST_SKIP() << "no CT head in the real data";
+  ISOCAST_REQUIRE_REAL("cthead-unc/CThead/CThead.1");
   const auto dir = testing::scratch_dir("real_cthead_list");
   std::string h = cthead_header() + "data file: LIST\n";
   for (int n = 1; n <= 113; ++n) h += fs::absolute(cthead_slice(n)).string() + "\n";
@@ -134,7 +134,7 @@ TEST(RealNrrd, CtHeadThroughListedSlices) {
 }
 
 TEST(RealNrrd, CtHeadThroughPattern) {
-  if (!fs::exists(cthead_slice(1))) GTEST_SKIP() << "no CT head in the real data";
+  ISOCAST_REQUIRE_REAL("cthead-unc/CThead/CThead.1");
   const auto dir = testing::scratch_dir("real_cthead_pattern");
   std::ofstream(dir / "cthead.nhdr")
       << cthead_header() + "data file: " + fs::absolute(cthead_slice(1)).parent_path().string() +

@@ -16,8 +16,8 @@ namespace isocast {
 namespace {
 
 void expect_mip_matches_no_skip(const std::string& folder, const std::string& mode_json) {
+  ISOCAST_REQUIRE_REAL(folder);
   const auto path = testing::real_data(folder);
-  if (!std::filesystem::exists(path)) GTEST_SKIP() << "no real data: " << folder;
   const Grid grid = Grid::from_volume(load_volume(path));
   // The default camera: an anterior view of the whole volume.
   ProjectionSpec spec = parse_projection(R"({"width": 96, "height": 80, )" + mode_json + "}", grid);

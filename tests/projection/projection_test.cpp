@@ -425,19 +425,75 @@ TEST(Skip, ExactAndOtherFiltersAndSlabsAreUnchanged) {
   expect_skip_changes_nothing(g, s, "slab");
 }
 
+// Each pixel's orthographic ray (CONVENTIONS.md, written out here, not
+// render/camera), row by row.
+std::vector<Ray> pixel_rays(const CameraSpec& c, int w, int h) {
+  const Vec3 fwd = normalize(c.look_at - c.position), right = normalize(cross(fwd, c.up)), up = cross(right, fwd);
+  const double height_mm = c.height_mm, width_mm = height_mm * w / h;
+  std::vector<Ray> rays;
+  for (int py = 0; py < h; ++py)
+    for (int px = 0; px < w; ++px) {
+      const double u = (px + 0.5) / w - 0.5, v = 0.5 - (py + 0.5) / h;
+      rays.push_back(Ray{c.position + u * width_mm * right + v * height_mm * up, fwd});
+    }
+  return rays;
+}
+
+// Whether the ray crosses the box of g with a positive length.
+bool crosses_box(const Grid& g, const Ray& r) {
+  const auto in = test::clip(g, test::index_line(g, r));
+  return in && in->second > in->first;
+}
+
+// Whether the line meets the ellipsoid's inside (scaled to a unit sphere).
+bool crosses_ellipsoid(const Ray& r, const phantom::Ellipsoid& e) {
+  const auto& c = e.centre;
+  const auto& s = e.semi_axes;
+  const Vec3 o{(r.origin.x - c[0]) / s[0], (r.origin.y - c[1]) / s[1], (r.origin.z - c[2]) / s[2]};
+  const Vec3 d{r.dir.x / s[0], r.dir.y / s[1], r.dir.z / s[2]};
+  // |o + t d|^2 = 1 has two distinct roots.
+  const double b = dot(o, d), disc = b * b - dot(d, d) * (dot(o, o) - 1);
+  return disc > 0;
+}
+
 TEST(Skip, ExactNeverFindsLessThanFaceSampling) {
   const Grid g = head();
-  ProjectionSpec s = ray_spec(ProjectionMode::Mip, oblique_camera(g, 300), 48, 40);
+  const int w = 48, h = 40;
+  ProjectionSpec s = ray_spec(ProjectionMode::Mip, oblique_camera(g, 300), w, h);
   const ProjectionResult faces = project(g, s);
   s.exact = true;
   const ProjectionResult exact = project(g, s);
+  // Not a pass on an empty image: every ray that crosses the box has a
+  // value, and the head fills most of the view. A ray through the brain
+  // (semi-axes 62 x 82 x 73) crosses the 7 mm skull twice, whose middle,
+  // 3.5 PSF sigma from either edge, is above 1000 HU.
+  int crossing = 0, through_brain = 0;
+  for (const Ray& r : pixel_rays(s.camera, w, h)) {
+    crossing += crosses_box(g, r);
+    through_brain += crosses_ellipsoid(r, phantom::kHead.layers[2]);
+  }
+  EXPECT_GT(crossing, w * h / 2);
+  EXPECT_GT(through_brain, crossing / 8);
+  int compared = 0, bone = 0;
+  float brightest = -std::numeric_limits<float>::infinity();
   for (std::size_t p = 0; p < faces.values.size(); ++p) {
     if (std::isnan(faces.values[p])) {
       EXPECT_TRUE(std::isnan(exact.values[p]));
       continue;
     }
     EXPECT_GE(exact.values[p], faces.values[p]);
+    // Trilinear F lies within its samples' range: [-1000, 1500] HU.
+    EXPECT_LE(exact.values[p], phantom::kHead.layers[7].value);
+    EXPECT_GE(exact.values[p], phantom::kHead.air);
+    ++compared;
+    bone += exact.values[p] >= 1000;
+    brightest = std::max(brightest, exact.values[p]);
   }
+  EXPECT_EQ(compared, crossing);
+  // The jaw's 1500 HU ring (6 mm, blurred at both edges) is brighter than
+  // the skull anywhere.
+  EXPECT_GE(bone, through_brain);
+  EXPECT_GT(brightest, phantom::kHead.layers[1].value + 300);
 }
 
 TEST(Skip, CallersRangesMustMatch) {

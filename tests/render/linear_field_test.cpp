@@ -1,11 +1,14 @@
 // A field linear in index space is reproduced exactly by trilinear
 // interpolation, so every depth must equal the analytic plane intersection
-// (within 1e-5 mm) for any camera and any affine.
+// (within 1e-5 mm) for any camera and any affine (oblique, anisotropic,
+// sheared as a gantry tilt), in the first-hit and the layered renderer,
+// and every normal the world gradient A^-T g computed here.
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <numbers>
 
+#include "render/layers.h"
 #include "render/renderer.h"
 #include "render/traverse.h"
 #include "tests/render/helpers.h"
@@ -40,8 +43,40 @@ std::optional<double> analytic(const Grid& g, const Ray& ray, double iso) {
 // F at the grid's centre: a plane near it is seen from every side.
 double f_centre(const Grid& g) { return kG.x * (g.nx - 1) / 2 + kG.y * (g.ny - 1) / 2 + kG.z * (g.nz - 1) / 2 + kC; }
 
-// Renders every pixel through the Traverser and compares with the analytic
-// depth; returns the number of hits checked.
+// The world normal of {F = iso} for F = g . index + c, written out here:
+// with world = A index + t, F(world) = g . A^-1 (world - t), so its world
+// gradient is A^-T g. A^-1 by cofactors (adjugate over determinant), not
+// through Mat4::inverse_affine or render/gradient; checked once per grid
+// against the plane's normal from two of its world tangents (cross product
+// of A t1 and A t2 for index tangents t1, t2 orthogonal to g), which needs
+// no inverse at all. Unit, facing the viewer (dot with dir <= 0).
+Vec3 plane_normal_by_inverse_transpose(const Mat4& to_world, const Vec3& g, const Vec3& dir) {
+  double a[3][3];
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) a[r][c] = to_world(r, c);
+  // cof[r][c] = (-1)^(r+c) minor(r, c); A^-1 = cof^T / det, so A^-T = cof / det.
+  double cof[3][3];
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) {
+      const int r0 = (r + 1) % 3, r1 = (r + 2) % 3, c0 = (c + 1) % 3, c1 = (c + 2) % 3;
+      cof[r][c] = a[r0][c0] * a[r1][c1] - a[r0][c1] * a[r1][c0];  // cyclic order carries the sign
+    }
+  const double det = a[0][0] * cof[0][0] + a[0][1] * cof[0][1] + a[0][2] * cof[0][2];
+  const double gv[3] = {g.x, g.y, g.z};
+  double n[3];
+  for (int r = 0; r < 3; ++r) n[r] = (cof[r][0] * gv[0] + cof[r][1] * gv[1] + cof[r][2] * gv[2]) / det;
+  Vec3 out = normalize(Vec3{n[0], n[1], n[2]});
+  // The same direction from the forward map alone.
+  const Vec3 t1 = cross(g, std::abs(g.x) < 0.9 * length(g) ? Vec3{1, 0, 0} : Vec3{0, 1, 0}), t2 = cross(g, t1);
+  const Vec3 by_tangents = normalize(cross(to_world.transform_vector(t1), to_world.transform_vector(t2)));
+  EXPECT_NEAR(std::abs(dot(out, by_tangents)), 1.0, 1e-12) << "inverse transpose vs tangents";
+  if (dot(out, dir) > 0) out = -out;
+  return out;
+}
+
+// Renders every pixel through the Traverser, the first-hit Renderer and
+// the LayerRenderer (the CLI's and the service's) and compares each with
+// the analytic depth and normal; returns the number of hits checked.
 int check_view(const Grid& g, const CameraSpec& cam, int w, int h, double iso) {
   Scene scene;
   scene.width = w;
@@ -51,6 +86,7 @@ int check_view(const Grid& g, const CameraSpec& cam, int w, int h, double iso) {
   scene.traversal.accuracy.epsilon_mm = 1e-6;
   const Renderer renderer(g, scene);
   const Frame frame = renderer.render(2);
+  const LayerFrame layered = LayerRenderer(g, scene).render(2);
   const Traverser trav(g, scene.traversal);
   const double iso_f = static_cast<float>(iso);
   int hits = 0;
@@ -62,9 +98,13 @@ int check_view(const Grid& g, const CameraSpec& cam, int w, int h, double iso) {
       Hit hit;
       const bool got = trav.first_hit(ray, static_cast<float>(iso), nullptr, &hit, nullptr);
       const float depth = frame.tissues[0].depth[py * w + px];
+      const std::size_t pixel = static_cast<std::size_t>(py) * w + px;
+      const float layer_depth = layered.tissues[0].depth[pixel];
       if (*want == kInf) {
         EXPECT_FALSE(got) << px << "," << py << " t=" << hit.t;
         EXPECT_EQ(depth, std::numeric_limits<float>::infinity()) << px << "," << py;
+        EXPECT_EQ(layered.tissues[0].count[pixel], 0) << px << "," << py;
+        EXPECT_EQ(layer_depth, std::numeric_limits<float>::infinity()) << px << "," << py;
         continue;
       }
       ++hits;
@@ -72,15 +112,19 @@ int check_view(const Grid& g, const CameraSpec& cam, int w, int h, double iso) {
       EXPECT_NEAR(hit.t, *want, 1e-5) << px << "," << py;
       // The float buffer: the same within float rounding of the depth.
       EXPECT_NEAR(depth, *want, 1e-5 + 1e-7 * std::abs(*want)) << px << "," << py;
+      // The layered renderer: one crossing of the plane, at the same depth.
+      EXPECT_EQ(layered.tissues[0].count[pixel], 1) << px << "," << py;
+      EXPECT_NEAR(layer_depth, *want, 1e-5 + 1e-7 * std::abs(*want)) << px << "," << py;
       // The normal: the world gradient direction M^-T g, facing the viewer
       // (central differences are exact for a line one sample from the edge).
       const Vec3 p = hit.index;
       if (p.x < 1 || p.y < 1 || p.z < 1 || p.x > g.nx - 2 || p.y > g.ny - 2 || p.z > g.nz - 2) continue;
-      const float* n = &frame.tissues[0].normal[3 * (py * w + px)];
-      const Vec3 nw = normalize(renderer.world_normal(kG, ray.dir));
-      EXPECT_NEAR(n[0], nw.x, 1e-4);
-      EXPECT_NEAR(n[1], nw.y, 1e-4);
-      EXPECT_NEAR(n[2], nw.z, 1e-4);
+      const Vec3 nw = plane_normal_by_inverse_transpose(g.to_world, kG, ray.dir);
+      for (const float* n : {&frame.tissues[0].normal[3 * pixel], &layered.tissues[0].normal[3 * pixel]}) {
+        EXPECT_NEAR(n[0], nw.x, 1e-4) << px << "," << py;
+        EXPECT_NEAR(n[1], nw.y, 1e-4) << px << "," << py;
+        EXPECT_NEAR(n[2], nw.z, 1e-4) << px << "," << py;
+      }
     }
   return hits;
 }

@@ -54,18 +54,51 @@ std::set<std::string> temp_entries(const std::string& prefix) {
   return out;
 }
 
-// Orthanc on loopback, storage and index in a fresh temporary folder.
+// Orthanc on loopback, storage and index in a fresh temporary folder. Its
+// port is found by binding port 0 and closing, so another process may take
+// it before Orthanc binds it: each attempt has a name of its own, the
+// attempt counts as started only when /system answers with that name (not
+// another process's Orthanc on the same port), and an Orthanc that exited
+// (port taken) is tried again on another port.
 class OrthancProcess {
  public:
   OrthancProcess() {
-    std::string templ = (fs::temp_directory_path() / "isocast-orthanc-test-XXXXXX").string();
+    std::string templ = (fs::temp_directory_path() / "isocast-test-orthanc-XXXXXX").string();
     if (!mkdtemp(templ.data())) return;
     dir_ = templ;
-    port_ = free_port();
     fs::permissions(dir_, fs::perms::all);  // Orthanc runs as nobody
-    const json cfg{{"Name", "isocast-test"},
-                   {"StorageDirectory", (dir_ / "storage").string()},
-                   {"IndexDirectory", (dir_ / "index").string()},
+    for (int attempt = 0; attempt < 5 && !started_; ++attempt) {
+      stop();
+      port_ = free_port();
+      if (port_ <= 0) continue;
+      name_ = "isocast-test-" + std::to_string(getpid()) + "-" + std::to_string(attempt);
+      spawn(dir_ / name_);
+      started_ = wait_started();
+    }
+  }
+  ~OrthancProcess() {
+    stop();
+    std::error_code ec;
+    if (!dir_.empty()) fs::remove_all(dir_, ec);
+  }
+  // True once this instance answered /system under its own name.
+  bool ready() const { return started_; }
+  std::string log() const {
+    std::ifstream in(dir_ / name_ / "orthanc.log");
+    std::ostringstream s;
+    s << in.rdbuf();
+    return s.str();
+  }
+  int port() const { return port_; }
+  std::string url() const { return "http://127.0.0.1:" + std::to_string(port_); }
+
+ private:
+  void spawn(const fs::path& dir) {
+    fs::create_directories(dir);
+    fs::permissions(dir, fs::perms::all);
+    const json cfg{{"Name", name_},
+                   {"StorageDirectory", (dir / "storage").string()},
+                   {"IndexDirectory", (dir / "index").string()},
                    {"HttpPort", port_},
                    {"DicomServerEnabled", false},
                    {"RemoteAccessAllowed", false},
@@ -73,8 +106,8 @@ class OrthancProcess {
                    {"HttpServerEnabled", true},
                    {"Plugins", json::array({kDicomWebPlugin})},
                    {"DicomWeb", {{"Enable", true}, {"Root", "/dicom-web/"}}}};
-    std::ofstream(dir_ / "orthanc.json") << cfg.dump(2);
-    const std::string log = (dir_ / "orthanc.log").string(), conf = (dir_ / "orthanc.json").string();
+    std::ofstream(dir / "orthanc.json") << cfg.dump(2);
+    const std::string log = (dir / "orthanc.log").string(), conf = (dir / "orthanc.json").string();
     pid_ = fork();
     if (pid_ == 0) {
       setpgid(0, 0);
@@ -91,38 +124,39 @@ class OrthancProcess {
     }
     setpgid(pid_, pid_);
   }
-  ~OrthancProcess() {
+  // Waits (bounded) until /system answers with this attempt's name; false
+  // at once when the process has exited.
+  bool wait_started() {
+    httplib::Client cli("127.0.0.1", port_);
+    cli.set_connection_timeout(1, 0);
+    for (int i = 0; i < 300; ++i) {
+      int status = 0;
+      if (waitpid(pid_, &status, WNOHANG) == pid_) {
+        pid_ = -1;
+        return false;
+      }
+      if (auto r = cli.Get("/system"); r && r->status == 200) {
+        const json sys = json::parse(r->body, nullptr, false);
+        return sys.is_object() && sys.value("Name", "") == name_;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    }
+    return false;
+  }
+  void stop() {
     if (pid_ > 0) {
       kill(-pid_, SIGTERM);
       int status = 0;
       waitpid(pid_, &status, 0);
     }
-    std::error_code ec;
-    if (!dir_.empty()) fs::remove_all(dir_, ec);
+    pid_ = -1;
   }
-  // Waits (bounded) until /system answers.
-  bool ready() const {
-    httplib::Client cli("127.0.0.1", port_);
-    cli.set_connection_timeout(1, 0);
-    for (int i = 0; i < 300; ++i) {
-      if (auto r = cli.Get("/system"); r && r->status == 200) return true;
-      std::this_thread::sleep_for(std::chrono::milliseconds(100));
-    }
-    return false;
-  }
-  std::string log() const {
-    std::ifstream in(dir_ / "orthanc.log");
-    std::ostringstream s;
-    s << in.rdbuf();
-    return s.str();
-  }
-  int port() const { return port_; }
-  std::string url() const { return "http://127.0.0.1:" + std::to_string(port_); }
 
- private:
   fs::path dir_;
+  std::string name_;
   int port_ = -1;
   pid_t pid_ = -1;
+  bool started_ = false;
 };
 
 // A small int16 CT volume with structure on every axis and a non-trivial affine.
