@@ -425,17 +425,12 @@ TEST(Skip, ExactAndOtherFiltersAndSlabsAreUnchanged) {
   expect_skip_changes_nothing(g, s, "slab");
 }
 
-// Each pixel's orthographic ray (CONVENTIONS.md, written out here, not
-// render/camera), row by row.
+// Each pixel's ray (tests/render/helpers.h: CONVENTIONS.md written out),
+// row by row.
 std::vector<Ray> pixel_rays(const CameraSpec& c, int w, int h) {
-  const Vec3 fwd = normalize(c.look_at - c.position), right = normalize(cross(fwd, c.up)), up = cross(right, fwd);
-  const double height_mm = c.height_mm, width_mm = height_mm * w / h;
   std::vector<Ray> rays;
   for (int py = 0; py < h; ++py)
-    for (int px = 0; px < w; ++px) {
-      const double u = (px + 0.5) / w - 0.5, v = 0.5 - (py + 0.5) / h;
-      rays.push_back(Ray{c.position + u * width_mm * right + v * height_mm * up, fwd});
-    }
+    for (int px = 0; px < w; ++px) rays.push_back(test::conventions_ray(c, px, py, w, h));
   return rays;
 }
 

@@ -55,6 +55,19 @@ inline double trilinear(const Grid& g, const Vec3& p) {
   return s;
 }
 
+// The ray through pixel (px, py) as CONVENTIONS.md writes it, computed
+// here rather than by render/camera: forward = normalize(look_at -
+// position), right = normalize(forward x up), up' = right x forward,
+// u = (px + 0.5) / w - 0.5, v = 0.5 - (py + 0.5) / h.
+inline Ray conventions_ray(const CameraSpec& c, int px, int py, int w, int h) {
+  const Vec3 fwd = normalize(c.look_at - c.position), right = normalize(cross(fwd, c.up)), up = cross(right, fwd);
+  const double u = (px + 0.5) / w - 0.5, v = 0.5 - (py + 0.5) / h, aspect = static_cast<double>(w) / h;
+  if (c.projection == Projection::Orthographic)
+    return {c.position + u * c.height_mm * aspect * right + v * c.height_mm * up, fwd};
+  const double t = std::tan(c.fov_deg * M_PI / 360);
+  return {c.position, normalize(fwd + 2 * u * t * aspect * right + 2 * v * t * up)};
+}
+
 struct IndexLine {
   Vec3 a, b;  // p(t) = a + t b in index space, t in world mm
   Vec3 at(double t) const { return a + t * b; }

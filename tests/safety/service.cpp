@@ -60,10 +60,25 @@ std::string TestService::load(const std::string& relative) {
   return "";
 }
 
-Image8 TestService::png(const std::string& body) {
-  const auto path = testing::scratch_dir("png-" + std::to_string(decoded_++)) / "answer.png";
+std::string TestService::get(const std::string& path) {
+  const auto r = client_->Get(path.c_str());
+  if (!r || r->status != 200) {
+    ADD_FAILURE() << "GET " << path << ": " << (r ? std::to_string(r->status) + " " + r->body : "no answer");
+    return "";
+  }
+  return r->body;
+}
+
+std::filesystem::path TestService::save(const std::string& body, const std::string& name) {
+  const auto path = testing::scratch_dir("answer-" + std::to_string(decoded_++)) / name;
   std::ofstream(path, std::ios::binary) << body;
-  return read_png(path);
+  return path;
+}
+
+Image8 TestService::png(const std::string& body) { return read_png(save(body, "answer.png")); }
+
+std::vector<float> TestService::exr(const std::string& body, int* width, int* height) {
+  return read_depth_exr(save(body, "answer.exr"), width, height);
 }
 
 }  // namespace isocast::safety

@@ -10,6 +10,7 @@
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <string>
+#include <vector>
 
 #include "io/image_io.h"
 #include "server/config.h"
@@ -28,13 +29,18 @@ class TestService {
   std::string load(const std::string& relative);
   httplib::Result post(const std::string& path, const nlohmann::json& body);
   nlohmann::json get_json(const std::string& path);
-  // Decodes a PNG answer (through a file in the running test's scratch folder).
+  // The body of a 200 answer ("" and a test failure otherwise).
+  std::string get(const std::string& path);
+  // Decode a PNG / depth EXR answer (through a file in the running test's
+  // scratch folder).
   Image8 png(const std::string& body);
+  std::vector<float> exr(const std::string& body, int* width, int* height);
   httplib::Client& client() { return *client_; }
 
  private:
   std::unique_ptr<server::Server> server_;
   std::unique_ptr<httplib::Client> client_;
+  std::filesystem::path save(const std::string& body, const std::string& name);
   int decoded_ = 0;
 };
 
