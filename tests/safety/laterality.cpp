@@ -215,4 +215,18 @@ void expect_blobs_at(const Image8& image, const std::vector<std::pair<std::strin
   }
 }
 
+void expect_anterior_layout(const Image8& image, const std::string& what) {
+  std::vector<Blob> b = find_blobs(image);
+  ASSERT_EQ(b.size(), 3u) << what << ": blobs of lit pixels";
+  // The rightmost is taken as the left marker, the topmost of the others as
+  // the superior one; a flipped image then breaks the rows or columns.
+  std::sort(b.begin(), b.end(), [](const Blob& p, const Blob& q) { return p.x > q.x; });
+  const Blob left = b[0];
+  const Blob superior = b[1].y < b[2].y ? b[1] : b[2], anterior = b[1].y < b[2].y ? b[2] : b[1];
+  EXPECT_NEAR(left.y, anterior.y, 1) << what << ": the left marker level with the anterior one";
+  EXPECT_GT(left.x, anterior.x + 5) << what << ": the left marker on the image's right";
+  EXPECT_NEAR(superior.x, anterior.x, 1) << what << ": the superior marker above the anterior one";
+  EXPECT_LT(superior.y, anterior.y - 5) << what << ": the superior marker at the top";
+}
+
 }  // namespace isocast::safety

@@ -56,4 +56,9 @@ PixelPos project_orthographic(const Vec3& p, const Vec3& position, const Vec3& l
 void expect_blobs_at(const Image8& image, const std::vector<std::pair<std::string, PixelPos>>& expected,
                      const std::string& what);
 
+// For a view whose framing the test does not set (a default scene): three
+// blobs, the left marker level with the anterior one and to its right, the
+// superior one above it in its column (within 1 px, apart by > 5 px).
+void expect_anterior_layout(const Image8& image, const std::string& what);
+
 }  // namespace isocast::safety

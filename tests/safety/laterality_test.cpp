@@ -132,6 +132,16 @@ TEST(Laterality, CliRenderAndProjectFollowThePatient) {
     const int ax = static_cast<int>(std::lround(a.x)), ay = static_cast<int>(std::lround(a.y));
     EXPECT_NEAR(depth[ay * kSize + ax], anterior_marker_depth(ax, ay), kDepthToleranceMm)
         << "the anterior marker must be the nearest";
+    // The default scene of `isocast render` (no --scene) is an anterior view.
+    if (f.name == "dicom-flipped") {
+      const fs::path plain = dir / (f.name + "-default.png");
+      ASSERT_EQ(testing::run(testing::isocast_exe().string() + " render --iso 500 --input " +
+                                 (dir / f.path).string() + " --out " + plain.string(),
+                             &log),
+                0)
+          << log;
+      expect_anterior_layout(read_png(plain), f.name + " default view");
+    }
     // The MPR views of every file go through the service below; here the
     // command runs them for two conventions (each run starts a process).
     if (f.name != "nifti-qform-only" && f.name != "dicom-oblique") continue;
@@ -162,6 +172,11 @@ TEST(Laterality, ServiceRenderAndProjectFollowThePatient) {
     const auto r = service.post("/v1/renders", scene);
     ASSERT_TRUE(r && r->status == 200) << (r ? r->body : "no answer");
     expect_blobs_at(service.png(r->body), anterior_view_markers(), f.name + " anterior view over HTTP");
+    // The volume's default scene (no camera given) is an anterior view too.
+    const auto d = service.post("/v1/renders", {{"volume", id}, {"width", kSize}, {"height", kSize},
+                                                {"tissues", {{{"iso", kIso}}}}});
+    ASSERT_TRUE(d && d->status == 200) << (d ? d->body : "no answer");
+    expect_anterior_layout(service.png(d->body), f.name + " default view over HTTP");
     const PixelPos a = view_pixel(kAnterior);
     const int ax = static_cast<int>(std::lround(a.x)), ay = static_cast<int>(std::lround(a.y));
     const json p = service.get_json("/v1/renders/" + r->get_header_value("X-Render-Id") +
