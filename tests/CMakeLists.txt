@@ -17,7 +17,9 @@ function(isocast_test name)
   cmake_parse_arguments(T "" "TIMEOUT" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE isocast_testing GTest::gtest_main ${T_LIBS})
-  add_test(NAME ${name} COMMAND ${name} --gtest_brief=1
+  # Shuffled (with a fixed seed, so a failure reproduces): no test may
+  # depend on running after another.
+  add_test(NAME ${name} COMMAND ${name} --gtest_brief=1 --gtest_shuffle --gtest_random_seed=1
            WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
   if(NOT T_TIMEOUT)
     set(T_TIMEOUT 900)
