@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <thread>
 #include <nlohmann/json.hpp>
 
 #include "io/load.h"
@@ -128,30 +129,50 @@ TEST_F(IntervalTissue, RecompositesEqualFreshRenders) {
   }
 }
 
-// A render that cannot finish within render_timeout_s is answered 503
-// naming the limit and counted; the service answers the next request.
-TEST(RenderTimeout, SlowRenderIs503AndTheServiceGoesOn) {
+// Renders that cannot finish within render_timeout_s are answered 503
+// naming the limit and counted; one still pending when its time is up is
+// dropped from the queue, not run later; the service answers on.
+TEST(RenderTimeout, SlowRendersAre503AndAPendingOneIsDropped) {
   const fs::path data = testing::scratch_dir("data");
   write_markers(data / "markers.nii.gz");
   TestService service(data, [](server::ServerConfig& c) {
     c.render_timeout_s = 0.02;
+    c.render_workers = 1;
     c.render_threads = 1;
   });
   const std::string id = service.load("markers.nii.gz");
   ASSERT_FALSE(id.empty());
   // 600 x 600 pixels of three layers of two tissues on one thread: about
-  // a second of work here (64 x 56 takes some 5 ms), far past 20 ms.
-  json slow = interval_scene(id);
-  slow["width"] = 600;
-  slow["height"] = 600;
-  const auto before = service.get_json("/v1/metrics");
-  const auto r = service.post("/v1/renders", slow);
-  ASSERT_TRUE(r);
-  EXPECT_EQ(r->status, 503) << r->body;
-  const json e = json::parse(r->body, nullptr, false);
-  EXPECT_NE(e.value("error", "").find("render_timeout_s"), std::string::npos) << r->body;
-  const auto after = service.get_json("/v1/metrics");
-  EXPECT_EQ(after["render_timeouts_total"].get<int>(), before["render_timeouts_total"].get<int>() + 1);
+  // a second of work here (64 x 56 takes some 5 ms), far past 20 ms. Two
+  // of them at once (different sizes: two renders): one runs, the other
+  // waits behind it on the one worker.
+  json slow = interval_scene(id), other = slow;
+  slow["width"] = slow["height"] = 600;
+  other["width"] = other["height"] = 580;
+  const json before = service.get_json("/v1/metrics");
+  // (status, body) of a render posted on a client of its own.
+  auto post = [&](const json& scene) {
+    httplib::Client c("127.0.0.1", service.port());
+    c.set_read_timeout(60, 0);
+    const auto r = c.Post("/v1/renders", scene.dump(), "application/json");
+    return r ? std::make_pair(r->status, r->body) : std::make_pair(-1, std::string("no answer"));
+  };
+  std::pair<int, std::string> second;
+  std::thread t([&] { second = post(other); });
+  const auto first = post(slow);
+  t.join();
+  for (const auto& [status, body] : {first, second}) {
+    EXPECT_EQ(status, 503) << body;
+    const json e = json::parse(body, nullptr, false);
+    EXPECT_NE(e.value("error", "").find("render_timeout_s"), std::string::npos) << body;
+  }
+  const json after = service.get_json("/v1/metrics");
+  EXPECT_EQ(after["render_timeouts_total"].get<int>(), before["render_timeouts_total"].get<int>() + 2);
+  // At least the one behind the running render was dropped (both, when
+  // neither had started within 20 ms).
+  const int dropped = after["queue"]["cancelled"].get<int>() - before["queue"]["cancelled"].get<int>();
+  EXPECT_GE(dropped, 1);
+  EXPECT_LE(dropped, 2);
   // Still serving: a request that needs no render.
   EXPECT_EQ(service.get_json("/v1/volumes/" + id).value("status", ""), "ready");
 }

@@ -36,6 +36,7 @@ class TestService {
   Image8 png(const std::string& body);
   std::vector<float> exr(const std::string& body, int* width, int* height);
   httplib::Client& client() { return *client_; }
+  int port() const { return server_->port(); }
 
  private:
   std::unique_ptr<server::Server> server_;
