@@ -17,12 +17,22 @@ function(isocast_test name)
   cmake_parse_arguments(T "" "TIMEOUT" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE isocast_testing GTest::gtest_main ${T_LIBS})
-  add_test(NAME ${name} COMMAND ${name} --gtest_brief=1
+  # Shuffled (with a fixed seed, so a failure reproduces): no test may
+  # depend on running after another.
+  add_test(NAME ${name} COMMAND ${name} --gtest_brief=1 --gtest_shuffle --gtest_random_seed=1
            WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
   if(NOT T_TIMEOUT)
     set(T_TIMEOUT 900)
   endif()
-  set_tests_properties(${name} PROPERTIES TIMEOUT ${T_TIMEOUT})
+  # A binary whose tests skipped (tests/common/testing.h: ISOCAST_REQUIRE)
+  # shows as Skipped in ctest's summary, not as Passed. Each binary has a
+  # temporary folder of its own, so the temporary folders one binary makes
+  # (the service's, Orthanc's) are never counted by another under ctest -j.
+  set(_tmp ${CMAKE_CURRENT_BINARY_DIR}/tmp-${name})
+  file(MAKE_DIRECTORY ${_tmp})
+  set_tests_properties(${name} PROPERTIES TIMEOUT ${T_TIMEOUT}
+                       SKIP_REGULAR_EXPRESSION "isocast-skip: "
+                       ENVIRONMENT "TMPDIR=${_tmp}")
 endfunction()
 
 file(GLOB _test_dirs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*/CMakeLists.txt)
