@@ -472,7 +472,7 @@ std::vector<unsigned char> read_all(Header& h, std::int64_t total, const LoadOpt
   for (std::int64_t f = 0; f < n; ++f) {
     const std::streamoff offset = h.data_files.empty() ? h.attached_offset : 0;
     const fs::path* data = h.data_files.empty() ? nullptr : &h.data_files[f];
-    note_read(options, data ? *data : h.file);
+    note_read(options, data ? *data : fs::path(h.file));
     read_chunk(h, data, offset, static_cast<std::size_t>(per_file), chunk);
     std::memcpy(all.data() + f * chunk.size(), chunk.data(), chunk.size());
     report(options.progress, 0.05 + 0.8 * double(f + 1) / double(n), "reading NRRD data");
