@@ -113,6 +113,7 @@ class Identity : public ::testing::Test {
     EXPECT_NE(error.find(file), std::string::npos) << error;
     EXPECT_NE(error.find(change), std::string::npos) << error;
     EXPECT_EQ(error.find(data().string()), std::string::npos) << "names a server path: " << error;
+    std::printf("[ 410 ] %s\n", error.c_str());
     // Nothing made from it is served: renders, the stored frame, shells.
     auto again = render(old_id);
     ASSERT_TRUE(again);
