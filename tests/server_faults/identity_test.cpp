@@ -114,6 +114,10 @@ class Identity : public ::testing::Test {
     EXPECT_NE(error.find(change), std::string::npos) << error;
     EXPECT_EQ(error.find(data().string()), std::string::npos) << "names a server path: " << error;
     std::printf("[ 410 ] %s\n", error.c_str());
+    // Its renders and shells left the caches (only this volume was cached).
+    const json m = metrics(server_->port());
+    EXPECT_EQ(counter(m, "render_cache", "entries"), 0);
+    EXPECT_EQ(counter(m, "shell_cache", "entries"), 0);
     // Nothing made from it is served: renders, the stored frame, shells.
     auto again = render(old_id);
     ASSERT_TRUE(again);
@@ -168,6 +172,11 @@ class Identity : public ::testing::Test {
     EXPECT_EQ(first->get_header_value("X-Cache"), "miss");
     auto second = render(*id);
     EXPECT_EQ(second->get_header_value("X-Cache"), "hit");
+    auto shell = post_json(*client_, "/v1/shells", {{"volume", *id}, {"iso", 700}});
+    EXPECT_TRUE(shell && shell->status == 200) << (shell ? shell->body : "no answer");
+    const json m = metrics(server_->port());
+    EXPECT_GE(counter(m, "render_cache", "entries"), 1);
+    EXPECT_GE(counter(m, "shell_cache", "entries"), 1);
     // Unchanged: the same id again.
     EXPECT_EQ(load(relative), *id);
     return first;
