@@ -24,14 +24,15 @@ function(isocast_test name)
   if(NOT T_TIMEOUT)
     set(T_TIMEOUT 900)
   endif()
-  # A binary whose tests skipped (tests/common/testing.h: ISOCAST_REQUIRE)
-  # shows as Skipped in ctest's summary, not as Passed. Each binary has a
+  # A binary whose tests skipped and none failed exits 77 (tests/common:
+  # ISOCAST_REQUIRE), shown as Skipped in ctest's summary, not as Passed;
+  # a failure still fails it. Each binary has a
   # temporary folder of its own, so the temporary folders one binary makes
   # (the service's, Orthanc's) are never counted by another under ctest -j.
   set(_tmp ${CMAKE_CURRENT_BINARY_DIR}/tmp-${name})
   file(MAKE_DIRECTORY ${_tmp})
   set_tests_properties(${name} PROPERTIES TIMEOUT ${T_TIMEOUT}
-                       SKIP_REGULAR_EXPRESSION "isocast-skip: "
+                       SKIP_RETURN_CODE 77
                        ENVIRONMENT "TMPDIR=${_tmp}")
 endfunction()
 

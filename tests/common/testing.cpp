@@ -31,7 +31,39 @@ std::string current_test() {
 }
 }  // namespace
 
+namespace {
+
+// A binary that ran its tests without a failure but skipped some exits
+// with kSkipExitCode (ctest: SKIP_RETURN_CODE, shown as Skipped, not
+// Passed); with any failure, the usual non-zero status stands, so a skip
+// never hides a failure.
+constexpr int kSkipExitCode = 77;
+bool g_only_skips = false;
+
+void exit_as_skipped() {
+  if (!g_only_skips) return;
+  std::fflush(nullptr);
+  std::_Exit(kSkipExitCode);
+}
+
+class SkipExitCode : public ::testing::EmptyTestEventListener {
+  // Registered once the tests start, after gtest's own statics exist, so
+  // it runs before they are destroyed.
+  void OnTestProgramStart(const ::testing::UnitTest&) override { std::atexit(exit_as_skipped); }
+  void OnTestProgramEnd(const ::testing::UnitTest& u) override {
+    g_only_skips = u.Passed() && u.skipped_test_count() > 0;
+  }
+};
+
+const bool g_skip_exit_code_installed = [] {
+  ::testing::UnitTest::GetInstance()->listeners().Append(new SkipExitCode);
+  return true;
+}();
+
+}  // namespace
+
 std::string announce_skip(const std::string& reason) {
+  (void)g_skip_exit_code_installed;
   const std::string line = "isocast-skip: " + current_test() + ": " + reason;
   std::cerr << line << std::endl;
   return line;

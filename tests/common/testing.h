@@ -18,8 +18,9 @@ bool have_real_data();
 // there fails the test instead of skipping it.
 bool in_ci();
 
-// Prints "isocast-skip: Suite.Test: reason" to stderr (ctest reports a
-// binary that printed it as Skipped, not Passed) and returns the line.
+// Prints "isocast-skip: Suite.Test: reason" to stderr and returns the
+// line. A binary that skipped tests and failed none exits with 77, which
+// ctest reports as Skipped, not Passed (a failure still fails it).
 std::string announce_skip(const std::string& reason);
 
 // Skips the running test, loudly and with its reason, when `cond` is
