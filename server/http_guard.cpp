@@ -456,7 +456,7 @@ class GuardedServer::Connection {
 // ---------------------------------------------------------------------------
 
 GuardedServer::GuardedServer(GuardLimits limits) : limits_(limits) {
-  new_task_queue = [this] { return new ConnectionThreads(limits_.max_connections); };
+  new_task_queue = [this] { return new ConnectionThreads(limits_.max_connections + 16); };
   set_payload_max_length(static_cast<std::size_t>(limits_.max_body_bytes));
   // What the Keep-Alive header announces.
   set_keep_alive_timeout(std::max<time_t>(1, static_cast<time_t>(limits_.idle_timeout_s)));
@@ -486,16 +486,15 @@ GuardCounters GuardedServer::counters() const {
   return c;
 }
 
-bool GuardedServer::admit(const std::string& peer) {
+const char* GuardedServer::admit(const std::string& peer) {
   std::lock_guard lock(mutex_);
+  if (open_ >= limits_.max_connections) return "too many connections (max_connections)";
   int& mine = per_client_[peer];
-  if (open_ >= limits_.max_connections || mine >= limits_.max_connections_per_client) {
-    if (mine == 0) per_client_.erase(peer);
-    return false;
-  }
+  if (mine >= limits_.max_connections_per_client)
+    return "too many connections from this address (max_connections_per_client)";
   ++mine;
   ++open_;
-  return true;
+  return nullptr;
 }
 
 void GuardedServer::release(const std::string& peer) {
@@ -531,12 +530,11 @@ bool GuardedServer::process_and_close_socket(socket_t sock) {
     ::close(sock);
     return false;
   }
-  if (t_over_capacity || !admit(peer)) {
+  const char* refused = t_over_capacity ? "too many connections (max_connections)" : admit(peer);
+  if (refused) {
     ++refused_;
     // On the accept thread or a fresh one: answered without waiting for reads.
-    const std::string busy = refusal(503, t_over_capacity ? "too many connections (max_connections)"
-                                                          : "too many connections from this address "
-                                                            "(max_connections_per_client)", "");
+    const std::string busy = refusal(503, refused, "");
     (void)::send(sock, busy.data(), busy.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
     ::shutdown(sock, SHUT_RDWR);
     ::close(sock);

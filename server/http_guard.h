@@ -15,7 +15,8 @@
 // - Each accepted connection gets a thread of its own, up to
 //   max_connections in total and max_connections_per_client per peer
 //   address; past either, the connection is answered 503 at once and
-//   closed, on the accept thread.
+//   closed (on the accept thread once even the threads run out: a few more
+//   than max_connections, for those still refusing or closing).
 // - That thread reads a whole request into memory with poll() and
 //   deadlines: the wait for a request's first byte (idle_timeout_s), the
 //   request line and headers (header_timeout_s, at most max_header_bytes),
@@ -89,9 +90,9 @@ class GuardedServer : public httplib::Server {
   friend class ConnectionThreads;
 
   bool process_and_close_socket(socket_t sock) override;
-  // Admission of a connection from `peer`: false (and nothing counted)
-  // when the total or the peer's cap is reached.
-  bool admit(const std::string& peer);
+  // Admission of a connection from `peer`: nullptr, or why not (nothing
+  // counted) when the total or the peer's cap is reached.
+  const char* admit(const std::string& peer);
   void release(const std::string& peer);
   void acquire_worker();
   void release_worker();

@@ -13,7 +13,7 @@
 #include <limits>
 #include <mutex>
 #include <nlohmann/json.hpp>
-#include <regex>
+#include <map>
 #include <stdexcept>
 #include <thread>
 
@@ -274,15 +274,16 @@ struct Server::Impl {
   int in_flight = 0;
   RenderQueue queue;  // last: destroyed first, while everything it uses lives
 
-  // Known paths and their methods, for 405 with Allow.
-  std::vector<std::pair<std::regex, std::string>> known_routes;
+  // Each route pattern's methods, for 405 with Allow.
+  std::map<std::string, std::vector<std::string>> route_methods;
 
   void routes();
   void route(const char* method, const std::string& pattern, httplib::Server::Handler h);
+  void refuse_other_methods();
   bool authorised(const httplib::Request& req, httplib::Response& res) const;
   bool host_allowed(const std::string& host) const;
   bool same_site(const httplib::Request& req, httplib::Response& res) const;
-  std::string allowed_methods(const std::string& path) const;
+
 
   // Runs `job` on the render pool and waits for it (bounded): 503 when the
   // queue is full, the wait times out or the server drains, 204 when
@@ -426,14 +427,6 @@ bool Server::Impl::same_site(const httplib::Request& req, httplib::Response& res
   }
   send_error(res, 403, "Origin: " + origin + " may not use this server (allowed_origins)", "Origin");
   return false;
-}
-
-std::string Server::Impl::allowed_methods(const std::string& path) const {
-  std::string allow;
-  for (const auto& [re, method] : known_routes)
-    if (std::regex_match(path, re) && allow.find(method) == std::string::npos)
-      allow += (allow.empty() ? "" : ", ") + method + (method == "GET" ? ", HEAD" : "");
-  return allow;
 }
 
 // ---------------------------------------------------------------------------
@@ -1145,12 +1138,34 @@ void Server::Impl::routes() {
     route("GET", "/" + std::string(a.name), serve);
     if (std::string(a.name) == "index.html") route("GET", "/", serve);
   }
+  refuse_other_methods();
 }
 
 void Server::Impl::route(const char* method, const std::string& pattern, httplib::Server::Handler h) {
   if (std::string(method) == "GET") http.Get(pattern, std::move(h));
   else http.Post(pattern, std::move(h));
-  known_routes.emplace_back(std::regex(pattern), method);
+  route_methods[pattern].push_back(method);
+}
+
+// A known path asked with another method: 405 with Allow. Registered after
+// every route, as httplib's handlers of the other methods (httplib matches
+// the patterns; HEAD goes to the GET handlers).
+void Server::Impl::refuse_other_methods() {
+  using Register = httplib::Server& (httplib::Server::*)(const std::string&, httplib::Server::Handler);
+  const std::pair<const char*, Register> all[] = {
+      {"GET", &httplib::Server::Get},       {"POST", &httplib::Server::Post},    {"PUT", &httplib::Server::Put},
+      {"PATCH", &httplib::Server::Patch},   {"DELETE", &httplib::Server::Delete}, {"OPTIONS", &httplib::Server::Options}};
+  for (const auto& [pattern, methods] : route_methods) {
+    std::string allow;
+    for (const std::string& m : methods) allow += (allow.empty() ? "" : ", ") + m + (m == "GET" ? ", HEAD" : "");
+    for (const auto& [method, add] : all) {
+      if (std::find(methods.begin(), methods.end(), method) != methods.end()) continue;
+      (http.*add)(pattern, [allow](const httplib::Request& req, httplib::Response& res) {
+        res.set_header("Allow", allow);
+        send_error(res, 405, req.method + " is not allowed on " + req.path + " (Allow: " + allow + ")", "method");
+      });
+    }
+  }
 }
 
 Server::Server(ServerConfig config) {
@@ -1179,13 +1194,9 @@ Server::Server(ServerConfig config) {
     return httplib::Server::HandlerResponse::Unhandled;
   });
   // Refusals httplib makes itself (413, 404 of unknown paths) get a JSON body too.
-  im.http.set_error_handler(httplib::Server::HandlerWithResponse([&im](const httplib::Request& req, httplib::Response& res) {
+  im.http.set_error_handler(httplib::Server::HandlerWithResponse([](const httplib::Request& req, httplib::Response& res) {
     if (!res.body.empty()) return httplib::Server::HandlerResponse::Unhandled;
-    const std::string allow = res.status == 404 ? im.allowed_methods(req.path) : "";
-    if (!allow.empty()) {
-      res.set_header("Allow", allow);
-      send_error(res, 405, req.method + " is not allowed on " + req.path + " (Allow: " + allow + ")", "method");
-    } else if (res.status == 413) send_error(res, 413, "the request body is too large (max_body_bytes)", "body");
+    if (res.status == 413) send_error(res, 413, "the request body is too large (max_body_bytes)", "body");
     else if (res.status == 404) send_error(res, 404, "no such resource: " + req.path, "");
     else send_error(res, res.status, "HTTP error " + std::to_string(res.status), "");
     return httplib::Server::HandlerResponse::Handled;
