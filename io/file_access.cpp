@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstdlib>
 #include <cstring>
 #include <utility>
 
@@ -229,6 +230,10 @@ InputRoot::InputRoot(const fs::path& folder) {
     ::close(fd_);
     throw IoError(folder.string(), "confining reads to this folder needs /proc/self/fd (is /proc mounted?)");
   }
+  // ISOCAST_CONFINE_WITHOUT_OPENAT2=1: the checked open only, as on a
+  // kernel without openat2 (how the tests cover that path).
+  const char* without = std::getenv("ISOCAST_CONFINE_WITHOUT_OPENAT2");
+  if (without && std::strcmp(without, "1") == 0) return;
   const long probe = openat2_call(fd_, ".", O_RDONLY | O_DIRECTORY | O_CLOEXEC);
   openat2_ = probe >= 0;
   if (probe >= 0) ::close(static_cast<int>(probe));

@@ -86,34 +86,49 @@ TEST(OpenInput, RegularFilesOnlyAndNeverBlocking) {
   EXPECT_TRUE(open_input(t.data, nullptr, InputKind::FileOrFolder).is_folder());
 }
 
-TEST(OpenInput, UnderARootOnlyWhatResolvesInside) {
-  const Tree t("file_access_root");
-  write_file(t.data / "in.bin", "inside");
-  write_file(t.outside / "out.bin", "outside");
-  fs::create_directories(t.data / "sub");
-  fs::create_symlink("../in.bin", t.data / "sub" / "rel-in");           // relative, stays inside
-  fs::create_symlink(t.data / "in.bin", t.data / "abs-in");              // absolute, stays inside
-  fs::create_symlink(t.outside / "out.bin", t.data / "abs-out");         // leads out
-  fs::create_symlink("../outside/out.bin", t.data / "rel-out");          // leads out by ".."
-  fs::create_symlink("/proc/self/root" + (t.outside / "out.bin").string(), t.data / "magic");
-  fs::create_hard_link(t.outside / "out.bin", t.data / "hard.bin");      // a name inside
-  const InputRoot root(t.data);
-  const std::string in = read_file(open_input(t.data / "in.bin", &root).name_for_libraries());
-  EXPECT_EQ(in, "inside");
-  EXPECT_EQ(read_file(open_input(t.data / "sub" / "rel-in", &root).name_for_libraries()), "inside");
-  EXPECT_EQ(read_file(open_input(t.data / "abs-in", &root).name_for_libraries()), "inside");
-  EXPECT_EQ(read_file(open_input(t.data / "hard.bin", &root).name_for_libraries()), "outside");
-  for (const fs::path& p : {t.data / "abs-out", t.data / "rel-out", t.data / "magic", t.outside / "out.bin",
-                            t.data / ".." / "outside" / "out.bin", t.data / "sub" / ".." / ".." / "outside" / "out.bin"}) {
-    const std::string e = error_of([&] { open_input(p, &root); });
-    EXPECT_TRUE(has(e, "outside the data folder")) << p << ": " << e;
+// Runs `body` twice: with openat2 (where the kernel has it) and with the
+// checked open of the fallback (ISOCAST_CONFINE_WITHOUT_OPENAT2).
+void in_both_modes(const std::function<void(bool fallback)>& body) {
+  for (const bool fallback : {false, true}) {
+    SCOPED_TRACE(fallback ? "checked open (no openat2)" : "openat2 where available");
+    if (fallback) ::setenv("ISOCAST_CONFINE_WITHOUT_OPENAT2", "1", 1);
+    body(fallback);
+    ::unsetenv("ISOCAST_CONFINE_WITHOUT_OPENAT2");
   }
-  // Relative names are taken relative to the working folder, like any path.
-  EXPECT_TRUE(has(error_of([&] { open_input("/etc/hostname", &root); }), "outside the data folder"));
-  // Messages without the root's path.
-  EXPECT_EQ(root.relative_message(root.path().string() + "/a/b.nii: bad; " + root.path().string() + ": none"),
-            "a/b.nii: bad; .: none");
-  EXPECT_EQ(root.relative_message(root.path().string() + "2/x"), root.path().string() + "2/x");
+}
+
+TEST(OpenInput, UnderARootOnlyWhatResolvesInside) {
+  in_both_modes([](bool fallback) {
+    const Tree t(fallback ? "file_access_root_fallback" : "file_access_root");
+    write_file(t.data / "in.bin", "inside");
+    write_file(t.outside / "out.bin", "outside");
+    fs::create_directories(t.data / "sub");
+    fs::create_symlink("../in.bin", t.data / "sub" / "rel-in");           // relative, stays inside
+    fs::create_symlink(t.data / "in.bin", t.data / "abs-in");              // absolute, stays inside
+    fs::create_symlink(t.outside / "out.bin", t.data / "abs-out");         // leads out
+    fs::create_symlink("../outside/out.bin", t.data / "rel-out");          // leads out by ".."
+    fs::create_symlink("/proc/self/root" + (t.outside / "out.bin").string(), t.data / "magic");
+    fs::create_hard_link(t.outside / "out.bin", t.data / "hard.bin");      // a name inside
+    const InputRoot root(t.data);
+    EXPECT_TRUE(!fallback || !root.uses_openat2());
+    const std::string in = read_file(open_input(t.data / "in.bin", &root).name_for_libraries());
+    EXPECT_EQ(in, "inside");
+    EXPECT_EQ(read_file(open_input(t.data / "sub" / "rel-in", &root).name_for_libraries()), "inside");
+    EXPECT_EQ(read_file(open_input(t.data / "abs-in", &root).name_for_libraries()), "inside");
+    EXPECT_EQ(read_file(open_input(t.data / "hard.bin", &root).name_for_libraries()), "outside");
+    for (const fs::path& p : {t.data / "abs-out", t.data / "rel-out", t.data / "magic", t.outside / "out.bin",
+                              t.data / ".." / "outside" / "out.bin",
+                              t.data / "sub" / ".." / ".." / "outside" / "out.bin"}) {
+      const std::string e = error_of([&] { open_input(p, &root); });
+      EXPECT_TRUE(has(e, "outside the data folder")) << p << ": " << e;
+    }
+    // Relative names are taken relative to the working folder, like any path.
+    EXPECT_TRUE(has(error_of([&] { open_input("/etc/hostname", &root); }), "outside the data folder"));
+    // Messages without the root's path.
+    EXPECT_EQ(root.relative_message(root.path().string() + "/a/b.nii: bad; " + root.path().string() + ": none"),
+              "a/b.nii: bad; .: none");
+    EXPECT_EQ(root.relative_message(root.path().string() + "2/x"), root.path().string() + "2/x");
+  });
 }
 
 TEST(ListInputFiles, EntriesLeadingOutOrNotRegularAreLeftOutAndNamed) {
@@ -189,7 +204,10 @@ TEST(LoadInputs, DicomReplacedDuringTheLoadIsNeverAMixture) {
   const Tree t("file_access_replace_dicom");
   const std::int64_t nx = 24, ny = 20, nz = 12;
   std::vector<std::int16_t> a(static_cast<std::size_t>(nx * ny * nz)), b(a.size());
-  for (std::size_t n = 0; n < a.size(); ++n) a[n] = static_cast<std::int16_t>(n % 1000), b[n] = static_cast<std::int16_t>(2000 + n % 7);
+  for (std::size_t n = 0; n < a.size(); ++n) {
+    a[n] = static_cast<std::int16_t>(n % 1000);
+    b[n] = static_cast<std::int16_t>(2000 + n % 7);
+  }
   Volume va = Volume::from_int16({nx, ny, nz}, a), vb = Volume::from_int16({nx, ny, nz}, b);
   va.modality = vb.modality = "CT";
   const auto files_a = write_dicom_series(va, t.data / "s");
@@ -214,17 +232,18 @@ TEST(LoadInputs, DicomReplacedDuringTheLoadIsNeverAMixture) {
 // An NRRD data file replaced by a symlink leading out after the header was
 // read (its name checked then): under a root, it is refused when opened.
 TEST(LoadInputs, NrrdDataFileSwappedForALinkOutIsRefused) {
-  const Tree t("file_access_replace_nrrd");
-  std::string raw;
-  for (int n = 0; n < 12; ++n) raw += static_cast<char>(0), raw += static_cast<char>(n);
-  write_file(t.data / "d1.raw", raw);
-  write_file(t.data / "d2.raw", raw);
-  write_file(t.outside / "secret.raw", std::string(24, '\x7f'));
-  write_file(t.data / "h.nhdr", "NRRD0004\ntype: uint16\ndimension: 3\nsizes: 4 3 2\nendian: big\nencoding: raw\n"
-                                "data file: LIST 2\nd1.raw\nd2.raw\n");
-  OnStage swap("reading NRRD data", [&] {
-    fs::remove(t.data / "d2.raw");
-    fs::create_symlink(t.outside / "secret.raw", t.data / "d2.raw");
+  in_both_modes([](bool fallback) {
+    const Tree t(fallback ? "file_access_replace_nrrd_fallback" : "file_access_replace_nrrd");
+    std::string raw;
+    for (int n = 0; n < 12; ++n) raw += static_cast<char>(0), raw += static_cast<char>(n);
+    write_file(t.data / "d1.raw", raw);
+    write_file(t.data / "d2.raw", raw);
+    write_file(t.outside / "secret.raw", std::string(24, '\x7f'));
+    write_file(t.data / "h.nhdr", "NRRD0004\ntype: uint16\ndimension: 3\nsizes: 4 3 2\nendian: big\nencoding: raw\n"
+                                  "data file: LIST 2\nd1.raw\nd2.raw\n");
+    OnStage swap("reading NRRD data", [&] {
+      fs::remove(t.data / "d2.raw");
+      fs::create_symlink(t.outside / "secret.raw", t.data / "d2.raw");
   });
   const InputRoot root(t.data);
   LoadOptions options;
@@ -233,6 +252,7 @@ TEST(LoadInputs, NrrdDataFileSwappedForALinkOutIsRefused) {
   const std::string e = error_of([&] { load_volume(t.data / "h.nhdr", options); });
   ASSERT_TRUE(swap.done());
   EXPECT_TRUE(has(e, "d2.raw") && has(e, "outside the data folder")) << e;
+  });
 }
 
 }  // namespace
