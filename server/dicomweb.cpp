@@ -4,9 +4,11 @@
 
 #include <algorithm>
 #include <cctype>
+#include <memory>
 #include <nlohmann/json.hpp>
 
 #include "io/error.h"
+#include "render/json_text.h"
 #include "server/orthanc.h"
 
 namespace isocast::server {
@@ -89,6 +91,23 @@ void check_uid(const std::string& uid, const std::string& what) {
     throw IoError(what, "not a DICOM UID (digits and dots, at most 64): \"" + uid + "\"");
 }
 
+// A client of the DICOMweb root for one series: its URL prefix, UIDs
+// checked (they go into the path), timeouts in seconds.
+struct SeriesClient {
+  std::string origin, prefix;
+  std::unique_ptr<httplib::Client> cli;
+  SeriesClient(const std::string& root, const std::string& study, const std::string& series, int connect_s,
+               int read_s) {
+    split_url(root, &origin, &prefix);
+    check_uid(study, root + " (study)");
+    check_uid(series, root + " (series)");
+    cli = std::make_unique<httplib::Client>(origin);
+    if (!cli->is_valid()) throw IoError(root, "not a valid DICOMweb URL");
+    cli->set_connection_timeout(connect_s, 0);
+    cli->set_read_timeout(read_s, 0);
+  }
+};
+
 }  // namespace
 
 std::string multipart_boundary(const std::string& content_type, const std::string& what) {
@@ -148,18 +167,19 @@ std::vector<MimePart> split_multipart(std::string_view body, const std::string& 
 }
 
 std::string dicomweb_series_state(const std::string& root, const std::string& study, const std::string& series) {
-  std::string origin, prefix;
-  split_url(root, &origin, &prefix);
-  check_uid(study, root + " (study)");
-  check_uid(series, root + " (series)");
-  httplib::Client cli(origin);
-  if (!cli.is_valid()) throw IoError(root, "not a valid DICOMweb URL");
-  cli.set_connection_timeout(5, 0);
-  cli.set_read_timeout(10, 0);
+  SeriesClient c(root, study, series, 5, 10);
+  const std::string& origin = c.origin;
+  const std::string& prefix = c.prefix;
+  httplib::Client& cli = *c.cli;
   const std::string path = prefix + "/studies/" + study + "/series/" + series + "/instances";
   const auto r = cli.Get(path.c_str(), {{"Accept", "application/dicom+json"}});
   if (!r || r->status != 200) throw IoError(origin + path, "no QIDO-RS answer");
-  const nlohmann::json list = nlohmann::json::parse(r->body, nullptr, false);
+  nlohmann::json list;
+  try {
+    list = parse_json(r->body, "QIDO-RS answer");  // nesting bounded: a source's answer is input too
+  } catch (const std::invalid_argument& e) {
+    throw IoError(origin + path, e.what());
+  }
   if (!list.is_array() || list.empty()) throw IoError(origin + path, "the QIDO-RS answer lists no instance");
   std::vector<std::string> uids;
   for (const nlohmann::json& i : list) {
@@ -177,14 +197,10 @@ std::string dicomweb_series_state(const std::string& root, const std::string& st
 
 Volume load_dicomweb_series(const std::string& root, const std::string& study, const std::string& series,
                             Progress* progress) {
-  std::string origin, prefix;
-  split_url(root, &origin, &prefix);
-  check_uid(study, root + " (study)");
-  check_uid(series, root + " (series)");
-  httplib::Client cli(origin);
-  if (!cli.is_valid()) throw IoError(root, "not a valid DICOMweb URL");
-  cli.set_connection_timeout(10, 0);
-  cli.set_read_timeout(300, 0);
+  SeriesClient c(root, study, series, 10, 300);
+  const std::string& origin = c.origin;
+  const std::string& prefix = c.prefix;
+  httplib::Client& cli = *c.cli;
   const std::string path = prefix + "/studies/" + study + "/series/" + series;
   const std::string what = origin + path;
   report(progress, 0, "retrieving the series (WADO-RS)");
