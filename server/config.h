@@ -43,6 +43,7 @@ struct ServerConfig {
   std::vector<std::string> allowed_origins;
   std::vector<std::string> allowed_hosts;
   int load_workers = 2;                     // volume loads at once
+  int max_volumes = 16;                     // loading or loaded at once; past it the least recently used is unloaded
   double load_timeout_s = 300;              // a load running longer ends failed, its thread replaced
 };
 

@@ -238,6 +238,7 @@ VolumeStore::Options volume_store_options(const ServerConfig& c) {
   VolumeStore::Options o;
   o.workers = c.load_workers;
   o.timeout_s = c.load_timeout_s;
+  o.max_loaded = c.max_volumes;
   if (c.data) o.root = std::make_shared<const InputRoot>(*c.data);
   return o;
 }
@@ -309,6 +310,11 @@ struct Server::Impl {
   // check: stat its source first (false only right after a check of the same request).
   VolumeSnapshot ready_volume(const std::string& id, bool check = true);
   void drop_volume(const std::string& id);
+  void send_added(const std::string& id, httplib::Response& res);
+  HttpError too_many_loading() const {
+    return HttpError(503, "volume: " + std::to_string(config.max_volumes) +
+                              " volumes (max_volumes) are loading at once; retry later", "volume");
+  }
   std::vector<ShellPtr> shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
                                    int* built, double* build_ms);
   RenderPtr render(const httplib::Request* req, const std::string& volume, Scene scene,
@@ -463,7 +469,7 @@ void Server::Impl::get_volumes(const httplib::Request&, httplib::Response& res) 
 void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& res) {
   const std::string id = req.matches[1];
   if (const std::string gone = volumes.verify(id); !gone.empty()) throw HttpError(410, gone, "id");
-  volumes.request_load(id);
+  if (!volumes.request_load(id)) throw too_many_loading();
   VolumeSnapshot v;
   if (!volumes.find(id, &v)) throw HttpError(404, "no volume with id \"" + id + "\"", "id");
   json j = volume_summary(v);
@@ -507,7 +513,16 @@ void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& r
   // One id per file, however the path was spelled.
   const fs::path root = fs::weakly_canonical(*config.data);
   const std::string id = volumes.add_file(resolved, resolved.lexically_relative(root).generic_string());
+  send_added(id, res);
+}
+
+// The answer to a POST /v1/volumes: the volume's summary, 200 when ready,
+// 202 while it loads, 503 when max_volumes volumes are all still loading
+// (nothing queued: it loads when asked again).
+void Server::Impl::send_added(const std::string& id, httplib::Response& res) {
   VolumeSnapshot v;
+  volumes.find(id, &v);
+  if (v.state == LoadState::Unloaded && !volumes.request_load(id)) throw too_many_loading();
   volumes.find(id, &v);
   send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
 }
@@ -540,9 +555,7 @@ void Server::Impl::post_orthanc_volume(const json& o, httplib::Response& res) {
   const std::string got = volumes.add_source(
       id, "Orthanc series " + uid, "orthanc",
       [url, uid, state](Progress* p) { return load_orthanc_series(url, uid, p, state); }, key, state);
-  VolumeSnapshot v;
-  volumes.find(got, &v);
-  send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
+  send_added(got, res);
 }
 
 std::string without_trailing_slash(std::string url) {
@@ -585,9 +598,7 @@ void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
   const std::string got = volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
     return load_dicomweb_series(root, study, series, p);
   }, key, state);
-  VolumeSnapshot v;
-  volumes.find(got, &v);
-  send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
+  send_added(got, res);
 }
 
 // Renders, frames, projections and shells of a volume whose source changed.
@@ -604,7 +615,7 @@ VolumeSnapshot Server::Impl::ready_volume(const std::string& id, bool check) {
   VolumeSnapshot v;
   if (!volumes.find(id, &v)) throw HttpError(404, "volume: no volume with id \"" + id + "\"", "volume");
   if (v.state == LoadState::Gone) throw HttpError(410, "volume: " + v.error, "volume");
-  if (v.state == LoadState::Unloaded) volumes.request_load(id);
+  if (v.state == LoadState::Unloaded && !volumes.request_load(id)) throw too_many_loading();
   if (v.state == LoadState::Failed) throw HttpError(422, "volume: failed to load: " + v.error, "volume");
   if (v.state != LoadState::Ready)
     throw HttpError(409, "volume: still loading (GET /v1/volumes/" + id + " reports progress)", "volume");
@@ -1110,6 +1121,11 @@ json http_json(const GuardCounters& c) {
 
 void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) {
   const QueueCounters q = queue.counters();
+  int loaded = 0, loading = 0;
+  for (const VolumeSnapshot& v : volumes.list()) {
+    loaded += v.state == LoadState::Ready;
+    loading += v.state == LoadState::Loading;
+  }
   json j{{"requests_total", metrics.requests.load()},
          {"renders_total", metrics.renders.load()},
          {"composites_total", metrics.composites.load()},
@@ -1120,6 +1136,7 @@ void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) 
          {"projections_total", metrics.projections.load()},
          {"draining", draining.load()},
          {"http", http_json(http.counters())},
+         {"volumes", {{"ready", loaded}, {"loading", loading}, {"max_volumes", config.max_volumes}}},
          {"render_cache", cache_json(render_cache.counters())},
          {"shell_cache", cache_json(shell_cache.counters())},
          {"queue",

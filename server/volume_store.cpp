@@ -46,6 +46,7 @@ struct VolumeStore::Entry {
   std::uint64_t attempt = 0;                // of the load queued or running
   std::shared_ptr<Job> job;                 // that load, while Loading
   std::optional<Clock::time_point> running_since;  // while a loader thread runs it
+  mutable Clock::time_point last_used{};    // last found: the least recent is unloaded first (max_loaded)
 };
 
 // One load attempt, shared by the store and the loader thread running it
@@ -564,30 +565,62 @@ bool VolumeStore::find(const std::string& id, VolumeSnapshot* out) const {
   std::lock_guard lock(mutex_);
   auto it = entries_.find(id);
   if (it == entries_.end()) return false;
+  it->second->last_used = Clock::now();
   *out = it->second->snap;
   return true;
 }
 
-void VolumeStore::request_load(const std::string& id) {
+bool VolumeStore::request_load(const std::string& id) {
   auto job = std::make_shared<Job>();
+  std::vector<std::string> unloaded;
+  std::function<void(const std::string&)> notify;
   {
     std::lock_guard lock(mutex_);
     auto it = entries_.find(id);
-    if (stop_ || it == entries_.end() || it->second->snap.state != LoadState::Unloaded) return;
+    if (stop_ || it == entries_.end() || it->second->snap.state != LoadState::Unloaded) return true;
+    if (!make_room_locked(&unloaded)) return false;
     Entry& e = *it->second;
     e.snap.state = LoadState::Loading;
     e.snap.stage = "queued";
+    e.last_used = Clock::now();
     job->id = id;
     job->name = e.snap.name;
     job->attempt = ++e.attempt;
     job->loader = e.loader;
     e.job = job;
+    notify = on_gone_;
   }
+  if (notify)
+    for (const std::string& u : unloaded) notify(u);
   {
     std::lock_guard lock(pool_->mutex);
     pool_->pending.push_back(std::move(job));
   }
   pool_->cv.notify_all();
+  return true;
+}
+
+// Below max_loaded volumes loading or ready: unloads the least recently
+// used ready ones (their ids into *unloaded); false when all are loading.
+bool VolumeStore::make_room_locked(std::vector<std::string>* unloaded) {
+  if (options_.max_loaded <= 0) return true;
+  int loaded = 0;
+  for (const auto& [key, e] : entries_)
+    if (e->snap.state == LoadState::Loading || e->snap.state == LoadState::Ready) ++loaded;
+  while (loaded >= options_.max_loaded) {
+    Entry* lru = nullptr;
+    for (const auto& [key, e] : entries_)
+      if (e->snap.state == LoadState::Ready && (!lru || e->last_used < lru->last_used)) lru = e.get();
+    if (!lru) return false;
+    // Back to Unloaded with its loader and identity: asked again, it loads
+    // again (renders in flight keep their own reference to the grid).
+    lru->snap.grid.reset();
+    lru->snap.info.reset();
+    reset_locked(lru);
+    unloaded->push_back(lru->snap.id);
+    --loaded;
+  }
+  return true;
 }
 
 bool VolumeStore::wait_loaded(const std::string& id, double seconds) {

@@ -68,6 +68,11 @@ class VolumeStore {
     int workers = 2;          // loads at once (load_workers)
     double timeout_s = 300;   // a load running longer ends Failed (load_timeout_s)
     double stop_grace_s = 2;  // the destructor waits this long for running loads
+    // At most this many volumes loading or loaded at once (max_volumes; 0:
+    // no cap). A load past it first unloads the least recently used ready
+    // volume (reloaded on demand); when every one is still loading, the
+    // load is refused (request_load false, the volume stays unloaded).
+    int max_loaded = 0;
     // add_file: every file a load opens must resolve inside this folder.
     std::shared_ptr<const InputRoot> root;
   };
@@ -108,13 +113,16 @@ class VolumeStore {
   // reason again.
   std::string verify(const std::string& id);
   // Called (outside the store's lock) with the id of each volume that goes
-  // Gone, so that what was cached for it can be dropped.
+  // Gone, or is unloaded for max_loaded, so that what was cached for it
+  // can be dropped.
   void on_gone(std::function<void(const std::string& id)> callback);
 
   std::vector<VolumeSnapshot> list() const;
+  // Also marks the volume used now (max_loaded unloads the least recent).
   bool find(const std::string& id, VolumeSnapshot* out) const;
-  // Queues the load of an Unloaded volume (no-op otherwise).
-  void request_load(const std::string& id);
+  // Queues the load of an Unloaded volume (no-op otherwise, true). False
+  // when max_loaded volumes are all still loading: nothing is queued.
+  bool request_load(const std::string& id);
   // Waits until the volume is Ready or Failed, at most `seconds`.
   bool wait_loaded(const std::string& id, double seconds);
 
@@ -127,6 +135,7 @@ class VolumeStore {
   bool make_gone_locked(Entry* e, const std::string& reason);
   void reset_locked(Entry* e);
   void drop_job_locked(Entry* e);
+  bool make_room_locked(std::vector<std::string>* unloaded);
   struct Job;
   struct Pool;
   struct Worker;

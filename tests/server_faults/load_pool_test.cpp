@@ -8,8 +8,10 @@
 #include <atomic>
 #include <chrono>
 #include <future>
+#include <mutex>
 #include <optional>
 #include <thread>
+#include <vector>
 
 #include "samples/phantoms.h"
 #include "server/volume_store.h"
@@ -115,6 +117,72 @@ TEST(LoadPool, LoadsThatReportProgressAreStoppedAtTheDeadlineAndAtStop) {
   store.reset();
   EXPECT_LT(seconds_since(t0), 5.0);
   EXPECT_EQ(stopped, 2);
+}
+
+// max_loaded (the service's max_volumes): a load past the cap unloads the
+// least recently used ready volume, which loads again when asked; when
+// every counted volume is still loading, the load is refused and nothing
+// is queued.
+TEST(LoadPool, MaxLoadedUnloadsTheLeastRecentlyUsedAndRefusesWhenAllAreLoading) {
+  std::vector<std::string> released;
+  std::mutex released_mutex;
+  VolumeStore store(VolumeStore::Options{.workers = 2, .timeout_s = 300, .stop_grace_s = 5, .max_loaded = 2,
+                                         .root = nullptr});
+  store.on_gone([&](const std::string& id) {
+    std::lock_guard lock(released_mutex);
+    released.push_back(id);
+  });
+  std::atomic<int> loads_of_a{0};
+  store.add_source("a", "a", "test", [&](Progress*) {
+    ++loads_of_a;
+    return small_volume();
+  });
+  ASSERT_TRUE(store.wait_loaded("a", 20));
+  store.add_source("b", "b", "test", [](Progress*) { return small_volume(); });
+  ASSERT_TRUE(store.wait_loaded("b", 20));
+  EXPECT_EQ(snapshot_of(store, "a").state, LoadState::Ready);
+  snapshot_of(store, "a");  // a used after b: b is now the least recent
+
+  store.add_source("c", "c", "test", [](Progress*) { return small_volume(); });
+  ASSERT_TRUE(store.wait_loaded("c", 20));
+  EXPECT_EQ(snapshot_of(store, "b").state, LoadState::Unloaded);
+  EXPECT_FALSE(snapshot_of(store, "b").grid) << "an unloaded volume keeps no grid";
+  EXPECT_EQ(snapshot_of(store, "a").state, LoadState::Ready);
+  EXPECT_EQ(snapshot_of(store, "c").state, LoadState::Ready);
+  {
+    std::lock_guard lock(released_mutex);
+    EXPECT_EQ(released, std::vector<std::string>{"b"}) << "what was cached for b must be dropped";
+  }
+  // b asked again loads again and unloads the least recently used of a
+  // and c: c, since a is found last.
+  snapshot_of(store, "a");
+  EXPECT_TRUE(store.request_load("b"));
+  ASSERT_TRUE(store.wait_loaded("b", 20));
+  EXPECT_EQ(snapshot_of(store, "b").state, LoadState::Ready);
+  EXPECT_EQ(snapshot_of(store, "c").state, LoadState::Unloaded);
+  EXPECT_EQ(snapshot_of(store, "a").state, LoadState::Ready);
+  EXPECT_EQ(loads_of_a, 1) << "the most recently used volume was unloaded";
+
+  // Both slots held by loads still running: the next is refused.
+  std::promise<void> release;
+  const std::shared_future<void> gate = release.get_future().share();
+  auto held = [gate](Progress*) {
+    gate.wait();
+    return small_volume();
+  };
+  store.add_source("h1", "h1", "test", held);
+  store.add_source("h2", "h2", "test", held);
+  EXPECT_EQ(snapshot_of(store, "h1").state, LoadState::Loading);
+  EXPECT_EQ(snapshot_of(store, "h2").state, LoadState::Loading);
+  store.add_source("d", "d", "test", [](Progress*) { return small_volume(); });
+  EXPECT_EQ(snapshot_of(store, "d").state, LoadState::Unloaded) << "queued past max_loaded";
+  EXPECT_FALSE(store.request_load("d"));
+  release.set_value();
+  ASSERT_TRUE(store.wait_loaded("h1", 20));
+  ASSERT_TRUE(store.wait_loaded("h2", 20));
+  EXPECT_TRUE(store.request_load("d"));
+  ASSERT_TRUE(store.wait_loaded("d", 20));
+  EXPECT_EQ(snapshot_of(store, "d").state, LoadState::Ready);
 }
 
 }  // namespace
