@@ -465,12 +465,30 @@ TEST(HostileHttp, ConnectionCapsRefuseTheExcessAt503) {
   EXPECT_NE(fifth.error().value("error", "").find("max_connections_per_client"), std::string::npos) << fifth.body;
   EXPECT_EQ(s.get("/v1/volumes").status, 200);
   // The total cap: two more from another address fill it; the next is 503.
-  for (int i = 0; i < 2; ++i) held.push_back(connect_from(s.port, "127.0.0.3"));
+  // Connections are counted when their thread starts, not in accept order,
+  // so a probe can take a slot first and one of the two is refused: a held
+  // socket that became readable was refused and is connected again.
+  std::vector<int> filler;
+  for (int i = 0; i < 2; ++i) filler.push_back(connect_from(s.port, "127.0.0.3"));
+  const auto refill = [&] {
+    for (int& fd : filler) {
+      pollfd p{fd, POLLIN, 0};
+      if (::poll(&p, 1, 0) == 0) continue;
+      ::close(fd);
+      fd = connect_from(s.port, "127.0.0.3");
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+  };
   Answer over;
   EXPECT_TRUE(faults::wait_until(
-      [&] { return (over = round_trip(s.port, request(s.port, "GET", "/v1/volumes", "", {}), 10, "127.0.0.4")).status == 503; },
+      [&] {
+        refill();
+        over = round_trip(s.port, request(s.port, "GET", "/v1/volumes", "", {}), 10, "127.0.0.4");
+        return over.status == 503;
+      },
       10))
       << over.head;
+  held.insert(held.end(), filler.begin(), filler.end());
   EXPECT_NE(over.error().value("error", "").find("(max_connections)"), std::string::npos) << over.body;
   // Closing them frees the slots.
   for (int fd : held) ::close(fd);
