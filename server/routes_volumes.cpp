@@ -1,0 +1,198 @@
+// Volumes: GET /v1/volumes, GET /v1/volumes/{id}, POST /v1/volumes (a file
+// or folder of the data root, an Orthanc series, a DICOMweb series).
+
+#include "server/server_impl.h"
+
+#include <httplib.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "io/error.h"
+#include "server/dicomweb.h"
+#include "server/orthanc.h"
+#include "server/paths.h"
+
+namespace isocast::server {
+
+namespace fs = std::filesystem;
+
+// ---------------------------------------------------------------------------
+// Volumes
+
+json volume_summary(const VolumeSnapshot& v) {
+  json j{{"id", v.id},       {"name", v.name},         {"source", v.source},
+         {"status", to_string(v.state)}, {"progress", v.progress}, {"stage", v.stage}};
+  if (v.state == LoadState::Failed || v.state == LoadState::Gone) j["error"] = v.error;
+  return j;
+}
+
+void Server::Impl::get_volumes(const httplib::Request&, httplib::Response& res) {
+  json list = json::array();
+  for (const VolumeSnapshot& v : volumes.list()) list.push_back(volume_summary(v));
+  send_json(res, list);
+}
+
+void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& res) {
+  const std::string id = req.matches[1];
+  if (const std::string gone = volumes.verify(id); !gone.empty()) throw HttpError(410, gone, "id");
+  if (!volumes.request_load(id)) throw too_many_loading();
+  VolumeSnapshot v;
+  if (!volumes.find(id, &v)) throw HttpError(404, "no volume with id \"" + id + "\"", "id");
+  json j = volume_summary(v);
+  if (v.info) {
+    const VolumeInfo& info = *v.info;
+    j["dims"] = info.dims;
+    j["spacing"] = {info.spacing.x, info.spacing.y, info.spacing.z};
+    j["affine"] = mat_json(info.affine);
+    j["modality"] = info.modality;
+    j["description"] = info.description;
+    j["sample_type"] = info.sample_type;
+    j["warnings"] = info.warnings;
+    j["default_iso"] = info.default_iso;
+    j["histogram"] = {{"min", info.histogram.min}, {"max", info.histogram.max},
+                      {"bins", info.histogram.bins}};
+    if (info.has_window) j["window"] = {{"center", info.window_center}, {"width", info.window_width}};
+  }
+  send_json(res, j);
+}
+
+void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& res) {
+  const json j = parse_body(req);
+  only_keys(j, "", {"path", "orthanc", "dicomweb"});
+  if (j.contains("orthanc") + j.contains("path") + j.contains("dicomweb") > 1)
+    throw HttpError(400, "body: give one of \"path\", \"orthanc\" and \"dicomweb\"", "body");
+  if (j.contains("orthanc")) return post_orthanc_volume(j["orthanc"], res);
+  if (j.contains("dicomweb")) return post_dicomweb_volume(j["dicomweb"], res);
+  const std::string rel = get_string(j, "path", true);
+  if (!config.data) throw HttpError(403, "path: the server has no data folder (--data)", "path");
+  std::filesystem::path resolved;
+  switch (confine(*config.data, rel, &resolved)) {
+    case PathCheck::Invalid:
+      throw HttpError(400, "path: must be a relative path inside the data folder", "path");
+    case PathCheck::Outside:
+      throw HttpError(403, "path: leads outside the data folder", "path");
+    case PathCheck::Missing:
+      throw HttpError(404, "path: no such file or folder in the data folder", "path");
+    case PathCheck::Ok:
+      break;
+  }
+  // One id per file, however the path was spelled.
+  const fs::path root = fs::weakly_canonical(*config.data);
+  const std::string id = volumes.add_file(resolved, resolved.lexically_relative(root).generic_string());
+  send_added(id, res);
+}
+
+// The answer to a POST /v1/volumes: the volume's summary, 200 when ready,
+// 202 while it loads, 503 when max_volumes volumes are all still loading
+// (nothing queued: it loads when asked again).
+void Server::Impl::send_added(const std::string& id, httplib::Response& res) {
+  VolumeSnapshot v;
+  volumes.find(id, &v);
+  if (v.state == LoadState::Unloaded && !volumes.request_load(id)) throw too_many_loading();
+  volumes.find(id, &v);
+  send_json(res, volume_summary(v), v.state == LoadState::Ready ? 200 : 202);
+}
+
+// {"orthanc": {"url": ..., "series": UID}}: only from the configured server.
+void Server::Impl::post_orthanc_volume(const json& o, httplib::Response& res) {
+  if (!o.is_object()) throw HttpError(400, "orthanc: must be an object", "orthanc");
+  only_keys(o, "orthanc", {"url", "series"});
+  if (config.orthanc.empty())
+    throw HttpError(403, "orthanc: the server has no Orthanc source (--orthanc)", "orthanc");
+  std::string url = config.orthanc;
+  while (url.size() > 1 && url.back() == '/') url.pop_back();
+  if (o.contains("url")) {
+    std::string asked = get_string(o, "url", false);
+    while (asked.size() > 1 && asked.back() == '/') asked.pop_back();
+    if (asked != url) throw HttpError(403, "orthanc.url: only the configured Orthanc server", "orthanc.url");
+  }
+  if (!o.contains("series") || !o["series"].is_string() || o["series"].get<std::string>().empty())
+    throw HttpError(400, "orthanc.series: a SeriesInstanceUID is required", "orthanc.series");
+  const std::string uid = o["series"];
+  // The id keys on the series' instances and LastUpdate as Orthanc says now
+  // (none when it cannot be asked: the load then reports why).
+  std::string state;
+  try {
+    state = orthanc_series_state(url, uid);
+  } catch (const IoError&) {
+  }
+  const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid + "\n" + state)).substr(0, 12);
+  const std::string key = "orthanc\n" + url + "\n" + uid;
+  const std::string got = volumes.add_source(
+      id, "Orthanc series " + uid, "orthanc",
+      [url, uid, state](Progress* p) { return load_orthanc_series(url, uid, p, state); }, key, state);
+  send_added(got, res);
+}
+
+std::string without_trailing_slash(std::string url) {
+  while (url.size() > 1 && url.back() == '/') url.pop_back();
+  return url;
+}
+
+// {"dicomweb": {"url": ..., "study": UID, "series": UID}}: WADO-RS, only
+// from the configured DICOMweb root (or the Orthanc server's /dicom-web).
+void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
+  if (!d.is_object()) throw HttpError(400, "dicomweb: must be an object", "dicomweb");
+  only_keys(d, "dicomweb", {"url", "study", "series"});
+  std::string root = config.dicomweb;
+  if (root.empty() && !config.orthanc.empty()) root = without_trailing_slash(config.orthanc) + "/dicom-web";
+  if (root.empty())
+    throw HttpError(403, "dicomweb: the server has no DICOMweb source (--dicomweb or --orthanc)", "dicomweb");
+  root = without_trailing_slash(root);
+  if (d.contains("url") && without_trailing_slash(get_string(d, "url", false)) != root)
+    throw HttpError(403, "dicomweb.url: only the configured DICOMweb server", "dicomweb.url");
+  std::string uids[2];
+  const char* keys[2] = {"study", "series"};
+  for (int k = 0; k < 2; ++k) {
+    const std::string field = std::string("dicomweb.") + keys[k];
+    if (!d.contains(keys[k]) || !d[keys[k]].is_string() || d[keys[k]].get<std::string>().empty())
+      throw HttpError(400, field + ": a UID is required", field);
+    uids[k] = d[keys[k]];
+    if (uids[k].size() > 64 || uids[k].find_first_not_of("0123456789.") != std::string::npos)
+      throw HttpError(400, field + ": not a DICOM UID (digits and dots, at most 64)", field);
+  }
+  const std::string study = uids[0], series = uids[1];
+  // The id keys on the SOP Instance UIDs and the ETag / Last-Modified of a
+  // QIDO-RS answer (none when the server does not answer QIDO-RS).
+  std::string state;
+  try {
+    state = dicomweb_series_state(root, study, series);
+  } catch (const IoError&) {
+  }
+  const std::string id = "w-" + hex64(fnv1a(root + "\n" + study + "\n" + series + "\n" + state)).substr(0, 12);
+  const std::string key = "dicomweb\n" + root + "\n" + study + "\n" + series;
+  const std::string got = volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
+    return load_dicomweb_series(root, study, series, p);
+  }, key, state);
+  send_added(got, res);
+}
+
+// Renders, frames, projections and shells of a volume whose source changed.
+void Server::Impl::drop_volume(const std::string& id) {
+  render_cache.erase_if([&](const std::string&, const RenderPtr& e) { return e->volume == id; });
+  const std::string prefix = id + "\n";
+  shell_cache.erase_if([&](const std::string& key, const ShellPtr&) { return key.rfind(prefix, 0) == 0; });
+}
+
+// The volume, Ready and with its source unchanged (a stat of its files).
+VolumeSnapshot Server::Impl::ready_volume(const std::string& id, bool check) {
+  if (const std::string gone = check ? volumes.verify(id) : ""; !gone.empty())
+    throw HttpError(410, "volume: " + gone, "volume");
+  VolumeSnapshot v;
+  if (!volumes.find(id, &v)) throw HttpError(404, "volume: no volume with id \"" + id + "\"", "volume");
+  if (v.state == LoadState::Gone) throw HttpError(410, "volume: " + v.error, "volume");
+  if (v.state == LoadState::Unloaded && !volumes.request_load(id)) throw too_many_loading();
+  if (v.state == LoadState::Failed) throw HttpError(422, "volume: failed to load: " + v.error, "volume");
+  if (v.state != LoadState::Ready)
+    throw HttpError(409, "volume: still loading (GET /v1/volumes/" + id + " reports progress)", "volume");
+  return v;
+}
+
+}  // namespace isocast::server
