@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "cli/command.h"
+#include "cli/inputs.h"
 #include "cli/svg_chart.h"
 #include "io/error.h"
 #include "io/load.h"
@@ -33,7 +34,8 @@ double ms_since(Clock::time_point a) {
 }
 
 struct BenchOptions {
-  std::string input, series, csv, svg, name;
+  std::string input, csv, svg, name;
+  VolumeChoice choice;
   double iso = std::nan("");
   std::vector<int> sizes{256, 512, 1024};
   std::vector<std::string> projections{"orthographic", "perspective"};
@@ -157,9 +159,7 @@ int run_bench(const BenchOptions& opt) {
     volume = make_phantom("head");
     if (dataset.empty()) dataset = "head phantom";
   } else {
-    LoadOptions lo;
-    if (!opt.series.empty()) lo.series_uid = opt.series;
-    volume = load_volume(opt.input, lo);
+    volume = load_volume(opt.input, load_options(opt.input, opt.choice));
     if (dataset.empty()) dataset = opt.input;
   }
   const Grid grid = Grid::from_volume(volume);
@@ -315,7 +315,7 @@ void add_bench_command(CLI::App& app) {
   CLI::App* sub = app.add_subcommand(
       "bench", "Measure render time against depth error: isocast vs fixed-step ray casting");
   sub->add_option("--input", opt->input, "Volume to render (default: the head phantom)");
-  sub->add_option("--series", opt->series, "DICOM SeriesInstanceUID");
+  add_volume_choice(sub, &opt->choice);
   sub->add_option("--name", opt->name, "Dataset name for the table and CSV");
   sub->add_option("--iso", opt->iso, "Iso-value (default: 400 HU when in range)");
   sub->add_option("--sizes", opt->sizes, "Image sizes (square)")->delimiter(',');

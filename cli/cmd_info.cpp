@@ -1,13 +1,16 @@
-// `isocast info PATH`: what a NIfTI / NRRD file or a DICOM folder holds.
+// `isocast info PATH`: what a NIfTI / NRRD file or a DICOM folder holds, by
+// SeriesNumber (server/series_list.h, as GET /v1/series lists it).
 #include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <memory>
+#include <optional>
 #include <nlohmann/json.hpp>
 #include <sstream>
 
 #include "cli/command.h"
 #include "io/load.h"
+#include "server/series_list.h"
 
 namespace isocast::cli {
 namespace {
@@ -39,26 +42,11 @@ std::string orientation(const Mat4& m) {
 // Negative zeros print as 0.
 double tidy(double x) { return x == 0 ? 0.0 : x; }
 
-nlohmann::json to_json(const SeriesInfo& s) {
-  nlohmann::json affine = nlohmann::json::array();
-  for (int r = 0; r < 4; ++r)
-    affine.push_back({tidy(s.affine(r, 0)), tidy(s.affine(r, 1)), tidy(s.affine(r, 2)), tidy(s.affine(r, 3))});
-  return {{"uid", s.uid ? nlohmann::json(*s.uid) : nlohmann::json(nullptr)},
-          {"dims", {s.dims[0], s.dims[1], s.dims[2]}},
-          {"spacing", {s.spacing.x, s.spacing.y, s.spacing.z}},
-          {"affine", affine},
-          {"modality", s.modality},
-          {"description", s.description},
-          {"type", to_string(s.type)},
-          {"files", s.files},
-          {"confidence", s.confidence},
-          {"warnings", s.warnings},
-          {"problems", s.problems}};
-}
-
-void print_text(const SeriesInfo& s, std::size_t n, std::size_t count) {
+void print_text(const SeriesInfo& s, std::optional<long> number, std::size_t n, std::size_t count) {
   std::ostringstream o;
-  o << "series " << n + 1 << " of " << count << ": " << (s.uid ? *s.uid : "(no UID)") << "\n"
+  o << "series " << n + 1 << " of " << count << ": " << (s.uid ? *s.uid : "(no UID)") << "\n";
+  if (number) o << "  number:      " << *number << " (SeriesNumber)\n";
+  o
     << "  dims:        " << s.dims[0] << " x " << s.dims[1] << " x " << s.dims[2] << "\n"
     << "  spacing:     " << s.spacing.x << " x " << s.spacing.y << " x " << s.spacing.z << " mm\n"
     << "  orientation: " << orientation(s.affine) << " (direction of +i, +j, +k in LPS)\n"
@@ -84,15 +72,15 @@ void run_info(const InfoOptions& opt) {
   if (!opt.series.empty()) load.series_uid = opt.series;
   load.allow_nonuniform = opt.allow_nonuniform;
   load.volume_index = opt.volume_index;
-  const auto series = describe(opt.path, load);
+  const auto series = list_series(opt.path, load);
   if (opt.json) {
     nlohmann::json out = {{"series", nlohmann::json::array()}};
-    for (const auto& s : series) out["series"].push_back(to_json(s));
+    for (const auto& s : series) out["series"].push_back(series_json(s.info, s.number));
     std::cout << out.dump(2) << "\n";
     return;
   }
   std::cout << opt.path << ": " << series.size() << " series\n";
-  for (std::size_t n = 0; n < series.size(); ++n) print_text(series[n], n, series.size());
+  for (std::size_t n = 0; n < series.size(); ++n) print_text(series[n].info, series[n].number, n, series.size());
 }
 
 void add_info_command(CLI::App& app) {

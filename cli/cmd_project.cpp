@@ -21,7 +21,8 @@ namespace isocast::cli {
 namespace {
 
 struct ProjectOptions {
-  std::string input, spec, out, values, series;
+  std::string input, spec, out, values;
+  VolumeChoice choice;
   bool stats = false;
   int threads = 0;
 };
@@ -41,7 +42,7 @@ void run_project(const ProjectOptions& opt) {
     throw std::invalid_argument("nothing to do: give --out, --values or --stats");
   // The spec's text first (a missing file fails before any loading), then the volume.
   const std::string spec_text = read_text(opt.spec, "projection spec");
-  Volume volume = load_input(opt.input, opt.series);
+  Volume volume = load_input(opt.input, opt.choice);
   const std::optional<Window> volume_window = volume.window;
   const Grid grid = Grid::from_volume(volume);
   volume = Volume{};
@@ -79,7 +80,7 @@ void add_project_command(CLI::App& app) {
   cmd->add_option("--out", opt->out, "Windowed grey image (PNG; black where nothing is projected)");
   cmd->add_option("--values", opt->values,
                   "Projected values (float32 EXR, one channel named Z as the depth buffers; NaN: nothing)");
-  cmd->add_option("--series", opt->series, "DICOM SeriesInstanceUID, when the folder holds several");
+  add_volume_choice(cmd, &opt->choice);
   cmd->add_flag("--stats", opt->stats, "Print one JSON line of timings and counters");
   cmd->add_option("--threads", opt->threads, "Worker threads (default: all cores)")->check(CLI::Range(0, 1024));
   cmd->callback([opt] { run_project(*opt); });

@@ -36,7 +36,8 @@ namespace isocast::cli {
 namespace {
 
 struct RenderOptions {
-  std::string input, scene, out, depth, series, keep;
+  std::string input, scene, out, depth, keep;
+  VolumeChoice choice;
   bool stats = false;
   int repeat = 1;
   int threads = 0;
@@ -99,7 +100,9 @@ void run_render(const RenderOptions& opt) {
   // Load.
   const auto t0 = Clock::now();
   SourceIdentity identity;
-  Volume volume = load_input(opt.input, opt.series, opt.keep.empty() ? nullptr : &identity);
+  if (!opt.keep.empty() && (opt.choice.volume_index != 0 || opt.choice.allow_nonuniform))
+    throw std::invalid_argument("--keep records the input and --series only: not with --volume-index or --allow-nonuniform");
+  Volume volume = load_input(opt.input, opt.choice, opt.keep.empty() ? nullptr : &identity);
   const Grid grid = Grid::from_volume(volume);
   volume = Volume{};
   const auto t1 = Clock::now();
@@ -128,7 +131,7 @@ void run_render(const RenderOptions& opt) {
   const auto t3 = Clock::now();
   if (!opt.out.empty()) write_png(rgb(image), opt.out);
   if (!opt.depth.empty()) write_depth_exr(nearest_depth(frame), frame.width, frame.height, opt.depth);
-  if (!opt.keep.empty()) write_kept(opt.keep, scene, frame, opt.input, opt.series, identity);
+  if (!opt.keep.empty()) write_kept(opt.keep, scene, frame, opt.input, opt.choice.series, identity);
   const auto t4 = Clock::now();
   if (!opt.stats) return;
   const LayerStats& st = frame.stats;
@@ -159,7 +162,7 @@ void add_render_command(CLI::App& app) {
   cmd->add_option("--out", opt->out, "Shaded image (PNG)");
   cmd->add_option("--depth", opt->depth, "Depth of the nearest tissue, mm (EXR, channel Z)");
   cmd->add_option("--keep", opt->keep, "Keep the scene and the depth layers (EXR) in this folder, for isocast composite DIR");
-  cmd->add_option("--series", opt->series, "DICOM SeriesInstanceUID, when the folder holds several");
+  add_volume_choice(cmd, &opt->choice);
   cmd->add_flag("--stats", opt->stats, "Print one JSON line of timings and counters");
   cmd->add_option("--repeat", opt->repeat, "Render the frame N times (timings: best, median)")
       ->check(CLI::Range(1, 100000));

@@ -5,6 +5,9 @@
 #include <filesystem>
 #include <string>
 
+#include <CLI/CLI.hpp>
+
+#include "io/load.h"
 #include "io/load_identity.h"
 #include "io/volume.h"
 
@@ -13,7 +16,25 @@ namespace isocast::cli {
 // The whole file; IoError "cannot open the <what>" naming the path.
 std::string read_text(const std::filesystem::path& path, const char* what);
 
-// load_volume(input) with the series chosen by UID when given; the head
+// Which volume of the input: --series (a SeriesInstanceUID, io's "UID#2",
+// or a SeriesNumber), --volume-index, --allow-nonuniform.
+struct VolumeChoice {
+  std::string series;
+  int volume_index = 0;
+  bool allow_nonuniform = false;
+};
+void add_volume_choice(CLI::App* cmd, VolumeChoice* choice);
+
+// The LoadOptions of a choice; a SeriesNumber is resolved to its UID from
+// input's headers (std::invalid_argument "series.number: ..." naming the
+// numbers there are, when none or several have it).
+LoadOptions load_options(const std::string& input, const VolumeChoice& choice);
+
+// load_volume(input, load_options(input, choice)); the head phantom (or the
+// first phantom there is) when input is empty. *identity as below.
+Volume load_input(const std::string& input, const VolumeChoice& choice, SourceIdentity* identity = nullptr);
+
+// load_volume(input) with the series chosen by UID (or number) when given; the head
 // phantom (or the first phantom there is) when input is empty. *identity
 // (when given): the input's files as named before the load and as the load
 // read them (absolute paths; empty for a phantom).

@@ -13,7 +13,7 @@ add_custom_command(
   VERBATIM)
 
 add_library(isocast_server STATIC
-  config.cpp paths.cpp volume_store.cpp render_queue.cpp connection.cpp http_guard.cpp orthanc.cpp dicomweb.cpp respond.cpp server.cpp
+  config.cpp paths.cpp volume_store.cpp render_queue.cpp connection.cpp http_guard.cpp orthanc.cpp dicomweb.cpp respond.cpp series_list.cpp server.cpp
   routes_volumes.cpp routes_renders.cpp routes_shells.cpp routes_projections.cpp routes_metrics.cpp
   ${ISOCAST_WEB_CPP})
 target_link_libraries(isocast_server PUBLIC isocast_core

@@ -18,6 +18,7 @@
 #include "server/dicomweb.h"
 #include "server/orthanc.h"
 #include "server/paths.h"
+#include "server/series_list.h"
 
 namespace isocast::server {
 
@@ -63,29 +64,109 @@ void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& re
   send_json(res, j);
 }
 
-void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& res) {
-  const json j = parse_body(req);
-  only_keys(j, "", {"path", "orthanc", "dicomweb"});
-  if (j.contains("orthanc") + j.contains("path") + j.contains("dicomweb") > 1)
-    throw HttpError(400, "body: give one of \"path\", \"orthanc\" and \"dicomweb\"", "body");
-  if (j.contains("orthanc")) return post_orthanc_volume(j["orthanc"], res);
-  if (j.contains("dicomweb")) return post_dicomweb_volume(j["dicomweb"], res);
-  const std::string rel = get_string(j, "path", true);
-  if (!config.data) throw HttpError(403, "path: the server has no data folder (--data)", "path");
+// A client's path (the "path" field, or GET /v1/series?path=) resolved
+// inside the data folder; refusals name `field`.
+fs::path Server::Impl::confined(const std::string& rel, const std::string& field) const {
+  if (!config.data) throw HttpError(403, field + ": the server has no data folder (--data)", field);
   std::filesystem::path resolved;
   switch (confine(*config.data, rel, &resolved)) {
     case PathCheck::Invalid:
-      throw HttpError(400, "path: must be a relative path inside the data folder", "path");
+      throw HttpError(400, field + ": must be a relative path inside the data folder", field);
     case PathCheck::Outside:
-      throw HttpError(403, "path: leads outside the data folder", "path");
+      throw HttpError(403, field + ": leads outside the data folder", field);
     case PathCheck::Missing:
-      throw HttpError(404, "path: no such file or folder in the data folder", "path");
+      throw HttpError(404, field + ": no such file or folder in the data folder", field);
     case PathCheck::Ok:
       break;
   }
+  return resolved;
+}
+
+// The series of a file or folder under the data root, headers only.
+std::vector<NumberedSeries> Server::Impl::series_of(const fs::path& resolved) const {
+  LoadOptions options;
+  options.root = data_root.get();
+  try {
+    std::vector<NumberedSeries> list = list_series(resolved, options);
+    for (NumberedSeries& n : list) {
+      for (std::string& w : n.info.warnings) w = data_root->relative_message(w);
+      for (std::string& p : n.info.problems) p = data_root->relative_message(p);
+    }
+    return list;
+  } catch (const IoError& e) {
+    throw IoError("", data_root->relative_message(e.what()));
+  }
+}
+
+// GET /v1/series?path=REL: {"series": [entries of `isocast info --json`
+// plus "number"]}, ordered by SeriesNumber; no samples are loaded.
+void Server::Impl::get_series(const httplib::Request& req, httplib::Response& res) {
+  for (const auto& [key, value] : req.params)
+    if (key != "path") throw HttpError(400, key + ": unknown query parameter", key);
+  if (!req.has_param("path")) throw HttpError(400, "path: required (GET /v1/series?path=REL)", "path");
+  const std::vector<NumberedSeries> list = series_of(confined(req.get_param_value("path"), "path"));
+  json out = json::array();
+  for (const NumberedSeries& n : list) out.push_back(series_json(n.info, n.number));
+  send_json(res, {{"series", out}});
+}
+
+// "series": "UID" or {"number": N}, "volume_index", "allow_nonuniform" of
+// a path's POST /v1/volumes; a number is resolved to its UID here.
+LoadChoice Server::Impl::load_choice(const json& j, const fs::path& resolved) const {
+  LoadChoice c;
+  if (j.contains("volume_index")) {
+    const json& v = j["volume_index"];
+    if (!v.is_number_integer() || v.get<std::int64_t>() < 0 || v.get<std::int64_t>() > 1000000)
+      throw HttpError(400, "volume_index: must be an integer from 0 (the volume of a 4D file or time series)",
+                      "volume_index");
+    c.volume_index = v.get<int>();
+  }
+  if (j.contains("allow_nonuniform")) {
+    if (!j["allow_nonuniform"].is_boolean())
+      throw HttpError(400, "allow_nonuniform: must be true or false", "allow_nonuniform");
+    c.allow_nonuniform = j["allow_nonuniform"].get<bool>();
+  }
+  if (!j.contains("series")) return c;
+  const json& s = j["series"];
+  if (s.is_string()) {
+    const std::string uid = s.get<std::string>();
+    // A UID (digits and dots, at most 64), or io's "UID#2" for a part of one.
+    const std::string base = uid.substr(0, uid.find('#'));
+    const std::string part = uid.find('#') == std::string::npos ? "1" : uid.substr(uid.find('#') + 1);
+    if (base.empty() || base.size() > 64 || base.find_first_not_of("0123456789.") != std::string::npos ||
+        part.empty() || part.find_first_not_of("0123456789") != std::string::npos)
+      throw HttpError(400, "series: not a SeriesInstanceUID (digits and dots, at most 64; \"UID#2\" for a part)",
+                      "series");
+    c.series_uid = uid;
+    return c;
+  }
+  if (!s.is_object()) throw HttpError(400, "series: must be a SeriesInstanceUID or {\"number\": N}", "series");
+  only_keys(s, "series", {"number"});
+  if (!s.contains("number") || !s["number"].is_number_integer())
+    throw HttpError(400, "series.number: must be an integer (the SeriesNumber)", "series.number");
+  try {
+    c.series_uid = series_uid_of_number(series_of(resolved), s["number"].get<long>());
+  } catch (const std::invalid_argument& e) {
+    throw HttpError(404, e.what(), "series.number");
+  }
+  return c;
+}
+
+void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& res) {
+  const json j = parse_body(req);
+  only_keys(j, "", {"path", "orthanc", "dicomweb", "series", "volume_index", "allow_nonuniform"});
+  if (j.contains("orthanc") + j.contains("path") + j.contains("dicomweb") > 1)
+    throw HttpError(400, "body: give one of \"path\", \"orthanc\" and \"dicomweb\"", "body");
+  if (!j.contains("path"))
+    for (const char* k : {"series", "volume_index", "allow_nonuniform"})
+      if (j.contains(k)) throw HttpError(400, std::string(k) + ": only with \"path\"", k);
+  if (j.contains("orthanc")) return post_orthanc_volume(j["orthanc"], res);
+  if (j.contains("dicomweb")) return post_dicomweb_volume(j["dicomweb"], res);
+  const fs::path resolved = confined(get_string(j, "path", true), "path");
+  const LoadChoice choice = load_choice(j, resolved);
   // One id per file, however the path was spelled.
   const fs::path root = fs::weakly_canonical(*config.data);
-  const std::string id = volumes.add_file(resolved, resolved.lexically_relative(root).generic_string());
+  const std::string id = volumes.add_file(resolved, resolved.lexically_relative(root).generic_string(), choice);
   send_added(id, res);
 }
 

@@ -30,6 +30,7 @@
 #include "server/lru_cache.h"
 #include "server/render_queue.h"
 #include "server/respond.h"
+#include "server/series_list.h"
 #include "server/server.h"
 #include "server/volume_store.h"
 
@@ -114,6 +115,9 @@ struct Server::Impl {
   }
 
   ServerConfig config;
+  // Files open only inside it (null without --data).
+  std::shared_ptr<const InputRoot> data_root =
+      config.data ? std::make_shared<const InputRoot>(*config.data) : nullptr;
   VolumeStore volumes;
   LruCache<RenderPtr> render_cache;
   LruCache<ShellPtr> shell_cache;
@@ -162,6 +166,10 @@ struct Server::Impl {
                    const std::string& quality, const std::string& client, bool* cache_hit);
   RenderPtr stored(const std::string& id);
 
+  std::filesystem::path confined(const std::string& rel, const std::string& field) const;
+  std::vector<NumberedSeries> series_of(const std::filesystem::path& resolved) const;
+  LoadChoice load_choice(const json& body, const std::filesystem::path& resolved) const;
+  void get_series(const httplib::Request&, httplib::Response&);
   void get_volumes(const httplib::Request&, httplib::Response&);
   void get_volume(const httplib::Request&, httplib::Response&);
   void post_volume(const httplib::Request&, httplib::Response&);

@@ -13,6 +13,7 @@
 #include "io/progress.h"
 #include "render/scene.h"
 #include "samples/phantoms.h"
+#include "server/lru_cache.h"
 
 namespace isocast::server {
 
@@ -34,6 +35,7 @@ struct VolumeStore::FileSource {
   std::shared_ptr<ReadLog> read;
   std::filesystem::path root;  // the data folder: changes are named relative to it
   std::string relative;
+  std::string choice;  // LoadChoice::key()
 };
 
 using Clock = std::chrono::steady_clock;
@@ -360,7 +362,14 @@ void VolumeStore::add_phantom(const std::string& name) {
   order_.push_back(name);
 }
 
-std::string VolumeStore::add_file(const std::filesystem::path& resolved, const std::string& relative) {
+std::string LoadChoice::key() const {
+  if (!series_uid && volume_index == 0 && !allow_nonuniform) return "";
+  return "\nseries=" + series_uid.value_or("") + "\nvolume_index=" + std::to_string(volume_index) +
+         "\nallow_nonuniform=" + (allow_nonuniform ? "1" : "0");
+}
+
+std::string VolumeStore::add_file(const std::filesystem::path& resolved, const std::string& relative,
+                                  const LoadChoice& choice) {
   // The data folder's absolute path, which clients never see: errors name
   // files relative to it.
   const std::string full = resolved.string();
@@ -375,7 +384,7 @@ std::string VolumeStore::add_file(const std::filesystem::path& resolved, const s
   std::shared_ptr<const FileSource> before;
   {
     std::lock_guard lock(mutex_);
-    if (auto it = latest_.find("file\n" + relative); it != latest_.end()) {
+    if (auto it = latest_.find("file\n" + relative + choice.key()); it != latest_.end()) {
       previous = it->second;
       before = entries_.at(previous)->file;
     }
@@ -400,12 +409,17 @@ std::string VolumeStore::add_file(const std::filesystem::path& resolved, const s
   file->read = std::make_shared<ReadLog>();
   file->root = root_text;
   file->relative = relative;
-  const std::string id = file_id(relative, file->named.digest());
+  file->choice = choice.key();
+  const std::string id =
+      file_id(relative, file->named.digest() ^ (file->choice.empty() ? 0 : fnv1a(file->choice)));
   std::shared_ptr<ReadLog> log = file->read;
   // Files open only inside the data folder (options_.root).
   std::shared_ptr<const InputRoot> root = options_.root;
-  return add_entry(id, relative, "file", [resolved, root, log](Progress* progress) {
+  return add_entry(id, relative, "file", [resolved, root, log, choice](Progress* progress) {
     LoadOptions options;
+    options.series_uid = choice.series_uid;
+    options.volume_index = choice.volume_index;
+    options.allow_nonuniform = choice.allow_nonuniform;
     options.progress = progress;
     options.read_log = log.get();
     options.root = root.get();
@@ -454,7 +468,7 @@ std::string VolumeStore::add_entry(const std::string& id, const std::string& nam
                                    std::function<Volume(Progress*)> loader, std::shared_ptr<const FileSource> file) {
   {
     std::lock_guard lock(mutex_);
-    if (file) latest_["file\n" + file->relative] = id;
+    if (file) latest_["file\n" + file->relative + file->choice] = id;
     if (!entries_.count(id)) {
       auto e = std::make_unique<Entry>();
       e->snap.id = id;

@@ -18,6 +18,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -62,6 +63,16 @@ struct VolumeSnapshot {
   std::shared_ptr<const VolumeInfo> info;
 };
 
+// Which volume of a file or folder to load (POST /v1/volumes "series",
+// "volume_index", "allow_nonuniform"; io/load.h LoadOptions). Part of the
+// volume's id: each choice of the same path is its own volume.
+struct LoadChoice {
+  std::optional<std::string> series_uid;
+  int volume_index = 0;
+  bool allow_nonuniform = false;
+  std::string key() const;  // "" for the default choice
+};
+
 class VolumeStore {
  public:
   struct Options {
@@ -93,7 +104,8 @@ class VolumeStore {
   // The same id again while the files
   // the last load of this path read are unchanged; when they changed, that
   // volume is Gone and the path gets a new id.
-  std::string add_file(const std::filesystem::path& resolved, const std::string& relative);
+  std::string add_file(const std::filesystem::path& resolved, const std::string& relative,
+                       const LoadChoice& choice = {});
   // Registers a volume made by `loader` (run on a loader thread) under
   // `id`, queues its load and returns the id. `key` (when not empty) names
   // a remote series and `state` what its source said of it (instances,

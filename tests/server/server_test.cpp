@@ -31,6 +31,7 @@
 #include "server/paths.h"
 #include "server/render_queue.h"
 #include "server/server.h"
+#include "tests/server/running.h"
 #include "tests/common/testing.h"
 
 namespace isocast::server {
@@ -44,40 +45,6 @@ std::vector<std::uint8_t> bytes_of(const std::string& s) { return {s.begin(), s.
 fs::path write_file(const fs::path& p, const std::string& body) {
   std::ofstream(p, std::ios::binary) << body;
   return p;
-}
-
-// A running server plus a client for it.
-struct Running {
-  explicit Running(ServerConfig c) : server(std::move(c)) {
-    server.start();
-    client = std::make_unique<httplib::Client>("127.0.0.1", server.port());
-    client->set_read_timeout(120, 0);
-  }
-  // Polls the volume until it is ready (bounded).
-  json wait_ready(const std::string& id) {
-    for (int i = 0; i < 600; ++i) {
-      auto r = client->Get("/v1/volumes/" + id);
-      if (!r) break;
-      json j = json::parse(r->body);
-      if (j["status"] != "loading" && j["status"] != "unloaded") return j;
-      std::this_thread::sleep_for(std::chrono::milliseconds(50));
-    }
-    ADD_FAILURE() << "volume " << id << " never loaded";
-    return {};
-  }
-  json metrics() { return json::parse(client->Get("/v1/metrics")->body); }
-  httplib::Result post(const std::string& path, const json& body, const httplib::Headers& h = {}) {
-    return client->Post(path.c_str(), h, body.dump(), "application/json");
-  }
-  Server server;
-  std::unique_ptr<httplib::Client> client;
-};
-
-ServerConfig test_config() {
-  ServerConfig c;
-  c.port = 0;
-  c.max_body_bytes = 64 * 1024;
-  return c;
 }
 
 // The cone phantom (32^3, world = index) rendered in-process as the server

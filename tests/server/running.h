@@ -1,0 +1,53 @@
+// The service in-process for the tests: a running Server on 127.0.0.1 (any
+// free port) and an httplib client for it.
+#pragma once
+
+#include <gtest/gtest.h>
+#include <httplib.h>
+
+#include <chrono>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <thread>
+
+#include "server/config.h"
+#include "server/server.h"
+
+namespace isocast::server {
+
+// A running server plus a client for it.
+struct Running {
+  explicit Running(ServerConfig c) : server(std::move(c)) {
+    server.start();
+    client = std::make_unique<httplib::Client>("127.0.0.1", server.port());
+    client->set_read_timeout(120, 0);
+  }
+  // Polls the volume until it is ready (bounded).
+  nlohmann::json wait_ready(const std::string& id) {
+    for (int i = 0; i < 600; ++i) {
+      auto r = client->Get("/v1/volumes/" + id);
+      if (!r) break;
+      nlohmann::json j = nlohmann::json::parse(r->body);
+      if (j["status"] != "loading" && j["status"] != "unloaded") return j;
+      std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    }
+    ADD_FAILURE() << "volume " << id << " never loaded";
+    return {};
+  }
+  nlohmann::json metrics() { return nlohmann::json::parse(client->Get("/v1/metrics")->body); }
+  httplib::Result post(const std::string& path, const nlohmann::json& body, const httplib::Headers& h = {}) {
+    return client->Post(path.c_str(), h, body.dump(), "application/json");
+  }
+  Server server;
+  std::unique_ptr<httplib::Client> client;
+};
+
+inline ServerConfig test_config() {
+  ServerConfig c;
+  c.port = 0;
+  c.max_body_bytes = 64 * 1024;
+  return c;
+}
+
+}  // namespace isocast::server
