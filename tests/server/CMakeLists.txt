@@ -3,6 +3,8 @@ isocast_test(test_server
   LIBS isocast_server isocast_render isocast_samples isocast_io isocast_image
        PkgConfig::HTTPLIB nlohmann_json::nlohmann_json Threads::Threads
   TIMEOUT 600)
+# series_test.cpp runs the isocast executable (--series, --volume-index).
+add_dependencies(test_server isocast)
 
 # Needs Debian's orthanc (scripts/setup.sh); starts it on loopback.
 isocast_test(test_server_orthanc

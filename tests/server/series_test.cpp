@@ -7,6 +7,8 @@
 #include <httplib.h>
 
 #include <algorithm>
+#include <fstream>
+#include <iterator>
 #include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
@@ -49,6 +51,11 @@ fs::path make_study(const fs::path& data) {
   std::sort(mr.begin(), mr.end());
   for (std::size_t i = 0; i < 30 && i < mr.size(); ++i) fs::copy_file(mr[i], study / "c" / mr[i].filename());
   return study;
+}
+
+std::string read_file(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 
 class SeriesTest : public ::testing::Test {
@@ -217,6 +224,32 @@ TEST_F(SeriesTest, RefusalsNameTheField) {
   refused({{"path", "../x"}, {"series", philips_uid}}, 403, "path");
   // Nothing was added by a refusal.
   EXPECT_EQ(json::parse(run->client->Get("/v1/volumes")->body).size(), 0u);
+}
+
+// The CLI's choice: --series by number is the same render as by UID;
+// --volume-index and --allow-nonuniform reach the loader.
+TEST_F(SeriesTest, CliTakesASeriesNumberAVolumeIndexAndAllowNonuniform) {
+  const std::string exe = testing::isocast_exe().string();
+  const fs::path out = testing::scratch_dir("out"), spec = out / "mip.json";
+  std::ofstream(spec) << R"({"mode": "mip", "width": 32, "height": 32})";
+  auto project = [&](const std::string& folder, const std::string& args, const std::string& png, std::string* log) {
+    return testing::run(exe + " project --input " + (study / folder).string() + " --spec " + spec.string() + " " +
+                            args + " --out " + (out / png).string(),
+                        log);
+  };
+  std::string log;
+  ASSERT_EQ(project("", "--series 201", "n.png", &log), 0) << log;
+  ASSERT_EQ(project("", "--series " + philips_uid, "u.png", &log), 0) << log;
+  EXPECT_EQ(read_file(out / "n.png"), read_file(out / "u.png"));
+  EXPECT_EQ(project("", "--series 7", "x.png", &log), 1);
+  EXPECT_NE(log.find("2, 4, 201"), std::string::npos) << log;
+  EXPECT_FALSE(fs::exists(out / "x.png"));
+  // The flags reach the loader: the MR has 2 time points, the GE CT's
+  // spacing is irregular (refused without the flag: SeriesTest above).
+  EXPECT_EQ(project("c", "--volume-index 2", "t2.png", &log), 1);
+  EXPECT_NE(log.find("volume_index 2 is out of range"), std::string::npos) << log;
+  EXPECT_EQ(project("a", "--allow-nonuniform", "ge.png", &log), 0) << log;
+  EXPECT_TRUE(fs::exists(out / "ge.png"));
 }
 
 TEST(SeriesList, NumbersAreReadFromTheHeadersAndChosenByNumber) {
