@@ -8,6 +8,7 @@ find_package(TBB CONFIG REQUIRED)
 find_package(DCMTK CONFIG REQUIRED)
 pkg_check_modules(OPENJPEG REQUIRED IMPORTED_TARGET libopenjp2)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)  # frames as JPEG (server/frame_codec.h)
 
 # niftilib's NIFTIConfig.cmake points at libraries that do not exist on
 # Debian (they live in the multiarch folder): make our own targets.

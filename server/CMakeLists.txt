@@ -13,12 +13,12 @@ add_custom_command(
   VERBATIM)
 
 add_library(isocast_server STATIC
-  config.cpp paths.cpp volume_store.cpp render_queue.cpp connection.cpp http_guard.cpp orthanc.cpp dicomweb.cpp respond.cpp series_list.cpp server.cpp
+  config.cpp paths.cpp volume_store.cpp render_queue.cpp connection.cpp http_guard.cpp orthanc.cpp dicomweb.cpp respond.cpp series_list.cpp frame_codec.cpp server.cpp
   routes_volumes.cpp routes_renders.cpp routes_shells.cpp routes_projections.cpp routes_metrics.cpp
   ${ISOCAST_WEB_CPP})
 target_link_libraries(isocast_server PUBLIC isocast_core
   PRIVATE isocast_io isocast_render isocast_samples isocast_image
-          PkgConfig::HTTPLIB nlohmann_json::nlohmann_json TBB::tbb Threads::Threads)
+          PkgConfig::HTTPLIB PkgConfig::TURBOJPEG nlohmann_json::nlohmann_json TBB::tbb Threads::Threads)
 
 # A small load benchmark: requests/s and latency percentiles over loopback.
 if(ISOCAST_BENCH)

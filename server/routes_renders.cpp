@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "io/image_io.h"
+#include "server/frame_codec.h"
 #include "render/scene_json.h"
 
 namespace isocast::server {
@@ -130,6 +131,8 @@ RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& v
     e->png = encode_png(image, e->png_level);
     e->encode_ms = ms_since(t0);
     e->etag = quote_etag(fnv1a(e->png.data(), e->png.size()));
+    e->jpeg = encode_frame(image, FrameFormat::Jpeg, quality, e->png_level);
+    e->jpeg_etag = quote_etag(fnv1a(e->jpeg.data(), e->jpeg.size()));
     metrics.rays += e->frame.stats.rays;
     ++metrics.renders;
     {
@@ -142,12 +145,29 @@ RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& v
   });
 }
 
-void send_png(const httplib::Request& req, httplib::Response& res, const RenderEntry& e,
-              const std::vector<std::uint8_t>& png, const std::string& etag) {
+// The frame format a request's Accept asks for (406 when neither PNG nor JPEG).
+FrameFormat accepted_format(const httplib::Request& req, const std::string& quality) {
+  const std::optional<FrameFormat> f =
+      frame_format(req.get_header_value("Accept"), req.has_header("Accept"), quality == "interactive");
+  if (!f) throw HttpError(406, "Accept: the frame is image/png or image/jpeg", "Accept");
+  return *f;
+}
+
+// A frame. POST answers are negotiated (Vary: Accept) and not cached; the
+// GETs of a stored render's image are content-addressed (the id derives
+// from the volume's identity and the scene), so immutable.
+void send_frame(const httplib::Request& req, httplib::Response& res, const RenderEntry& e,
+                const std::vector<std::uint8_t>& bytes, const std::string& etag, FrameFormat f,
+                bool content_addressed = false) {
   res.set_header("X-Render-Id", e.id);
-  res.set_header("Cache-Control", "private, no-cache");
+  if (content_addressed) {
+    res.set_header("Cache-Control", "public, max-age=31536000, immutable");
+  } else {
+    res.set_header("Cache-Control", "private, no-cache");
+    res.set_header("Vary", "Accept");
+  }
   if (not_modified(req, res, etag)) return;
-  res.set_content(std::string(png.begin(), png.end()), "image/png");
+  res.set_content(std::string(bytes.begin(), bytes.end()), media_type_of(f));
 }
 
 void Server::Impl::post_render(const httplib::Request& req, httplib::Response& res) {
@@ -158,7 +178,9 @@ void Server::Impl::post_render(const httplib::Request& req, httplib::Response& r
   const RenderPtr e = render(&req, r.volume, r.scene, r.quality, r.client, &hit);
   res.set_header("X-Cache", hit ? "hit" : "miss");
   res.set_header("X-Render-Ms", std::to_string(e->frame.stats.render_ms));
-  send_png(req, res, *e, e->png, e->etag);
+  if (accepted_format(req, r.quality) == FrameFormat::Jpeg)
+    return send_frame(req, res, *e, e->jpeg, e->jpeg_etag, FrameFormat::Jpeg);
+  send_frame(req, res, *e, e->png, e->etag, FrameFormat::Png);
 }
 
 RenderPtr Server::Impl::stored(const std::string& id) {
@@ -206,7 +228,12 @@ void Server::Impl::get_render(const httplib::Request& req, httplib::Response& re
 
 void Server::Impl::get_render_png(const httplib::Request& req, httplib::Response& res) {
   const RenderPtr e = stored(req.matches[1]);
-  send_png(req, res, *e, e->png, e->etag);
+  send_frame(req, res, *e, e->png, e->etag, FrameFormat::Png, true);
+}
+
+void Server::Impl::get_render_jpeg(const httplib::Request& req, httplib::Response& res) {
+  const RenderPtr e = stored(req.matches[1]);
+  send_frame(req, res, *e, e->jpeg, e->jpeg_etag, FrameFormat::Jpeg, true);
 }
 
 // Per pixel the nearest kept crossing (layer 0: the casts were clipped to
@@ -248,6 +275,7 @@ void Server::Impl::get_depth_exr(const httplib::Request& req, httplib::Response&
   const std::vector<std::uint8_t> exr =
       encode_depth_exr(nearest_depth(*e, tissue_param(req, *e)), e->frame.width, e->frame.height);
   res.set_header("X-Render-Id", e->id);
+  res.set_header("Cache-Control", "public, max-age=31536000, immutable");  // content-addressed
   if (not_modified(req, res, quote_etag(fnv1a(exr.data(), exr.size())))) return;
   res.set_content(std::string(exr.begin(), exr.end()), "image/x-exr");
 }
@@ -311,6 +339,7 @@ void Server::Impl::post_composite(const httplib::Request& req, httplib::Response
       throw HttpError(400, "quality: must be \"interactive\" or \"still\"", "quality");
   }
   const Scene scene = changed_scene(e->scene, body);
+  const FrameFormat format = accepted_format(req, quality);
   const auto t0 = Clock::now();
   std::int64_t rays = 0;
   Image8 image;
@@ -334,7 +363,7 @@ void Server::Impl::post_composite(const httplib::Request& req, httplib::Response
     image = std::move(img);
     rays = cast;
   }
-  const std::vector<std::uint8_t> png = encode_png(image, png_level(quality));
+  const std::vector<std::uint8_t> frame = encode_frame(image, format, quality, png_level(quality));
   const double ms = ms_since(t0);
   ++metrics.composites;
   {
@@ -343,7 +372,7 @@ void Server::Impl::post_composite(const httplib::Request& req, httplib::Response
   }
   res.set_header("X-Rays-Cast", std::to_string(rays));
   res.set_header("X-Composite-Ms", std::to_string(ms));
-  send_png(req, res, *e, png, quote_etag(fnv1a(png.data(), png.size())));
+  send_frame(req, res, *e, frame, quote_etag(fnv1a(frame.data(), frame.size())), format);
 }
 
 }  // namespace isocast::server

@@ -131,6 +131,7 @@ void Server::Impl::routes() {
   route("POST", "/v1/renders", bind(&Impl::post_render));
   route("GET", "/v1/renders/" + id, bind(&Impl::get_render));
   route("GET", "/v1/renders/" + id + "/image.png", bind(&Impl::get_render_png));
+  route("GET", "/v1/renders/" + id + "/image.jpg", bind(&Impl::get_render_jpeg));
   route("GET", "/v1/renders/" + id + "/depth.exr", bind(&Impl::get_depth_exr));
   route("GET", "/v1/renders/" + id + "/depth", bind(&Impl::get_depth_pixel));
   route("POST", "/v1/renders/" + id + "/composite", bind(&Impl::post_composite));

@@ -47,6 +47,8 @@ struct RenderEntry {
   LayerFrame frame;                   // the depth layers (render/layers.h)
   std::vector<std::uint8_t> png;      // Compositor over the frame, no changes
   std::string etag;
+  std::vector<std::uint8_t> jpeg;     // the same image as JPEG (server/frame_codec.h); not for projections
+  std::string jpeg_etag;
   int png_level = 6;
   double shell_ms = 0, composite_ms = 0, encode_ms = 0;
   int shells_built = 0;               // 0 when every shell came from the cache
@@ -58,7 +60,7 @@ struct RenderEntry {
   std::unique_ptr<Compositor> compositor;
 
   std::int64_t bytes() const {
-    std::int64_t b = static_cast<std::int64_t>(png.size() + sizeof(*this) + Compositor::kept_bytes_bound(frame));
+    std::int64_t b = static_cast<std::int64_t>(png.size() + jpeg.size() + sizeof(*this) + Compositor::kept_bytes_bound(frame));
     for (const LayerBuffers& t : frame.tissues)
       b += static_cast<std::int64_t>((t.depth.size() + t.normal.size() + t.known_lo.size() + t.known_hi.size()) *
                                          sizeof(float) +
@@ -178,6 +180,7 @@ struct Server::Impl {
   void post_render(const httplib::Request&, httplib::Response&);
   void get_render(const httplib::Request&, httplib::Response&);
   void get_render_png(const httplib::Request&, httplib::Response&);
+  void get_render_jpeg(const httplib::Request&, httplib::Response&);
   void get_depth_exr(const httplib::Request&, httplib::Response&);
   void get_depth_pixel(const httplib::Request&, httplib::Response&);
   void post_composite(const httplib::Request&, httplib::Response&);

@@ -2,6 +2,11 @@
 // latency percentiles for uncached renders, cached renders and composites,
 // with a few concurrent clients.
 //   server_bench [--clients C] [--requests N] [--size S] [--volume ID]
+//   server_bench --frames 1 [--size 512] [--volume ID]: one client, the
+//     interactive frame's server time: X-Composite-Ms (median of 20 colour
+//     and light changes in a row) as PNG and as JPEG (Accept), against fresh
+//     renders of the same scene size in the same run (X-Render-Ms and the
+//     answer's wall time, median of 5).
 #include <httplib.h>
 
 #include <algorithm>
@@ -23,7 +28,7 @@ using nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
 struct Args {
-  int clients = 4, requests = 40, size = 256;
+  int clients = 4, requests = 40, size = 256, frames = 0;
   std::string volume = "head";
 };
 
@@ -35,6 +40,7 @@ Args parse(int argc, char** argv) {
     else if (k == "--requests") a.requests = std::max(1, std::atoi(argv[i + 1]));
     else if (k == "--size") a.size = std::clamp(std::atoi(argv[i + 1]), 8, 4096);
     else if (k == "--volume") a.volume = argv[i + 1];
+    else if (k == "--frames") a.frames = std::atoi(argv[i + 1]);
   }
   return a;
 }
@@ -79,6 +85,49 @@ void run(const char* name, const Args& a, int port,
               percentile(all, 0.99), failures.load());
 }
 
+double median(std::vector<double> v) { return percentile(std::move(v), 0.5); }
+
+double wall_ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+// --frames: see the header.
+int frames(const Args& a, httplib::Client& cli) {
+  std::vector<double> render_ms, render_wall;
+  std::string id;
+  for (int i = 0; i < 5; ++i) {
+    json body = scene(a, 0.37 * (i + 1));
+    body["quality"] = "interactive";
+    const auto t0 = Clock::now();
+    auto r = cli.Post("/v1/renders", {{"Accept", "image/jpeg"}}, body.dump(), "application/json");
+    if (!r || r->status != 200) { std::fprintf(stderr, "render failed\n"); return 1; }
+    render_wall.push_back(wall_ms(t0));
+    render_ms.push_back(std::stod(r->get_header_value("X-Render-Ms")));
+    id = r->get_header_value("X-Render-Id");
+  }
+  std::printf("fresh render   (interactive, %dx%d asked): X-Render-Ms median %7.2f, answer %7.2f ms (median of 5)\n",
+              a.size, a.size, median(render_ms), median(render_wall));
+  for (const char* accept : {"image/png", "image/jpeg"}) {
+    std::vector<double> ms, wall;
+    std::size_t bytes = 0;
+    for (int i = 0; i < 20; ++i) {
+      const double c = (i % 16) / 15.0;
+      json body{{"quality", "interactive"},
+                {"tissues", {{{"color", {c, 0.5, 1 - c}}}}},
+                {"light", {{"type", "directional"}, {"direction", {std::cos(i * 0.3), std::sin(i * 0.3), -1}}}}};
+      const auto t0 = Clock::now();
+      auto r = cli.Post(("/v1/renders/" + id + "/composite").c_str(), {{"Accept", accept}}, body.dump(),
+                        "application/json");
+      if (!r || r->status != 200) { std::fprintf(stderr, "composite failed\n"); return 1; }
+      wall.push_back(wall_ms(t0));
+      ms.push_back(std::stod(r->get_header_value("X-Composite-Ms")));
+      bytes = r->body.size();
+    }
+    std::printf("composite %-10s X-Composite-Ms median %7.2f, answer %7.2f ms (median of 20), %zu bytes; "
+                "fresh render answer / X-Composite-Ms = %.1fx\n",
+                accept, median(ms), median(wall), bytes, median(render_wall) / median(ms));
+  }
+  return 0;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -100,6 +149,7 @@ int main(int argc, char** argv) {
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
   }
   std::printf("server_bench: volume %s, %dx%d, loopback port %d\n", a.volume.c_str(), a.size, a.size, port);
+  if (a.frames) return frames(a, cli);
   run("render uncached", a, port, [&](int i) {
     return std::make_pair(std::string("/v1/renders"), scene(a, 0.05 * (i + 1)).dump());
   });

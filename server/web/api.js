@@ -17,10 +17,12 @@ export class ApiError extends Error {
   }
 }
 
-// fetch('/v1' + path) with the token and a JSON body when `json` is given.
-export function api(path, { method = 'GET', json, signal } = {}) {
+// fetch('/v1' + path) with the token and a JSON body when `json` is given;
+// `accept`: the Accept header (frames: image/jpeg or image/png).
+export function api(path, { method = 'GET', json, signal, accept } = {}) {
   const headers = {};
   if (token) headers.Authorization = 'Bearer ' + token;
+  if (accept) headers.Accept = accept;
   const init = { method, headers, signal };
   if (json !== undefined) {
     headers['Content-Type'] = 'application/json';

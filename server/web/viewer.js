@@ -195,7 +195,9 @@ async function imageRequest(kind, path, body, onAnswer) {
   state.busy++;
   let answered = false;
   try {
-    const r = await check(await api(path, { method: 'POST', json: body, signal }));
+    // Interactive frames as JPEG (a fraction of the PNG's encode time and bytes), still ones lossless.
+    const accept = body.quality === 'interactive' ? 'image/jpeg, image/png;q=0.5' : 'image/png';
+    const r = await check(await api(path, { method: 'POST', json: body, signal, accept }));
     if (r.status === 204) return false;  // superseded by our own newer render
     const blob = await r.blob();
     answered = true;

@@ -1,7 +1,7 @@
 isocast_test(test_server
-  SOURCES server_test.cpp dicomweb_test.cpp series_test.cpp
+  SOURCES server_test.cpp dicomweb_test.cpp series_test.cpp frames_test.cpp
   LIBS isocast_server isocast_render isocast_samples isocast_io isocast_image
-       PkgConfig::HTTPLIB nlohmann_json::nlohmann_json Threads::Threads
+       PkgConfig::HTTPLIB PkgConfig::TURBOJPEG nlohmann_json::nlohmann_json Threads::Threads
   TIMEOUT 600)
 # series_test.cpp runs the isocast executable (--series, --volume-index).
 add_dependencies(test_server isocast)

@@ -50,4 +50,19 @@ inline ServerConfig test_config() {
   return c;
 }
 
+// A suite sharing one running server (default configuration, phantoms
+// listed) with the cone phantom loaded.
+class PhantomServerTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    running = new Running(test_config());
+    running->wait_ready("cone");
+  }
+  static void TearDownTestSuite() {
+    delete running;
+    running = nullptr;
+  }
+  static inline Running* running = nullptr;
+};
+
 }  // namespace isocast::server

@@ -69,20 +69,10 @@ json with_volume(json scene, const std::string& volume = "cone") {
   return scene;
 }
 
-class ServerTest : public ::testing::Test {
+class ServerTest : public PhantomServerTest {
  protected:
-  static void SetUpTestSuite() {
-    running = new Running(test_config());
-    running->wait_ready("cone");
-  }
-  static void TearDownTestSuite() {
-    delete running;
-    running = nullptr;
-  }
-  static Running* running;
   Reference ref;
 };
-Running* ServerTest::running = nullptr;
 
 TEST_F(ServerTest, ListsEveryPhantomWithAnId) {
   auto r = running->client->Get("/v1/volumes");
