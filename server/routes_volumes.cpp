@@ -53,6 +53,8 @@ void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& re
     j["spacing"] = {info.spacing.x, info.spacing.y, info.spacing.z};
     j["affine"] = mat_json(info.affine);
     j["modality"] = info.modality;
+    j["series_uid"] = info.series_uid ? json(*info.series_uid) : json(nullptr);
+    j["monochrome1"] = info.invert_display;
     j["description"] = info.description;
     j["sample_type"] = info.sample_type;
     j["warnings"] = info.warnings;

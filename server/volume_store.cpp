@@ -174,6 +174,8 @@ VolumeInfo describe_volume(const Volume& v, const Grid& grid) {
   info.warnings = v.warnings;
   info.histogram = histogram(grid, 128);
   info.default_iso = default_iso(grid);
+  info.series_uid = v.series_uid;
+  info.invert_display = v.invert_display;
   if (v.window) {
     info.has_window = true;
     info.window_center = v.window->center;

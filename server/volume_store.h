@@ -52,6 +52,8 @@ struct VolumeInfo {
   float default_iso = 0;
   bool has_window = false;
   double window_center = 0, window_width = 1;
+  std::optional<std::string> series_uid;  // DICOM SeriesInstanceUID
+  bool invert_display = false;            // MONOCHROME1: display inverted
 };
 
 struct VolumeSnapshot {

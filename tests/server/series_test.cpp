@@ -158,6 +158,8 @@ TEST_F(SeriesTest, ChoosesASeriesByUidOrByNumberAndRendersIt) {
   ASSERT_EQ(v["status"], "ready") << v;
   EXPECT_EQ(v["dims"], json({512, 512, 8}));
   EXPECT_EQ(v["modality"], "CT");
+  EXPECT_EQ(v["series_uid"], philips_uid);
+  EXPECT_EQ(v["monochrome1"], false);  // MONOCHROME2 (0028,0004)
   // Its render is the in-process render of that series, byte for byte.
   const json scene{{"volume", by_number["id"]}, {"width", 48}, {"height", 40}};
   auto r = run->post("/v1/renders", scene);
@@ -199,6 +201,21 @@ TEST_F(SeriesTest, VolumeIndexAndAllowNonuniformAreEachTheirOwnVolume) {
   const json lv = run->wait_ready(loose["id"]);
   ASSERT_EQ(lv["status"], "ready") << lv;
   EXPECT_EQ(lv["dims"], json({512, 512, 28}));
+}
+
+// The volume's JSON says MONOCHROME1 (a copy of the Philips CT relabelled
+// with DCMTK's dcmodify; the values stay, the display is to be inverted).
+TEST_F(SeriesTest, VolumeJsonCarriesTheSeriesUidAndMonochrome1) {
+  ISOCAST_REQUIRE(testing::run("command -v dcmodify >/dev/null") == 0, "dcmodify (Debian dcmtk) is not installed");
+  fs::create_directories(data / "mono");
+  for (const auto& e : fs::directory_iterator(study / "b")) fs::copy_file(e.path(), data / "mono" / e.path().filename());
+  std::string log;
+  ASSERT_EQ(testing::run("dcmodify -nb -m \"(0028,0004)=MONOCHROME1\" " + (data / "mono").string() + "/*", &log), 0)
+      << log;
+  const json v = run->wait_ready(post_volume({{"path", "mono"}})["id"]);
+  ASSERT_EQ(v["status"], "ready") << v;
+  EXPECT_EQ(v["monochrome1"], true);
+  EXPECT_EQ(v["series_uid"], philips_uid);
 }
 
 TEST_F(SeriesTest, RefusalsNameTheField) {
