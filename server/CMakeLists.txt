@@ -13,7 +13,7 @@ add_custom_command(
   VERBATIM)
 
 add_library(isocast_server STATIC
-  config.cpp paths.cpp volume_store.cpp render_queue.cpp connection.cpp http_guard.cpp orthanc.cpp dicomweb.cpp server.cpp
+  config.cpp paths.cpp volume_store.cpp render_queue.cpp connection.cpp http_guard.cpp route_alias.cpp orthanc.cpp dicomweb.cpp server.cpp
   ${ISOCAST_WEB_CPP})
 target_link_libraries(isocast_server PUBLIC isocast_core
   PRIVATE isocast_io isocast_render isocast_samples isocast_image

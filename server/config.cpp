@@ -1,5 +1,6 @@
 #include "server/config.h"
 
+#include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -58,6 +59,7 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
     else if (key == "token_file") c->token_file = text(v, origin, key);
     else if (key == "orthanc") c->orthanc = text(v, origin, key);
     else if (key == "dicomweb") c->dicomweb = text(v, origin, key);
+    else if (key == "node_name") c->node_name = text(v, origin, key);
     else if (key == "phantoms") {
       if (!v.is_boolean()) fail(origin, key, "must be true or false");
       c->phantoms = v.get<bool>();
@@ -135,6 +137,10 @@ void validate(const ServerConfig& c) {
       throw std::invalid_argument("allowed_origins: " + o + " is not an http:// or https:// origin");
   if (c.token.find_first_of(" \t\r\n") != std::string::npos)
     throw std::invalid_argument("token: must not contain white space");
+  if (c.node_name.size() > 64 || std::any_of(c.node_name.begin(), c.node_name.end(), [](char ch) {
+        return ch < 0x21 || ch > 0x7e;
+      }))
+    throw std::invalid_argument("node_name: at most 64 printable ASCII characters without spaces");
   if (c.data && !std::filesystem::is_directory(*c.data))
     throw IoError(c.data->string(), "the data folder does not exist or is not a folder");
 }

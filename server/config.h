@@ -45,6 +45,7 @@ struct ServerConfig {
   int load_workers = 2;                     // volume loads at once
   int max_volumes = 16;                     // loading or loaded at once; past it the least recently used is unloaded
   double load_timeout_s = 300;              // a load running longer ends failed, its thread replaced
+  std::string node_name;                    // X-Isocast-Node on every answer ("": bind:port)
 };
 
 // Applies the keys of a JSON object over `config` (strict: unknown keys,

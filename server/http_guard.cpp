@@ -15,6 +15,7 @@
 #include <vector>
 
 #include "server/connection.h"
+#include "server/route_alias.h"
 
 namespace isocast::server {
 namespace {
@@ -60,11 +61,12 @@ const char* reason(int status) {
 }
 
 // A refusal made here, in the service's JSON error shape, closing the connection.
-std::string refusal(int status, const std::string& message, const std::string& field) {
+std::string refusal(int status, const std::string& message, const std::string& field, const std::string& node) {
   const nlohmann::json body{{"error", message}, {"field", field.empty() ? nlohmann::json(nullptr) : nlohmann::json(field)}};
-  const std::string text = body.dump();
+  const std::string text = body.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   std::string r = "HTTP/1.1 " + std::to_string(status) + " " + reason(status) + "\r\n";
   r += "Content-Type: application/json\r\nContent-Length: " + std::to_string(text.size()) + "\r\n";
+  if (!node.empty()) r += "X-Isocast-Node: " + node + "\r\n";
   if (status == 503) r += "Retry-After: 1\r\n";
   r += "Connection: close\r\n\r\n" + text;
   return r;
@@ -73,7 +75,7 @@ std::string refusal(int status, const std::string& message, const std::string& f
 // The request as read: its head split into lines, the framing headers
 // found, the decoded body.
 struct Head {
-  std::string request_line, method, path;
+  std::string request_line, method, target, path;  // target: path and query
   std::vector<std::string> lines;  // header lines, kept as sent
   bool chunked = false, has_length = false, expect_continue = false;
   std::uint64_t length = 0;
@@ -117,6 +119,13 @@ class RequestStream final : public httplib::Stream {
   std::string peer_, local_;
   int peer_port_, local_port_;
 };
+
+// The answer with X-Isocast-Node after its status line.
+void add_node_header(std::string* answer, const std::string& node) {
+  if (node.empty()) return;
+  const auto eol = answer->find("\r\n");
+  if (eol != std::string::npos) answer->insert(eol + 2, "X-Isocast-Node: " + node + "\r\n");
+}
 
 // True when the answer's head says Connection: close.
 bool answer_closes(const std::string& answer) {
@@ -209,6 +218,18 @@ class GuardedServer::Connection {
         return refuse(408, "the request body did not arrive within body_timeout_s", "body");
       }
       if (status) return refuse(status, why, field);
+      // The volume id in the path (server/route_alias.h): routed as the
+      // unprefixed route, the body's "volume" checked or inserted.
+      const RouteRewrite alias = rewrite_volume_route(head.method, head.target, body);
+      if (alias.status) return refuse(alias.status, alias.error, alias.field);
+      if (alias.rewritten) {
+        head.request_line = head.method + " " + alias.target + head.request_line.substr(head.request_line.rfind(' '));
+        head.path = alias.target.substr(0, alias.target.find('?'));
+      }
+      if (alias.body_changed) {
+        body = alias.body;
+        head.has_length = true;
+      }
       // The request as httplib reads it: Content-Length framing, no coding.
       std::string request = head.request_line + "\r\n";
       for (const std::string& line : head.lines) request += line + "\r\n";
@@ -230,10 +251,13 @@ class GuardedServer::Connection {
         } release{priority ? nullptr : &server_};
         const bool last = served + 1 == server_.keep_alive_max_count_;
         t_socket = sock_;
+        set_path_volume(alias.volume);
         ok = server_.handle(stream, last, closed);
+        set_path_volume("");
         t_socket = -1;
         answer = std::move(stream.answer());
       }
+      add_node_header(&answer, server_.node_name_);
       if (!write_all(answer) || !ok || closed || answer_closes(answer)) return;
     }
   }
@@ -242,7 +266,7 @@ class GuardedServer::Connection {
   // moment, so it sees the answer rather than a reset.
   void refuse(int status, const std::string& message, const std::string& field) {
     if (status != 408) ++server_.refusals_;
-    write_all(refusal(status, message, field));
+    write_all(refusal(status, message, field, server_.node_name_));
     ::shutdown(sock_, SHUT_WR);
     auto until = after(kStopGraceS);
     in_.clear();
@@ -324,8 +348,8 @@ class GuardedServer::Connection {
       return Read::Ok;
     }
     h->method = h->request_line.substr(0, sp1);
-    const std::string target = h->request_line.substr(sp1 + 1, sp2 - sp1 - 1);
-    h->path = target.substr(0, target.find('?'));
+    h->target = h->request_line.substr(sp1 + 1, sp2 - sp1 - 1);
+    h->path = h->target.substr(0, h->target.find('?'));
     std::vector<std::string> kept;
     int lengths = 0, codings = 0;
     for (const std::string& line : h->lines) {
@@ -470,6 +494,8 @@ void GuardedServer::widen_backlog() {
 
 void GuardedServer::set_priority_path(const std::string& path) { priority_paths_.insert(path); }
 
+void GuardedServer::set_node_name(const std::string& name) { node_name_ = name; }
+
 int GuardedServer::connection_socket() { return t_socket; }
 
 GuardCounters GuardedServer::counters() const {
@@ -534,7 +560,7 @@ bool GuardedServer::process_and_close_socket(socket_t sock) {
   if (refused) {
     ++refused_;
     // On the accept thread or a fresh one: answered without waiting for reads.
-    const std::string busy = refusal(503, refused, "");
+    const std::string busy = refusal(503, refused, "", node_name_);
     (void)::send(sock, busy.data(), busy.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
     ::shutdown(sock, SHUT_RDWR);
     ::close(sock);

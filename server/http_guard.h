@@ -35,6 +35,9 @@
 //   thread, never a worker.
 // - Paths given to set_priority_path (health checks) skip the slots: they
 //   are answered even when every worker is busy.
+// - A request whose path carries a volume id (/v1/volumes/{vid}/renders,
+//   ...) is routed as the unprefixed route (server/route_alias.h).
+// - Every answer, refusals included, carries X-Isocast-Node (set_node_name).
 #pragma once
 
 #include <httplib.h>
@@ -77,6 +80,8 @@ class GuardedServer : public httplib::Server {
   void widen_backlog();
   // Requests for this path (without query) do not wait for a worker.
   void set_priority_path(const std::string& path);
+  // Sent as X-Isocast-Node on every answer (before listening; "" sends none).
+  void set_node_name(const std::string& name);
   GuardCounters counters() const;
   // The socket of the request this thread is handling (-1 outside a
   // handler): open, and owned by this thread, until the handler returns.
@@ -102,6 +107,7 @@ class GuardedServer : public httplib::Server {
 
   const GuardLimits limits_;
   std::set<std::string> priority_paths_;
+  std::string node_name_;
 
   mutable std::mutex mutex_;
   std::condition_variable worker_cv_;

@@ -36,6 +36,7 @@
 #include "server/orthanc.h"
 #include "server/paths.h"
 #include "server/render_queue.h"
+#include "server/route_alias.h"
 #include "server/volume_store.h"
 #include "server/web_assets.h"
 
@@ -54,10 +55,10 @@ double ms_since(Clock::time_point t0) {
 // Errors: every refusal is {"error": message, "field": name or null}.
 
 struct HttpError : std::runtime_error {
-  HttpError(int s, const std::string& msg, std::string f = "")
-      : std::runtime_error(msg), status(s), field(std::move(f)) {}
+  HttpError(int s, const std::string& msg, std::string f = "", std::string c = "")
+      : std::runtime_error(msg), status(s), field(std::move(f)), code(std::move(c)) {}
   int status;
-  std::string field;
+  std::string field, code;  // code: a machine-readable reason ("render_unknown"), sent when set
 };
 
 // A superseded request is not a failure: answered 204 with X-Superseded.
@@ -70,8 +71,11 @@ void send_json(httplib::Response& res, const json& j, int status = 200) {
   res.set_content(j.dump(-1, ' ', false, json::error_handler_t::replace), "application/json");
 }
 
-void send_error(httplib::Response& res, int status, const std::string& msg, const std::string& field) {
-  send_json(res, {{"error", msg}, {"field", field.empty() ? json(nullptr) : json(field)}}, status);
+void send_error(httplib::Response& res, int status, const std::string& msg, const std::string& field,
+                const std::string& code = "") {
+  json j{{"error", msg}, {"field", field.empty() ? json(nullptr) : json(field)}};
+  if (!code.empty()) j["code"] = code;
+  send_json(res, j, status);
 }
 
 // The field a parser named at the start of its message ("camera.fov_deg: ...").
@@ -96,7 +100,7 @@ Handler guarded(Handler h) {
       res.set_header("X-Superseded", "true");
     } catch (const HttpError& e) {
       if (e.status == 503) res.set_header("Retry-After", "1");
-      send_error(res, e.status, e.what(), e.field);
+      send_error(res, e.status, e.what(), e.field, e.code);
     } catch (const std::invalid_argument& e) {
       send_error(res, 400, e.what(), field_of(e.what()));
     } catch (const IoError& e) {
@@ -810,8 +814,9 @@ void Server::Impl::post_render(const httplib::Request& req, httplib::Response& r
 
 RenderPtr Server::Impl::stored(const std::string& id) {
   RenderPtr e;
-  if (!render_cache.peek(id, &e) || e->projection)
-    throw HttpError(404, "no stored render with id " + id + " (never made, or evicted)", "id");
+  // Unknown here also when the path names another volume (server/route_alias.h).
+  if (!render_cache.peek(id, &e) || e->projection || !path_volume_allows(e->volume))
+    throw HttpError(404, "no stored render with id " + id + " (never made, or evicted)", "id", "render_unknown");
   // Never a frame of data its volume's source no longer holds.
   if (const std::string gone = volumes.verify(e->volume); !gone.empty()) {
     drop_volume(e->volume);
@@ -1342,6 +1347,8 @@ void Server::start() {
   if (im.bound_port <= 0)
     throw std::runtime_error("cannot listen on " + im.config.bind + ":" + std::to_string(im.config.port));
   im.http.widen_backlog();
+  im.http.set_node_name(im.config.node_name.empty() ? im.config.bind + ":" + std::to_string(im.bound_port)
+                                                    : im.config.node_name);
   im.thread = std::thread([&im] { im.http.listen_after_bind(); });
   // httplib has no wait_until_ready: poll, bounded.
   for (int i = 0; i < 500 && !im.http.is_running(); ++i)
