@@ -4,13 +4,15 @@
 
 const token = new URLSearchParams(location.hash.slice(1)).get('token');
 
-// A refused request: the server's {"error", "field"} body, or the HTTP status.
+// A refused request: the server's {"error", "field", "code"?} body, or the
+// HTTP status.
 export class ApiError extends Error {
-  constructor(status, message, field) {
+  constructor(status, message, field, code) {
     super(message);
     this.name = 'ApiError';
     this.status = status;
     this.field = field || null;
+    this.code = code || null;  // e.g. "render_unknown": this node holds no such render
   }
   describe() {
     return `${this.message}${this.field ? ` (field: ${this.field})` : ''} [HTTP ${this.status}]`;
@@ -32,12 +34,12 @@ export function api(path, { method = 'GET', json, signal } = {}) {
 // Throws ApiError for a non-2xx answer, reading the JSON error body if any.
 export async function check(response) {
   if (response.ok) return response;
-  let message = response.statusText || 'request failed', field = null;
+  let message = response.statusText || 'request failed', field = null, code = null;
   try {
     const body = await response.json();
-    if (body && body.error) { message = body.error; field = body.field; }
+    if (body && body.error) { message = body.error; field = body.field; code = body.code; }
   } catch (_) { /* not JSON: keep the status text */ }
-  throw new ApiError(response.status, message, field);
+  throw new ApiError(response.status, message, field, code);
 }
 
 export async function apiJson(path, options) {

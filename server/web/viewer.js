@@ -11,7 +11,12 @@
 // - MPR / MIP / MinIP / CVP: POST /v1/projections.
 // Every image request aborts the one still in flight (latest wins) and
 // renders carry this viewer's client id, so the server drops our stale
-// pending ones too.
+// pending ones too. Requests of a volume name it in their path
+// (/v1/volumes/{id}/...), so a balancer in front of several nodes sends them
+// all to the node that holds it; when that node is gone, the next one
+// answers a kept render's id with 404 "render_unknown" (and the volume with
+// 409 while it loads there): the viewer renders the same scene again,
+// without an error.
 import { ApiError, Channel, api, apiJson, check, isAbort } from './api.js';
 import { PLANES, add, boxRange, cameraBasis, endoscopeCamera, lightDirection, normalize,
          orbitCamera, orientation, scale, volumeFrame } from './camera.js';
@@ -36,6 +41,7 @@ const state = window.isocastViewer = {
   // counters and the last answer, for the status line and the tests
   stillRenders: 0, interactiveRenders: 0, interactiveAsked: 0, composites: 0, projections: 0,
   errors: [], busy: 0, timers: 0, seq: 0, shown: 0, last: null,
+  rerenders: 0,  // renders made again after a render_unknown or a volume loading again
 };
 
 const $ = (id) => document.getElementById(id);
@@ -57,6 +63,36 @@ function fail(err) {
 
 function clearError() { $('error').hidden = true; $('error').textContent = ''; }
 
+// The path of the chosen volume's requests.
+function volumePath() { return '/volumes/' + encodeURIComponent(state.volume); }
+
+// A kept render this server does not hold (another node answers, or it was
+// evicted): 404 "render_unknown". The volume loading on the node that now
+// answers: 409 naming "volume".
+const renderUnknown = (err) => err instanceof ApiError && err.status === 404 && err.code === 'render_unknown';
+const volumeLoading = (err) => err instanceof ApiError && err.status === 409 && err.field === 'volume';
+
+// Renders the current scene again once the volume is ready (it may be
+// loading on the node that answers now), without showing an error.
+let recovering = false;
+async function renderAgain() {
+  state.renderId = null;
+  if (recovering) return;
+  recovering = true;
+  state.rerenders++;
+  state.busy++;
+  try {
+    if (!await waitReady(state.volume)) return;
+  } catch (err) {
+    fail(err);
+    return;
+  } finally {
+    recovering = false;
+    state.busy--;
+  }
+  refresh('still');
+}
+
 // ---------------------------------------------------------------------------
 // Volumes: list, choose, wait for the load with a progress bar.
 
@@ -77,6 +113,23 @@ async function loadVolumes() {
   }
 }
 
+// Polls volume `id` until it is ready (progress bar meanwhile): its info,
+// or null when another volume was chosen meanwhile. Throws when it failed.
+async function waitReady(id) {
+  const path = volumePath();
+  let info = await apiJson(path);
+  while (info.status === 'loading' || info.status === 'unloaded') {
+    showProgress(info.progress, info.stage);
+    await new Promise((r) => setTimeout(r, 200));
+    if (state.volume !== id) return null;  // another volume was chosen meanwhile
+    info = await apiJson(path);
+  }
+  $('progress').hidden = true;
+  if (state.volume !== id) return null;
+  if (info.status !== 'ready') throw new Error(`volume "${id}" failed to load: ${info.error || info.status}`);
+  return info;
+}
+
 function showProgress(fraction, stage) {
   const pct = Math.round(100 * Math.max(0, Math.min(1, fraction || 0)));
   $('progress').hidden = false;
@@ -88,17 +141,8 @@ async function chooseVolume(id) {
   state.volume = id;
   state.info = null;
   state.renderId = null;
-  const path = '/volumes/' + encodeURIComponent(id);
-  let info = await apiJson(path);
-  while (info.status === 'loading' || info.status === 'unloaded') {
-    showProgress(info.progress, info.stage);
-    await new Promise((r) => setTimeout(r, 200));
-    if (state.volume !== id) return;  // another volume was chosen meanwhile
-    info = await apiJson(path);
-  }
-  $('progress').hidden = true;
-  if (state.volume !== id) return;
-  if (info.status !== 'ready') throw new Error(`volume "${id}" failed to load: ${info.error || info.status}`);
+  const info = await waitReady(id);
+  if (!info) return;
   state.info = info;
   state.frame = volumeFrame(info);
   resetForVolume(info);
@@ -193,7 +237,7 @@ async function imageRequest(kind, path, body, onAnswer) {
   const seq = ++state.seq;
   inflight = kind;
   state.busy++;
-  let answered = false;
+  let answered = false, again = false;
   try {
     const r = await check(await api(path, { method: 'POST', json: body, signal }));
     if (r.status === 204) return false;  // superseded by our own newer render
@@ -204,12 +248,14 @@ async function imageRequest(kind, path, body, onAnswer) {
     clearError();
     refreshMetrics();
   } catch (err) {
-    if (!isAbort(err)) fail(err);
+    if (renderUnknown(err) || volumeLoading(err)) again = true;
+    else if (!isAbort(err)) fail(err);
   } finally {
     if (imageChannel.controller === null || imageChannel.controller.signal === signal) inflight = null;
     imageChannel.done(signal);
     state.busy--;
   }
+  if (again) renderAgain();
   return answered;
 }
 
@@ -225,7 +271,7 @@ async function requestRender(quality) {
   const lookKey = JSON.stringify(look(cam));
   if (quality === 'still') state.lookDirty = false;  // this render carries the current look
   else state.interactiveAsked++;
-  const answered = await imageRequest('render', '/renders', body, (r) => {
+  const answered = await imageRequest('render', volumePath() + '/renders', body, (r) => {
     const id = r.headers.get('X-Render-Id');
     if (quality === 'still') {
       state.stillRenders++;
@@ -261,7 +307,7 @@ async function recomposite(quality) {
   const changes = Object.assign(look(cam), { quality });
   const lookKey = JSON.stringify(look(cam));
   const id = state.renderId;
-  await imageRequest('composite', `/renders/${id}/composite`, changes, (r) => {
+  await imageRequest('composite', `${volumePath()}/renders/${id}/composite`, changes, (r) => {
     state.composites++;
     if (quality === 'still') state.renderedLook = lookKey;
     state.last = { kind: 'composite', quality, renderId: id,
@@ -294,7 +340,7 @@ function projectionBody(quality) {
 
 async function requestProjection(quality) {
   const mode = state.mode;
-  await imageRequest('projection', '/projections', projectionBody(quality), (r) => {
+  await imageRequest('projection', volumePath() + '/projections', projectionBody(quality), (r) => {
     state.projections++;
     state.last = { kind: 'projection', mode, quality, ms: Number(r.headers.get('X-Projection-Ms')) };
     status(`${mode.toUpperCase()} ` + (r.headers.get('X-Cache') === 'hit' ? '(cached)'
@@ -501,7 +547,7 @@ async function placeEndoscope(e) {
   const y = Math.floor((e.clientY - rect.top) / rect.height * SIZE);
   if (x < 0 || y < 0 || x >= SIZE || y >= SIZE) return;
   try {
-    const d = await apiJson(`/renders/${state.renderId}/depth?x=${x}&y=${y}`);
+    const d = await apiJson(`${volumePath()}/renders/${state.renderId}/depth?x=${x}&y=${y}`);
     if (d.point === null) { status('no surface there to place the endoscope'); return; }
     const cam = state.renderedCamera;
     const dir = cam.projection === 'perspective' ? normalize(add(d.point, scale(cam.position, -1)))
@@ -513,7 +559,7 @@ async function placeEndoscope(e) {
     syncControls();
     refresh('still');
   } catch (err) {
-    fail(err);
+    if (renderUnknown(err)) renderAgain(); else fail(err);
   }
 }
 
@@ -630,12 +676,12 @@ async function pumpDepth() {
   depthNext = null;
   depthBusy = true;
   try {
-    const d = await apiJson(`/renders/${id}/depth?x=${x}&y=${y}`);
+    const d = await apiJson(`${volumePath()}/renders/${id}/depth?x=${x}&y=${y}`);
     $('readout').textContent = d.depth_mm === null ? `depth at (${x}, ${y}): no surface`
       : `depth at (${x}, ${y}): ${d.depth_mm.toFixed(2)} mm, tissue ${d.tissue + 1}, ` +
         `LPS (${d.point.map((v) => v.toFixed(1)).join(', ')})`;
   } catch (err) {
-    fail(err);
+    if (renderUnknown(err)) renderAgain(); else fail(err);
   } finally {
     depthBusy = false;
   }

@@ -428,6 +428,29 @@ try {
   check(failedRequests.length === 0, 'no failed requests ' + JSON.stringify(failedRequests));
   await page.screenshot({ path: path.join(artefacts, 'page.png') });
 
+  // 9a. The kept render is unknown to the server that answers (another node
+  // behind a balancer after a failover, or evicted): a re-composite answers
+  // 404 "render_unknown" and the viewer renders the same scene again, with
+  // the new look, showing no error.
+  v = await viewer();
+  const lost = 'fedcba9876543210';
+  await page.evaluate((id) => { window.isocastViewer.renderId = id; }, lost);
+  await setInput('.tissue .color', '#20d040', 'input');
+  await settle(`s.stillRenders >= ${v.still + 1} && s.renderId !== '${lost}'`, 'the render after render_unknown');
+  const after = await viewer();
+  const unknownAnswers = failedRequests.filter((f) => f.includes(`/renders/${lost}/composite`) && f.endsWith(': 404'));
+  check(unknownAnswers.length === 1 && failedRequests.length === 1,
+        `the re-composite of an unknown render answered 404 once (${JSON.stringify(failedRequests)})`);
+  failedRequests.length = 0;
+  check(after.errors.length === 0 && await page.locator('#error').isHidden(),
+        'render_unknown shows no error ' + JSON.stringify(after.errors));
+  const again = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
+  const rerenders = await page.evaluate(() => window.isocastViewer.rerenders);
+  check(rerenders === 1 && after.last.kind === 'render' && again.scene &&
+        JSON.stringify(again.scene.camera) === JSON.stringify(meta170.scene.camera) &&
+        again.scene.tissues[0].color.map((c) => Math.round(c * 255)).join() === '32,208,64',
+        `the same scene rendered again with the new colour (render ${after.renderId}, ${rerenders} re-render)`);
+
   // 9. A refused request shows the server's message in the page.
   await page.evaluate(() => window.isocastViewer.chooseVolume('no-such-volume'));
   const error = await page.locator('#error').textContent();
