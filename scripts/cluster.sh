@@ -2,9 +2,11 @@
 # A loopback cluster of `isocast serve` nodes behind HAProxy (issue 17,
 # docs/SCALING.md), for trying the balancer and for tests/cluster:
 #   scripts/cluster.sh start --nodes N --port P [--data DIR] [--orthanc URL]
+#                            [--balance roundrobin]
 #       N nodes on 127.0.0.1:P+1 .. P+N (names node1 .. nodeN), HAProxy on
 #       127.0.0.1:P with deploy/haproxy.cfg.in; returns once HAProxy sees
-#       every node up.
+#       every node up. --balance roundrobin replaces the URI hash (only to
+#       compare against it: bench/cluster_balance.py).
 #   scripts/cluster.sh status [--port P]
 #       {"balancer": P, "nodes": [{"name", "port", "pid", "state"}]} (pid
 #       null when the node is not running; state as HAProxy sees it: UP,
@@ -40,13 +42,14 @@ if [ "$cmd" = restart ]; then
   [ -n "$target" ] || die "restart: which node (node1 ..)?"
   shift
 fi
-nodes=0 port=8080 data="" orthanc=""
+nodes=0 port=8080 data="" orthanc="" balance=uri
 while [ $# -gt 0 ]; do
   case "$1" in
     --nodes) nodes="${2:?--nodes N}"; shift 2 ;;
     --port) port="${2:?--port P}"; shift 2 ;;
     --data) data="${2:?--data DIR}"; shift 2 ;;
     --orthanc) orthanc="${2:?--orthanc URL}"; shift 2 ;;
+    --balance) balance="${2:?--balance uri|roundrobin}"; shift 2 ;;
     *) die "unknown option $1" ;;
   esac
 done
@@ -146,6 +149,7 @@ restart_node() {
 case "$cmd" in
   start)
     [[ "$nodes" =~ ^[0-9]+$ ]] && [ "$nodes" -ge 1 ] && [ "$nodes" -le 64 ] || die "--nodes: 1 to 64"
+    case "$balance" in uri | roundrobin) ;; *) die "--balance: uri or roundrobin" ;; esac
     command -v haproxy > /dev/null || die "haproxy not found (scripts/setup.sh installs it)"
     [ -x "$ISOCAST" ] || die "no isocast binary at $ISOCAST (build it, or set ISOCAST)"
     [ ! -e "$RUN" ] || die "a cluster on port $port seems to run already ($RUN): stop it first"
@@ -166,10 +170,12 @@ case "$cmd" in
       launch_node "$name" "$p"
     done
     while read -r name p; do wait_healthy "$name" "$p"; done < "$RUN/nodes"
-    "$PY" - "$ROOT/deploy/haproxy.cfg.in" "$RUN/haproxy.cfg" "127.0.0.1:$port" "$SOCK" "$servers" <<'PY'
+    "$PY" - "$ROOT/deploy/haproxy.cfg.in" "$RUN/haproxy.cfg" "127.0.0.1:$port" "$SOCK" "$servers" "$balance" <<'PY'
 import sys
-src, dst, bind, sock, servers = sys.argv[1:]
+src, dst, bind, sock, servers, balance = sys.argv[1:]
 text = open(src).read().replace("@BIND@", bind).replace("@STATS_SOCKET@", sock)
+if balance == "roundrobin":
+    text = text.replace("    balance uri depth 3\n", "    balance roundrobin\n")
 open(dst, "w").write(text.replace("@SERVERS@\n", servers))
 PY
     haproxy -q -c -f "$RUN/haproxy.cfg" > "$RUN/haproxy.log" 2>&1 || die "haproxy refused its configuration: $(cat "$RUN/haproxy.log")"
