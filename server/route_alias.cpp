@@ -26,13 +26,21 @@ RouteRewrite rewrite_volume_route(const std::string& method, const std::string& 
   if (target.compare(0, prefix.size(), prefix) != 0) return r;
   const std::size_t q = target.find('?');
   const std::string path = target.substr(0, q), query = q == std::string::npos ? "" : target.substr(q);
-  const std::size_t vid_end = path.find('/', prefix.size());
-  if (vid_end == std::string::npos) return r;  // GET /v1/volumes/{vid}: routed as it is
+  const std::size_t vid_end = std::min(path.find('/', prefix.size()), path.size());
   const std::string vid = path.substr(prefix.size(), vid_end - prefix.size());
   if (vid.empty() || vid == "." || vid == ".." ||
       !std::all_of(vid.begin(), vid.end(), volume_id_char))
     return r;  // not an id: left to answer 404
   const std::string rest = path.substr(vid_end);  // "/renders", "/renders/{rid}/composite", ...
+  if (rest.empty()) {
+    // GET /v1/volumes/{vid} is routed as it is; POST is the load of a
+    // source that gives {vid}.
+    if (method != "POST") return r;
+    r.rewritten = true;
+    r.volume = vid;
+    r.target = "/v1/volumes" + query;
+    return r;
+  }
   bool body_names_volume = false;
   if (rest == "/renders" || rest == "/shells" || rest == "/projections") body_names_volume = true;
   else if (rest.compare(0, 9, "/renders/") != 0 || rest.size() == 9) return r;  // unknown: 404

@@ -8,6 +8,8 @@
 // before cpp-httplib routes the request, to the route the service already
 // has, which stays reachable as it was (the single-node alias):
 //
+//   POST /v1/volumes/{vid}                           -> POST /v1/volumes (the load;
+//        the source must still give {vid}: else 409 "volume_changed", not loaded)
 //   POST /v1/volumes/{vid}/renders                   -> POST /v1/renders
 //   GET  /v1/volumes/{vid}/renders/{rid}             -> GET  /v1/renders/{rid}
 //   GET  /v1/volumes/{vid}/renders/{rid}/image.png   -> GET  /v1/renders/{rid}/image.png

@@ -524,6 +524,10 @@ void Server::Impl::post_volume(const httplib::Request& req, httplib::Response& r
 // 202 while it loads, 503 when max_volumes volumes are all still loading
 // (nothing queued: it loads when asked again).
 void Server::Impl::send_added(const std::string& id, httplib::Response& res) {
+  // POST /v1/volumes/{vid} (server/route_alias.h): not loaded here unless the source still gives {vid}.
+  if (!path_volume_allows(id))
+    throw HttpError(409, "volume: the source now gives volume \"" + id + "\", not \"" + path_volume() +
+                             "\" (it changed): POST /v1/volumes/" + id + " for the new data", "volume", "volume_changed");
   VolumeSnapshot v;
   volumes.find(id, &v);
   if (v.state == LoadState::Unloaded && !volumes.request_load(id)) throw too_many_loading();

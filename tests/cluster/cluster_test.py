@@ -182,6 +182,18 @@ def scenario(P, ports, pids, env):
               f"{v}: 7 requests all 200 from one node {sorted(map(str, nodes))}")
         owner[v] = answers[0][1]
     check(len(set(owner.values())) >= 2, f"volumes spread over nodes: {owner}")
+    # A file of the shared data folder: POST /v1/volumes answers its id (on
+    # the node that hash picks), POST /v1/volumes/{vid} loads it on the
+    # node that owns the id, where its renders go.
+    st, h, body = request(P, "POST", "/v1/volumes", {"path": "cone.nii.gz"})
+    vid = json.loads(body).get("id", "") if st in (200, 202) else ""
+    st2, h2, body2 = request(P, "POST", f"/v1/volumes/{vid}", {"path": "cone.nii.gz"})
+    check(vid.startswith("f-") and st2 in (200, 202) and json.loads(body2).get("id") == vid,
+          f"file volume {vid}: id from {h.get('x-isocast-node')}, loaded by {h2.get('x-isocast-node')} ({st2})")
+    until(20, f"{vid} ready through the balancer", lambda: ready(P, vid))
+    st, h3, _ = request(P, "POST", f"/v1/volumes/{vid}/renders", SCENE)
+    check(st == 200 and h3.get("x-isocast-node") == h2.get("x-isocast-node"),
+          f"{vid} rendered by the node that loaded it ({st}, {h3.get('x-isocast-node')})")
     # Only the owner loaded its volume (each node's own list, asked directly).
     for v in VOLUMES:
         states = {}
@@ -206,6 +218,13 @@ def scenario(P, ports, pids, env):
     st, h, _ = request(P, "POST", "/v1/volumes/cone/renders", SCENE)
     check(st == 200 and h.get("x-isocast-node") not in (None, dead) and h.get("x-render-id") == rids["cone"],
           f"the same scene rendered again on {h.get('x-isocast-node')} ({st}), same render id")
+    # The file volume: a client posts its source under the id again (the
+    # node it now hashes to may not know it), then renders.
+    st, h, _ = request(P, "POST", f"/v1/volumes/{vid}", {"path": "cone.nii.gz"})
+    until(20, f"{vid} ready after the failover", lambda: ready(P, vid))
+    st2, h2, _ = request(P, "POST", f"/v1/volumes/{vid}/renders", SCENE)
+    check(st in (200, 202) and st2 == 200 and h2.get("x-isocast-node") not in (None, dead),
+          f"{vid} loaded again ({st}) and rendered ({st2}) on {h2.get('x-isocast-node')}")
     for v in VOLUMES:
         if owner[v] != dead:
             st, h, _ = request(P, "POST", f"/v1/volumes/{v}/renders", SCENE)

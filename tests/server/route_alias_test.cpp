@@ -6,13 +6,17 @@
 
 #include <nlohmann/json.hpp>
 #include <chrono>
+#include <filesystem>
 #include <memory>
 #include <string>
 #include <thread>
 
+#include "io/load.h"
+#include "samples/phantoms.h"
 #include "server/config.h"
 #include "server/route_alias.h"
 #include "server/server.h"
+#include "tests/common/testing.h"
 
 namespace isocast::server {
 namespace {
@@ -46,6 +50,17 @@ TEST(RouteAlias, EveryPrefixedRouteMapsToItsUnprefixedRoute) {
   }
 }
 
+TEST(RouteAlias, APostOfTheVolumesPathIsItsLoad) {
+  const RouteRewrite r = rewrite_volume_route("POST", "/v1/volumes/f-cone.nii-0123456789ab?x=1", R"({"path": "a"})");
+  EXPECT_TRUE(r.rewritten);
+  EXPECT_EQ(r.target, "/v1/volumes?x=1");
+  EXPECT_EQ(r.volume, "f-cone.nii-0123456789ab");
+  EXPECT_FALSE(r.body_changed);  // a load's body names no volume
+  EXPECT_EQ(r.status, 0);
+  EXPECT_FALSE(rewrite_volume_route("GET", "/v1/volumes/cone", "").rewritten);
+  EXPECT_FALSE(rewrite_volume_route("POST", "/v1/volumes/", "{}").rewritten);
+}
+
 TEST(RouteAlias, TheBodysVolumeMustAgreeWithThePath) {
   const RouteRewrite same = rewrite_volume_route("POST", "/v1/volumes/cone/renders", R"({"volume": "cone"})");
   EXPECT_TRUE(same.rewritten);
@@ -72,7 +87,7 @@ TEST(RouteAlias, OtherTargetsAreLeftAlone) {
   for (const char* t : {"/v1/renders", "/v1/volumes", "/v1/volumes/cone", "/v1/volumes/cone?x=1", "/v1/volumes/cone/",
                         "/v1/volumes/cone/unknown", "/v1/volumes/cone/renders/", "/v1/volumes/c%2Fd/renders",
                         "/v1/volumes/../renders", "/v1/volumesx/cone/renders", "/"}) {
-    const RouteRewrite r = rewrite_volume_route("POST", t, "{}");
+    const RouteRewrite r = rewrite_volume_route("GET", t, "{}");
     EXPECT_FALSE(r.rewritten) << t;
     EXPECT_EQ(r.target, t);
     EXPECT_EQ(r.status, 0);
@@ -82,7 +97,7 @@ TEST(RouteAlias, OtherTargetsAreLeftAlone) {
 // One service in-process: the prefixed routes answer what the unprefixed
 // ones answer, byte for byte.
 struct Node {
-  explicit Node(const std::string& name = "") : server(config(name)) {
+  explicit Node(const std::string& name = "", const std::string& data = "") : server(config(name, data)) {
     server.start();
     client = std::make_unique<httplib::Client>("127.0.0.1", server.port());
     client->set_read_timeout(120, 0);
@@ -93,8 +108,9 @@ struct Node {
     }
     ADD_FAILURE() << "the cone never loaded";
   }
-  static ServerConfig config(const std::string& name) {
+  static ServerConfig config(const std::string& name, const std::string& data) {
     ServerConfig c;
+    if (!data.empty()) c.data = data;
     c.port = 0;
     c.node_name = name;
     c.max_body_bytes = 4096;
@@ -200,6 +216,49 @@ TEST(RouteAliasServer, MismatchesAndUnknownRendersAreRefusedWithTheNodesName) {
   auto health = node.client->Get("/v1/health");
   ASSERT_TRUE(health);
   EXPECT_EQ(health->get_header_value("X-Isocast-Node"), "node-a");
+}
+
+// The load under the id's path: what a client does on the node a
+// balancer picks for {vid} (it may not know the id yet).
+TEST(RouteAliasServer, TheLoadUnderTheIdsPathLoadsOnlyWhatGivesThatId) {
+  const std::filesystem::path data = testing::scratch_dir("route_alias_data");
+  save_volume(make_phantom("cone"), data / "cone.nii");
+  const auto before = std::filesystem::last_write_time(data / "cone.nii");
+  Node first("a", data.string()), second("b", data.string());
+  const json body = {{"path", "cone.nii"}};
+  auto added = first.post("/v1/volumes", body);
+  ASSERT_TRUE(added);
+  ASSERT_TRUE(added->status == 200 || added->status == 202) << added->body;
+  const std::string vid = json::parse(added->body)["id"];
+  // The second node has never heard of it; the prefixed POST loads it there.
+  auto unknown = second.client->Get("/v1/volumes/" + vid);
+  ASSERT_TRUE(unknown);
+  EXPECT_EQ(unknown->status, 404);
+  auto load = second.post("/v1/volumes/" + vid, body);
+  ASSERT_TRUE(load);
+  EXPECT_TRUE(load->status == 200 || load->status == 202) << load->body;
+  EXPECT_EQ(json::parse(load->body)["id"], vid);
+  for (int i = 0; i < 600; ++i) {
+    auto r = second.client->Get("/v1/volumes/" + vid);
+    if (r && json::parse(r->body)["status"] == "ready") break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  auto rendered = second.post("/v1/volumes/" + vid + "/renders", kScene);
+  ASSERT_TRUE(rendered);
+  EXPECT_EQ(rendered->status, 200) << rendered->body;
+  // Another id in the path than the source gives: 409, not loaded.
+  const std::string stale = "f-cone.nii-000000000000";
+  auto moved = second.post("/v1/volumes/" + stale, body);
+  ASSERT_TRUE(moved);
+  EXPECT_EQ(moved->status, 409);
+  const json j = json::parse(moved->body);
+  EXPECT_EQ(j["code"], "volume_changed");
+  EXPECT_EQ(j["field"], "volume");
+  EXPECT_NE(j["error"].get<std::string>().find("/v1/volumes/" + vid), std::string::npos) << j["error"];
+  auto phantom = first.post("/v1/volumes/cone", body);  // the phantom's id, a file's source
+  ASSERT_TRUE(phantom);
+  EXPECT_EQ(phantom->status, 409);
+  EXPECT_EQ(std::filesystem::last_write_time(data / "cone.nii"), before);
 }
 
 TEST(RouteAliasServer, NodeNameIsChecked) {
