@@ -46,7 +46,7 @@ def check(ok, what):
 def free_base_port():
     """A port P with P .. P+3 free on loopback."""
     for _ in range(50):
-        p = random.randrange(20000, 60000, 8)
+        p = random.randrange(20000, 32000, 8)  # below the ephemeral range
         try:
             for q in range(p, p + 4):
                 with socket.socket() as s:
