@@ -20,8 +20,11 @@ void send_json(httplib::Response& res, const json& j, int status) {
   res.set_content(j.dump(-1, ' ', false, json::error_handler_t::replace), "application/json");
 }
 
-void send_error(httplib::Response& res, int status, const std::string& msg, const std::string& field) {
-  send_json(res, {{"error", msg}, {"field", field.empty() ? json(nullptr) : json(field)}}, status);
+void send_error(httplib::Response& res, int status, const std::string& msg, const std::string& field,
+                const std::string& code) {
+  json j{{"error", msg}, {"field", field.empty() ? json(nullptr) : json(field)}};
+  if (!code.empty()) j["code"] = code;
+  send_json(res, j, status);
 }
 
 // The field a parser named at the start of its message ("camera.fov_deg: ...").
@@ -44,7 +47,7 @@ Handler guarded(Handler h) {
       res.set_header("X-Superseded", "true");
     } catch (const HttpError& e) {
       if (e.status == 503) res.set_header("Retry-After", "1");
-      send_error(res, e.status, e.what(), e.field);
+      send_error(res, e.status, e.what(), e.field, e.code);
     } catch (const std::invalid_argument& e) {
       send_error(res, 400, e.what(), field_of(e.what()));
     } catch (const IoError& e) {

@@ -27,10 +27,10 @@ double ms_since(Clock::time_point t0);
 // Errors: every refusal is {"error": message, "field": name or null}.
 
 struct HttpError : std::runtime_error {
-  HttpError(int s, const std::string& msg, std::string f = "")
-      : std::runtime_error(msg), status(s), field(std::move(f)) {}
+  HttpError(int s, const std::string& msg, std::string f = "", std::string c = "")
+      : std::runtime_error(msg), status(s), field(std::move(f)), code(std::move(c)) {}
   int status;
-  std::string field;
+  std::string field, code;  // code: a machine-readable reason ("render_unknown"), sent when set
 };
 
 // A superseded request is not a failure: answered 204 with X-Superseded.
@@ -40,7 +40,8 @@ struct SupersededAnswer {};
 // by U+FFFD rather than failing the answer.
 void send_json(httplib::Response& res, const json& j, int status = 200);
 
-void send_error(httplib::Response& res, int status, const std::string& msg, const std::string& field);
+void send_error(httplib::Response& res, int status, const std::string& msg, const std::string& field,
+                const std::string& code = "");
 
 // The field a parser named at the start of its message ("camera.fov_deg: ...").
 std::string field_of(const std::string& message);

@@ -16,6 +16,7 @@
 
 #include "io/image_io.h"
 #include "server/frame_codec.h"
+#include "server/route_alias.h"
 #include "render/scene_json.h"
 
 namespace isocast::server {
@@ -185,8 +186,9 @@ void Server::Impl::post_render(const httplib::Request& req, httplib::Response& r
 
 RenderPtr Server::Impl::stored(const std::string& id) {
   RenderPtr e;
-  if (!render_cache.peek(id, &e) || e->projection)
-    throw HttpError(404, "no stored render with id " + id + " (never made, or evicted)", "id");
+  // Unknown here also when the path names another volume (server/route_alias.h).
+  if (!render_cache.peek(id, &e) || e->projection || !path_volume_allows(e->volume))
+    throw HttpError(404, "no stored render with id " + id + " (never made, or evicted)", "id", "render_unknown");
   // Never a frame of data its volume's source no longer holds.
   if (const std::string gone = volumes.verify(e->volume); !gone.empty()) {
     drop_volume(e->volume);

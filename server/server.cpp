@@ -288,6 +288,8 @@ void Server::start() {
   if (im.bound_port <= 0)
     throw std::runtime_error("cannot listen on " + im.config.bind + ":" + std::to_string(im.config.port));
   im.http.widen_backlog();
+  im.http.set_node_name(im.config.node_name.empty() ? im.config.bind + ":" + std::to_string(im.bound_port)
+                                                    : im.config.node_name);
   im.thread = std::thread([&im] { im.http.listen_after_bind(); });
   // httplib has no wait_until_ready: poll, bounded.
   for (int i = 0; i < 500 && !im.http.is_running(); ++i)
