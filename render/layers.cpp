@@ -122,6 +122,10 @@ struct LayerRenderer::Impl {
   std::unique_ptr<Field> field;
   std::vector<std::shared_ptr<const Shell>> shells;  // shared with a cache, maybe
   std::vector<ShellSkip> skips;  // one per tissue, pointing into shells
+  // Or the range tree, shared by every tissue, and its skip per tissue
+  // (with shells, for the per-cell test, when the filter is not trilinear).
+  std::shared_ptr<const RangeTree> tree;
+  std::vector<RangeSkip> ranges;
   std::unique_ptr<Traverser> traverser;
   GradientKind gradient = GradientKind::Central;
   double advance_mm = 1e-3;  // t0 of the next crossing: just past the last
@@ -129,6 +133,7 @@ struct LayerRenderer::Impl {
   Impl(const Grid& g, const Scene& s) : grid(g), scene(s), camera(s.camera, s.width, s.height) {}
 
   void setup(std::vector<std::shared_ptr<const Shell>> prebuilt, bool build);
+  void setup_ranges(std::shared_ptr<const RangeTree> shared);
 
   Vec3 world_normal(const Vec3& g, const Vec3& dir) const;
   bool next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1, Hit* hit,
@@ -146,10 +151,15 @@ Vec3 LayerRenderer::Impl::world_normal(const Vec3& g, const Vec3& dir) const {
 bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1,
                                         Hit* hit, RayCounters* counters) const {
   const ShellSkip* skip = skips.empty() ? nullptr : &skips[tissue];
+  const RangeSkip* range = ranges.empty() ? nullptr : &ranges[tissue];
+  const Shell* cells = range && !shells.empty() ? shells[tissue].get() : nullptr;
   bool found = false;
   for (float iso : tissue_isos(scene.tissues[tissue])) {
     Hit h;
-    if (traverser->first_hit(ray, iso, skip, &h, counters, t0, found ? hit->t : t1) && (!found || h.t < hit->t)) {
+    const double end = found ? hit->t : t1;
+    const bool got = range ? traverser->first_hit(ray, iso, *range, cells, &h, counters, t0, end)
+                           : traverser->first_hit(ray, iso, skip, &h, counters, t0, end);
+    if (got && (!found || h.t < hit->t)) {
       *hit = h;
       found = true;
     }
@@ -254,7 +264,8 @@ void LayerRenderer::Impl::setup(std::vector<std::shared_ptr<const Shell>> prebui
     for (const Tissue& t : scene.tissues)
       prebuilt.push_back(std::make_shared<const Shell>(Shell::build_inclusive(grid, *filter, shell_isos(t))));
   shells = std::move(prebuilt);
-  for (const auto& shell : shells) skips.emplace_back(*shell);
+  if (ranges.empty())
+    for (const auto& shell : shells) skips.emplace_back(*shell);
   // The next crossing starts past the refined one by more than its error:
   // 2 epsilon (eq. 7.5), a bisected cell diagonal, or a fixed step.
   double spacing = 0;
@@ -266,9 +277,29 @@ void LayerRenderer::Impl::setup(std::vector<std::shared_ptr<const Shell>> prebui
   advance_mm = std::max(advance_mm, 1e-6 * spacing);
 }
 
-LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene) : impl_(std::make_unique<Impl>(grid, scene)) {
+// The range tree (given, or built for the scene's filter) and one skip per
+// tissue from it; shells only for the per-cell test of a filter that is
+// not trilinear (the corners give that test for trilinear).
+void LayerRenderer::Impl::setup_ranges(std::shared_ptr<const RangeTree> shared) {
+  filter = make_filter(scene.filter);
+  if (!uses_shells(scene)) {
+    setup({}, false);
+    return;
+  }
+  if (shared && !(shared->fits(grid) && shared->fits(*filter)))
+    throw std::invalid_argument("range tree: built for another grid or filter");
+  tree = shared ? std::move(shared) : std::make_shared<const RangeTree>(RangeTree::build(grid, *filter));
+  for (const Tissue& t : scene.tissues) ranges.emplace_back(*tree, shell_isos(t));
+  const bool trilinear = filter->taps() == 2;  // the Traverser's specialised path
+  setup({}, !trilinear);
+}
+
+LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene) : LayerRenderer(grid, scene, nullptr) {}
+
+LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene, std::shared_ptr<const RangeTree> tree)
+    : impl_(std::make_unique<Impl>(grid, scene)) {
   validate(grid, scene);
-  impl_->setup({}, true);
+  impl_->setup_ranges(std::move(tree));
 }
 
 LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene, std::vector<std::shared_ptr<const Shell>> shells)
@@ -293,6 +324,7 @@ LayerRenderer::~LayerRenderer() = default;
 const Camera& LayerRenderer::camera() const { return impl_->camera; }
 const Scene& LayerRenderer::scene() const { return impl_->scene; }
 const Grid& LayerRenderer::grid() const { return impl_->grid; }
+const std::shared_ptr<const RangeTree>& LayerRenderer::range_tree() const { return impl_->tree; }
 
 LayerFrame LayerRenderer::render(int threads) const {
   const auto start = std::chrono::steady_clock::now();

@@ -20,6 +20,7 @@
 
 #include "render/camera.h"
 #include "render/grid.h"
+#include "render/range_tree.h"
 #include "render/scene.h"
 #include "render/shell.h"
 
@@ -121,8 +122,16 @@ std::vector<std::pair<std::int32_t, std::int32_t>> missing_layers(const LayerFra
 class LayerRenderer {
  public:
   // Validates the scene (std::invalid_argument naming the field), makes the
-  // filter, field and one shell per tissue. Keeps a reference to grid.
+  // filter and field, builds the range tree (range_tree.h) for the scene's
+  // filter and, with any filter but trilinear, one shell per tissue for
+  // the per-cell test. Keeps a reference to grid.
   LayerRenderer(const Grid& grid, const Scene& scene);
+  // The same with a range tree built once for this grid and a filter
+  // whose bounds hold for the scene's (RangeTree::fits), shared by every
+  // tissue and iso-value: with the trilinear filter an iso change then
+  // reads no sample before the cast. Null: built here. Throws
+  // std::invalid_argument when the tree does not fit the grid or filter.
+  LayerRenderer(const Grid& grid, const Scene& scene, std::shared_ptr<const RangeTree> tree);
   // The same with prebuilt shells (e.g. from a cache), one per tissue in
   // scene order, each Shell::build_inclusive(grid, filter of the scene,
   // shell_isos(tissue)); none when the scene's method is "fixed-step".
@@ -151,6 +160,8 @@ class LayerRenderer {
   const Camera& camera() const;
   const Scene& scene() const;
   const Grid& grid() const;
+  // The range tree in use (null with prebuilt shells or fixed-step).
+  const std::shared_ptr<const RangeTree>& range_tree() const;
 
  private:
   struct Impl;

@@ -15,6 +15,7 @@
 
 #include "render/field.h"
 #include "render/index_ray.h"
+#include "render/range_tree.h"
 
 namespace isocast {
 namespace {
@@ -123,19 +124,7 @@ void MacroRange::build_pyramid() {
   while (levels_.back().n[0] > 1 || levels_.back().n[1] > 1 || levels_.back().n[2] > 1) {
     const Level& fine = levels_.back();
     Level coarse;
-    for (int a = 0; a < 3; ++a) coarse.n[a] = (fine.n[a] + 1) / 2;
-    const std::size_t count = static_cast<std::size_t>(coarse.n[0]) * coarse.n[1] * coarse.n[2];
-    coarse.lo.assign(count, std::numeric_limits<float>::infinity());
-    coarse.hi.assign(count, -std::numeric_limits<float>::infinity());
-    for (int k = 0; k < fine.n[2]; ++k)
-      for (int j = 0; j < fine.n[1]; ++j)
-        for (int i = 0; i < fine.n[0]; ++i) {
-          const std::size_t f = i + static_cast<std::size_t>(fine.n[0]) * (j + static_cast<std::size_t>(fine.n[1]) * k);
-          const std::size_t c =
-              i / 2 + static_cast<std::size_t>(coarse.n[0]) * (j / 2 + static_cast<std::size_t>(coarse.n[1]) * (k / 2));
-          coarse.lo[c] = std::min(coarse.lo[c], fine.lo[f]);
-          coarse.hi[c] = std::max(coarse.hi[c], fine.hi[f]);
-        }
+    coarser_bounds(fine.n, fine.lo, fine.hi, coarse.n, &coarse.lo, &coarse.hi);
     levels_.push_back(std::move(coarse));
   }
 }

@@ -86,6 +86,22 @@ class TrilinearSampler {
     return p;
   }
   double eval(const CellPoly& p, const double f[3]) const { return p.eval(f[0], f[1], f[2]); }
+  // The range of the cell's eight corners (NaN corners ignored, as the
+  // shell's thresholds ignore them): the shell's trilinear cell bound.
+  static constexpr bool kHasBounds = true;
+  void bounds(const int c[3], float* lo, float* hi) const {
+    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
+    const std::int64_t o[8] = {0, off_[0], off_[1], off_[0] + off_[1], off_[2], off_[0] + off_[2],
+                               off_[1] + off_[2], off_[0] + off_[1] + off_[2]};
+    float l = std::numeric_limits<float>::infinity(), h = -l;
+    for (std::int64_t d : o) {
+      const float x = v[d];
+      l = x < l ? x : l;
+      h = x > h ? x : h;
+    }
+    *lo = l;
+    *hi = h;
+  }
 
  private:
   const Grid& grid_;
@@ -105,6 +121,8 @@ class FieldSampler {
   double eval(const Cell& cell, const double f[3]) const {
     return field_.value({cell.c[0] + f[0], cell.c[1] + f[1], cell.c[2] + f[2]}) - iso_;
   }
+  static constexpr bool kHasBounds = false;
+  void bounds(const int*, float*, float*) const {}
 
  private:
   const Field& field_;
@@ -119,21 +137,52 @@ class Walk {
   Walk(const Grid& grid, const TraversalOptions& opt, const ShellSkip* skip, const Sampler& sampler,
        RayCounters* counters)
       : grid_(grid), opt_(opt), sampler_(sampler), counters_(counters) {
-    n_[0] = grid.nx;
-    n_[1] = grid.ny;
-    n_[2] = grid.nz;
-    for (int ax = 0; ax < 3; ++ax) cells_[ax] = std::max(n_[ax] - 1, 1);
+    set_cells(grid);
     const Shell* shell = skip ? &skip->shell() : nullptr;
-    if (shell && shell->cells_x() == cells_[0] && shell->cells_y() == cells_[1] &&
-        shell->cells_z() == cells_[2] && grid.nx > 1 && grid.ny > 1 && grid.nz > 1) {
+    if (shell && fits(*shell)) {
       shell_ = shell;
       skip_ = skip;
     }
+  }
+  // Skipping with a range tree; cells: an optional shell for the per-cell test.
+  Walk(const Grid& grid, const TraversalOptions& opt, const RangeSkip& range, const Shell* cells,
+       const Sampler& sampler, RayCounters* counters)
+      : grid_(grid), opt_(opt), sampler_(sampler), counters_(counters) {
+    set_cells(grid);
+    const RangeTree& tree = range.tree();
+    if (!tree.usable() || tree.cells(0) != n_[0] - 1 || tree.cells(1) != n_[1] - 1 || tree.cells(2) != n_[2] - 1)
+      return;
+    range_ = &range;
+    if (cells && fits(*cells)) shell_ = cells;
+    corner_test_ = !shell_ && Sampler::kHasBounds;
   }
 
   bool run(const IndexRay& r, double t0, double t1, Hit* hit);
 
  private:
+  void set_cells(const Grid& grid) {
+    n_[0] = grid.nx;
+    n_[1] = grid.ny;
+    n_[2] = grid.nz;
+    for (int ax = 0; ax < 3; ++ax) cells_[ax] = std::max(n_[ax] - 1, 1);
+  }
+  bool fits(const Shell& shell) const {
+    return shell.cells_x() == cells_[0] && shell.cells_y() == cells_[1] && shell.cells_z() == cells_[2] &&
+           n_[0] > 1 && n_[1] > 1 && n_[2] > 1;
+  }
+  // Whether cell c may hold a crossing (the shell's per-cell test).
+  bool cell_kept(const int c[3]) const {
+    if (shell_) return shell_->contains(c[0], c[1], c[2]);
+    if constexpr (Sampler::kHasBounds) {
+      if (corner_test_) {
+        float lo, hi;
+        sampler_.bounds(c, &lo, &hi);
+        return range_->crosses(lo, hi);
+      }
+    }
+    return true;
+  }
+  bool skipping() const { return skip_ || range_; }
   // Local coordinate on one axis at t, clamped into the cell.
   double local(const IndexRay& r, int ax, double t, const int c[3]) const {
     return std::clamp(r.a[ax] + t * r.b[ax] - c[ax], 0.0, 1.0);
@@ -154,7 +203,9 @@ class Walk {
   int extrema(const CellPoly& p, const IndexRay& r, const int c[3], double t_in, double t_out,
               double out[2]) const;
   bool macro_empty(const int c[3]) const {
-    return !shell_->macro_occupied(c[0] / Shell::kMacro, c[1] / Shell::kMacro, c[2] / Shell::kMacro);
+    constexpr int K = Shell::kMacro;
+    if (range_) return !range_->occupied(0, c[0] / K, c[1] / K, c[2] / K);
+    return !shell_->macro_occupied(c[0] / K, c[1] / K, c[2] / K);
   }
   // The face of macro-cell m the ray leaves it by, along one axis.
   double macro_exit(const IndexRay& r, int ax, int m, int step) const {
@@ -170,6 +221,7 @@ class Walk {
     return static_cast<int>(std::clamp(cell, static_cast<double>(lo), static_cast<double>(hi)));
   }
   bool skip_macros(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
+  bool skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
   // Counters at the end of a ray: every cell the DDA passed from start to
   // c_end was either visited or skipped (one axis changes per DDA step).
   void count_skipped(const int c_start[3], const int c_end[3], std::int64_t visited) const {
@@ -187,6 +239,8 @@ class Walk {
   const TraversalOptions& opt_;
   const Shell* shell_ = nullptr;
   const ShellSkip* skip_ = nullptr;
+  const RangeSkip* range_ = nullptr;
+  bool corner_test_ = false;
   const Sampler& sampler_;
   RayCounters* counters_;
   int n_[3], cells_[3];
@@ -302,6 +356,46 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
   return true;
 }
 
+// Hierarchical empty-space skipping over the range tree (a hierarchical
+// DDA, as NanoVDB's and Open VKL's value-range iterators): from an empty
+// brick, climb to the largest node around it that is empty for the
+// iso-values and leave that node's box in one step. False when the ray
+// ends first; on true, c is the first cell of the kept brick the ray
+// enters and t_in where it does.
+template <class Sampler>
+bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in) {
+  constexpr int K = RangeTree::kBrick;
+  static_assert(K == Shell::kMacro, "bricks and macro-cells tile alike");
+  const int levels = range_->tree().levels();
+  for (;;) {
+    const int m[3] = {c[0] / K, c[1] / K, c[2] / K};
+    if (range_->occupied(0, m[0], m[1], m[2])) return true;
+    int l = 0;
+    while (l + 1 < levels && !range_->occupied(l + 1, m[0] >> (l + 1), m[1] >> (l + 1), m[2] >> (l + 1))) ++l;
+    int lo[3], hi[3];  // the node's cells [lo, hi)
+    for (int ax = 0; ax < 3; ++ax) {
+      lo[ax] = ((m[ax] >> l) << l) * K;
+      hi[ax] = std::min((((m[ax] >> l) + 1) << l) * K, cells_[ax]);
+    }
+    int axis = -1;
+    double t = kInf;
+    for (int ax = 0; ax < 3; ++ax) {
+      if (step[ax] == 0) continue;
+      const double ta = ((step[ax] > 0 ? hi[ax] : lo[ax]) - r.a[ax]) * r.inv[ax];
+      if (ta < t) {
+        t = ta;
+        axis = ax;
+      }
+    }
+    if (axis < 0 || t >= t_end) return false;
+    const int next = step[axis] > 0 ? hi[axis] : lo[axis] - 1;
+    if (next < 0 || next >= cells_[axis]) return false;
+    *t_in = std::max(*t_in, t);
+    for (int ax = 0; ax < 3; ++ax)
+      c[ax] = ax == axis ? next : cell_at(r, ax, t, false, lo[ax], hi[ax] - 1);
+  }
+}
+
 template <class Sampler>
 bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hit) {
   // Set up the 3D DDA: the start cell (direction-aware floor, clamped) and
@@ -329,15 +423,18 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
     return false;
   };
   // Skip empty space before and after the occupied box of the shell.
-  if (skip_) {
-    if (skip_->empty()) return end_of_ray();
+  if (skipping()) {
+    const bool empty = skip_ ? skip_->empty() : range_->empty();
+    const double* box_lo = skip_ ? skip_->lo() : range_->lo();
+    const double* box_hi = skip_ ? skip_->hi() : range_->hi();
+    if (empty) return end_of_ray();
     double lo = t_start, hi = t_end;
     for (int ax = 0; ax < 3; ++ax) {
       if (r.b[ax] == 0) {
-        if (r.a[ax] < skip_->lo()[ax] || r.a[ax] > skip_->hi()[ax]) return end_of_ray();
+        if (r.a[ax] < box_lo[ax] || r.a[ax] > box_hi[ax]) return end_of_ray();
         continue;
       }
-      double ta = (skip_->lo()[ax] - r.a[ax]) * r.inv[ax], tb = (skip_->hi()[ax] - r.a[ax]) * r.inv[ax];
+      double ta = (box_lo[ax] - r.a[ax]) * r.inv[ax], tb = (box_hi[ax] - r.a[ax]) * r.inv[ax];
       if (ta > tb) std::swap(ta, tb);
       lo = std::max(lo, ta);
       hi = std::min(hi, tb);
@@ -368,8 +465,9 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
 
   for (;;) {
     // Skip empty space: whole macro-cells without shell cells.
-    if (shell_ && macro_empty(c)) {
-      if (!skip_macros(r, step, t_end, c, &t_in)) return end_of_ray();
+    if (skipping() && macro_empty(c)) {
+      if (!(range_ ? skip_nodes(r, step, t_end, c, &t_in) : skip_macros(r, step, t_end, c, &t_in)))
+        return end_of_ray();
       have_in = false;
     }
     // Exit of this cell: the nearest next cell face (DDA step).
@@ -386,7 +484,7 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
     t_out = std::max(t_out, t_in);
     const bool last_cell =
         axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
-    if (shell_ && !shell_->contains(c[0], c[1], c[2])) {
+    if (!cell_kept(c)) {
       // Skip a cell outside the shell: no iso crossing inside it.
       have_in = false;
     } else {
@@ -553,8 +651,56 @@ bool Traverser::first_hit(const Ray& ray, float iso, const Shell* shell, Hit* hi
   return first_hit(ray, iso, &skip, hit, counters, t0, t1);
 }
 
-bool Traverser::first_hit(const Ray& ray, float iso, const ShellSkip* shell, Hit* hit,
-                          RayCounters* counters, double t0, double t1) const {
+RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos) : tree_(&tree) {
+  for (float q : isos) {
+    if (!std::isfinite(q)) throw std::invalid_argument("range skip: iso-value must be finite");
+    keys_.push_back(std::nextafter(q, -std::numeric_limits<float>::infinity()));
+    keys_.push_back(std::nextafter(q, std::numeric_limits<float>::infinity()));
+  }
+  std::sort(keys_.begin(), keys_.end());
+  keys_.erase(std::unique(keys_.begin(), keys_.end()), keys_.end());
+  if (!tree.usable()) return;
+  // Bricks from their bounds; every node above is kept iff a child is
+  // (tighter than the node's own bound).
+  occ_.resize(tree.levels());
+  const std::vector<float>& blo = tree.lo_level(0);
+  const std::vector<float>& bhi = tree.hi_level(0);
+  occ_[0].resize(blo.size());
+  for (std::size_t i = 0; i < blo.size(); ++i) occ_[0][i] = crosses(blo[i], bhi[i]);
+  for (int l = 1; l < tree.levels(); ++l) {
+    occ_[l].assign(tree.lo_level(l).size(), 0);
+    const int cx = tree.nodes(l - 1, 0), cy = tree.nodes(l - 1, 1), cz = tree.nodes(l - 1, 2);
+    for (int k = 0; k < cz; ++k)
+      for (int j = 0; j < cy; ++j)
+        for (int i = 0; i < cx; ++i)
+          if (occ_[l - 1][static_cast<std::size_t>(tree.at(l - 1, i, j, k))])
+            occ_[l][static_cast<std::size_t>(tree.at(l, i / 2, j / 2, k / 2))] = 1;
+  }
+  // The box of the kept bricks, in index coordinates.
+  const int bx = tree.nodes(0, 0), by = tree.nodes(0, 1), bz = tree.nodes(0, 2);
+  int lo[3] = {bx, by, bz}, hi[3] = {-1, -1, -1};
+  for (int k = 0; k < bz; ++k)
+    for (int j = 0; j < by; ++j)
+      for (int i = 0; i < bx; ++i) {
+        if (!occ_[0][static_cast<std::size_t>(tree.at(0, i, j, k))]) continue;
+        const int m[3] = {i, j, k};
+        for (int ax = 0; ax < 3; ++ax) {
+          lo[ax] = std::min(lo[ax], m[ax]);
+          hi[ax] = std::max(hi[ax], m[ax]);
+        }
+      }
+  empty_ = hi[0] < 0;
+  for (int ax = 0; ax < 3 && !empty_; ++ax) {
+    lo_[ax] = lo[ax] * RangeTree::kBrick;
+    hi_[ax] = std::min((hi[ax] + 1) * RangeTree::kBrick, tree.cells(ax));
+  }
+}
+
+// The walk for one ray: clip to the box, then fixed-step or the DDA with
+// the sampler of the traverser's filter; `skip...` are the Walk's.
+template <class... Skip>
+bool Traverser::walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters, double t0, double t1,
+                     const Skip&... skip) const {
   RayCounters scratch;
   if (!counters) counters = &scratch;
   const IndexRay r = to_index_ray(grid_, ray);
@@ -565,10 +711,20 @@ bool Traverser::first_hit(const Ray& ray, float iso, const ShellSkip* shell, Hit
     return fixed_step(grid_, options_, r, iso, lo, hi, hit, counters);
   if (field_) {
     const FieldSampler sampler(*field_, iso);
-    return Walk<FieldSampler>(grid_, options_, shell, sampler, counters).run(r, lo, hi, hit);
+    return Walk<FieldSampler>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
   }
   const TrilinearSampler sampler(grid_, iso);
-  return Walk<TrilinearSampler>(grid_, options_, shell, sampler, counters).run(r, lo, hi, hit);
+  return Walk<TrilinearSampler>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
+}
+
+bool Traverser::first_hit(const Ray& ray, float iso, const RangeSkip& range, const Shell* cells, Hit* hit,
+                          RayCounters* counters, double t0, double t1) const {
+  return walk(ray, iso, hit, counters, t0, t1, range, cells);
+}
+
+bool Traverser::first_hit(const Ray& ray, float iso, const ShellSkip* shell, Hit* hit,
+                          RayCounters* counters, double t0, double t1) const {
+  return walk(ray, iso, hit, counters, t0, t1, shell);
 }
 
 }  // namespace isocast

@@ -23,6 +23,7 @@
 #include "io/geometry.h"
 #include "render/camera.h"
 #include "render/grid.h"
+#include "render/range_tree.h"
 
 namespace isocast {
 
@@ -95,6 +96,41 @@ class ShellSkip {
   std::vector<std::uint8_t> dist_;
 };
 
+// What the traversal keeps of a range tree (range_tree.h) for one tissue's
+// iso-values, made per iso change from the tree alone (O(bricks), no
+// sample read): per level, whether a node may hold a crossing, and the
+// index-space box of the bricks that may. The iso-values are widened to the
+// two floats adjacent to each, as Shell::build_inclusive does, so a brick
+// or cell is kept when some widened value lies strictly inside its bound.
+class RangeSkip {
+ public:
+  // Throws std::invalid_argument for a non-finite iso-value. Keeps a
+  // reference to tree.
+  RangeSkip(const RangeTree& tree, const std::vector<float>& isos);
+  const RangeTree& tree() const { return *tree_; }
+  bool empty() const { return empty_; }
+  const double* lo() const { return lo_; }
+  const double* hi() const { return hi_; }
+  bool occupied(int level, int i, int j, int k) const {
+    return occ_[level][static_cast<std::size_t>(tree_->at(level, i, j, k))] != 0;
+  }
+  // Whether a bound [lo, hi] of F may hold a crossing: some widened
+  // iso-value strictly inside (NaN bounds hold none).
+  bool crosses(float lo, float hi) const {
+    for (float q : keys_)
+      if (q > lo) return q < hi;
+    return false;
+  }
+  const std::vector<float>& keys() const { return keys_; }
+
+ private:
+  const RangeTree* tree_;
+  std::vector<float> keys_;
+  std::vector<std::vector<std::uint8_t>> occ_;
+  bool empty_ = true;
+  double lo_[3] = {0, 0, 0}, hi_[3] = {0, 0, 0};
+};
+
 class Traverser {
  public:
   // field: the reconstruction to sample; null means trilinear, which uses a
@@ -115,10 +151,28 @@ class Traverser {
     return first_hit(ray, iso, static_cast<const ShellSkip*>(nullptr), hit, counters, t0, t1);
   }
 
+  // The same, skipping with a range tree (range_tree.h): the largest node
+  // empty for the iso-value first (a hierarchical DDA), then, inside a kept
+  // brick, the cells whose bound holds no crossing: from `cells` when
+  // given (a shell built for the same iso-values and filter), else from
+  // the cell's eight corners (trilinear; the same test as the shell's, so
+  // the same cells are sampled), else every cell of the kept bricks.
+  // `range` must be made for iso (or a set containing it) with a tree
+  // built for the traverser's grid and filter.
+  bool first_hit(const Ray& ray, float iso, const RangeSkip& range, const Shell* cells, Hit* hit,
+                 RayCounters* counters, double t0 = 0,
+                 double t1 = std::numeric_limits<double>::infinity()) const;
+
   const Grid& grid() const { return grid_; }
   const TraversalOptions& options() const { return options_; }
+  // Whether the traverser samples with the trilinear path (no Field).
+  bool trilinear() const { return field_ == nullptr; }
 
  private:
+  template <class... Skip>
+  bool walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters, double t0, double t1,
+            const Skip&... skip) const;
+
   const Grid& grid_;
   TraversalOptions options_;
   const Field* field_;

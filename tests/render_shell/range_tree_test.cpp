@@ -1,0 +1,296 @@
+// The range tree (range_tree.h) and the hierarchical traversal over it:
+// bounds conservative for every filter, the brute-force and shell
+// traversals give the same hits, iso sweeps reuse one tree, and frames do
+// not depend on the thread count.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <memory>
+#include <random>
+#include <stdexcept>
+
+#include "render/field.h"
+#include "render/filter.h"
+#include "render/layers.h"
+#include "render/range_tree.h"
+#include "render/shell.h"
+#include "render/traverse.h"
+#include "tests/render_filters/filter_list.h"
+
+namespace isocast {
+namespace {
+
+using testing::all_filter_specs;
+
+Grid make_grid(int nx, int ny, int nz, const std::function<float(int, int, int)>& f) {
+  std::vector<float> v;
+  v.reserve(static_cast<std::size_t>(nx) * ny * nz);
+  for (int k = 0; k < nz; ++k)
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i) v.push_back(f(i, j, k));
+  return Grid::make(nx, ny, nz, std::move(v));
+}
+
+Grid noise(int nx, int ny, int nz, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-1, 1);
+  return make_grid(nx, ny, nz, [&](int, int, int) { return u(rng); });
+}
+
+// A blob of noise in a constant background: most bricks empty.
+Grid sparse_noise(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-1, 1);
+  return make_grid(n, n + 3, n - 5, [&](int i, int j, int k) {
+    const float r = u(rng);
+    const bool inside = std::abs(i - 0.6 * n) < 4 && std::abs(j - 0.4 * n) < 5 && std::abs(k - 0.5 * n) < 3;
+    return inside ? r : -3.f;
+  });
+}
+
+// A step along an oblique plane (values 0 and 100).
+Grid step(int n) {
+  return make_grid(n, n, n, [&](int i, int j, int k) { return (i + 2 * j - k) > n * 0.7 ? 100.f : 0.f; });
+}
+
+// One sample thick: a sheet and a one-voxel rod of 100 in 0, so every
+// crossing is inside a few cells and a missed brick loses it.
+Grid thin(int n) {
+  return make_grid(n, n, n, [&](int i, int j, int k) {
+    if (k == n / 2 + 1 && i > 3 && j > 2) return 100.f;
+    if (i == n / 3 && j == 2 * n / 3) return 100.f;
+    return 0.f;
+  });
+}
+
+// Rays through the grid box from oblique directions, some axis-aligned.
+std::vector<Ray> rays_through(const Grid& g, int count, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Ray> out;
+  const Vec3 c{0.5 * (g.nx - 1), 0.5 * (g.ny - 1), 0.5 * (g.nz - 1)};
+  for (int r = 0; r < count; ++r) {
+    Vec3 d{u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5};
+    if (r % 7 == 0) d = Vec3{0, 0, 0}, d[r % 3] = 1;  // along a grid axis
+    d = d / length(d);
+    const Vec3 target{u(rng) * (g.nx - 1), u(rng) * (g.ny - 1), u(rng) * (g.nz - 1)};
+    const Vec3 jitter = r % 7 == 0 ? target - c : Vec3{0, 0, 0};
+    out.push_back({c + jitter - d * (2.0 * (g.nx + g.ny + g.nz)), d});
+  }
+  return out;
+}
+
+// Every brick's and node's bound holds F at points of its cells, for every
+// filter (F sampled at random points and at the cells' corners).
+TEST(RangeTree, BoundsHoldTheFieldForEveryFilter) {
+  const Grid g = noise(21, 18, 11, 7);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(0, 1);
+  for (const FilterSpec& spec : all_filter_specs()) {
+    const auto filter = make_filter(spec);
+    const Field field(g, *filter);
+    const RangeTree tree = RangeTree::build(g, *filter);
+    ASSERT_TRUE(tree.usable());
+    ASSERT_EQ(tree.nodes(0, 0), 3);  // 20 cells in bricks of 8
+    ASSERT_EQ(tree.nodes(0, 2), 2);
+    for (int p = 0; p < 4000; ++p) {
+      const Vec3 x{u(rng) * 20, u(rng) * 17, u(rng) * 10};
+      const double f = field.value(x);
+      for (int l = 0; l < tree.levels(); ++l) {
+        const int K = RangeTree::kBrick << l;
+        const int i = static_cast<int>(x.x) / K, j = static_cast<int>(x.y) / K, k = static_cast<int>(x.z) / K;
+        ASSERT_LE(tree.lo(l, i, j, k), f) << spec.name << " level " << l;
+        ASSERT_GE(tree.hi(l, i, j, k), f) << spec.name << " level " << l;
+      }
+    }
+    // The top level is one node holding the whole range.
+    EXPECT_EQ(tree.nodes(tree.levels() - 1, 0) * tree.nodes(tree.levels() - 1, 1) * tree.nodes(tree.levels() - 1, 2), 1);
+  }
+}
+
+// Trilinear: the brick bound is exactly the range of its corner samples.
+TEST(RangeTree, TrilinearBrickBoundIsTheSampleRange) {
+  const Grid g = noise(19, 10, 17, 11);
+  const RangeTree tree = RangeTree::build(g, *make_filter("trilinear"));
+  for (int k = 0; k < tree.nodes(0, 2); ++k)
+    for (int j = 0; j < tree.nodes(0, 1); ++j)
+      for (int i = 0; i < tree.nodes(0, 0); ++i) {
+        float lo = 1e30f, hi = -1e30f;
+        for (int z = 8 * k; z <= std::min(8 * k + 8, g.nz - 1); ++z)
+          for (int y = 8 * j; y <= std::min(8 * j + 8, g.ny - 1); ++y)
+            for (int x = 8 * i; x <= std::min(8 * i + 8, g.nx - 1); ++x) {
+              lo = std::min(lo, g.at(x, y, z));
+              hi = std::max(hi, g.at(x, y, z));
+            }
+        EXPECT_EQ(tree.lo(0, i, j, k), lo);
+        EXPECT_EQ(tree.hi(0, i, j, k), hi);
+      }
+}
+
+// Every cell of the inclusive shell lies in a kept brick and kept nodes up
+// the pyramid, for every filter and several iso-values, including ones equal
+// to samples; a tree of 512 bricks stays under 10 % of the samples.
+TEST(RangeTree, KeepsEveryShellCell) {
+  const Grid grids[] = {sparse_noise(30, 5), step(26), thin(27)};
+  for (const Grid& g : grids)
+    for (const FilterSpec& spec : all_filter_specs()) {
+      const auto filter = make_filter(spec);
+      const RangeTree tree = RangeTree::build(g, *filter);
+      EXPECT_LT(tree.stats().bytes, tree.stats().sample_bytes / 10);
+      for (float iso : {-0.25f, 0.f, 50.f, 100.f, -3.f}) {
+        const Shell shell = Shell::build_inclusive(g, *filter, {iso});
+        const RangeSkip skip(tree, {iso});
+        for (int k = 0; k < shell.cells_z(); ++k)
+          for (int j = 0; j < shell.cells_y(); ++j)
+            for (int i = 0; i < shell.cells_x(); ++i) {
+              if (!shell.contains(i, j, k)) continue;
+              for (int l = 0; l < tree.levels(); ++l)
+                ASSERT_TRUE(skip.occupied(l, (i / 8) >> l, (j / 8) >> l, (k / 8) >> l)) << spec.name << " " << iso;
+            }
+      }
+    }
+}
+
+// Every brick is empty for an iso-value outside the data; the pyramid
+// skips them all.
+TEST(RangeTree, EmptyForIsoOutsideTheData) {
+  const Grid g = noise(17, 17, 17, 2);
+  const RangeTree tree = RangeTree::build(g, *make_filter("trilinear"));
+  const RangeSkip skip(tree, {2.f});
+  EXPECT_TRUE(skip.empty());
+  const Traverser tr(g, TraversalOptions{});
+  RayCounters c;
+  Hit h;
+  for (const Ray& ray : rays_through(g, 50, 1)) EXPECT_FALSE(tr.first_hit(ray, 2.f, skip, nullptr, &h, &c));
+  EXPECT_EQ(c.samples, 0);
+  EXPECT_THROW(RangeSkip(tree, {std::nanf("")}), std::invalid_argument);
+}
+
+TEST(RangeTree, DegenerateGrids) {
+  const auto filter = make_filter("trilinear");
+  EXPECT_FALSE(RangeTree::build(Grid::make(1, 5, 5, std::vector<float>(25, 1.f)), *filter).usable());
+  Grid bad = Grid::make(2, 2, 2, std::vector<float>(8, 1.f));
+  bad.v.pop_back();
+  EXPECT_THROW(RangeTree::build(bad, *filter), std::invalid_argument);
+  // A grid of one brick and one cell.
+  const Grid two = Grid::make(2, 2, 2, {0, 1, 0, 1, 0, 1, 0, 1});
+  const RangeTree t = RangeTree::build(two, *filter);
+  ASSERT_TRUE(t.usable());
+  EXPECT_EQ(t.levels(), 1);
+  EXPECT_EQ(t.lo(0, 0, 0, 0), 0.f);
+  EXPECT_EQ(t.hi(0, 0, 0, 0), 1.f);
+}
+
+// Hierarchical (range tree) against brute force (every cell sampled) and
+// the shell traversal, on noise, step and thin-feature volumes, for every
+// filter: the same rays hit, at the same depth (the skips only change where
+// an unsampled run of cells ends, so depths agree within the refinement's
+// epsilon; trilinear cells are the shell's own, so those agree to rounding).
+TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
+  struct Case {
+    Grid grid;
+    std::vector<float> isos;
+  };
+  const Case cases[] = {{sparse_noise(28, 9), {0.1f, -0.5f}}, {step(24), {50.f, 99.f}}, {thin(25), {50.f, 1.f}}};
+  for (const Case& cs : cases)
+    for (const FilterSpec& spec : all_filter_specs())
+      for (bool exact : {false, true}) {
+        if (exact && spec.name != "trilinear") continue;
+        const Grid& g = cs.grid;
+        const auto filter = make_filter(spec);
+        const Field field(g, *filter);
+        TraversalOptions opt;
+        opt.exact = exact;
+        opt.accuracy.epsilon_mm = 1e-4;
+        const Traverser tr(g, opt, &field);
+        const RangeTree tree = RangeTree::build(g, *filter);
+        const auto rays = rays_through(g, spec.name == "trilinear" ? 600 : 120, 17);
+        for (float iso : cs.isos) {
+          const Shell shell = Shell::build_inclusive(g, *filter, {iso});
+          const ShellSkip shell_skip(shell);
+          const RangeSkip range(tree, {iso});
+          int hits = 0;
+          for (const Ray& ray : rays) {
+            Hit brute, by_shell, by_tree, by_tree_cells;
+            RayCounters cb, cs1, ct, cc;
+            const bool hb = tr.first_hit(ray, iso, nullptr, &brute, &cb);
+            const bool hs = tr.first_hit(ray, iso, &shell_skip, &by_shell, &cs1);
+            const bool ht = tr.first_hit(ray, iso, range, nullptr, &by_tree, &ct);
+            const bool hc = tr.first_hit(ray, iso, range, &shell, &by_tree_cells, &cc);
+            ASSERT_EQ(hb, ht) << spec.name << " iso " << iso;
+            ASSERT_EQ(hs, ht) << spec.name << " iso " << iso;
+            ASSERT_EQ(hs, hc) << spec.name << " iso " << iso;
+            if (!hb) continue;
+            ++hits;
+            EXPECT_NEAR(by_tree.t, brute.t, 3e-4) << spec.name << " iso " << iso;
+            EXPECT_NEAR(by_tree.t, by_shell.t, 3e-4) << spec.name << " iso " << iso;
+            EXPECT_NEAR(by_tree_cells.t, by_shell.t, 3e-4) << spec.name << " iso " << iso;
+            // The tree skips at least what the shell's macro-cells skip
+            // around the surface's bricks, never samples more than brute force.
+            EXPECT_LE(ct.samples, cb.samples);
+          }
+          EXPECT_GT(hits, 10) << spec.name << " iso " << iso;
+        }
+      }
+}
+
+bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
+}
+
+Scene scene_for(const Grid& g, float iso) {
+  Scene s = default_scene(g, iso);
+  s.width = 61;
+  s.height = 47;
+  s.layers = 3;
+  s.camera.position = s.camera.position + Vec3{9, 0, 13};  // oblique
+  return s;
+}
+
+// One tree for a sweep of iso-values: each frame equals the frame of the
+// shell path (prebuilt shells, the service's path) for that iso-value, and
+// the same on one thread and two.
+TEST(RangeTree, IsoSweepReusesOneTree) {
+  const Grid g = sparse_noise(32, 21);
+  for (const char* name : {"trilinear", "catmull-rom"}) {
+    FilterSpec spec;
+    spec.name = name;
+    const auto filter = make_filter(spec);
+    const auto tree = std::make_shared<const RangeTree>(RangeTree::build(g, *filter));
+    for (float iso : {-0.6f, -0.1f, 0.f, 0.35f, 0.6f}) {
+      Scene s = scene_for(g, iso);
+      s.filter = spec;
+      const LayerRenderer shared(g, s, tree);
+      EXPECT_EQ(shared.range_tree().get(), tree.get());
+      const LayerRenderer shells(
+          g, s, {std::make_shared<const Shell>(Shell::build_inclusive(g, *filter, LayerRenderer::shell_isos(s.tissues[0])))});
+      const LayerFrame a = shared.render(1), b = shells.render(1), c = shared.render(2);
+      ASSERT_GT(a.stats.hits, 40) << name << " " << iso;
+      EXPECT_EQ(a.stats.hits, b.stats.hits) << name << " " << iso;
+      const LayerBuffers &x = a.tissues[0], &y = b.tissues[0];
+      for (std::size_t p = 0; p < x.depth.size(); ++p) {
+        ASSERT_EQ(std::isfinite(x.depth[p]), std::isfinite(y.depth[p])) << name << " " << iso << " at " << p;
+        if (std::isfinite(x.depth[p])) {
+          EXPECT_NEAR(x.depth[p], y.depth[p], 4e-3) << name << " " << iso;
+        }
+      }
+      EXPECT_TRUE(same_bits(a.tissues[0].depth, c.tissues[0].depth));
+      EXPECT_TRUE(same_bits(a.tissues[0].normal, c.tissues[0].normal));
+      EXPECT_EQ(a.stats.counters.samples, c.stats.counters.samples);
+    }
+  }
+}
+
+TEST(RangeTree, RejectsATreeOfAnotherGridOrFilter) {
+  const Grid g = noise(12, 12, 12, 4), other = noise(13, 12, 12, 4);
+  const Scene s = scene_for(g, 0.f);
+  const auto tree = std::make_shared<const RangeTree>(RangeTree::build(other, *make_filter("trilinear")));
+  EXPECT_THROW(LayerRenderer(g, s, tree), std::invalid_argument);
+  const auto cubic = std::make_shared<const RangeTree>(RangeTree::build(g, *make_filter("catmull-rom")));
+  EXPECT_THROW(LayerRenderer(g, s, cubic), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace isocast
