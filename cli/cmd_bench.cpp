@@ -19,7 +19,8 @@
 #include "io/load.h"
 #include "render/filter.h"
 #include "render/grid.h"
-#include "render/renderer.h"
+#include "render/pipeline.h"
+#include "render/range_tree.h"
 #include "render/scene.h"
 #include "render/shell.h"
 #include "samples/phantoms.h"
@@ -94,7 +95,8 @@ ErrorStats depth_error(const std::vector<float>& depth, const std::vector<float>
 struct Row {
   std::string projection, method, param;
   int size = 0;
-  Timing time;
+  Timing time;     // the cast of the layers (one layer)
+  Timing iso_change;  // new scene -> image: skips from the tree, cast, composite
   ErrorStats error;
   double samples_per_ray = 0, cells_per_ray = 0;
 };
@@ -126,15 +128,22 @@ Scene scene_for(const Grid& grid, float iso, int size, const std::string& projec
   return s;
 }
 
-Row measure(const Grid& grid, const Scene& scene, const std::vector<float>& ref, double voxel,
+// Through the pipeline the CLI and the tests use (render/pipeline.h): the
+// frame time is the cast of the layers by the scene's renderer; the iso
+// change everything from a new scene to its image (LayerRenderer from the
+// prepared tree, cast, composite).
+Row measure(Pipeline& pipeline, const Scene& scene, const std::vector<float>& ref, double voxel,
             const BenchOptions& opt, std::string method, std::string param) {
-  Renderer renderer(grid, scene);
-  Frame frame = renderer.render(opt.threads);  // warm-up, and the frame measured for error
+  std::unique_ptr<LayerRenderer> renderer = pipeline.layers(scene);
+  LayerFrame frame = renderer->render(opt.threads);  // warm-up, and the frame measured for error
   Row row;
   row.method = std::move(method);
   row.param = std::move(param);
   row.size = scene.width;
-  row.time = time_it(opt.repeat, [&] { frame = renderer.render(opt.threads); });
+  row.time = time_it(opt.repeat, [&] { frame = renderer->render(opt.threads); });
+  Image8 image;
+  if (scene.traversal.method == Method::Iso)  // fixed-step: no structure to reuse
+    row.iso_change = time_it(opt.repeat, [&] { pipeline.render(scene, &image, opt.threads); });
   row.error = depth_error(frame.tissues[0].depth, ref, voxel);
   const double rays = std::max<std::int64_t>(1, frame.stats.rays);
   row.samples_per_ray = frame.stats.counters.samples / rays;
@@ -162,7 +171,9 @@ int run_bench(const BenchOptions& opt) {
     volume = load_volume(opt.input, lo);
     if (dataset.empty()) dataset = opt.input;
   }
-  const Grid grid = Grid::from_volume(volume);
+  const auto grid_ptr = std::make_shared<const Grid>(Grid::from_volume(volume));
+  const Grid& grid = *grid_ptr;
+  Pipeline pipeline(grid_ptr);
   const double load_ms = ms_since(t0);
   const float iso = std::isnan(opt.iso) ? default_iso(grid) : static_cast<float>(opt.iso);
   const Vec3 sp = volume.spacing();
@@ -182,19 +193,28 @@ int run_bench(const BenchOptions& opt) {
   ShellStats shell_stats;
   const Timing shell = time_it(opt.repeat, [&] { shell_stats = Shell::build(grid, *trilinear, {iso}).stats(); });
   std::printf("shell (trilinear, one iso): %.2f ms best, %.2f ms median, %.1f MB, %.2f%% of cells; "
-              "plain min/max pass %.2f ms (range %g..%g): ratio %.2f\n\n",
+              "plain min/max pass %.2f ms (range %g..%g): ratio %.2f\n",
               shell.best, shell.median, shell_stats.bytes / 1e6,
               100.0 * shell_stats.cells_in_shell / std::max<std::int64_t>(1, shell_stats.cells),
               plain.best, lo, hi, shell.best / std::max(1e-9, plain.best));
+  // The per-volume structure the frames use (built once per filter).
+  RangeTreeStats tree_stats;
+  const Timing tree = time_it(opt.repeat, [&] { tree_stats = RangeTree::build(grid, *trilinear).stats(); });
+  std::printf("range tree (trilinear, per volume, every iso): %.2f ms best, %.2f ms median, %.3f MB = %.2f%% "
+              "of the samples, %d levels; ratio to the plain pass %.2f\n\n",
+              tree.best, tree.median, tree_stats.bytes / 1e6,
+              100.0 * tree_stats.bytes / std::max<std::int64_t>(1, tree_stats.sample_bytes), tree_stats.levels,
+              tree.best / std::max(1e-9, plain.best));
+  pipeline.prepare(FilterSpec{});
 
   std::vector<Row> rows;
-  std::printf("%-12s %5s %-10s %7s %10s %10s %10s %10s %10s %7s %7s %8s\n", "projection", "size",
-              "method", "param", "best_ms", "median_ms", "mean_err", "p99_err", "max_err", "misses",
+  std::printf("%-12s %5s %-10s %7s %10s %10s %10s %10s %10s %10s %7s %7s %8s\n", "projection", "size",
+              "method", "param", "best_ms", "median_ms", "iso_ms", "mean_err", "p99_err", "max_err", "misses",
               "extras", "smp/ray");
   auto print = [](const Row& r) {
-    std::printf("%-12s %5d %-10s %7s %10.2f %10.2f %10.2e %10.2e %10.2e %7lld %7lld %8.1f\n",
+    std::printf("%-12s %5d %-10s %7s %10.2f %10.2f %10.2f %10.2e %10.2e %10.2e %7lld %7lld %8.1f\n",
                 r.projection.c_str(), r.size, r.method.c_str(), r.param.c_str(), r.time.best,
-                r.time.median, r.error.mean, r.error.p99, r.error.max,
+                r.time.median, r.iso_change.best, r.error.mean, r.error.p99, r.error.max,
                 static_cast<long long>(r.error.misses), static_cast<long long>(r.error.extras),
                 r.samples_per_ray);
     std::fflush(stdout);
@@ -207,12 +227,9 @@ int run_bench(const BenchOptions& opt) {
       exact.traversal.exact = true;
       exact.traversal.accuracy = Accuracy{-1, 1e-6};
       std::vector<float> ref;
+      ref = pipeline.layers(exact)->render(opt.threads).tissues[0].depth;
       {
-        Renderer r(grid, exact);
-        ref = r.render(opt.threads).tissues[0].depth;
-      }
-      {
-        Row row = measure(grid, exact, ref, voxel, opt, "exact", "1e-6mm");
+        Row row = measure(pipeline, exact, ref, voxel, opt, "exact", "1e-6mm");
         row.projection = proj;
         print(row);
         rows.push_back(row);
@@ -220,7 +237,7 @@ int run_bench(const BenchOptions& opt) {
       for (double e : opt.eps_voxels) {
         Scene s = base;
         s.traversal.accuracy = Accuracy{-1, e * voxel};
-        Row row = measure(grid, s, ref, voxel, opt, "isocast", fmt("%g", e));
+        Row row = measure(pipeline, s, ref, voxel, opt, "isocast", fmt("%g", e));
         row.projection = proj;
         print(row);
         rows.push_back(row);
@@ -229,7 +246,7 @@ int run_bench(const BenchOptions& opt) {
         Scene s = base;
         s.traversal.method = Method::FixedStep;
         s.traversal.step_voxels = step;
-        Row row = measure(grid, s, ref, voxel, opt, "fixed-step", fmt("%g", step));
+        Row row = measure(pipeline, s, ref, voxel, opt, "fixed-step", fmt("%g", step));
         row.projection = proj;
         print(row);
         rows.push_back(row);
@@ -251,7 +268,8 @@ int run_bench(const BenchOptions& opt) {
       const Row* fs01 = find(proj, size, "fixed-step", "0.1");
       const Row* fs1 = find(proj, size, "fixed-step", "1");
       if (!iso3) continue;
-      std::printf("%s %dx%d: isocast eps 0.001 voxel %.2f ms", proj.c_str(), size, size, iso3->time.best);
+      std::printf("%s %dx%d: isocast eps 0.001 voxel %.2f ms, iso change %.2f ms", proj.c_str(), size, size,
+                  iso3->time.best, iso3->iso_change.best);
       if (fs01)
         std::printf("; %.1fx faster than fixed-step s=0.1 (p99 %.2e vs %.2e)",
                     fs01->time.best / iso3->time.best, iso3->error.p99, fs01->error.p99);
@@ -265,16 +283,19 @@ int run_bench(const BenchOptions& opt) {
     std::ofstream out(opt.csv);
     if (!out) throw IoError(opt.csv, "cannot write the CSV file");
     out << "dataset,projection,size,method,param,best_ms,median_ms,mean_err_vox,p99_err_vox,"
-           "max_err_vox,compared,misses,extras,samples_per_ray,cells_per_ray\n";
+           "max_err_vox,compared,misses,extras,samples_per_ray,cells_per_ray,iso_change_ms\n";
     for (const Row& r : rows)
       out << '"' << dataset << "\"," << r.projection << ',' << r.size << ',' << r.method << ','
           << r.param << ',' << r.time.best << ',' << r.time.median << ',' << r.error.mean << ','
           << r.error.p99 << ',' << r.error.max << ',' << r.error.compared << ',' << r.error.misses
-          << ',' << r.error.extras << ',' << r.samples_per_ray << ',' << r.cells_per_ray << '\n';
+          << ',' << r.error.extras << ',' << r.samples_per_ray << ',' << r.cells_per_ray << ','
+          << r.iso_change.best << '\n';
     out << "\"" << dataset << "\",shell,0,shell-build,trilinear," << shell.best << ','
-        << shell.median << ",,,,,,,,\n";
+        << shell.median << ",,,,,,,,,\n";
+    out << "\"" << dataset << "\",tree,0,range-tree,trilinear," << tree.best << ',' << tree.median
+        << ",,,,,,,,,\n";
     out << "\"" << dataset << "\",shell,0,plain-pass,minmax," << plain.best << ',' << plain.median
-        << ",,,,,,,,\n";
+        << ",,,,,,,,,\n";
   }
   if (!opt.svg.empty()) {
     // One curve per method (mean error solid, p99 dashed) at the largest

@@ -26,6 +26,7 @@
 #include "render/filter.h"
 #include "render/grid.h"
 #include "render/layers.h"
+#include "render/pipeline.h"
 #include "render/scene_json.h"
 #include "samples/phantoms.h"
 
@@ -51,7 +52,8 @@ Grid load_grid(const std::string& input, const std::string& series, SourceIdenti
 // Mode 1: render the layers and keep them.
 void run_keep(const CompositeOptions& opt) {
   SourceIdentity identity;
-  const Grid grid = load_grid(opt.input, opt.series, &identity);
+  Pipeline pipeline(std::make_shared<const Grid>(load_grid(opt.input, opt.series, &identity)));
+  const Grid& grid = pipeline.grid();
   Scene base = default_scene(grid, default_iso(grid));
   Scene scene = base;
   if (!opt.scene.empty()) {
@@ -62,8 +64,7 @@ void run_keep(const CompositeOptions& opt) {
       throw IoError(opt.scene, e.what());
     }
   }
-  const LayerRenderer renderer(grid, scene);
-  const LayerFrame frame = renderer.render(opt.threads);
+  const LayerFrame frame = pipeline.layers(scene)->render(opt.threads);
   write_kept(opt.keep, scene, frame, opt.input, opt.series, identity);
   if (opt.stats)
     std::cout << nlohmann::json{{"rays", frame.stats.rays}, {"hits", frame.stats.hits},
@@ -96,24 +97,23 @@ void run_recomposite(const CompositeOptions& opt) {
   // The volume only when a cut face samples it or layers must be re-cast.
   bool need_volume = !missing_layers(frame, scene).empty();
   for (const CutPlane& p : scene.cut_planes) need_volume = need_volume || p.face != CutFace::None;
-  std::unique_ptr<Grid> grid;
-  std::unique_ptr<Filter> filter;
-  std::unique_ptr<Field> field;
+  // Through the pipeline: the stored scene's filter prepared once (field,
+  // range tree, compositor), its layer renderer for the re-cast.
+  std::unique_ptr<Pipeline> pipeline;
+  std::shared_ptr<const Pipeline::Prepared> prepared;
   std::int64_t rays_cast = 0;
   const auto t0 = Clock::now();
   if (need_volume) {
-    grid = std::make_unique<Grid>(load_grid(kept.input, kept.series));
-    filter = make_filter(stored.filter);
-    field = std::make_unique<Field>(*grid, *filter);
+    pipeline = std::make_unique<Pipeline>(std::make_shared<const Grid>(load_grid(kept.input, kept.series)));
+    prepared = pipeline->prepare(stored.filter);
   }
   const auto t1 = Clock::now();
-  if (grid && !missing_layers(frame, scene).empty()) {
-    const LayerRenderer renderer(*grid, stored);
-    rays_cast = renderer.update(&frame, scene, opt.threads);
-  }
+  if (pipeline && !missing_layers(frame, scene).empty())
+    rays_cast = pipeline->layers(stored)->update(&frame, scene, opt.threads);
   const auto t2 = Clock::now();
   CompositeStats stats;
-  const Image8 image = Compositor(field.get()).composite(frame, scene, &stats);
+  const Image8 image = prepared ? prepared->compositor->composite(frame, scene, &stats)
+                                : Compositor(nullptr).composite(frame, scene, &stats);
   write_png(image, opt.out);
   if (opt.stats)
     std::cout << nlohmann::json{{"rays_cast", rays_cast},

@@ -24,11 +24,9 @@
 #include "io/load.h"
 #include <tbb/task_arena.h>
 
-#include "render/composite.h"
-#include "render/field.h"
-#include "render/filter.h"
 #include "render/grid.h"
 #include "render/layers.h"
+#include "render/pipeline.h"
 #include "render/scene_json.h"
 #include "samples/phantoms.h"
 
@@ -100,29 +98,33 @@ void run_render(const RenderOptions& opt) {
   const auto t0 = Clock::now();
   SourceIdentity identity;
   Volume volume = load_input(opt.input, opt.series, opt.keep.empty() ? nullptr : &identity);
-  const Grid grid = Grid::from_volume(volume);
+  const auto grid_ptr = std::make_shared<const Grid>(Grid::from_volume(volume));
+  const Grid& grid = *grid_ptr;
   volume = Volume{};
   const auto t1 = Clock::now();
-  // Scene, filter and shells (one per tissue); the field for cut faces.
+  // The pipeline: the scene's filter prepared once (field, range tree,
+  // compositor), then per frame what an iso change costs: the layer
+  // renderer for the scene (the skips from the tree), the cast and the
+  // composite. With --repeat N each repetition is such an iso change.
   const Scene scene = make_scene(opt, grid);
-  tbb::task_arena arena(opt.threads > 0 ? opt.threads : tbb::task_arena::automatic);
-  std::unique_ptr<LayerRenderer> renderer;
-  arena.execute([&] { renderer = std::make_unique<LayerRenderer>(grid, scene); });
+  Pipeline pipeline(grid_ptr);
+  double prepare_ms = 0;
+  {
+    tbb::task_arena arena(opt.threads > 0 ? opt.threads : tbb::task_arena::automatic);
+    arena.execute([&] { pipeline.prepare(scene.filter, &prepare_ms); });
+  }
   const auto t2 = Clock::now();
-  const std::unique_ptr<Filter> filter = make_filter(scene.filter);
-  const Field field(grid, *filter);
-  const Compositor compositor(&field);
-  // Render (depth layers) and composite, N times when asked: the best and
-  // the median of each.
-  std::vector<double> times, composite_times;
+  std::vector<double> times, composite_times, setup_times, iso_times;
   LayerFrame frame;
   Image8 image;
   for (int i = 0; i < opt.repeat; ++i) {
-    frame = renderer->render(opt.threads);
-    CompositeStats cs;
-    arena.execute([&] { compositor.composite(frame, scene, &image, &cs); });
-    times.push_back(frame.stats.render_ms);
-    composite_times.push_back(cs.composite_ms);
+    PipelineTimings pt;
+    const auto f0 = Clock::now();
+    frame = pipeline.render(scene, &image, opt.threads, &pt);
+    iso_times.push_back(ms(f0, Clock::now()));
+    times.push_back(pt.layers_ms);
+    composite_times.push_back(pt.composite_ms);
+    setup_times.push_back(pt.layers_setup_ms);
   }
   // Encode.
   const auto t3 = Clock::now();
@@ -133,7 +135,11 @@ void run_render(const RenderOptions& opt) {
   if (!opt.stats) return;
   const LayerStats& st = frame.stats;
   const nlohmann::json j{{"load_ms", ms(t0, t1)},
-                         {"shell_ms", ms(t1, t2)},
+                         {"prepare_ms", prepare_ms},
+                         {"scene_ms", ms(t1, t2) - prepare_ms},
+                         {"shell_ms", *std::min_element(setup_times.begin(), setup_times.end())},
+                         {"iso_change_ms", *std::min_element(iso_times.begin(), iso_times.end())},
+                         {"iso_change_ms_median", median(iso_times)},
                          {"render_ms", *std::min_element(times.begin(), times.end())},
                          {"render_ms_median", median(times)},
                          {"composite_ms", *std::min_element(composite_times.begin(), composite_times.end())},
