@@ -154,7 +154,11 @@ bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, doub
   const RangeSkip* range = ranges.empty() ? nullptr : &ranges[tissue];
   const Shell* cells = range && !shells.empty() ? shells[tissue].get() : nullptr;
   bool found = false;
-  for (float iso : tissue_isos(scene.tissues[tissue])) {
+  // The tissue's iso-values without a heap allocation per ray.
+  const Tissue& ts = scene.tissues[tissue];
+  const float isos[2] = {ts.iso, ts.iso_high};
+  for (int q = 0; q < (ts.has_iso_high ? 2 : 1); ++q) {
+    const float iso = isos[q];
     Hit h;
     const double end = found ? hit->t : t1;
     const bool got = range ? traverser->first_hit(ray, iso, *range, cells, &h, counters, t0, end)
