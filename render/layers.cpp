@@ -346,20 +346,18 @@ LayerFrame LayerRenderer::render(int threads) const {
     b.known_lo.assign(pixels, 0.f);
     b.known_hi.assign(pixels, kNoHit);
   }
-  std::vector<std::pair<std::int32_t, std::int32_t>> all;
-  all.reserve(pixels * frame.tissues.size());
-  for (std::size_t p = 0; p < pixels; ++p)
-    for (std::size_t t = 0; t < frame.tissues.size(); ++t)
-      all.emplace_back(static_cast<std::int32_t>(p), static_cast<std::int32_t>(t));
-  // Every pair, clipped to the scene's planes, in chunks of 256 pairs.
+  // Every (pixel, tissue) pair i = p * tissues + t, clipped to the
+  // scene's planes, in chunks of 256 pairs (no list of pairs: it would be
+  // megabytes of fresh pages per frame).
+  const std::size_t tissues = frame.tissues.size(), pairs = pixels * tissues;
   tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
-  std::vector<std::int64_t> hits(all.size() / 256 + 1, 0);
+  std::vector<std::int64_t> hits(pairs / 256 + 1, 0);
   std::vector<RayCounters> counters(hits.size());
   arena.execute([&] {
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size()), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t c = r.begin(); c < r.end(); ++c)
-        for (std::size_t i = c * 256; i < std::min(all.size(), (c + 1) * 256); ++i)
-          m.cast(&frame, all[i].first, all[i].second, m.scene.cut_planes, &counters[c], &hits[c]);
+        for (std::size_t i = c * 256; i < std::min(pairs, (c + 1) * 256); ++i)
+          m.cast(&frame, i / tissues, i % tissues, m.scene.cut_planes, &counters[c], &hits[c]);
     });
     if (m.gradient == GradientKind::Surface)
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -367,7 +365,7 @@ LayerFrame LayerRenderer::render(int threads) const {
           for (std::size_t t = 0; t < frame.tissues.size(); ++t) m.surface_normals(&frame, p, t);
       });
   });
-  frame.stats.rays = static_cast<std::int64_t>(all.size());
+  frame.stats.rays = static_cast<std::int64_t>(pairs);
   for (std::int64_t h : hits) frame.stats.hits += h;
   for (const RayCounters& c : counters) frame.stats.counters += c;
   frame.stats.render_ms = ms_since(start);

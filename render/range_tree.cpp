@@ -1,6 +1,7 @@
-// The min/max pyramid of range_tree.h: the brick bounds in one pass over
-// the samples (separable: per sample row along i, then the rows along j,
-// then the slabs along k), then each level from the one below.
+// The min/max pyramid of range_tree.h: the brick bounds in about one pass
+// over the samples (separable: per sample row along i, then the rows along
+// j, then the slabs along k, one brick slab at a time), then each level
+// from the one below.
 #include "render/range_tree.h"
 
 #include <tbb/blocked_range.h>
@@ -98,46 +99,13 @@ RangeTree RangeTree::build(const Grid& grid, const Filter& filter) {
     wl[ax].resize(b[ax]);
     for (int i = 0; i < b[ax]; ++i) brick_window(i, n[ax], t.cells_[ax], taps, &wf[ax][i], &wl[ax][i]);
   }
-  // Step 1: per sample row, the range of each brick's i-window.
-  const std::int64_t rows = static_cast<std::int64_t>(n[1]) * n[2];
-  std::vector<float> rlo(static_cast<std::size_t>(rows) * b[0]), rhi(rlo.size());
-  tbb::parallel_for(tbb::blocked_range<std::int64_t>(0, rows, 64), [&](const tbb::blocked_range<std::int64_t>& r) {
-    for (std::int64_t row = r.begin(); row != r.end(); ++row) {
-      const float* v = grid.v.data() + row * n[0];
-      float* ol = rlo.data() + row * b[0];
-      float* oh = rhi.data() + row * b[0];
-      for (int i = 0; i < b[0]; ++i) {
-        float l = kInfF, h = -kInfF;
-        for (int x = wf[0][i]; x <= wl[0][i]; ++x) {
-          l = fmin_nan(l, v[x]);
-          h = fmax_nan(h, v[x]);
-        }
-        ol[i] = l;
-        oh[i] = h;
-      }
-    }
-  });
-  // Step 2: per sample slab and brick row, the rows of its j-window.
-  std::vector<float> slo(static_cast<std::size_t>(n[2]) * b[1] * b[0]), shi(slo.size());
-  tbb::parallel_for(tbb::blocked_range<int>(0, n[2]), [&](const tbb::blocked_range<int>& r) {
-    for (int k = r.begin(); k != r.end(); ++k)
-      for (int bj = 0; bj < b[1]; ++bj) {
-        float* ol = slo.data() + (static_cast<std::size_t>(k) * b[1] + bj) * b[0];
-        float* oh = shi.data() + (static_cast<std::size_t>(k) * b[1] + bj) * b[0];
-        std::fill(ol, ol + b[0], kInfF);
-        std::fill(oh, oh + b[0], -kInfF);
-        for (int y = wf[1][bj]; y <= wl[1][bj]; ++y) {
-          const std::size_t row = (static_cast<std::size_t>(k) * n[1] + y) * b[0];
-          for (int i = 0; i < b[0]; ++i) {
-            ol[i] = fmin_nan(ol[i], rlo[row + i]);
-            oh[i] = fmax_nan(oh[i], rhi[row + i]);
-          }
-        }
-      }
-  });
-  rlo = {};
-  rhi = {};
-  // Step 3: per brick, the slabs of its k-window; then the filter's bound.
+  // Per brick slab (bk), for the sample slabs of its k-window: step 1, per
+  // sample row the range of each brick's i-window; step 2, per sample slab
+  // and brick row the rows of its j-window; step 3, per brick the slabs of
+  // its k-window, then the filter's bound. Each task keeps its buffers for
+  // its slabs (a few hundred kB: no fresh pages per slab); windows overlap
+  // by taps - 1 samples, so the samples are read about 1.1 (trilinear) to
+  // 1.4 times.
   Level l0;
   for (int ax = 0; ax < 3; ++ax) l0.n[ax] = b[ax];
   const std::size_t bricks = static_cast<std::size_t>(b[0]) * b[1] * b[2];
@@ -145,12 +113,46 @@ RangeTree RangeTree::build(const Grid& grid, const Filter& filter) {
   l0.hi.assign(bricks, -kInfF);
   const bool trilinear_bound = taps == 2 && t.lebesgue_ == 1.0 && t.unity_;
   const double L = t.lebesgue_ * t.lebesgue_ * t.lebesgue_;
-  tbb::parallel_for(tbb::blocked_range<int>(0, b[2]), [&](const tbb::blocked_range<int>& r) {
-    for (int bk = r.begin(); bk != r.end(); ++bk)
+  const int chunks = std::max(1, std::min(b[2], 8));
+  tbb::parallel_for(tbb::blocked_range<int>(0, b[2], std::max(1, b[2] / chunks)), [&](const tbb::blocked_range<int>& r) {
+    std::vector<float> rlo, rhi, slo, shi;
+    for (int bk = r.begin(); bk != r.end(); ++bk) {
+      const int z0 = wf[2][bk], nzw = wl[2][bk] - z0 + 1;
+      rlo.resize(static_cast<std::size_t>(nzw) * n[1] * b[0]);
+      rhi.resize(rlo.size());
+      for (int z = 0; z < nzw; ++z)
+        for (int y = 0; y < n[1]; ++y) {
+          const float* v = grid.v.data() + grid.index(0, y, z0 + z);
+          float* ol = rlo.data() + (static_cast<std::size_t>(z) * n[1] + y) * b[0];
+          float* oh = rhi.data() + (static_cast<std::size_t>(z) * n[1] + y) * b[0];
+          for (int i = 0; i < b[0]; ++i) {
+            float l = kInfF, h = -kInfF;
+            for (int x = wf[0][i]; x <= wl[0][i]; ++x) {
+              l = fmin_nan(l, v[x]);
+              h = fmax_nan(h, v[x]);
+            }
+            ol[i] = l;
+            oh[i] = h;
+          }
+        }
+      slo.assign(static_cast<std::size_t>(nzw) * b[1] * b[0], kInfF);
+      shi.assign(slo.size(), -kInfF);
+      for (int z = 0; z < nzw; ++z)
+        for (int bj = 0; bj < b[1]; ++bj) {
+          float* ol = slo.data() + (static_cast<std::size_t>(z) * b[1] + bj) * b[0];
+          float* oh = shi.data() + (static_cast<std::size_t>(z) * b[1] + bj) * b[0];
+          for (int y = wf[1][bj]; y <= wl[1][bj]; ++y) {
+            const std::size_t row = (static_cast<std::size_t>(z) * n[1] + y) * b[0];
+            for (int i = 0; i < b[0]; ++i) {
+              ol[i] = fmin_nan(ol[i], rlo[row + i]);
+              oh[i] = fmax_nan(oh[i], rhi[row + i]);
+            }
+          }
+        }
       for (int bj = 0; bj < b[1]; ++bj) {
         float* ol = l0.lo.data() + (static_cast<std::size_t>(bk) * b[1] + bj) * b[0];
         float* oh = l0.hi.data() + (static_cast<std::size_t>(bk) * b[1] + bj) * b[0];
-        for (int z = wf[2][bk]; z <= wl[2][bk]; ++z) {
+        for (int z = 0; z < nzw; ++z) {
           const std::size_t row = (static_cast<std::size_t>(z) * b[1] + bj) * b[0];
           for (int i = 0; i < b[0]; ++i) {
             ol[i] = fmin_nan(ol[i], slo[row + i]);
@@ -178,7 +180,8 @@ RangeTree RangeTree::build(const Grid& grid, const Filter& filter) {
           oh[i] = up(hi + margin);
         }
       }
-  });
+    }
+  }, tbb::simple_partitioner());
   t.levels_.push_back(std::move(l0));
   // The pyramid: each node the union of its (up to) eight children.
   while (t.levels_.back().n[0] > 1 || t.levels_.back().n[1] > 1 || t.levels_.back().n[2] > 1) {

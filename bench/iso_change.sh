@@ -1,0 +1,46 @@
+#!/usr/bin/env bash
+# Frame time and iso-change time (new iso-value -> image ready) of two
+# isocast builds on the same scenes, in one run, interleaved (base, new,
+# base, new) so load on the machine hits both alike; the best of each.
+#   bash bench/iso_change.sh BASE_ISOCAST NEW_ISOCAST [REPEAT] [THREADS]
+# BASE's iso change is its shell_ms + render_ms + composite_ms (everything
+# between "scene known" and the image, before the pipeline façade); NEW's is
+# its iso_change_ms (measured directly: skips from the range tree, cast,
+# composite). Real data from $ISOCAST_REAL_DATA (default ../shared/data/real).
+set -euo pipefail
+base=${1:?base isocast binary}
+new=${2:?new isocast binary}
+repeat=${3:-5}
+threads=${4:-2}
+real=${ISOCAST_REAL_DATA:-../shared/data/real}
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+# The CT head is raw big-endian slices: a detached NRRD header names them.
+printf 'NRRD0004\ntype: uint16\ndimension: 3\nsizes: 256 256 113\nspacings: 1 1 2\nendian: big\nencoding: raw\ndata file: %s/cthead-unc/CThead/CThead.%%d 1 113 1\n' \
+  "$(cd "$real" && pwd)" > "$tmp/cthead.nhdr"
+"$new" phantom sphere --slices 113 --format nifti --out "$tmp/sphere" >/dev/null
+scenes=(
+  "head-phantom||400"
+  "ct-head|$tmp/cthead.nhdr|1500"
+  "philips-ct|$real/dcm_qa_ct/In/Philips/S21610/S2010|400"
+  "sphere-512x512x113|$tmp/sphere/sphere.nii.gz|500"
+)
+field() { python3 -c "import json,sys; j=json.loads(sys.argv[1]); print(eval(sys.argv[2], {}, j))" "$1" "$2"; }
+printf '%-20s %10s %10s %7s %12s %12s %7s %11s\n' scene base_frame new_frame ratio base_iso_chg new_iso_chg ratio new_prepare
+for s in "${scenes[@]}"; do
+  IFS='|' read -r name input iso <<<"$s"
+  args=(render --stats --repeat "$repeat" --threads "$threads" --iso "$iso")
+  [ -n "$input" ] && args+=(--input "$input")
+  bf=1e9; nf=1e9; bi=1e9; ni=1e9; np=0
+  for round in 1 2; do
+    b=$("$base" "${args[@]}")
+    n=$("$new" "${args[@]}")
+    bf=$(field "$b" "min($bf, render_ms)")
+    bi=$(field "$b" "min($bi, shell_ms + render_ms + composite_ms)")
+    nf=$(field "$n" "min($nf, render_ms)")
+    ni=$(field "$n" "min($ni, iso_change_ms)")
+    np=$(field "$n" "prepare_ms")
+  done
+  printf '%-20s %10.1f %10.1f %7.2f %12.1f %12.1f %7.2f %11.1f\n' "$name" "$bf" "$nf" \
+    "$(field "{}" "$bf/$nf")" "$bi" "$ni" "$(field "{}" "$bi/$ni")" "$np"
+done
