@@ -42,8 +42,10 @@ void coarser_bounds(const int n[3], const std::vector<float>& lo, const std::vec
 
 class RangeTree {
  public:
-  // Brick edge in cells (the shell's macro-cell, so both tile alike).
-  static constexpr int kBrick = 8;
+  // Brick edge in cells: 4 (half the shell's macro-cell) so a ray also
+  // skips inside the macro-cells around a surface; 8 bytes per 64 cells,
+  // about 3.6 % of float samples with the pyramid.
+  static constexpr int kBrick = 4;
 
   RangeTree() = default;
   // Throws std::invalid_argument when the grid's sample count does not

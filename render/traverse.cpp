@@ -203,8 +203,11 @@ class Walk {
   int extrema(const CellPoly& p, const IndexRay& r, const int c[3], double t_in, double t_out,
               double out[2]) const;
   bool macro_empty(const int c[3]) const {
+    if (range_) {
+      constexpr int B = RangeTree::kBrick;
+      return !range_->occupied(0, c[0] / B, c[1] / B, c[2] / B);
+    }
     constexpr int K = Shell::kMacro;
-    if (range_) return !range_->occupied(0, c[0] / K, c[1] / K, c[2] / K);
     return !shell_->macro_occupied(c[0] / K, c[1] / K, c[2] / K);
   }
   // The face of macro-cell m the ray leaves it by, along one axis.
@@ -365,7 +368,6 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
 template <class Sampler>
 bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in) {
   constexpr int K = RangeTree::kBrick;
-  static_assert(K == Shell::kMacro, "bricks and macro-cells tile alike");
   const int levels = range_->tree().levels();
   for (;;) {
     const int m[3] = {c[0] / K, c[1] / K, c[2] / K};

@@ -93,8 +93,9 @@ TEST(RangeTree, BoundsHoldTheFieldForEveryFilter) {
     const Field field(g, *filter);
     const RangeTree tree = RangeTree::build(g, *filter);
     ASSERT_TRUE(tree.usable());
-    ASSERT_EQ(tree.nodes(0, 0), 3);  // 20 cells in bricks of 8
-    ASSERT_EQ(tree.nodes(0, 2), 2);
+    constexpr int B = RangeTree::kBrick;
+    ASSERT_EQ(tree.nodes(0, 0), (20 + B - 1) / B);  // 20 cells
+    ASSERT_EQ(tree.nodes(0, 2), (10 + B - 1) / B);
     for (int p = 0; p < 4000; ++p) {
       const Vec3 x{u(rng) * 20, u(rng) * 17, u(rng) * 10};
       const double f = field.value(x);
@@ -118,9 +119,10 @@ TEST(RangeTree, TrilinearBrickBoundIsTheSampleRange) {
     for (int j = 0; j < tree.nodes(0, 1); ++j)
       for (int i = 0; i < tree.nodes(0, 0); ++i) {
         float lo = 1e30f, hi = -1e30f;
-        for (int z = 8 * k; z <= std::min(8 * k + 8, g.nz - 1); ++z)
-          for (int y = 8 * j; y <= std::min(8 * j + 8, g.ny - 1); ++y)
-            for (int x = 8 * i; x <= std::min(8 * i + 8, g.nx - 1); ++x) {
+        constexpr int B = RangeTree::kBrick;
+        for (int z = B * k; z <= std::min(B * k + B, g.nz - 1); ++z)
+          for (int y = B * j; y <= std::min(B * j + B, g.ny - 1); ++y)
+            for (int x = B * i; x <= std::min(B * i + B, g.nx - 1); ++x) {
               lo = std::min(lo, g.at(x, y, z));
               hi = std::max(hi, g.at(x, y, z));
             }
@@ -131,7 +133,7 @@ TEST(RangeTree, TrilinearBrickBoundIsTheSampleRange) {
 
 // Every cell of the inclusive shell lies in a kept brick and kept nodes up
 // the pyramid, for every filter and several iso-values, including ones equal
-// to samples; a tree of 512 bricks stays under 10 % of the samples.
+// to samples; the tree stays under 10 % of the samples.
 TEST(RangeTree, KeepsEveryShellCell) {
   const Grid grids[] = {sparse_noise(30, 5), step(26), thin(27)};
   for (const Grid& g : grids)
@@ -147,7 +149,8 @@ TEST(RangeTree, KeepsEveryShellCell) {
             for (int i = 0; i < shell.cells_x(); ++i) {
               if (!shell.contains(i, j, k)) continue;
               for (int l = 0; l < tree.levels(); ++l)
-                ASSERT_TRUE(skip.occupied(l, (i / 8) >> l, (j / 8) >> l, (k / 8) >> l)) << spec.name << " " << iso;
+                ASSERT_TRUE(skip.occupied(l, (i / RangeTree::kBrick) >> l, (j / RangeTree::kBrick) >> l,
+                                          (k / RangeTree::kBrick) >> l)) << spec.name << " " << iso;
             }
       }
     }

@@ -1,0 +1,87 @@
+// One frame of depth layers on the range tree (render/range_tree.h: skips
+// from the tree, cells by their corners) against the shell path (per-tissue
+// shells built for the iso-value, macro-cell chessboard skipping), and an
+// iso change on each (what it builds, then the frame). The head phantom at
+// 512x512, bone at 400 HU, one thread and all; a volume of one's own with
+// ISOCAST_BENCH_INPUT=PATH (NIfTI / NRRD / DICOM folder) and ISOCAST_BENCH_ISO.
+//   build/bench/layers_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
+#include <benchmark/benchmark.h>
+
+#include <tbb/task_arena.h>
+
+#include <cstdlib>
+#include <memory>
+#include <string>
+
+#include "io/load.h"
+#include "render/layers.h"
+#include "render/range_tree.h"
+#include "render/shell.h"
+#include "samples/phantoms.h"
+
+namespace isocast {
+namespace {
+
+struct Setup {
+  Grid grid;
+  Scene scene;
+  std::unique_ptr<Filter> filter;
+  std::shared_ptr<const RangeTree> tree;
+  Setup() {
+    const char* input = std::getenv("ISOCAST_BENCH_INPUT");
+    grid = Grid::from_volume(input ? load_volume(input, LoadOptions{}) : make_phantom("head"));
+    const char* iso = std::getenv("ISOCAST_BENCH_ISO");
+    scene = default_scene(grid, iso ? std::stof(iso) : 400.f);
+    filter = make_filter(scene.filter);
+    tree = std::make_shared<const RangeTree>(RangeTree::build(grid, *filter));
+  }
+  std::vector<std::shared_ptr<const Shell>> shells() const {
+    return {std::make_shared<const Shell>(Shell::build_inclusive(grid, *filter, LayerRenderer::shell_isos(scene.tissues[0])))};
+  }
+};
+
+const Setup& setup() {
+  static const Setup s;
+  return s;
+}
+
+void BM_FrameTree(benchmark::State& state) {
+  const Setup& s = setup();
+  const LayerRenderer r(s.grid, s.scene, s.tree);
+  for (auto _ : state) benchmark::DoNotOptimize(r.render(static_cast<int>(state.range(0))));
+}
+void BM_FrameShells(benchmark::State& state) {
+  const Setup& s = setup();
+  const LayerRenderer r(s.grid, s.scene, s.shells());
+  for (auto _ : state) benchmark::DoNotOptimize(r.render(static_cast<int>(state.range(0))));
+}
+// An iso change: the renderer for the new scene (tree: skips only; shells:
+// shells built), then its frame.
+void BM_IsoChangeTree(benchmark::State& state) {
+  const Setup& s = setup();
+  tbb::task_arena arena(static_cast<int>(state.range(0)));
+  for (auto _ : state)
+    arena.execute([&] { benchmark::DoNotOptimize(LayerRenderer(s.grid, s.scene, s.tree).render(static_cast<int>(state.range(0)))); });
+}
+void BM_IsoChangeShells(benchmark::State& state) {
+  const Setup& s = setup();
+  tbb::task_arena arena(static_cast<int>(state.range(0)));
+  for (auto _ : state)
+    arena.execute([&] { benchmark::DoNotOptimize(LayerRenderer(s.grid, s.scene, s.shells()).render(static_cast<int>(state.range(0)))); });
+}
+void BM_TreeBuild(benchmark::State& state) {
+  const Setup& s = setup();
+  tbb::task_arena arena(static_cast<int>(state.range(0)));
+  for (auto _ : state) arena.execute([&] { benchmark::DoNotOptimize(RangeTree::build(s.grid, *s.filter)); });
+}
+
+BENCHMARK(BM_FrameTree)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_FrameShells)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_IsoChangeTree)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_IsoChangeShells)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_TreeBuild)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+}  // namespace isocast
+
+BENCHMARK_MAIN();
