@@ -7,7 +7,7 @@
 // hierarchical DDA use it. Built once per volume and filter (one pass over
 // the samples); every tissue and every iso-value then shares it: a node is
 // skipped for an iso-value set when no iso-value lies strictly inside its
-// bound (range_skip.h), so an iso change reads no sample.
+// bound (RangeSkip in traverse.h), so an iso change reads no sample.
 //
 // The bound of a brick is the shell's per-cell bound (shell.h) taken over
 // the union of its cells' support windows: trilinear, the range of the
