@@ -217,11 +217,18 @@ class Walk {
     return (bound - r.a[ax]) * r.inv[ax];
   }
   // The cell holding the ray at t, entering (or leaving) along step.
+  // The same as clamp(down ? ceil(p) - 1 : floor(p), lo, hi), without
+  // std::floor / std::ceil (a libm call or a long sequence on baseline
+  // x86-64, no SSE4.1 roundsd: 12 % of a frame): p is first clamped to
+  // [lo - 1, hi + 1], which changes no result, so truncation toward zero
+  // plus one correction is exact.
   int cell_at(const IndexRay& r, int ax, double t, bool leaving, int lo, int hi) const {
-    const double p = r.a[ax] + t * r.b[ax];
+    const double p = std::clamp(r.a[ax] + t * r.b[ax], lo - 1.0, hi + 1.0);
     const bool down = (r.b[ax] < 0) != leaving;
-    const double cell = down ? std::ceil(p) - 1 : std::floor(p);
-    return static_cast<int>(std::clamp(cell, static_cast<double>(lo), static_cast<double>(hi)));
+    int i = static_cast<int>(p);  // toward zero
+    if (down) i -= static_cast<double>(i) >= p;  // ceil(p) - 1
+    else i -= static_cast<double>(i) > p;        // floor(p)
+    return std::clamp(i, lo, hi);
   }
   bool skip_macros(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
   bool skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
@@ -677,6 +684,11 @@ RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos) : tr
         for (int i = 0; i < cx; ++i)
           if (occ_[l - 1][static_cast<std::size_t>(tree.at(l - 1, i, j, k))])
             occ_[l][static_cast<std::size_t>(tree.at(l, i / 2, j / 2, k / 2))] = 1;
+  }
+  for (int l = 0; l < tree.levels(); ++l) {
+    index_.push_back({flat_.size(), static_cast<std::size_t>(tree.nodes(l, 0)),
+                      static_cast<std::size_t>(tree.nodes(l, 1))});
+    flat_.insert(flat_.end(), occ_[l].begin(), occ_[l].end());
   }
   // The box of the kept bricks, in index coordinates.
   const int bx = tree.nodes(0, 0), by = tree.nodes(0, 1), bz = tree.nodes(0, 2);

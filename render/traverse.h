@@ -111,8 +111,12 @@ class RangeSkip {
   bool empty() const { return empty_; }
   const double* lo() const { return lo_; }
   const double* hi() const { return hi_; }
+  // One flat array over all levels (no vector per level, no Level lookup
+  // in the tree: the hierarchical DDA asks this several times per step).
   bool occupied(int level, int i, int j, int k) const {
-    return occ_[level][static_cast<std::size_t>(tree_->at(level, i, j, k))] != 0;
+    const LevelIndex& l = index_[static_cast<std::size_t>(level)];
+    return flat_[l.offset + static_cast<std::size_t>(i) +
+                 l.nx * (static_cast<std::size_t>(j) + l.ny * static_cast<std::size_t>(k))] != 0;
   }
   // Whether a bound [lo, hi] of F may hold a crossing: some widened
   // iso-value strictly inside (NaN bounds hold none).
@@ -127,6 +131,11 @@ class RangeSkip {
   const RangeTree* tree_;
   std::vector<float> keys_;
   std::vector<std::vector<std::uint8_t>> occ_;
+  struct LevelIndex {
+    std::size_t offset = 0, nx = 0, ny = 0;
+  };
+  std::vector<LevelIndex> index_;
+  std::vector<std::uint8_t> flat_;  // occ_ concatenated, level by level
   bool empty_ = true;
   double lo_[3] = {0, 0, 0}, hi_[3] = {0, 0, 0};
 };
