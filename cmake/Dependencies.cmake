@@ -8,6 +8,8 @@ find_package(TBB CONFIG REQUIRED)
 find_package(DCMTK CONFIG REQUIRED)
 pkg_check_modules(OPENJPEG REQUIRED IMPORTED_TARGET libopenjp2)
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+# libdeflate: whole-buffer gzip inflation for .nii.gz (about twice zlib's speed).
+pkg_check_modules(LIBDEFLATE REQUIRED IMPORTED_TARGET libdeflate)
 
 # niftilib's NIFTIConfig.cmake points at libraries that do not exist on
 # Debian (they live in the multiarch folder): make our own targets.

@@ -12,7 +12,7 @@ file(GLOB ISOCAST_IO_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_CURRENT_SOURCE_DIR}/dicom*.cpp)
 add_library(isocast_io STATIC ${ISOCAST_IO_SOURCES})
 target_link_libraries(isocast_io PUBLIC isocast_core
-  PRIVATE nifti2 ZLIB::ZLIB DCMTK::dcmdata DCMTK::dcmimgle DCMTK::dcmjpeg DCMTK::dcmjpls
+  PRIVATE nifti2 ZLIB::ZLIB PkgConfig::LIBDEFLATE DCMTK::dcmdata DCMTK::dcmimgle DCMTK::dcmjpeg DCMTK::dcmjpls
           PkgConfig::OPENJPEG TBB::tbb Threads::Threads)
 
 # isocast_image: PNG / EXR encoding through OpenImageIO. Kept apart because

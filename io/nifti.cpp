@@ -3,6 +3,7 @@
 // naming what is wrong; niftilib then reads the header and one volume.
 #include "io/nifti.h"
 
+#include <libdeflate.h>
 #include <nifti2_io.h>
 #include <unistd.h>
 #include <zlib.h>
@@ -298,30 +299,100 @@ std::pair<double, double> rescale_of(const nifti_image& nim) {
   return {slope, std::isfinite(nim.scl_inter) ? nim.scl_inter : 0.0};
 }
 
-// Reads volume `index` (of volume_bytes each) from offset of a plain or
-// gzip-compressed file.
-std::vector<unsigned char> read_volume_bytes(const InputFile& data, std::int64_t offset,
-                                             std::int64_t volume_bytes, std::int64_t index) {
+// Reads len bytes from `start` (decompressed offset) of a plain or
+// gzip-compressed file through zlib into dst.
+void gz_read_exactly(const InputFile& data, std::int64_t start, unsigned char* dst, std::size_t len) {
   const std::string file = data.path().string();
   gzFile gz = open_gz(data, "open the sample data");
   std::unique_ptr<gzFile_s, decltype(&gzclose)> closer(gz, &gzclose);
   gzbuffer(gz, 1 << 17);
-  const std::int64_t start = offset + index * volume_bytes;
   if (gzseek(gz, static_cast<z_off_t>(start), SEEK_SET) != start)
     throw IoError(file, "sample data is truncated or corrupt (cannot reach offset " +
                             std::to_string(start) + ")");
-  std::vector<unsigned char> bytes(static_cast<std::size_t>(volume_bytes));
   std::size_t got = 0;
-  while (got < bytes.size()) {
-    const unsigned chunk = static_cast<unsigned>(std::min<std::size_t>(bytes.size() - got, 1u << 30));
-    const int n = gzread(gz, bytes.data() + got, chunk);
+  while (got < len) {
+    const unsigned chunk = static_cast<unsigned>(std::min<std::size_t>(len - got, 1u << 30));
+    const int n = gzread(gz, dst + got, chunk);
     if (n <= 0) break;
     got += static_cast<std::size_t>(n);
   }
-  if (got < bytes.size())
+  if (got < len)
     throw IoError(file, "sample data is truncated or corrupt (read " + std::to_string(got) + " of " +
-                            std::to_string(bytes.size()) + " bytes)");
-  return bytes;
+                            std::to_string(len) + " bytes)");
+}
+
+bool starts_gzip(const InputFile& f) {
+  unsigned char m[2] = {0, 0};
+  return ::pread(f.fd(), m, 2, 0) == 2 && m[0] == 0x1f && m[1] == 0x8b;
+}
+
+// A .nii.gz whose one gzip member holds exactly out_len bytes inflated
+// into out by libdeflate (whole-buffer, about twice zlib's speed). False
+// for anything else (more members, trailing data, corrupt or short data),
+// which the zlib stream then reads and reports.
+bool inflate_whole(const InputFile& data, unsigned char* out, std::size_t out_len) {
+  const std::size_t in_len = static_cast<std::size_t>(data.size());
+  const auto in = std::make_unique_for_overwrite<unsigned char[]>(in_len);
+  try {
+    detail::pread_exactly(data.fd(), 0, in.get(), in_len, data.path().string());
+  } catch (const IoError&) {
+    return false;  // shrank under us: zlib reports it
+  }
+  libdeflate_decompressor* d = libdeflate_alloc_decompressor();
+  if (!d) return false;
+  std::size_t used = 0, produced = 0;
+  const libdeflate_result r =
+      libdeflate_gzip_decompress_ex(d, in.get(), in_len, out, out_len, &used, &produced);
+  libdeflate_free_decompressor(d);
+  return r == LIBDEFLATE_SUCCESS && produced == out_len;
+}
+
+// Step 5: one volume's samples straight into the Volume's final buffer.
+// Plain files are read with pread from the open descriptor; gzip files are
+// inflated with libdeflate when the file holds one volume, else streamed
+// through zlib. Not niftilib: it silently turns NaN and infinite samples into 0.
+Volume read_samples(const InputFile& data, const std::string& file, std::int64_t offset,
+                    std::int64_t pick, std::int64_t volumes, Scalar type, bool swap, double slope,
+                    double inter, const std::array<std::int64_t, 3>& dims, const Mat4& affine,
+                    NonFinitePolicy policy, std::vector<std::string> warnings) {
+  const std::int64_t voxels = dims[0] * dims[1] * dims[2];
+  const std::size_t volume_bytes = static_cast<std::size_t>(voxels * detail::scalar_size(type));
+  const std::int64_t start = offset + pick * static_cast<std::int64_t>(volume_bytes);
+  const std::string data_file = data.path().string();
+  if (!starts_gzip(data))
+    return detail::decode_volume(file, dims, type, swap, slope, inter,
+                                 detail::pread_source(data.fd(), start, data_file), affine, policy,
+                                 std::move(warnings));
+  const bool whole = volumes == 1 && offset >= 0;
+  if (type == Scalar::I16 && slope == 1.0 && inter == 0.0) {
+    // int16 without a rescale: inflated into the final buffer itself (the
+    // header first, then moved down over it).
+    const std::size_t lead = static_cast<std::size_t>(whole ? offset : 0);
+    auto s = detail::final_buffer<std::int16_t>(static_cast<std::size_t>(voxels) + (lead + 1) / 2);
+    auto* bytes = reinterpret_cast<unsigned char*>(s.data());
+    if (whole && inflate_whole(data, bytes, lead + volume_bytes)) {
+      std::memmove(bytes, bytes + lead, volume_bytes);
+    } else {
+      gz_read_exactly(data, start, bytes, volume_bytes);
+    }
+    s.resize(static_cast<std::size_t>(voxels));
+    if (swap) detail::swap_int16(s.data(), s.size());
+    return detail::int16_volume(file, dims, std::move(s), affine, std::move(warnings));
+  }
+  std::size_t lead = 0;
+  std::unique_ptr<unsigned char[]> raw;
+  if (whole) {
+    lead = static_cast<std::size_t>(offset);
+    raw = std::make_unique_for_overwrite<unsigned char[]>(lead + volume_bytes);
+    if (!inflate_whole(data, raw.get(), lead + volume_bytes)) lead = 0, raw.reset();
+  }
+  if (!raw) {
+    raw = std::make_unique_for_overwrite<unsigned char[]>(volume_bytes);
+    gz_read_exactly(data, start, raw.get(), volume_bytes);
+  }
+  return detail::decode_volume(file, dims, type, swap, slope, inter,
+                               detail::memory_source(raw.get() + lead), affine, policy,
+                               std::move(warnings));
 }
 
 }  // namespace
@@ -354,21 +425,14 @@ Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options)
   const Mat4 affine = choose_affine(*nim, dims, warnings);
   const std::int64_t pick = pick_volume(*nim, options.volume_index, file, warnings);
 
-  // Step 5: read one volume. Our own read (zlib reads plain and gzip
-  // alike): niftilib would silently turn NaN and infinite samples into 0.
   report(options.progress, 0.1, "reading NIfTI samples");
-  const std::int64_t voxels = dims[0] * dims[1] * dims[2];
-  const std::vector<unsigned char> bytes =
-      read_volume_bytes(data, nim->iname_offset, voxels * detail::scalar_size(type), pick);
+  std::int64_t volumes = 1;
+  for (int a = 4; a <= 7; ++a)
+    if (nim->dim[0] >= a) volumes *= std::max<std::int64_t>(1, nim->dim[a]);
   const bool swap = nim->byteorder != nifti_short_order();
-
-  // Step 6: rescale, replace non-finite samples, store compactly.
-  report(options.progress, 0.8, "converting samples");
   const auto [slope, inter] = rescale_of(*nim);
-  std::vector<float> samples(static_cast<std::size_t>(voxels));
-  detail::decode_samples(bytes.data(), samples.size(), type, swap, slope, inter, samples.data());
-  Volume v = detail::make_volume(file, dims, std::move(samples), affine, options.non_finite,
-                                 std::move(warnings));
+  Volume v = read_samples(data, file, nim->iname_offset, pick, volumes, type, swap, slope, inter, dims,
+                          affine, options.non_finite, std::move(warnings));
   v.series_description = std::string(nim->descrip, strnlen(nim->descrip, sizeof nim->descrip));
   report(options.progress, 1.0, "done");
   return v;

@@ -11,7 +11,9 @@
 #include <cstring>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <optional>
+#include <span>
 #include <sstream>
 
 #include "io/error.h"
@@ -373,7 +375,7 @@ void skip_lines(std::istream& in, std::int64_t n, const std::string& file) {
 
 // Inflates a gzip (or zlib) stream into exactly out.size() bytes after
 // skipping `skip` decompressed bytes.
-void inflate_into(const std::string& compressed, std::int64_t skip, std::vector<unsigned char>& out,
+void inflate_into(const std::string& compressed, std::int64_t skip, std::span<unsigned char> out,
                   const std::string& file) {
   z_stream z{};
   if (inflateInit2(&z, 15 + 32) != Z_OK) throw IoError(file, "zlib initialisation failed");
@@ -408,7 +410,7 @@ void inflate_into(const std::string& compressed, std::int64_t skip, std::vector<
 }
 
 // Parses `count` whitespace-separated numbers as float64 samples.
-void read_ascii(std::istream& in, std::vector<unsigned char>& out, std::size_t count,
+void read_ascii(std::istream& in, std::span<unsigned char> out, std::size_t count,
                 const std::string& file) {
   for (std::size_t n = 0; n < count; ++n) {
     double v;
@@ -421,7 +423,7 @@ void read_ascii(std::istream& in, std::vector<unsigned char>& out, std::size_t c
 // Reads the bytes of one data file (or the attached data) into out.
 // `data` null: the attached data, from the open header.
 void read_chunk(Header& h, const fs::path* data, std::streamoff offset, std::size_t count,
-                std::vector<unsigned char>& out) {
+                std::span<unsigned char> out) {
   const std::string name = data ? data->string() : h.file;
   std::optional<InputFile> file;
   if (data) {
@@ -457,8 +459,9 @@ void read_chunk(Header& h, const fs::path* data, std::streamoff offset, std::siz
   if (in.gcount() != need) throw IoError(name, "read failed");
 }
 
-// All samples of all data files, as bytes of h.type (float64 for ascii).
-std::vector<unsigned char> read_all(Header& h, std::int64_t total, const LoadOptions& options) {
+// All samples of all data files, as bytes of h.type (float64 for ascii),
+// read straight into dst (total samples).
+void read_all(Header& h, std::int64_t total, const LoadOptions& options, unsigned char* dst) {
   const int bytes = h.encoding == Encoding::Ascii ? 8 : detail::scalar_size(h.type);
   const std::int64_t n = h.data_files.empty() ? 1 : static_cast<std::int64_t>(h.data_files.size());
   if (h.subdim != 0 && (h.subdim < 1 || h.subdim > h.dimension))
@@ -467,29 +470,27 @@ std::vector<unsigned char> read_all(Header& h, std::int64_t total, const LoadOpt
     throw IoError(h.file, "size mismatch: " + std::to_string(n) + " data files cannot split " +
                               std::to_string(total) + " samples evenly");
   const std::int64_t per_file = total / n;
-  std::vector<unsigned char> all(static_cast<std::size_t>(total * bytes));
-  std::vector<unsigned char> chunk(static_cast<std::size_t>(per_file * bytes));
+  const std::size_t chunk = static_cast<std::size_t>(per_file * bytes);
   for (std::int64_t f = 0; f < n; ++f) {
     const std::streamoff offset = h.data_files.empty() ? h.attached_offset : 0;
     const fs::path* data = h.data_files.empty() ? nullptr : &h.data_files[f];
     note_read(options, data ? *data : fs::path(h.file));
-    read_chunk(h, data, offset, static_cast<std::size_t>(per_file), chunk);
-    std::memcpy(all.data() + f * chunk.size(), chunk.data(), chunk.size());
+    read_chunk(h, data, offset, static_cast<std::size_t>(per_file),
+               std::span<unsigned char>(dst + f * chunk, chunk));
     report(options.progress, 0.05 + 0.8 * double(f + 1) / double(n), "reading NRRD data");
   }
-  return all;
 }
 
 // Keeps one volume of a 4D array: index `pick` along axis `skip`.
-std::vector<unsigned char> select_volume(const std::vector<unsigned char>& all, const Header& h,
-                                         int skip, std::int64_t pick, int bytes) {
+std::unique_ptr<unsigned char[]> select_volume(const unsigned char* all, const Header& h, int skip,
+                                               std::int64_t pick, int bytes) {
   std::int64_t inner = 1, outer = 1;
   for (int a = 0; a < skip; ++a) inner *= h.sizes[a];
   for (int a = skip + 1; a < h.dimension; ++a) outer *= h.sizes[a];
   const std::int64_t n = h.sizes[skip];
-  std::vector<unsigned char> out(static_cast<std::size_t>(inner * outer * bytes));
+  auto out = std::make_unique_for_overwrite<unsigned char[]>(static_cast<std::size_t>(inner * outer * bytes));
   for (std::int64_t o = 0; o < outer; ++o)
-    std::memcpy(out.data() + o * inner * bytes, all.data() + ((o * n + pick) * inner) * bytes,
+    std::memcpy(out.get() + o * inner * bytes, all + ((o * n + pick) * inner) * bytes,
                 static_cast<std::size_t>(inner * bytes));
   return out;
 }
@@ -505,7 +506,6 @@ Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options) 
   const std::int64_t total = detail::checked_voxel_count(h.file, h.sizes, bytes);
   const Mat4 affine = affine_of(h);
 
-  std::vector<unsigned char> data = read_all(h, total, options);
   std::array<std::int64_t, 3> dims{1, 1, 1};
   const int skip = non_spatial_axis(h);
   for (int a = 0, n = 0; a < h.dimension; ++a)
@@ -516,18 +516,25 @@ Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options) 
                                 " out of range (file has " + std::to_string(h.sizes[skip]) + ")");
     h.warnings.push_back("4D file with " + std::to_string(h.sizes[skip]) + " volumes: loaded volume " +
                          std::to_string(options.volume_index));
-    data = select_volume(data, h, skip, options.volume_index, bytes);
   }
-
-  // Decode: swap when the file's byte order is not the host's.
   const Scalar type = h.encoding == Encoding::Ascii ? Scalar::F64 : h.type;
   const bool swap = h.encoding != Encoding::Ascii && bytes > 1 &&
                     (h.endian == "little") != detail::host_is_little_endian();
-  std::vector<float> samples(static_cast<std::size_t>(dims[0] * dims[1] * dims[2]));
-  detail::decode_samples(data.data(), samples.size(), type, swap, 1.0, 0.0, samples.data());
-  data = {};
-  Volume v = detail::make_volume(h.file, dims, std::move(samples), affine, options.non_finite,
-                                 std::move(h.warnings));
+  Volume v;
+  if (skip < 0 && type == Scalar::I16) {
+    // int16, one volume: read straight into the final buffer.
+    auto s = detail::final_buffer<std::int16_t>(static_cast<std::size_t>(total));
+    read_all(h, total, options, reinterpret_cast<unsigned char*>(s.data()));
+    if (swap) detail::swap_int16(s.data(), s.size());
+    v = detail::int16_volume(h.file, dims, std::move(s), affine, std::move(h.warnings));
+  } else {
+    // Decode: swap when the file's byte order is not the host's.
+    auto data = std::make_unique_for_overwrite<unsigned char[]>(static_cast<std::size_t>(total * bytes));
+    read_all(h, total, options, data.get());
+    if (skip >= 0) data = select_volume(data.get(), h, skip, options.volume_index, bytes);
+    v = detail::decode_volume(h.file, dims, type, swap, 1.0, 0.0, detail::memory_source(data.get()),
+                              affine, options.non_finite, std::move(h.warnings));
+  }
   v.series_description = h.content;
   report(options.progress, 1.0, "done");
   return v;

@@ -9,7 +9,7 @@ cd "$(dirname "$0")/.."
 
 PACKAGES=(
   build-essential cmake ninja-build pkg-config git
-  libdcmtk-dev dcmtk libnifti2-dev zlib1g-dev libopenjp2-7-dev
+  libdcmtk-dev dcmtk libnifti2-dev zlib1g-dev libdeflate-dev libopenjp2-7-dev
   libcpp-httplib-dev nlohmann-json3-dev libopenimageio-dev openimageio-tools python3-imath
   libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libcli11-dev
   dicom3tools dcm2niix python3-nibabel

@@ -305,6 +305,71 @@ void expect_error(const fs::path& p, const std::string& problem, const LoadOptio
   EXPECT_NE(msg.find(problem), std::string::npos) << msg;
 }
 
+// Every way a .nii.gz reaches the samples gives the same volume as the
+// plain file: one gzip member (inflated whole), two members and trailing
+// bytes after the samples (streamed through zlib), a 4D file (streamed),
+// int16 read into the final buffer and float data decoded from the
+// inflated bytes.
+TEST(NiftiRead, CompressedLayoutsLoadLikeThePlainFile) {
+  const auto dir = testing::scratch_dir("nifti_gz_layouts");
+  for (const Volume& want : {int16_phantom(oblique_affine()), float_phantom(oblique_affine())}) {
+    save_nifti(want, dir / "plain.nii");
+    const std::string bytes = read_file(dir / "plain.nii");
+    expect_same(load_volume(dir / "plain.nii"), want);
+    gzip_file(dir / "one.nii.gz", bytes);
+    expect_same(load_volume(dir / "one.nii.gz"), want);
+    gzip_file(dir / "a.gz", bytes.substr(0, bytes.size() / 3));
+    gzip_file(dir / "b.gz", bytes.substr(bytes.size() / 3));
+    write_file(dir / "two.nii.gz", read_file(dir / "a.gz") + read_file(dir / "b.gz"));
+    expect_same(load_volume(dir / "two.nii.gz"), want);
+    gzip_file(dir / "tail.nii.gz", bytes + std::string(1000, '\x7f'));
+    expect_same(load_volume(dir / "tail.nii.gz"), want);
+  }
+  Nifti1Fields f = small(4);
+  f.dims = {3, 2, 2, 3};
+  std::string four = nifti1_header(f);
+  for (int n = 0; n < 36; ++n) {
+    const std::int16_t x = static_cast<std::int16_t>(n * 7 - 100);
+    four.append(reinterpret_cast<const char*>(&x), 2);
+  }
+  gzip_file(dir / "four.nii.gz", four);
+  LoadOptions opt;
+  opt.volume_index = 1;
+  const Volume second = load_volume(dir / "four.nii.gz", opt);
+  for (int n = 0; n < 12; ++n) EXPECT_EQ(second.value(n), (12 + n) * 7 - 100);
+}
+
+// Samples decoded in chunks (1 MiB): a non-finite sample in a late chunk
+// is replaced by the minimum found in an early one, and the int16 choice
+// covers every chunk (one fractional sample at the end keeps float32).
+TEST(NiftiRead, ChunkedDecodeSeesTheWholeVolume) {
+  const auto dir = testing::scratch_dir("nifti_chunks");
+  const std::array<std::int64_t, 3> dims{100, 100, 90};  // 3.6 MB of float32
+  std::vector<float> v(100 * 100 * 90);
+  for (std::size_t n = 0; n < v.size(); ++n) v[n] = static_cast<float>(static_cast<int>(n % 2000) - 1000);
+  v[17] = -3000;  // the minimum, in the first chunk
+  v[v.size() - 5] = std::numeric_limits<float>::quiet_NaN();
+  for (const char* name : {"c.nii", "c.nii.gz"}) {
+    save_nifti(Volume::from_float(dims, v, simple_affine()), dir / name);
+    const Volume a = load_volume(dir / name);
+    ASSERT_EQ(a.type(), SampleType::Int16) << name;
+    EXPECT_EQ(a.value(static_cast<std::int64_t>(v.size()) - 5), -3000) << name;
+    for (std::size_t n = 0; n < v.size(); n += 997) {
+      if (n == v.size() - 5) continue;
+      ASSERT_EQ(a.value(static_cast<std::int64_t>(n)), v[n]) << name << " " << n;
+    }
+    ASSERT_EQ(a.warnings.size(), 1u);
+    EXPECT_NE(a.warnings[0].find("1 of 900000 samples"), std::string::npos) << a.warnings[0];
+  }
+  v[v.size() - 1] = 0.5f;
+  save_nifti(Volume::from_float(dims, v, simple_affine()), dir / "f.nii");
+  const Volume b = load_volume(dir / "f.nii");
+  ASSERT_EQ(b.type(), SampleType::Float32);
+  EXPECT_EQ(b.value(static_cast<std::int64_t>(v.size()) - 1), 0.5f);
+  EXPECT_EQ(b.value(static_cast<std::int64_t>(v.size()) - 5), -3000);
+  EXPECT_EQ(b.value(123456), v[123456]);
+}
+
 TEST(NiftiBad, BadMagic) {
   const fs::path p = good_nii("nifti_bad_magic");
   std::string b = read_file(p);
