@@ -333,6 +333,7 @@ bool starts_gzip(const InputFile& f) {
 bool inflate_whole(const InputFile& data, unsigned char* out, std::size_t out_len) {
   const std::size_t in_len = static_cast<std::size_t>(data.size());
   const auto in = std::make_unique_for_overwrite<unsigned char[]>(in_len);
+  detail::advise_huge_pages(in.get(), in_len);
   try {
     detail::pread_exactly(data.fd(), 0, in.get(), in_len, data.path().string());
   } catch (const IoError&) {
@@ -384,10 +385,12 @@ Volume read_samples(const InputFile& data, const std::string& file, std::int64_t
   if (whole) {
     lead = static_cast<std::size_t>(offset);
     raw = std::make_unique_for_overwrite<unsigned char[]>(lead + volume_bytes);
+    detail::advise_huge_pages(raw.get(), lead + volume_bytes);
     if (!inflate_whole(data, raw.get(), lead + volume_bytes)) lead = 0, raw.reset();
   }
   if (!raw) {
     raw = std::make_unique_for_overwrite<unsigned char[]>(volume_bytes);
+    detail::advise_huge_pages(raw.get(), volume_bytes);
     gz_read_exactly(data, start, raw.get(), volume_bytes);
   }
   return detail::decode_volume(file, dims, type, swap, slope, inter,

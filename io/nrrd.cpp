@@ -530,6 +530,7 @@ Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options) 
   } else {
     // Decode: swap when the file's byte order is not the host's.
     auto data = std::make_unique_for_overwrite<unsigned char[]>(static_cast<std::size_t>(total * bytes));
+    detail::advise_huge_pages(data.get(), static_cast<std::size_t>(total * bytes));
     read_all(h, total, options, data.get());
     if (skip >= 0) data = select_volume(data.get(), h, skip, options.volume_index, bytes);
     v = detail::decode_volume(h.file, dims, type, swap, 1.0, 0.0, detail::memory_source(data.get()),
