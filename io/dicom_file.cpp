@@ -27,6 +27,7 @@
 #include "io/dicom_tags.h"
 #include "io/error.h"
 #include "io/file_access.h"
+#include "io/load_samples.h"
 
 namespace isocast::dicom {
 namespace {
@@ -772,9 +773,16 @@ struct StructureError {
   std::string what;
 };
 
+// Where the top-level PixelData value lies (defined length only).
+struct PixelLocation {
+  int found = 0;  // how many top-level PixelData elements with a defined length
+  std::uint64_t offset = 0, length = 0;
+};
+
 class StructureWalker {
  public:
-  StructureWalker(ByteSource& src, Syntax syntax) : src_(src), syntax_(syntax) {}
+  StructureWalker(ByteSource& src, Syntax syntax, PixelLocation* pixels = nullptr)
+      : src_(src), syntax_(syntax), pixels_(pixels) {}
 
   // Walks elements until `end` (defined length) or an item delimiter /
   // the end of the data (undefined; `top` allows the end of the data).
@@ -792,6 +800,11 @@ class StructureWalker {
         fail("unexpected " + tag_text(h.group, h.element) + " at byte " + std::to_string(src_.pos - 8));
       }
       read_vr_and_length(h);
+      if (top && pixels_ && h.group == 0x7FE0 && h.element == 0x0010 && h.length != kUndefined) {
+        ++pixels_->found;
+        pixels_->offset = src_.pos;
+        pixels_->length = h.length;
+      }
       value(h, end, depth);
     }
     if (src_.pos != *end) fail("an element runs past the end of its item");
@@ -909,6 +922,7 @@ class StructureWalker {
 
   ByteSource& src_;
   Syntax syntax_;
+  PixelLocation* pixels_;
 };
 
 // The dataset's encoding for a transfer syntax UID (PS3.5 A.1 to A.5);
@@ -1000,8 +1014,15 @@ bool can_decode(const std::string& xfer, std::string* name) {
 
 namespace {
 
+// What the pre-scan learnt of the pixel data, for read_header.
+struct PixelScan {
+  PixelLocation where;
+  Syntax syntax = Syntax::ExplicitLittle;
+  bool deflated = false;
+};
+
 // check_structure of an open file (read through its /proc/self/fd name).
-std::string check_open_structure(const InputFile& input) {
+std::string check_open_structure(const InputFile& input, PixelScan* scan = nullptr) {
   initialise_dcmtk();  // the data dictionary tells implicit-VR sequences
   const std::string path = input.name_for_libraries();
   FileSource file(path, input.size());
@@ -1012,11 +1033,12 @@ std::string check_open_structure(const InputFile& input) {
     const auto xfer = part10 ? walk_meta(file) : std::nullopt;
     bool deflated = false;
     const Syntax syntax = xfer ? syntax_of(*xfer, &deflated) : guess_syntax(file);
+    if (scan) scan->syntax = syntax, scan->deflated = deflated;
     if (deflated) {
       InflateSource inflated(path, file.pos);
       StructureWalker(inflated, syntax).elements(std::nullopt, 0, true);
     } else {
-      StructureWalker(file, syntax).elements(std::nullopt, 0, true);
+      StructureWalker(file, syntax, scan ? &scan->where : nullptr).elements(std::nullopt, 0, true);
     }
   } catch (const StructureError& e) {
     return e.what;
@@ -1043,7 +1065,8 @@ std::optional<FileInfo> read_header(const std::filesystem::path& path, const Inp
   const std::uintmax_t file_size = input->size();
   const bool part10 = has_dicm_magic(name);
   // Step 1: the structure pre-scan, before DCMTK parses (and recurses).
-  if (std::string bad = check_open_structure(*input); !bad.empty()) {
+  PixelScan pixels;
+  if (std::string bad = check_open_structure(*input, &pixels); !bad.empty()) {
     if (!part10) return std::nullopt;  // not DICOM (or not recognisably so)
     FileInfo f;
     f.path = path;
@@ -1075,10 +1098,46 @@ std::optional<FileInfo> read_header(const std::filesystem::path& path, const Inp
   if (f.problem.empty()) read_frames(ds, f);
   if (f.problem.empty() && f.mosaic) untile_mosaic(ds, f);
   if (auto t = get_number(ds, Tag::GantryDetectorTilt, f.problem)) f.gantry_tilt = *t;
+  // Native little-endian pixel data, located by the pre-scan in the same
+  // encoding DCMTK read: decode_frames reads it directly.
+  const E_TransferSyntax xs = ds->getOriginalXfer();
+  const bool same_syntax = (xs == EXS_LittleEndianImplicit && pixels.syntax == Syntax::ImplicitLittle) ||
+                           (xs == EXS_LittleEndianExplicit && pixels.syntax == Syntax::ExplicitLittle);
+  if (f.problem.empty() && same_syntax && !pixels.deflated && pixels.where.found == 1 &&
+      pixels.where.offset + pixels.where.length <= file_size) {
+    f.pixel_offset = pixels.where.offset;
+    f.pixel_length = pixels.where.length;
+  }
   return f;
 }
 
 namespace {
+
+// Native pixel data at f.pixel_offset: each wanted frame read with pread
+// from the open file and turned into stored values, no DCMTK parse.
+void decode_native_direct(const FileInfo& f, const InputFile& input, std::span<const std::int64_t> wanted,
+                          const std::function<void(std::size_t, std::span<const std::int32_t>)>& sink) {
+  const StoredBits stored{static_cast<unsigned>(f.high_bit + 1 - f.bits_stored), f.bits_stored,
+                          f.pixel_representation == 1};
+  const std::size_t n = std::size_t(f.rows) * f.columns;
+  const std::size_t frame_bytes = n * (f.bits_allocated / 8);
+  const std::size_t need = frame_bytes * static_cast<std::size_t>(f.frames);
+  if (f.pixel_length < need)
+    throw IoError(f.path.string(), describe_tag(Tag::PixelData) + " holds " + std::to_string(f.pixel_length) +
+                                       " bytes, but Rows x Columns x NumberOfFrames needs " + std::to_string(need));
+  std::vector<unsigned char> raw(frame_bytes);
+  std::vector<std::int32_t> values(n);
+  for (std::size_t w = 0; w < wanted.size(); ++w) {
+    detail::pread_exactly(input.fd(), f.pixel_offset + static_cast<std::uint64_t>(wanted[w]) * frame_bytes,
+                          raw.data(), frame_bytes, f.path.string());
+    if (f.bits_allocated == 8) {
+      for (std::size_t p = 0; p < n; ++p) values[p] = stored(raw[p]);
+    } else {
+      for (std::size_t p = 0; p < n; ++p) values[p] = stored(std::uint32_t(raw[2 * p]) | std::uint32_t(raw[2 * p + 1]) << 8);
+    }
+    sink(w, values);
+  }
+}
 
 // Decodes frames of the image as stored (a mosaic as one image).
 void decode_stored(const FileInfo& f, std::span<const std::int64_t> frames,
@@ -1088,6 +1147,7 @@ void decode_stored(const FileInfo& f, std::span<const std::int64_t> frames,
   const InputFile input = open_input(f.path, f.root);
   if (identity_of(input.stat()) != f.identity)
     throw IoError(f.path.string(), "changed since its header was read (replaced or rewritten during the load)");
+  if (f.pixel_length > 0) return decode_native_direct(f, input, frames, sink);
   if (std::string bad = check_open_structure(input); !bad.empty())
     throw IoError(f.path.string(), "cannot be read as DICOM: " + bad);
   // DCMTK reads the pixel data later through the same name: `input` outlives ff.

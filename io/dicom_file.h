@@ -61,6 +61,11 @@ struct FileInfo {
   std::vector<std::string> notes;  // warnings about this file
   std::optional<double> gantry_tilt;
   std::vector<FrameInfo> frame;  // one per frame
+  // Native little-endian pixel data (not deflated): where its value lies
+  // in the file, as the structure pre-scan found it. decode_frames then
+  // reads the frames with pread from the re-opened (identical) file
+  // instead of parsing it again with DCMTK. Length 0: decoded through DCMTK.
+  std::uint64_t pixel_offset = 0, pixel_length = 0;
 };
 
 // Reads the header of one file (pixel data left on disk). Returns nullopt
