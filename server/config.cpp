@@ -86,6 +86,7 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
     else if (key == "allowed_hosts") c->allowed_hosts = texts(v, origin, key);
     else if (key == "load_workers") c->load_workers = static_cast<int>(integer(v, origin, key, 1, 64));
     else if (key == "max_volumes") c->max_volumes = static_cast<int>(integer(v, origin, key, 1, 4096));
+    else if (key == "volume_cache_mb") c->volume_cache_bytes = integer(v, origin, key, 0, kTiB >> 20) << 20;
     else if (key == "load_timeout_s") {
       if (!v.is_number() || !(v.get<double>() > 0 && v.get<double>() <= 86400))
         fail(origin, key, "must be a number in (0, 86400]");

@@ -44,6 +44,7 @@ struct ServerConfig {
   std::vector<std::string> allowed_hosts;
   int load_workers = 2;                     // volume loads at once
   int max_volumes = 16;                     // loading or loaded at once; past it the least recently used is unloaded
+  std::int64_t volume_cache_bytes = -1;     // volume_cache_mb: budget of the ready volumes (-1: half the RAM, 0: none)
   double load_timeout_s = 300;              // a load running longer ends failed, its thread replaced
 };
 

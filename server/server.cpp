@@ -239,6 +239,7 @@ VolumeStore::Options volume_store_options(const ServerConfig& c) {
   o.workers = c.load_workers;
   o.timeout_s = c.load_timeout_s;
   o.max_loaded = c.max_volumes;
+  o.budget_bytes = c.volume_cache_bytes < 0 ? default_volume_budget() : static_cast<std::uint64_t>(c.volume_cache_bytes);
   if (c.data) o.root = std::make_shared<const InputRoot>(*c.data);
   return o;
 }
@@ -258,6 +259,8 @@ struct Server::Impl {
     // A volume whose source changed: nothing made from it is served again.
     volumes.on_gone([this](const std::string& id) { drop_volume(id); });
   }
+  // The caches go before the store: no loader may reach them meanwhile.
+  ~Impl() { volumes.on_gone({}); }
 
   static GuardLimits guard_limits(const ServerConfig& c) {
     GuardLimits g;
@@ -1122,9 +1125,13 @@ json http_json(const GuardCounters& c) {
 void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) {
   const QueueCounters q = queue.counters();
   int loaded = 0, loading = 0;
+  std::uint64_t volume_bytes = 0;
+  json per_volume = json::object();
   for (const VolumeSnapshot& v : volumes.list()) {
     loaded += v.state == LoadState::Ready;
     loading += v.state == LoadState::Loading;
+    volume_bytes += v.bytes;
+    if (v.bytes) per_volume[v.id] = v.bytes;
   }
   json j{{"requests_total", metrics.requests.load()},
          {"renders_total", metrics.renders.load()},
@@ -1136,7 +1143,8 @@ void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) 
          {"projections_total", metrics.projections.load()},
          {"draining", draining.load()},
          {"http", http_json(http.counters())},
-         {"volumes", {{"ready", loaded}, {"loading", loading}, {"max_volumes", config.max_volumes}}},
+         {"volumes", {{"ready", loaded}, {"loading", loading}, {"max_volumes", config.max_volumes},
+                      {"bytes", volume_bytes}, {"budget_bytes", volumes.budget_bytes()}, {"bytes_by_id", per_volume}}},
          {"render_cache", cache_json(render_cache.counters())},
          {"shell_cache", cache_json(shell_cache.counters())},
          {"queue",

@@ -8,6 +8,8 @@
 #include <optional>
 #include <stdexcept>
 
+#include <unistd.h>
+
 #include "io/load.h"
 #include "io/load_identity.h"
 #include "io/progress.h"
@@ -104,15 +106,23 @@ class VolumeStore::JobProgress : public Progress {
     check();
   }
   void finish(std::shared_ptr<const Grid> grid, std::shared_ptr<const VolumeInfo> info, std::string error) {
-    with_entry([&](VolumeStore& s, Entry& e) {
+    std::vector<std::string> unloaded;
+    std::function<void(const std::string&)> notify;
+    // The link stays held while on_gone runs (outside the store's lock):
+    // the store cannot go meanwhile.
+    std::lock_guard link(pool_.store_mutex);
+    with_entry_linked([&](VolumeStore& s, Entry& e) {
       e.job.reset();
       e.running_since.reset();
       if (error.empty()) {
+        e.snap.bytes = grid_bytes(*grid);
         e.snap.grid = std::move(grid);
         e.snap.info = std::move(info);
         e.snap.state = LoadState::Ready;
         e.snap.progress = 1;
         e.snap.stage = "ready";
+        s.fit_budget_locked(&e, &unloaded);
+        notify = s.on_gone_;
       } else {
         e.snap.state = LoadState::Failed;
         e.snap.error = std::move(error);
@@ -120,6 +130,8 @@ class VolumeStore::JobProgress : public Progress {
       }
       s.cv_.notify_all();
     });
+    if (notify)
+      for (const std::string& id : unloaded) notify(id);
   }
 
  private:
@@ -129,6 +141,11 @@ class VolumeStore::JobProgress : public Progress {
   template <class F>
   void with_entry(F f) {
     std::lock_guard link(pool_.store_mutex);
+    with_entry_linked(f);
+  }
+  // The same with pool_.store_mutex already held.
+  template <class F>
+  void with_entry_linked(F f) {
     VolumeStore* s = pool_.store;
     if (!s) return;
     std::lock_guard lock(s->mutex_);
@@ -181,6 +198,14 @@ VolumeInfo describe_volume(const Volume& v, const Grid& grid) {
 }
 
 }  // namespace
+
+std::uint64_t grid_bytes(const Grid& grid) { return grid.v.capacity() * sizeof(float); }
+
+std::uint64_t default_volume_budget() {
+  const long pages = ::sysconf(_SC_PHYS_PAGES), size = ::sysconf(_SC_PAGESIZE);
+  if (pages <= 0 || size <= 0) return std::uint64_t{4} << 30;
+  return static_cast<std::uint64_t>(pages) * static_cast<std::uint64_t>(size) / 2;
+}
 
 Histogram histogram(const Grid& grid, int bins) {
   Histogram h;
@@ -478,6 +503,9 @@ std::string VolumeStore::add_entry(const std::string& id, const std::string& nam
 }
 
 void VolumeStore::on_gone(std::function<void(const std::string& id)> callback) {
+  // The link first: a loader thread calls the callback holding it, so the
+  // callback is not replaced (or cleared) while it runs.
+  std::lock_guard link(pool_->store_mutex);
   std::lock_guard lock(mutex_);
   on_gone_ = std::move(callback);
 }
@@ -512,6 +540,7 @@ bool VolumeStore::make_gone_locked(Entry* e, const std::string& reason) {
   e->snap.progress = 0;
   e->snap.grid.reset();
   e->snap.info.reset();
+  e->snap.bytes = 0;
   drop_job_locked(e);
   return true;
 }
@@ -612,15 +641,38 @@ bool VolumeStore::make_room_locked(std::vector<std::string>* unloaded) {
     for (const auto& [key, e] : entries_)
       if (e->snap.state == LoadState::Ready && (!lru || e->last_used < lru->last_used)) lru = e.get();
     if (!lru) return false;
-    // Back to Unloaded with its loader and identity: asked again, it loads
-    // again (renders in flight keep their own reference to the grid).
-    lru->snap.grid.reset();
-    lru->snap.info.reset();
-    reset_locked(lru);
-    unloaded->push_back(lru->snap.id);
+    unload_locked(lru, unloaded);
     --loaded;
   }
   return true;
+}
+
+// Back to Unloaded with its loader and identity: asked again, it loads
+// again (renders in flight keep their own reference to the grid).
+void VolumeStore::unload_locked(Entry* e, std::vector<std::string>* unloaded) {
+  e->snap.grid.reset();
+  e->snap.info.reset();
+  e->snap.bytes = 0;
+  reset_locked(e);
+  unloaded->push_back(e->snap.id);
+}
+
+// Unloads the least recently used ready volumes other than `keep` until
+// the ready ones fit Options::budget_bytes (or only `keep` is left).
+void VolumeStore::fit_budget_locked(const Entry* keep, std::vector<std::string>* unloaded) {
+  if (options_.budget_bytes == 0) return;
+  std::uint64_t total = 0;
+  for (const auto& [key, e] : entries_)
+    if (e->snap.state == LoadState::Ready) total += e->snap.bytes;
+  while (total > options_.budget_bytes) {
+    Entry* lru = nullptr;
+    for (const auto& [key, e] : entries_)
+      if (e.get() != keep && e->snap.state == LoadState::Ready && (!lru || e->last_used < lru->last_used))
+        lru = e.get();
+    if (!lru) return;
+    total -= lru->snap.bytes;
+    unload_locked(lru, unloaded);
+  }
 }
 
 bool VolumeStore::wait_loaded(const std::string& id, double seconds) {

@@ -60,6 +60,7 @@ struct VolumeSnapshot {
   std::string stage, error;          // error: also why a Gone volume went
   std::shared_ptr<const Grid> grid;  // set when Ready
   std::shared_ptr<const VolumeInfo> info;
+  std::uint64_t bytes = 0;           // memory of its samples while Ready (grid_bytes)
 };
 
 class VolumeStore {
@@ -73,6 +74,13 @@ class VolumeStore {
     // volume (reloaded on demand); when every one is still loading, the
     // load is refused (request_load false, the volume stays unloaded).
     int max_loaded = 0;
+    // The byte budget of the ready volumes (volume_cache_mb; 0: none): when
+    // a load finishes past it, the least recently used other ready volumes
+    // are unloaded (reloaded on demand) until the rest fit. A render that
+    // holds an unloaded volume's grid keeps it (shared ownership): the
+    // memory is freed when the last holder lets go. A single volume larger
+    // than the budget still loads.
+    std::uint64_t budget_bytes = 0;
     // add_file: every file a load opens must resolve inside this folder.
     std::shared_ptr<const InputRoot> root;
   };
@@ -113,11 +121,14 @@ class VolumeStore {
   // reason again.
   std::string verify(const std::string& id);
   // Called (outside the store's lock) with the id of each volume that goes
-  // Gone, or is unloaded for max_loaded, so that what was cached for it
-  // can be dropped.
+  // Gone, or is unloaded for max_loaded or the byte budget, so that what
+  // was cached for it can be dropped. Setting it waits for a call in
+  // progress on a loader thread; on_gone({}) before what the callback
+  // touches is destroyed.
   void on_gone(std::function<void(const std::string& id)> callback);
 
   std::vector<VolumeSnapshot> list() const;
+  std::uint64_t budget_bytes() const { return options_.budget_bytes; }
   // Also marks the volume used now (max_loaded unloads the least recent).
   bool find(const std::string& id, VolumeSnapshot* out) const;
   // Queues the load of an Unloaded volume (no-op otherwise, true). False
@@ -136,6 +147,8 @@ class VolumeStore {
   void reset_locked(Entry* e);
   void drop_job_locked(Entry* e);
   bool make_room_locked(std::vector<std::string>* unloaded);
+  void fit_budget_locked(const Entry* keep, std::vector<std::string>* unloaded);
+  void unload_locked(Entry* e, std::vector<std::string>* unloaded);
   struct Job;
   struct Pool;
   struct Worker;
@@ -157,6 +170,11 @@ class VolumeStore {
   std::vector<std::shared_ptr<Worker>> workers_;   // the pool's threads (abandoned ones detached)
   std::thread watchdog_;                           // deadlines; last: started after the rest
 };
+
+// What a grid's samples occupy.
+std::uint64_t grid_bytes(const Grid& grid);
+// The default volume budget: half the machine's physical memory.
+std::uint64_t default_volume_budget();
 
 // The value histogram of a grid (bins equal-width over [min, max]).
 Histogram histogram(const Grid& grid, int bins);

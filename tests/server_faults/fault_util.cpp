@@ -53,12 +53,14 @@ std::int64_t counter(const json& m, const std::string& key) {
   return m[key].get<std::int64_t>();
 }
 
-server::Server* start_data_server(const fs::path& data) {
+server::Server* start_data_server(const fs::path& data,
+                                  const std::function<void(server::ServerConfig&)>& tweak) {
   server::ServerConfig c;
   c.port = 0;
   c.phantoms = false;
   c.data = data;
   c.render_threads = 1;
+  if (tweak) tweak(c);
   auto server = std::make_unique<server::Server>(c);
   server->start();
   return server.release();

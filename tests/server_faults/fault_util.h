@@ -38,8 +38,10 @@ std::int64_t counter(const json& m, const std::string& group, const std::string&
 std::int64_t counter(const json& m, const std::string& key);
 
 // A started in-process service on a free loopback port serving the files of
-// `data` only (no phantoms, one render thread). Delete it to stop it.
-server::Server* start_data_server(const fs::path& data);
+// `data` only (no phantoms, one render thread; `tweak`, when given, changes
+// the configuration further). Delete it to stop it.
+server::Server* start_data_server(const fs::path& data,
+                                  const std::function<void(server::ServerConfig&)>& tweak = {});
 
 // Polls `done` every 5 ms until it holds or `seconds` pass.
 bool wait_until(const std::function<bool()>& done, double seconds);

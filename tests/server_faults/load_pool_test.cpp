@@ -5,6 +5,7 @@
 // loader is stuck.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <future>
@@ -13,8 +14,11 @@
 #include <thread>
 #include <vector>
 
+#include "io/load.h"
 #include "samples/phantoms.h"
+#include "server/config.h"
 #include "server/volume_store.h"
+#include "tests/common/testing.h"
 #include "tests/server_faults/fault_util.h"
 
 namespace isocast::faults {
@@ -183,6 +187,115 @@ TEST(LoadPool, MaxLoadedUnloadsTheLeastRecentlyUsedAndRefusesWhenAllAreLoading) 
   EXPECT_TRUE(store.request_load("d"));
   ASSERT_TRUE(store.wait_loaded("d", 20));
   EXPECT_EQ(snapshot_of(store, "d").state, LoadState::Ready);
+}
+
+// A volume of n^3 int16 samples, all `value`.
+Volume cube(int n, std::int16_t value) {
+  return Volume::from_int16({n, n, n}, std::vector<std::int16_t>(static_cast<std::size_t>(n) * n * n, value));
+}
+
+LoadState state_in_list(const VolumeStore& store, const std::string& id) {
+  for (const VolumeSnapshot& v : store.list())  // list() does not mark a volume used
+    if (v.id == id) return v.state;
+  ADD_FAILURE() << id << " not listed";
+  return LoadState::Gone;
+}
+
+// budget_bytes (the service's volume_cache_mb): room for two volumes. A
+// third one's load unloads the least recently used ready volume, the
+// fourth the next; a grid a render still holds stays whole after its
+// volume is unloaded (shared ownership), and the ready volumes' bytes stay
+// within the budget after every load.
+TEST(LoadPool, ByteBudgetUnloadsTheLeastRecentlyUsedAndHeldGridsSurvive) {
+  const std::uint64_t one = server::grid_bytes(Grid::from_volume(cube(32, 0)));
+  ASSERT_EQ(one, 32u * 32 * 32 * sizeof(float));
+  // Before the store: its loader threads call on_gone until it is destroyed.
+  std::vector<std::string> released;
+  std::mutex released_mutex;
+  VolumeStore store(VolumeStore::Options{.workers = 1, .timeout_s = 300, .stop_grace_s = 5, .max_loaded = 0,
+                                         .budget_bytes = 2 * one + one / 2, .root = nullptr});
+  store.on_gone([&](const std::string& id) {
+    std::lock_guard lock(released_mutex);
+    released.push_back(id);
+  });
+  auto ready_bytes = [&] {
+    std::uint64_t total = 0;
+    for (const VolumeSnapshot& v : store.list())
+      if (v.state == LoadState::Ready) total += v.bytes;
+    return total;
+  };
+  // on_gone runs just after the load is published: wait for it.
+  auto released_count = [&](std::size_t n) {
+    return wait_until([&] {
+      std::lock_guard lock(released_mutex);
+      return released.size() >= n;
+    }, 20);
+  };
+  auto load = [&](const std::string& id, std::int16_t value) {
+    store.add_source(id, id, "test", [value](Progress*) { return cube(32, value); });
+    ASSERT_TRUE(store.wait_loaded(id, 20)) << id;
+    ASSERT_EQ(state_in_list(store, id), LoadState::Ready) << id;
+    EXPECT_LE(ready_bytes(), store.budget_bytes()) << "after loading " << id;
+  };
+  load("a", 1);
+  load("b", 2);
+  EXPECT_EQ(ready_bytes(), 2 * one);
+  // b is held as by a render in flight; a is used after b: b is the least recent.
+  const std::shared_ptr<const Grid> held = snapshot_of(store, "b").grid;
+  ASSERT_TRUE(held);
+  snapshot_of(store, "a");
+  load("c", 3);
+  ASSERT_TRUE(released_count(1));
+  EXPECT_EQ(state_in_list(store, "b"), LoadState::Unloaded);
+  EXPECT_EQ(state_in_list(store, "a"), LoadState::Ready);
+  EXPECT_EQ(held->v.size(), 32u * 32 * 32);
+  EXPECT_TRUE(std::all_of(held->v.begin(), held->v.end(), [](float x) { return x == 2; }))
+      << "the held grid of an unloaded volume changed";
+  // Next: a (found before c was loaded) goes, c stays.
+  load("d", 4);
+  ASSERT_TRUE(released_count(2));
+  EXPECT_EQ(state_in_list(store, "a"), LoadState::Unloaded);
+  EXPECT_EQ(state_in_list(store, "c"), LoadState::Ready);
+  {
+    std::lock_guard lock(released_mutex);
+    EXPECT_EQ(released, (std::vector<std::string>{"b", "a"}));
+  }
+  // b asked again loads again (its loader kept) and unloads c.
+  EXPECT_TRUE(store.request_load("b"));
+  ASSERT_TRUE(store.wait_loaded("b", 20));
+  EXPECT_EQ(state_in_list(store, "b"), LoadState::Ready);
+  EXPECT_EQ(state_in_list(store, "c"), LoadState::Unloaded);
+  EXPECT_EQ(snapshot_of(store, "b").grid->v[0], 2);
+  EXPECT_EQ(ready_bytes(), 2 * one);
+}
+
+// The service with volume_cache_mb 2: three 64^3 volumes (1 MiB of float
+// samples each) posted in turn; /v1/metrics reports the budget, the bytes
+// of each ready volume and their total, and the first one posted is
+// unloaded when the third is ready.
+TEST(LoadPool, ServiceReportsTheBudgetAndUnloadsPastIt) {
+  const fs::path data = testing::scratch_dir("service_budget");
+  for (int n = 0; n < 3; ++n)
+    save_volume(cube(64, static_cast<std::int16_t>(n)), data / ("v" + std::to_string(n) + ".nii"));
+  std::unique_ptr<server::Server> s(start_data_server(data, [](server::ServerConfig& c) {
+    apply_config_json(R"({"volume_cache_mb": 2})", &c, "test.json");
+  }));
+  const std::int64_t one = 64 * 64 * 64 * 4;
+  std::vector<std::string> ids;
+  for (int n = 0; n < 3; ++n) {
+    auto r = post_json(*make_client(s->port()), "/v1/volumes", {{"path", "v" + std::to_string(n) + ".nii"}});
+    ASSERT_TRUE(r && (r->status == 200 || r->status == 202)) << (r ? r->body : "no answer");
+    ids.push_back(json::parse(r->body, nullptr, false).value("id", ""));
+    ASSERT_EQ(wait_loaded(s->port(), ids.back(), 20).value("status", ""), "ready") << ids.back();
+  }
+  const json m = metrics(s->port());
+  EXPECT_EQ(counter(m, "volumes", "budget_bytes"), 2 << 20);
+  EXPECT_EQ(counter(m, "volumes", "bytes"), 2 * one) << m.dump();
+  EXPECT_EQ(counter(m, "volumes", "ready"), 2);
+  const json by_id = m["volumes"]["bytes_by_id"];
+  EXPECT_FALSE(by_id.contains(ids[0])) << by_id.dump();
+  EXPECT_EQ(by_id.value(ids[1], std::int64_t{0}), one) << by_id.dump();
+  EXPECT_EQ(by_id.value(ids[2], std::int64_t{0}), one) << by_id.dump();
 }
 
 }  // namespace
