@@ -25,6 +25,8 @@ Volume load_input(const std::string& input, const std::string& series, SourceIde
   }
   LoadOptions load;
   if (!series.empty()) load.series_uid = series;
+  const auto progress = make_terminal_progress();  // a bar with MB/s on a terminal
+  load.progress = progress.get();
   if (!identity) return load_volume(input, load);
   ReadLog read;
   load.read_log = &read;

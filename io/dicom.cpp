@@ -83,15 +83,20 @@ std::string fmt(double v, int precision = 4) {
 
 std::string name_of(const FrameRef& f) { return f.file->path.string(); }
 
-// Reports progress from worker threads, one at a time.
+// Reports progress from worker threads, one at a time; with total_bytes,
+// as bytes (the files' sizes) for a rate.
 class SharedProgress {
  public:
-  SharedProgress(Progress* p, std::size_t total, std::string_view stage) : p_(p), total_(total), stage_(stage) {}
-  void step() {
+  SharedProgress(Progress* p, std::size_t total, std::string_view stage, std::uint64_t total_bytes = 0)
+      : p_(p), total_(total), stage_(stage), total_bytes_(total_bytes) {}
+  void step(std::uint64_t bytes = 0) {
     const std::size_t n = ++done_;
+    const std::uint64_t b = done_bytes_ += bytes;
     if (!p_ || total_ == 0) return;
     std::lock_guard lock(mutex_);
-    p_->update(static_cast<double>(n) / static_cast<double>(total_), stage_);
+    reported_ = std::max(reported_, b);  // steps may take the lock out of order
+    if (total_bytes_ > 0) p_->update_bytes(reported_, total_bytes_, stage_);
+    else p_->update(static_cast<double>(n) / static_cast<double>(total_), stage_);
   }
 
  private:
@@ -99,6 +104,9 @@ class SharedProgress {
   std::size_t total_;
   std::string_view stage_;
   std::atomic<std::size_t> done_{0};
+  std::uint64_t total_bytes_ = 0;
+  std::atomic<std::uint64_t> done_bytes_{0};
+  std::uint64_t reported_ = 0;  // under mutex_
   std::mutex mutex_;
 };
 
@@ -577,7 +585,9 @@ bool rescale_into(std::span<const std::int32_t> stored, const FrameInfo& f, T* o
 template <class T>
 bool decode_into(const std::vector<FileJob>& jobs, std::int64_t slice_size, std::vector<T>& out, Progress* progress) {
   std::atomic<bool> fits{true};
-  SharedProgress bar(progress, jobs.size(), "decoding DICOM slices");
+  std::uint64_t bytes = 0;
+  for (const FileJob& job : jobs) bytes += job.file->identity.size;
+  SharedProgress bar(progress, jobs.size(), "decoding DICOM slices", bytes);
   parallel_jobs(jobs.size(), [&](std::size_t j) {
     const FileJob& job = jobs[j];
     dicom::decode_frames(*job.file, job.frames, [&](std::size_t w, std::span<const std::int32_t> stored) {
@@ -585,7 +595,7 @@ bool decode_into(const std::vector<FileJob>& jobs, std::int64_t slice_size, std:
       const FrameInfo& f = job.file->frame[static_cast<std::size_t>(job.frames[w])];
       if (!rescale_into(stored, f, out.data() + job.slots[w] * slice_size)) fits = false;
     });
-    bar.step();
+    bar.step(job.file->identity.size);
   });
   return fits;
 }

@@ -125,7 +125,7 @@ Volume finish(const std::string& file, std::array<std::int64_t, 3> dims, Volume 
 template <typename T>
 Volume decode_as(const std::string& file, std::array<std::int64_t, 3> dims, bool swap, double slope,
                  double inter, const RawSource& source, const Mat4& affine, NonFinitePolicy policy,
-                 std::vector<std::string> warnings) {
+                 std::vector<std::string> warnings, Progress* progress) {
   const std::size_t count = static_cast<std::size_t>(dims[0] * dims[1] * dims[2]);
   const bool identity = slope == 1.0 && inter == 0.0;
   Volume v;
@@ -133,8 +133,13 @@ Volume decode_as(const std::string& file, std::array<std::int64_t, 3> dims, bool
     if (identity) {  // straight into the final buffer
       auto s = final_buffer<std::int16_t>(count);
       auto* dst = reinterpret_cast<unsigned char*>(s.data());
-      const unsigned char* got = source(0, count * 2, dst);
-      if (got != dst) std::memcpy(dst, got, count * 2);
+      const std::size_t total = count * 2;
+      for (std::size_t at = 0; at < total; at += kProgressBytes) {
+        const std::size_t len = std::min(kProgressBytes, total - at);
+        const unsigned char* got = source(at, len, dst + at);
+        if (got != dst + at) std::memcpy(dst + at, got, len);
+        report_bytes(progress, at + len, total, "reading samples");
+      }
       if (swap) swap_int16(s.data(), count);
       v.samples = std::move(s);
       return finish(file, dims, std::move(v), affine, std::move(warnings));
@@ -158,6 +163,9 @@ Volume decode_as(const std::string& file, std::array<std::int64_t, 3> dims, bool
     for_each_chunk(source, count, sizeof(T), scratch.get(),
                    [&](std::size_t at, std::size_t n, const unsigned char* p) {
                      ok = convert<T>(p, n, swap, identity, slope, inter, st.lo, out + at) && ok;
+                     const std::size_t end = (at + n) * sizeof(T);
+                     if (end % kProgressBytes < n * sizeof(T) || at + n == count)
+                       report_bytes(progress, end, count * sizeof(T), "converting samples");
                    });
     if (!ok) throw IoError(file, "the file changed while it was read");
   };
@@ -251,11 +259,11 @@ RawSource pread_source(int fd, std::uint64_t start, std::string file) {
 
 Volume decode_volume(const std::string& file, std::array<std::int64_t, 3> dims, Scalar t, bool swap,
                      double slope, double inter, const RawSource& source, const Mat4& affine,
-                     NonFinitePolicy policy, std::vector<std::string> warnings) {
+                     NonFinitePolicy policy, std::vector<std::string> warnings, Progress* progress) {
   for (int a = 0; a < 3; ++a)
     if (dims[a] <= 0) throw IoError(file, "volume has a non-positive dimension");
   auto run = [&]<typename T>(T*) {
-    return decode_as<T>(file, dims, swap, slope, inter, source, affine, policy, std::move(warnings));
+    return decode_as<T>(file, dims, swap, slope, inter, source, affine, policy, std::move(warnings), progress);
   };
   switch (t) {
     case Scalar::U8: return run(static_cast<std::uint8_t*>(nullptr));

@@ -59,9 +59,14 @@ void pread_exactly(int fd, std::uint64_t offset, unsigned char* dst, std::size_t
 // final buffer (byte order fixed in place). Throws IoError naming file
 // when non-finite samples are refused, every sample is non-finite, the
 // source cannot be read or the volume is invalid.
+// Reports bytes read to `progress` (may be null) as "reading samples".
 Volume decode_volume(const std::string& file, std::array<std::int64_t, 3> dims, Scalar t, bool swap,
                      double slope, double inter, const RawSource& source, const Mat4& affine,
-                     NonFinitePolicy policy, std::vector<std::string> warnings);
+                     NonFinitePolicy policy, std::vector<std::string> warnings,
+                     Progress* progress = nullptr);
+
+// Bytes read between two progress reports of a large read.
+inline constexpr std::size_t kProgressBytes = std::size_t{64} << 20;
 
 // A vector of n samples for a volume's final buffer. Its memory is
 // advised for transparent huge pages before it is first touched (Linux

@@ -301,7 +301,8 @@ std::pair<double, double> rescale_of(const nifti_image& nim) {
 
 // Reads len bytes from `start` (decompressed offset) of a plain or
 // gzip-compressed file through zlib into dst.
-void gz_read_exactly(const InputFile& data, std::int64_t start, unsigned char* dst, std::size_t len) {
+void gz_read_exactly(const InputFile& data, std::int64_t start, unsigned char* dst, std::size_t len,
+                     Progress* progress) {
   const std::string file = data.path().string();
   gzFile gz = open_gz(data, "open the sample data");
   std::unique_ptr<gzFile_s, decltype(&gzclose)> closer(gz, &gzclose);
@@ -311,10 +312,11 @@ void gz_read_exactly(const InputFile& data, std::int64_t start, unsigned char* d
                             std::to_string(start) + ")");
   std::size_t got = 0;
   while (got < len) {
-    const unsigned chunk = static_cast<unsigned>(std::min<std::size_t>(len - got, 1u << 30));
+    const unsigned chunk = static_cast<unsigned>(std::min<std::size_t>(len - got, detail::kProgressBytes));
     const int n = gzread(gz, dst + got, chunk);
     if (n <= 0) break;
     got += static_cast<std::size_t>(n);
+    report_bytes(progress, got, len, "inflating samples");
   }
   if (got < len)
     throw IoError(file, "sample data is truncated or corrupt (read " + std::to_string(got) + " of " +
@@ -355,7 +357,7 @@ bool inflate_whole(const InputFile& data, unsigned char* out, std::size_t out_le
 Volume read_samples(const InputFile& data, const std::string& file, std::int64_t offset,
                     std::int64_t pick, std::int64_t volumes, Scalar type, bool swap, double slope,
                     double inter, const std::array<std::int64_t, 3>& dims, const Mat4& affine,
-                    NonFinitePolicy policy, std::vector<std::string> warnings) {
+                    NonFinitePolicy policy, std::vector<std::string> warnings, Progress* progress) {
   const std::int64_t voxels = dims[0] * dims[1] * dims[2];
   const std::size_t volume_bytes = static_cast<std::size_t>(voxels * detail::scalar_size(type));
   const std::int64_t start = offset + pick * static_cast<std::int64_t>(volume_bytes);
@@ -363,7 +365,7 @@ Volume read_samples(const InputFile& data, const std::string& file, std::int64_t
   if (!starts_gzip(data))
     return detail::decode_volume(file, dims, type, swap, slope, inter,
                                  detail::pread_source(data.fd(), start, data_file), affine, policy,
-                                 std::move(warnings));
+                                 std::move(warnings), progress);
   const bool whole = volumes == 1 && offset >= 0;
   if (type == Scalar::I16 && slope == 1.0 && inter == 0.0) {
     // int16 without a rescale: inflated into the final buffer itself (the
@@ -374,7 +376,7 @@ Volume read_samples(const InputFile& data, const std::string& file, std::int64_t
     if (whole && inflate_whole(data, bytes, lead + volume_bytes)) {
       std::memmove(bytes, bytes + lead, volume_bytes);
     } else {
-      gz_read_exactly(data, start, bytes, volume_bytes);
+      gz_read_exactly(data, start, bytes, volume_bytes, progress);
     }
     s.resize(static_cast<std::size_t>(voxels));
     if (swap) detail::swap_int16(s.data(), s.size());
@@ -391,11 +393,11 @@ Volume read_samples(const InputFile& data, const std::string& file, std::int64_t
   if (!raw) {
     raw = std::make_unique_for_overwrite<unsigned char[]>(volume_bytes);
     detail::advise_huge_pages(raw.get(), volume_bytes);
-    gz_read_exactly(data, start, raw.get(), volume_bytes);
+    gz_read_exactly(data, start, raw.get(), volume_bytes, progress);
   }
   return detail::decode_volume(file, dims, type, swap, slope, inter,
                                detail::memory_source(raw.get() + lead), affine, policy,
-                               std::move(warnings));
+                               std::move(warnings), progress);
 }
 
 }  // namespace
@@ -435,7 +437,7 @@ Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options)
   const bool swap = nim->byteorder != nifti_short_order();
   const auto [slope, inter] = rescale_of(*nim);
   Volume v = read_samples(data, file, nim->iname_offset, pick, volumes, type, swap, slope, inter, dims,
-                          affine, options.non_finite, std::move(warnings));
+                          affine, options.non_finite, std::move(warnings), options.progress);
   v.series_description = std::string(nim->descrip, strnlen(nim->descrip, sizeof nim->descrip));
   report(options.progress, 1.0, "done");
   return v;

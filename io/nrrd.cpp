@@ -534,7 +534,7 @@ Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options) 
     read_all(h, total, options, data.get());
     if (skip >= 0) data = select_volume(data.get(), h, skip, options.volume_index, bytes);
     v = detail::decode_volume(h.file, dims, type, swap, 1.0, 0.0, detail::memory_source(data.get()),
-                              affine, options.non_finite, std::move(h.warnings));
+                              affine, options.non_finite, std::move(h.warnings), options.progress);
   }
   v.series_description = h.content;
   report(options.progress, 1.0, "done");

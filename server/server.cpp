@@ -460,6 +460,9 @@ json volume_summary(const VolumeSnapshot& v) {
   json j{{"id", v.id},       {"name", v.name},         {"source", v.source},
          {"status", to_string(v.state)}, {"progress", v.progress}, {"stage", v.stage}};
   if (v.state == LoadState::Failed || v.state == LoadState::Gone) j["error"] = v.error;
+  if (v.state == LoadState::Loading && v.bytes_total > 0)
+    j["bytes"] = {{"read", v.bytes_read}, {"total", v.bytes_total}, {"per_second", v.bytes_per_second}};
+  if (v.state == LoadState::Ready) j["memory_bytes"] = v.bytes;
   return j;
 }
 

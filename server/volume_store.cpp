@@ -92,6 +92,17 @@ class VolumeStore::JobProgress : public Progress {
       e.snap.stage = std::string(stage);
     });
   }
+  void update_bytes(std::uint64_t done, std::uint64_t total, std::string_view stage) override {
+    check();
+    const double rate = rate_.add(done, stage);
+    with_entry([&](VolumeStore&, Entry& e) {
+      e.snap.progress = total ? std::clamp(static_cast<double>(done) / static_cast<double>(total), 0.0, 1.0) : 0.0;
+      e.snap.stage = std::string(stage);
+      e.snap.bytes_read = done;
+      e.snap.bytes_total = total;
+      e.snap.bytes_per_second = rate;
+    });
+  }
   void check() const {
     if (job_.cancel == Job::Stopping) throw std::runtime_error("the server is stopping");
     if (job_.cancel == Job::TimedOut) throw std::runtime_error("the load ran past its deadline");
@@ -157,6 +168,7 @@ class VolumeStore::JobProgress : public Progress {
 
   Pool& pool_;
   const Job& job_;
+  ByteRate rate_;
 };
 
 namespace {
@@ -527,6 +539,8 @@ void VolumeStore::reset_locked(Entry* e) {
   e->snap.error.clear();
   e->snap.progress = 0;
   e->snap.stage.clear();
+  e->snap.bytes_read = e->snap.bytes_total = 0;
+  e->snap.bytes_per_second = 0;
   drop_job_locked(e);
 }
 

@@ -61,6 +61,9 @@ struct VolumeSnapshot {
   std::shared_ptr<const Grid> grid;  // set when Ready
   std::shared_ptr<const VolumeInfo> info;
   std::uint64_t bytes = 0;           // memory of its samples while Ready (grid_bytes)
+  // While Loading, for stages that report bytes: read so far, of, and the rate.
+  std::uint64_t bytes_read = 0, bytes_total = 0;
+  double bytes_per_second = 0;
 };
 
 class VolumeStore {

@@ -298,5 +298,27 @@ TEST(LoadPool, ServiceReportsTheBudgetAndUnloadsPastIt) {
   EXPECT_EQ(by_id.value(ids[2], std::int64_t{0}), one) << by_id.dump();
 }
 
+// A load that reports bytes shows them (read, total, the fraction) in its
+// snapshot while it runs; ready, the volume reports its memory.
+TEST(LoadPool, LoadsReportBytesRead) {
+  std::promise<void> release;
+  const std::shared_future<void> gate = release.get_future().share();
+  VolumeStore store(VolumeStore::Options{.workers = 1, .timeout_s = 300, .stop_grace_s = 5, .root = nullptr});
+  store.add_source("r", "r", "test", [gate](Progress* p) {
+    p->update_bytes(500, 2000, "reading samples");
+    gate.wait();
+    return small_volume();
+  });
+  ASSERT_TRUE(wait_until([&] { return snapshot_of(store, "r").bytes_read == 500; }, 20));
+  const VolumeSnapshot v = snapshot_of(store, "r");
+  EXPECT_EQ(v.state, LoadState::Loading);
+  EXPECT_EQ(v.bytes_total, 2000u);
+  EXPECT_EQ(v.stage, "reading samples");
+  EXPECT_DOUBLE_EQ(v.progress, 0.25);
+  release.set_value();
+  ASSERT_TRUE(store.wait_loaded("r", 20));
+  EXPECT_EQ(snapshot_of(store, "r").bytes, server::grid_bytes(Grid::from_volume(small_volume())));
+}
+
 }  // namespace
 }  // namespace isocast::faults
