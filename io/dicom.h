@@ -34,7 +34,7 @@
 #include <filesystem>
 #include <vector>
 
-#include "io/load.h"
+#include "io/load_options.h"
 
 namespace isocast {
 

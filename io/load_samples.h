@@ -12,7 +12,7 @@
 #include <string>
 #include <vector>
 
-#include "io/load.h"
+#include "io/load_options.h"
 
 namespace isocast::detail {
 

@@ -16,7 +16,7 @@
 
 #include <filesystem>
 
-#include "io/load.h"
+#include "io/load_options.h"
 
 namespace isocast {
 
