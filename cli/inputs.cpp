@@ -49,6 +49,8 @@ Volume load_input(const std::string& input, const VolumeChoice& choice, SourceId
     return make_phantom(phantom_list().at(0).name);
   }
   LoadOptions load = load_options(input, choice);
+  const auto progress = make_terminal_progress();  // a bar with MB/s on a terminal
+  load.progress = progress.get();
   if (!identity) return load_volume(input, load);
   ReadLog read;
   load.read_log = &read;

@@ -25,9 +25,13 @@ json http_json(const GuardCounters& c) {
 void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) {
   const QueueCounters q = queue.counters();
   int loaded = 0, loading = 0;
+  std::uint64_t volume_bytes = 0;
+  json per_volume = json::object();
   for (const VolumeSnapshot& v : volumes.list()) {
     loaded += v.state == LoadState::Ready;
     loading += v.state == LoadState::Loading;
+    volume_bytes += v.bytes;
+    if (v.bytes) per_volume[v.id] = v.bytes;
   }
   json j{{"requests_total", metrics.requests.load()},
          {"renders_total", metrics.renders.load()},
@@ -39,7 +43,8 @@ void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) 
          {"projections_total", metrics.projections.load()},
          {"draining", draining.load()},
          {"http", http_json(http.counters())},
-         {"volumes", {{"ready", loaded}, {"loading", loading}, {"max_volumes", config.max_volumes}}},
+         {"volumes", {{"ready", loaded}, {"loading", loading}, {"max_volumes", config.max_volumes},
+                      {"bytes", volume_bytes}, {"budget_bytes", volumes.budget_bytes()}, {"bytes_by_id", per_volume}}},
          {"render_cache", cache_json(render_cache.counters())},
          {"shell_cache", cache_json(shell_cache.counters())},
          {"queue",

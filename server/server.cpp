@@ -27,6 +27,7 @@ VolumeStore::Options volume_store_options(const ServerConfig& c) {
   o.workers = c.load_workers;
   o.timeout_s = c.load_timeout_s;
   o.max_loaded = c.max_volumes;
+  o.budget_bytes = c.volume_cache_bytes < 0 ? default_volume_budget() : static_cast<std::uint64_t>(c.volume_cache_bytes);
   if (c.data) o.root = std::make_shared<const InputRoot>(*c.data);
   return o;
 }

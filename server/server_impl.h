@@ -102,6 +102,8 @@ struct Server::Impl {
     // A volume whose source changed: nothing made from it is served again.
     volumes.on_gone([this](const std::string& id) { drop_volume(id); });
   }
+  // The caches go before the store: no loader may reach them meanwhile.
+  ~Impl() { volumes.on_gone({}); }
 
   static GuardLimits guard_limits(const ServerConfig& c) {
     GuardLimits g;
