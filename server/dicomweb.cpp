@@ -1,8 +1,14 @@
 #include "server/dicomweb.h"
 
+#include <fcntl.h>
 #include <httplib.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
+#include <filesystem>
+#include <fstream>
 #include <cctype>
 #include <memory>
 #include <nlohmann/json.hpp>
@@ -195,6 +201,34 @@ std::string dicomweb_series_state(const std::string& root, const std::string& st
   return series_state(std::move(uids), extra);
 }
 
+namespace {
+
+// A file mapped read-only (the WADO-RS answer, split in place).
+struct MappedFile {
+  explicit MappedFile(const std::filesystem::path& file) {
+    const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) throw IoError(file.string(), "cannot open the retrieved answer");
+    struct stat st {};
+    if (::fstat(fd, &st) == 0 && st.st_size > 0) {
+      size = static_cast<std::size_t>(st.st_size);
+      void* p = ::mmap(nullptr, size, PROT_READ, MAP_PRIVATE, fd, 0);
+      data = p == MAP_FAILED ? nullptr : static_cast<const char*>(p);
+    }
+    ::close(fd);
+    if (size > 0 && !data) throw IoError(file.string(), "cannot map the retrieved answer");
+  }
+  ~MappedFile() {
+    if (data) ::munmap(const_cast<char*>(data), size);
+  }
+  MappedFile(const MappedFile&) = delete;
+  MappedFile& operator=(const MappedFile&) = delete;
+  std::string_view view() const { return {data, size}; }
+  const char* data = nullptr;
+  std::size_t size = 0;
+};
+
+}  // namespace
+
 Volume load_dicomweb_series(const std::string& root, const std::string& study, const std::string& series,
                             Progress* progress) {
   SeriesClient c(root, study, series, 10, 300);
@@ -204,20 +238,55 @@ Volume load_dicomweb_series(const std::string& root, const std::string& study, c
   const std::string path = prefix + "/studies/" + study + "/series/" + series;
   const std::string what = origin + path;
   report(progress, 0, "retrieving the series (WADO-RS)");
-  const auto r = cli.Get(path.c_str(), {{"Accept", "multipart/related; type=\"application/dicom\""}});
-  if (!r) throw IoError(what, "the DICOMweb server did not answer (" + httplib::to_string(r.error()) + ")");
-  if (r->status != 200) throw IoError(what, "the DICOMweb server answered HTTP " + std::to_string(r->status));
-  const std::string boundary = multipart_boundary(r->get_header_value("Content-Type"), what);
-  const std::vector<MimePart> parts = split_multipart(r->body, boundary, what);
+  // The answer streams into the private folder, not into memory, then is
+  // split in place (mapped); the instances are written beside it.
   InstanceFolder dir;
-  for (std::size_t i = 0; i < parts.size(); ++i) {
-    const std::string type = lower(parts[i].content_type.substr(0, parts[i].content_type.find(';')));
-    if (!type.empty() && trim(type) != "application/dicom")
-      throw IoError(what, "multipart part " + std::to_string(i) + " is \"" + parts[i].content_type +
-                              "\", not application/dicom");
-    dir.add(parts[i].body);
-    report(progress, 0.8 * (i + 1) / parts.size(), "writing instances");
+  const std::filesystem::path answer = dir.path() / "wado-rs.answer";
+  std::ofstream out(answer, std::ios::binary);
+  int status = 0;
+  std::string content_type;
+  std::uint64_t received = 0;
+  bool write_failed = false;
+  // transfer-syntax=*: the instances as stored (PS3.18 8.7.3.5.2), else
+  // Orthanc (and others) transcode every one to Explicit VR Little Endian.
+  const auto r = cli.Get(
+      path.c_str(), {{"Accept", kWadoAccept}},
+      [&](const httplib::Response& head) {
+        status = head.status;
+        content_type = head.get_header_value("Content-Type");
+        return status == 200;
+      },
+      [&](const char* data, std::size_t n) {
+        out.write(data, static_cast<std::streamsize>(n));
+        received += n;
+        write_failed = !out;
+        return !write_failed;
+      },
+      [&](std::uint64_t current, std::uint64_t total) {
+        const std::string mb = std::to_string(current / (1024 * 1024));
+        report(progress, total > 0 ? 0.6 * static_cast<double>(current) / total : 0,
+               "retrieving the series (WADO-RS): " + mb + " MB");
+        return true;
+      });
+  out.close();
+  if (write_failed || (r && !out)) throw IoError(answer.string(), "cannot write the retrieved answer");
+  if (status != 0 && status != 200)
+    throw IoError(what, "the DICOMweb server answered HTTP " + std::to_string(status));
+  if (!r) throw IoError(what, "the DICOMweb server did not answer (" + httplib::to_string(r.error()) + ")");
+  const std::string boundary = multipart_boundary(content_type, what);
+  {
+    const MappedFile mapped(answer);
+    const std::vector<MimePart> parts = split_multipart(mapped.view(), boundary, what);
+    for (std::size_t i = 0; i < parts.size(); ++i) {
+      const std::string type = lower(parts[i].content_type.substr(0, parts[i].content_type.find(';')));
+      if (!type.empty() && trim(type) != "application/dicom")
+        throw IoError(what, "multipart part " + std::to_string(i) + " is \"" + parts[i].content_type +
+                                "\", not application/dicom");
+      dir.add(parts[i].body);
+      report(progress, 0.6 + 0.2 * (i + 1) / parts.size(), "writing instances");
+    }
   }
+  std::filesystem::remove(answer);
   Volume v = dir.load(series);
   report(progress, 1, "loaded");
   return v;

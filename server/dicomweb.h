@@ -1,7 +1,7 @@
 // Loading a series over DICOMweb WADO-RS (PS3.18, 10.4): one GET of
 // {root}/studies/{study}/series/{series} with Accept: multipart/related;
-// type="application/dicom" answers every instance as one part of a MIME
-// multipart body (RFC 2046, 5.1), split here. The instances go through the
+// type="application/dicom"; transfer-syntax=* answers every instance as
+// one part of a MIME multipart body (RFC 2046, 5.1), split here. The instances go through the
 // same temporary folder and DICOM series assembly as the Orthanc REST
 // source (server/orthanc.h InstanceFolder).
 #pragma once
@@ -42,6 +42,13 @@ std::vector<MimePart> split_multipart(std::string_view body, const std::string& 
 std::string dicomweb_series_state(const std::string& root, const std::string& study_uid,
                                   const std::string& series_uid);
 
+// The Accept of a WADO-RS series retrieve: every instance as stored
+// (transfer-syntax=*, PS3.18 8.7.3.5.2), not transcoded.
+inline constexpr const char* kWadoAccept = "multipart/related; type=\"application/dicom\"; transfer-syntax=*";
+
+// Streams the answer into a private temporary folder (server/orthanc.h
+// InstanceFolder; progress by the bytes received), splits it there mapped,
+// writes the instances beside it and loads them.
 // root: "http://host:port/path" (the DICOMweb service root, e.g. Orthanc's
 // ".../dicom-web"). Throws IoError naming the URL and the problem.
 Volume load_dicomweb_series(const std::string& root, const std::string& study_uid,

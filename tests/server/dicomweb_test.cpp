@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -156,8 +157,20 @@ TEST(DicomWebSource, RetrievesTheSeriesAsOnDisk) {
   const std::string boundary = "isocast-test-boundary";
   FakeDicomWeb pacs("multipart/related; type=\"application/dicom\"; boundary=" + boundary,
                     multipart(files, boundary, true));
-  const Volume got = load_dicomweb_series(pacs.root(), kStudy, kSeries, nullptr);
-  EXPECT_EQ(FakeDicomWeb::accept, "multipart/related; type=\"application/dicom\"");
+  // Progress as the answer streams in (bytes of its Content-Length), then the instances.
+  struct Recorder : Progress {
+    void update(double f, std::string_view stage) override { seen.emplace_back(f, std::string(stage)); }
+    std::vector<std::pair<double, std::string>> seen;
+  } progress;
+  const Volume got = load_dicomweb_series(pacs.root(), kStudy, kSeries, &progress);
+  ASSERT_GE(progress.seen.size(), 3u);
+  for (std::size_t i = 1; i < progress.seen.size(); ++i) EXPECT_GE(progress.seen[i].first, progress.seen[i - 1].first);
+  EXPECT_TRUE(std::any_of(progress.seen.begin(), progress.seen.end(), [](const auto& p) {
+    return p.second.rfind("retrieving the series (WADO-RS): ", 0) == 0 && p.first == 0.6;
+  }));
+  EXPECT_EQ(progress.seen.back().first, 1.0);
+  // Every instance as stored: Orthanc and others transcode without transfer-syntax=*.
+  EXPECT_EQ(FakeDicomWeb::accept, "multipart/related; type=\"application/dicom\"; transfer-syntax=*");
   const Volume disk = load_volume(dir);
   EXPECT_EQ(got.dims, disk.dims);
   EXPECT_EQ(got.to_float(), disk.to_float());
