@@ -172,6 +172,28 @@ std::vector<MimePart> split_multipart(std::string_view body, const std::string& 
   return parts;
 }
 
+nlohmann::json qido_get(const std::string& root, const std::string& path, const std::string& query) {
+  std::string origin, prefix;
+  split_url(root, &origin, &prefix);
+  httplib::Client cli(origin);
+  if (!cli.is_valid()) throw IoError(root, "not a valid DICOMweb URL");
+  cli.set_connection_timeout(5, 0);
+  cli.set_read_timeout(30, 0);
+  const std::string target = prefix + path + (query.empty() ? "" : "?" + query);
+  const auto r = cli.Get(target.c_str(), {{"Accept", "application/dicom+json"}});
+  if (!r) throw IoError(origin + target, "the DICOMweb server did not answer (" + httplib::to_string(r.error()) + ")");
+  if (r->status == 204 || (r->status == 200 && r->body.empty())) return nlohmann::json::array();
+  if (r->status != 200) throw IoError(origin + target, "the DICOMweb server answered HTTP " + std::to_string(r->status));
+  nlohmann::json list;
+  try {
+    list = parse_json(r->body, "QIDO-RS answer");
+  } catch (const std::invalid_argument& e) {
+    throw IoError(origin + target, e.what());
+  }
+  if (!list.is_array()) throw IoError(origin + target, "the QIDO-RS answer is not a JSON array");
+  return list;
+}
+
 std::string dicomweb_series_state(const std::string& root, const std::string& study, const std::string& series) {
   SeriesClient c(root, study, series, 5, 10);
   const std::string& origin = c.origin;

@@ -6,6 +6,7 @@
 // source (server/orthanc.h InstanceFolder).
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -41,6 +42,13 @@ std::vector<MimePart> split_multipart(std::string_view body, const std::string& 
 // server cannot be asked or does not answer QIDO-RS.
 std::string dicomweb_series_state(const std::string& root, const std::string& study_uid,
                                   const std::string& series_uid);
+
+// QIDO-RS (PS3.18, 10.6): GET {root}{path}?{query} as
+// application/dicom+json, the answer parsed with bounded nesting (an empty
+// 204 answer is an empty list). `query` is already encoded. Throws IoError
+// naming the URL when the server cannot be asked, answers another status,
+// or answers something other than a JSON array.
+nlohmann::json qido_get(const std::string& root, const std::string& path, const std::string& query);
 
 // The Accept of a WADO-RS series retrieve: every instance as stored
 // (transfer-syntax=*, PS3.18 8.7.3.5.2), not transcoded.

@@ -224,11 +224,7 @@ std::string without_trailing_slash(std::string url) {
 void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
   if (!d.is_object()) throw HttpError(400, "dicomweb: must be an object", "dicomweb");
   only_keys(d, "dicomweb", {"url", "study", "series"});
-  std::string root = config.dicomweb;
-  if (root.empty() && !config.orthanc.empty()) root = without_trailing_slash(config.orthanc) + "/dicom-web";
-  if (root.empty())
-    throw HttpError(403, "dicomweb: the server has no DICOMweb source (--dicomweb or --orthanc)", "dicomweb");
-  root = without_trailing_slash(root);
+  const std::string root = dicomweb_root("dicomweb");
   if (d.contains("url") && without_trailing_slash(get_string(d, "url", false)) != root)
     throw HttpError(403, "dicomweb.url: only the configured DICOMweb server", "dicomweb.url");
   std::string uids[2];

@@ -125,6 +125,8 @@ void Server::Impl::routes() {
   };
   const std::string id = "([0-9a-f]{16})";
   route("GET", "/v1/series", bind(&Impl::get_series));
+  route("GET", "/v1/studies", bind(&Impl::get_studies));
+  route("GET", R"(/v1/studies/([0-9.]+)/series)", bind(&Impl::get_study_series));
   route("GET", "/v1/volumes", bind(&Impl::get_volumes));
   route("GET", R"(/v1/volumes/([A-Za-z0-9_.\-]+))", bind(&Impl::get_volume));
   route("POST", "/v1/volumes", bind(&Impl::post_volume));

@@ -86,6 +86,9 @@ struct Metrics {
 // The loader pool's settings; files only from inside the data folder (server.cpp).
 VolumeStore::Options volume_store_options(const ServerConfig& c);
 
+// "http://x/" -> "http://x" (routes_volumes.cpp).
+std::string without_trailing_slash(std::string url);
+
 // PNG level of a quality: "interactive" 1, "still" 6 (routes_renders.cpp).
 int png_level(const std::string& quality);
 
@@ -172,6 +175,9 @@ struct Server::Impl {
   std::vector<NumberedSeries> series_of(const std::filesystem::path& resolved) const;
   LoadChoice load_choice(const json& body, const std::filesystem::path& resolved) const;
   void get_series(const httplib::Request&, httplib::Response&);
+  std::string dicomweb_root(const std::string& field) const;
+  void get_studies(const httplib::Request&, httplib::Response&);
+  void get_study_series(const httplib::Request&, httplib::Response&);
   void get_volumes(const httplib::Request&, httplib::Response&);
   void get_volume(const httplib::Request&, httplib::Response&);
   void post_volume(const httplib::Request&, httplib::Response&);

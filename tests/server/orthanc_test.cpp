@@ -259,6 +259,35 @@ TEST(ServerOrthanc, SeriesFromOrthancEqualsTheSeriesOnDisk) {
     auto rw = cli.Post("/v1/renders", sw.dump(), "application/json");
     ASSERT_EQ(rw->status, 200) << rw->body;
     EXPECT_EQ(rw->body, rb->body);
+    // Browsing by QIDO-RS (issue 15): the study by PatientID and modality,
+    // its series by number; nothing but QIDO-RS's keys is forwarded.
+    {
+      auto studies = cli.Get("/v1/studies?PatientID=ISOCAST-PHANTOM&ModalitiesInStudy=CT");
+      ASSERT_EQ(studies->status, 200) << studies->body;
+      const json list = json::parse(studies->body)["studies"];
+      ASSERT_EQ(list.size(), 1u) << studies->body;
+      EXPECT_EQ(list[0]["study"], kStudyUid);
+      EXPECT_EQ(list[0]["patient_id"], "ISOCAST-PHANTOM");
+      EXPECT_EQ(list[0]["modalities"], json({"CT"}));
+      EXPECT_EQ(list[0]["series"], 1);
+      auto none = cli.Get("/v1/studies?PatientID=NOBODY");
+      ASSERT_EQ(none->status, 200) << none->body;
+      EXPECT_EQ(json::parse(none->body)["studies"].size(), 0u);
+      auto other = cli.Get("/v1/studies?PatientID=ISOCAST-PHANTOM&expand=1");
+      EXPECT_EQ(other->status, 400);
+      EXPECT_EQ(json::parse(other->body)["field"], "expand");
+      auto series = cli.Get(std::string("/v1/studies/") + kStudyUid + "/series");
+      ASSERT_EQ(series->status, 200) << series->body;
+      const json sl = json::parse(series->body)["series"];
+      ASSERT_EQ(sl.size(), 1u) << series->body;
+      EXPECT_EQ(sl[0]["uid"], kSeriesUid);
+      EXPECT_EQ(sl[0]["number"], 1);
+      EXPECT_EQ(sl[0]["modality"], "CT");
+      EXPECT_EQ(sl[0]["instances"], 12);
+      auto unknown = cli.Get("/v1/studies/2.25.9/series");
+      ASSERT_EQ(unknown->status, 200) << unknown->body;
+      EXPECT_EQ(json::parse(unknown->body)["series"].size(), 0u);
+    }
     // Identity (issue 18): posted again unchanged, the same ids; once the
     // series gains an instance in Orthanc, new ids (keyed on the instances
     // and LastUpdate, or the QIDO-RS instance UIDs), the old ones 410.

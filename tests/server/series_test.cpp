@@ -140,6 +140,13 @@ TEST_F(SeriesTest, ListingIsConfinedToTheDataFolder) {
   status_field("?path=study&series=1", 400, "series");
   fs::create_directory_symlink(testing::real_data(kPhilips), data / "link");
   status_field("?path=link", 403, "path");
+  // No DICOMweb source configured: the studies routes are refused.
+  auto studies = run->client->Get("/v1/studies?PatientID=x");
+  EXPECT_EQ(studies->status, 403);
+  EXPECT_EQ(json::parse(studies->body)["field"], "studies");
+  auto series = run->client->Get("/v1/studies/1.2.3/series");
+  EXPECT_EQ(series->status, 403);
+  EXPECT_EQ(json::parse(series->body)["field"], "study");
 }
 
 TEST_F(SeriesTest, ChoosesASeriesByUidOrByNumberAndRendersIt) {
