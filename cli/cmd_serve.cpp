@@ -44,6 +44,7 @@ void run_serve(const ServeOptions& opt, const CLI::App& cmd) {
     config.token_file.clear();
   }
   server::load_token(&config);
+  server::load_source_auth(&config);
   if (cmd.count("--orthanc")) config.orthanc = opt.orthanc;
   if (cmd.count("--dicomweb")) config.dicomweb = opt.dicomweb;
   server::Server srv(config);

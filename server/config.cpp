@@ -1,5 +1,6 @@
 #include "server/config.h"
 
+#include <cstdlib>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -58,6 +59,9 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
     else if (key == "token_file") c->token_file = text(v, origin, key);
     else if (key == "orthanc") c->orthanc = text(v, origin, key);
     else if (key == "dicomweb") c->dicomweb = text(v, origin, key);
+    else if (key == "source_token") c->source_auth.token = text(v, origin, key);
+    else if (key == "source_user") c->source_auth.user = text(v, origin, key);
+    else if (key == "source_password") c->source_auth.password = text(v, origin, key);
     else if (key == "phantoms") {
       if (!v.is_boolean()) fail(origin, key, "must be true or false");
       c->phantoms = v.get<bool>();
@@ -113,6 +117,25 @@ void load_token(ServerConfig* config) {
   if (b == std::string::npos) throw std::invalid_argument("token_file: " + config->token_file.string() + " is empty");
   token = token.substr(b, token.find_last_not_of(" \t\r\n") - b + 1);
   config->token = token;
+}
+
+void load_source_auth(ServerConfig* config) {
+  SourceAuth& a = config->source_auth;
+  if (const char* t = std::getenv("ISOCAST_SOURCE_TOKEN"); t && *t) {
+    a = SourceAuth{};
+    a.token = t;
+  }
+  if (const char* u = std::getenv("ISOCAST_SOURCE_USER"); u && *u) {
+    a.token.clear();
+    a.user = u;
+    const char* p = std::getenv("ISOCAST_SOURCE_PASSWORD");
+    a.password = p ? p : "";
+  }
+  if (!a.token.empty() && !a.user.empty())
+    throw std::invalid_argument("source_token: give a token or source_user and source_password, not both");
+  if (!a.user.empty() && a.password.empty())
+    throw std::invalid_argument("source_password: required with source_user");
+  if (a.user.find(':') != std::string::npos) throw std::invalid_argument("source_user: must not contain ':'");
 }
 
 void validate(const ServerConfig& c) {

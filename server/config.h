@@ -10,6 +10,12 @@
 
 namespace isocast::server {
 
+// Credentials towards the Orthanc / DICOMweb source: a bearer token, or
+// basic credentials (never from the command line: `ps` shows arguments).
+struct SourceAuth {
+  std::string token, user, password;
+};
+
 struct ServerConfig {
   std::string bind = "127.0.0.1";          // loopback unless told otherwise
   int port = 8080;                          // 0: any free port
@@ -18,6 +24,7 @@ struct ServerConfig {
   std::filesystem::path token_file;         // the token read from this file (load_token)
   std::string orthanc;                      // "http://host:port": the one Orthanc server to load from
   std::string dicomweb;                     // the one DICOMweb root (default: orthanc + "/dicom-web")
+  SourceAuth source_auth;                   // source_token or source_user/source_password
   bool phantoms = true;                     // list the built-in phantoms
   std::int64_t render_cache_bytes = 512ll << 20;
   std::int64_t shell_cache_bytes = 256ll << 20;
@@ -57,6 +64,11 @@ void apply_config_file(const std::filesystem::path& file, ServerConfig* config);
 // whitespace dropped); IoError when it cannot be read, std::invalid_argument
 // when it is empty.
 void load_token(ServerConfig* config);
+// The source's credentials from $ISOCAST_SOURCE_TOKEN, $ISOCAST_SOURCE_USER
+// and $ISOCAST_SOURCE_PASSWORD, over the file's source_* keys: a token and
+// user given together, or a user without a password, is
+// std::invalid_argument.
+void load_source_auth(ServerConfig* config);
 // Range checks of the whole configuration (std::invalid_argument).
 void validate(const ServerConfig& config);
 

@@ -16,6 +16,7 @@
 #include "io/error.h"
 #include "render/json_text.h"
 #include "server/orthanc.h"
+#include "server/source_auth.h"
 
 namespace isocast::server {
 namespace {
@@ -103,12 +104,13 @@ struct SeriesClient {
   std::string origin, prefix;
   std::unique_ptr<httplib::Client> cli;
   SeriesClient(const std::string& root, const std::string& study, const std::string& series, int connect_s,
-               int read_s) {
+               int read_s, const SourceAuth& auth) {
     split_url(root, &origin, &prefix);
     check_uid(study, root + " (study)");
     check_uid(series, root + " (series)");
     cli = std::make_unique<httplib::Client>(origin);
     if (!cli->is_valid()) throw IoError(root, "not a valid DICOMweb URL");
+    authorise(*cli, auth);
     cli->set_connection_timeout(connect_s, 0);
     cli->set_read_timeout(read_s, 0);
   }
@@ -172,11 +174,13 @@ std::vector<MimePart> split_multipart(std::string_view body, const std::string& 
   return parts;
 }
 
-nlohmann::json qido_get(const std::string& root, const std::string& path, const std::string& query) {
+nlohmann::json qido_get(const std::string& root, const std::string& path, const std::string& query,
+                        const SourceAuth& auth) {
   std::string origin, prefix;
   split_url(root, &origin, &prefix);
   httplib::Client cli(origin);
   if (!cli.is_valid()) throw IoError(root, "not a valid DICOMweb URL");
+  authorise(cli, auth);
   cli.set_connection_timeout(5, 0);
   cli.set_read_timeout(30, 0);
   const std::string target = prefix + path + (query.empty() ? "" : "?" + query);
@@ -194,8 +198,9 @@ nlohmann::json qido_get(const std::string& root, const std::string& path, const 
   return list;
 }
 
-std::string dicomweb_series_state(const std::string& root, const std::string& study, const std::string& series) {
-  SeriesClient c(root, study, series, 5, 10);
+std::string dicomweb_series_state(const std::string& root, const std::string& study, const std::string& series,
+                                  const SourceAuth& auth) {
+  SeriesClient c(root, study, series, 5, 10, auth);
   const std::string& origin = c.origin;
   const std::string& prefix = c.prefix;
   httplib::Client& cli = *c.cli;
@@ -252,8 +257,8 @@ struct MappedFile {
 }  // namespace
 
 Volume load_dicomweb_series(const std::string& root, const std::string& study, const std::string& series,
-                            Progress* progress) {
-  SeriesClient c(root, study, series, 10, 300);
+                            Progress* progress, const SourceAuth& auth) {
+  SeriesClient c(root, study, series, 10, 300, auth);
   const std::string& origin = c.origin;
   const std::string& prefix = c.prefix;
   httplib::Client& cli = *c.cli;

@@ -13,6 +13,7 @@
 
 #include "io/progress.h"
 #include "io/volume.h"
+#include "server/config.h"
 
 namespace isocast::server {
 
@@ -41,14 +42,15 @@ std::vector<MimePart> split_multipart(std::string_view body, const std::string& 
 // when given, as series_state (server/orthanc.h). Throws IoError when the
 // server cannot be asked or does not answer QIDO-RS.
 std::string dicomweb_series_state(const std::string& root, const std::string& study_uid,
-                                  const std::string& series_uid);
+                                  const std::string& series_uid, const SourceAuth& auth = {});
 
 // QIDO-RS (PS3.18, 10.6): GET {root}{path}?{query} as
 // application/dicom+json, the answer parsed with bounded nesting (an empty
 // 204 answer is an empty list). `query` is already encoded. Throws IoError
 // naming the URL when the server cannot be asked, answers another status,
 // or answers something other than a JSON array.
-nlohmann::json qido_get(const std::string& root, const std::string& path, const std::string& query);
+nlohmann::json qido_get(const std::string& root, const std::string& path, const std::string& query,
+                        const SourceAuth& auth = {});
 
 // The Accept of a WADO-RS series retrieve: every instance as stored
 // (transfer-syntax=*, PS3.18 8.7.3.5.2), not transcoded.
@@ -60,6 +62,6 @@ inline constexpr const char* kWadoAccept = "multipart/related; type=\"applicatio
 // root: "http://host:port/path" (the DICOMweb service root, e.g. Orthanc's
 // ".../dicom-web"). Throws IoError naming the URL and the problem.
 Volume load_dicomweb_series(const std::string& root, const std::string& study_uid,
-                            const std::string& series_uid, Progress* progress);
+                            const std::string& series_uid, Progress* progress, const SourceAuth& auth = {});
 
 }  // namespace isocast::server

@@ -1,4 +1,5 @@
 #include "server/orthanc.h"
+#include "server/source_auth.h"
 
 #include <httplib.h>
 #include <stdlib.h>
@@ -70,9 +71,10 @@ std::string series_state(std::vector<std::string> ids, const std::string& extra)
   return std::to_string(ids.size()) + " instances #" + hex + extra;
 }
 
-std::string orthanc_series_state(const std::string& url, const std::string& uid) {
+std::string orthanc_series_state(const std::string& url, const std::string& uid, const SourceAuth& auth) {
   httplib::Client cli(url);
   if (!cli.is_valid()) throw IoError(url, "not a valid Orthanc URL");
+  authorise(cli, auth);
   cli.set_connection_timeout(5, 0);
   cli.set_read_timeout(10, 0);
   const std::string id = series_id(cli, url, uid);
@@ -106,9 +108,10 @@ Volume InstanceFolder::load(const std::string& series_uid) const {
 }
 
 Volume load_orthanc_series(const std::string& url, const std::string& uid, Progress* progress,
-                           const std::string& expected_state) {
+                           const std::string& expected_state, const SourceAuth& auth) {
   httplib::Client cli(url);
   if (!cli.is_valid()) throw IoError(url, "not a valid Orthanc URL");
+  authorise(cli, auth);
   cli.set_connection_timeout(10, 0);
   cli.set_read_timeout(120, 0);
   report(progress, 0, "looking up the series");

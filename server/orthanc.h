@@ -11,6 +11,7 @@
 
 #include "io/progress.h"
 #include "io/volume.h"
+#include "server/config.h"
 
 namespace isocast::server {
 
@@ -45,13 +46,15 @@ std::string series_state(std::vector<std::string> instance_ids, const std::strin
 // What Orthanc says of the series now (GET /series/{id}: its Instances
 // and LastUpdate), as series_state. Throws IoError when Orthanc cannot be
 // asked or has no such series.
-std::string orthanc_series_state(const std::string& base_url, const std::string& series_uid);
+std::string orthanc_series_state(const std::string& base_url, const std::string& series_uid,
+                                 const SourceAuth& auth = {});
 
 // base_url: "http://host:port" (no trailing path). Throws IoError naming
 // the URL and the problem (unreachable, unknown series, bad answer), and
 // when `expected_state` is given and the series downloaded is no longer in
 // that state (changed since its id was given).
 Volume load_orthanc_series(const std::string& base_url, const std::string& series_uid,
-                           Progress* progress, const std::string& expected_state = "");
+                           Progress* progress, const std::string& expected_state = "",
+                           const SourceAuth& auth = {});
 
 }  // namespace isocast::server

@@ -79,7 +79,7 @@ void Server::Impl::get_studies(const httplib::Request& req, httplib::Response& r
   }
   json out = json::array();
   try {
-    for (const json& s : qido_get(root, "/studies", query))
+    for (const json& s : qido_get(root, "/studies", query, config.source_auth))
       out.push_back({{"study", first_value(s, "0020000D")},
                      {"patient_id", first_value(s, "00100020")},
                      {"patient_name", first_value(s, "00100010")},
@@ -104,7 +104,7 @@ void Server::Impl::get_study_series(const httplib::Request& req, httplib::Respon
   if (!req.params.empty()) throw HttpError(400, req.params.begin()->first + ": unknown query parameter", req.params.begin()->first);
   json out = json::array();
   try {
-    for (const json& s : qido_get(root, "/studies/" + study + "/series", ""))
+    for (const json& s : qido_get(root, "/studies/" + study + "/series", "", config.source_auth))
       out.push_back({{"uid", first_value(s, "0020000E")},
                      {"number", number_or_null(first_value(s, "00200011"))},
                      {"modality", first_value(s, "00080060")},

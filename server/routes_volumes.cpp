@@ -203,14 +203,15 @@ void Server::Impl::post_orthanc_volume(const json& o, httplib::Response& res) {
   // (none when it cannot be asked: the load then reports why).
   std::string state;
   try {
-    state = orthanc_series_state(url, uid);
+    state = orthanc_series_state(url, uid, config.source_auth);
   } catch (const IoError&) {
   }
   const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid + "\n" + state)).substr(0, 12);
   const std::string key = "orthanc\n" + url + "\n" + uid;
   const std::string got = volumes.add_source(
       id, "Orthanc series " + uid, "orthanc",
-      [url, uid, state](Progress* p) { return load_orthanc_series(url, uid, p, state); }, key, state);
+      [url, uid, state, auth = config.source_auth](Progress* p) { return load_orthanc_series(url, uid, p, state, auth); },
+      key, state);
   send_added(got, res);
 }
 
@@ -242,13 +243,13 @@ void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
   // QIDO-RS answer (none when the server does not answer QIDO-RS).
   std::string state;
   try {
-    state = dicomweb_series_state(root, study, series);
+    state = dicomweb_series_state(root, study, series, config.source_auth);
   } catch (const IoError&) {
   }
   const std::string id = "w-" + hex64(fnv1a(root + "\n" + study + "\n" + series + "\n" + state)).substr(0, 12);
   const std::string key = "dicomweb\n" + root + "\n" + study + "\n" + series;
-  const std::string got = volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
-    return load_dicomweb_series(root, study, series, p);
+  const std::string got = volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series, auth = config.source_auth](Progress* p) {
+    return load_dicomweb_series(root, study, series, p, auth);
   }, key, state);
   send_added(got, res);
 }

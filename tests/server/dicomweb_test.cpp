@@ -6,6 +6,7 @@
 #include <httplib.h>
 
 #include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -16,6 +17,7 @@
 #include "io/load.h"
 #include "samples/dicom_writer.h"
 #include "samples/phantoms.h"
+#include "server/config.h"
 #include "server/dicomweb.h"
 #include "tests/common/testing.h"
 
@@ -128,6 +130,7 @@ struct FakeDicomWeb {
     http.Get(std::string("/dicom-web/studies/") + kStudy + "/series/" + kSeries,
              [ct = std::move(content_type), b = std::move(body)](const httplib::Request& req, httplib::Response& res) {
                accept = req.get_header_value("Accept");
+               authorization = req.get_header_value("Authorization");
                res.set_content(b, ct);
              });
     port = http.bind_to_any_port("127.0.0.1");
@@ -142,7 +145,7 @@ struct FakeDicomWeb {
   httplib::Server http;
   std::thread thread;
   int port = -1;
-  static inline std::string accept;
+  static inline std::string accept, authorization;
 };
 
 TEST(DicomWebSource, RetrievesTheSeriesAsOnDisk) {
@@ -177,6 +180,50 @@ TEST(DicomWebSource, RetrievesTheSeriesAsOnDisk) {
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) EXPECT_EQ(got.affine(r, c), disk.affine(r, c));
   EXPECT_EQ(temp_entries("isocast-orthanc-"), before);
+}
+
+// Credentials towards the source (config source_token, or source_user and
+// source_password; $ISOCAST_SOURCE_*): sent as Authorization.
+TEST(DicomWebSource, SendsTheConfiguredCredentials) {
+  const fs::path dir = testing::scratch_dir("dicomweb_auth");
+  DicomWriteOptions opt;
+  opt.series_uid = kSeries;
+  opt.study_uid = kStudy;
+  std::vector<std::string> files;
+  for (const fs::path& f : write_dicom_series(make_phantom("cone"), dir, opt)) files.push_back(read_all(f));
+  FakeDicomWeb pacs("multipart/related; type=\"application/dicom\"; boundary=b0", multipart(files, "b0", false));
+  SourceAuth token;
+  token.token = "t0ken";
+  load_dicomweb_series(pacs.root(), kStudy, kSeries, nullptr, token);
+  EXPECT_EQ(FakeDicomWeb::authorization, "Bearer t0ken");
+  SourceAuth basic;
+  basic.user = "u";
+  basic.password = "p";
+  load_dicomweb_series(pacs.root(), kStudy, kSeries, nullptr, basic);
+  EXPECT_EQ(FakeDicomWeb::authorization, "Basic dTpw");  // base64("u:p")
+  load_dicomweb_series(pacs.root(), kStudy, kSeries, nullptr);
+  EXPECT_EQ(FakeDicomWeb::authorization, "");
+}
+
+TEST(DicomWebSource, CredentialsComeFromTheFileOrTheEnvironment) {
+  ServerConfig c;
+  apply_config_json(R"({"source_user": "file-user", "source_password": "file-pass"})", &c, "serve.json");
+  unsetenv("ISOCAST_SOURCE_TOKEN");
+  unsetenv("ISOCAST_SOURCE_USER");
+  load_source_auth(&c);
+  EXPECT_EQ(c.source_auth.user, "file-user");
+  EXPECT_EQ(c.source_auth.password, "file-pass");
+  setenv("ISOCAST_SOURCE_TOKEN", "env-token", 1);
+  load_source_auth(&c);
+  EXPECT_EQ(c.source_auth.token, "env-token");
+  EXPECT_EQ(c.source_auth.user, "");
+  unsetenv("ISOCAST_SOURCE_TOKEN");
+  ServerConfig both;
+  apply_config_json(R"({"source_token": "t", "source_user": "u", "source_password": "p"})", &both, "serve.json");
+  EXPECT_THROW(load_source_auth(&both), std::invalid_argument);
+  ServerConfig no_password;
+  apply_config_json(R"({"source_user": "u"})", &no_password, "serve.json");
+  EXPECT_THROW(load_source_auth(&no_password), std::invalid_argument);
 }
 
 TEST(DicomWebSource, ErrorsNameTheUrlAndLeaveNothingBehind) {
