@@ -14,7 +14,7 @@ add_custom_command(
 
 add_library(isocast_server STATIC
   config.cpp paths.cpp volume_store.cpp render_queue.cpp connection.cpp http_guard.cpp orthanc.cpp dicomweb.cpp respond.cpp series_list.cpp frame_codec.cpp server.cpp
-  routes_volumes.cpp routes_renders.cpp routes_shells.cpp routes_projections.cpp routes_metrics.cpp routes_studies.cpp
+  routes_volumes.cpp routes_renders.cpp routes_shells.cpp routes_projections.cpp routes_metrics.cpp routes_studies.cpp openapi.cpp
   ${ISOCAST_WEB_CPP})
 target_link_libraries(isocast_server PUBLIC isocast_core
   PRIVATE isocast_io isocast_render isocast_samples isocast_image

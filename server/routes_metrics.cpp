@@ -1,6 +1,7 @@
 // Metrics: GET /v1/metrics.
 
 #include "server/server_impl.h"
+#include "server/openapi.h"
 
 #include <httplib.h>
 
@@ -57,6 +58,10 @@ void Server::Impl::get_metrics(const httplib::Request&, httplib::Response& res) 
     j["composite_ms_total"] = metrics.composite_ms_total;
   }
   send_json(res, j);
+}
+
+void Server::Impl::get_openapi(const httplib::Request&, httplib::Response& res) {
+  res.set_content(openapi_json(), "application/json");
 }
 
 }  // namespace isocast::server

@@ -16,6 +16,7 @@
 #include <thread>
 
 #include "samples/phantoms.h"
+#include "server/openapi.h"
 #include "server/server_impl.h"
 #include "server/web_assets.h"
 
@@ -140,6 +141,7 @@ void Server::Impl::routes() {
   route("POST", "/v1/shells", bind(&Impl::post_shell));
   route("POST", "/v1/projections", bind(&Impl::post_projection));
   route("GET", "/v1/metrics", bind(&Impl::get_metrics));
+  route("GET", "/v1/openapi.json", bind(&Impl::get_openapi));
   // Health: no token, no worker (answered even when every worker is busy).
   route("GET", kHealthPath, [](const httplib::Request&, httplib::Response& res) {
     send_json(res, {{"status", "ok"}});
@@ -304,6 +306,14 @@ void Server::stop() {
   if (!impl_) return;
   impl_->http.stop();
   if (impl_->thread.joinable()) impl_->thread.join();
+}
+
+std::vector<std::pair<std::string, std::string>> Server::api_routes() const {
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& [pattern, methods] : impl_->route_methods)
+    if (pattern.rfind("/v1/", 0) == 0)
+      for (const std::string& m : methods) out.emplace_back(m, pattern);
+  return out;
 }
 
 bool Server::running() const { return impl_->http.is_running(); }

@@ -5,6 +5,8 @@
 
 #include <memory>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "server/config.h"
 
@@ -33,6 +35,9 @@ class Server {
   // For tests: occupies every render worker until the returned handle is
   // released (jobs queue up meanwhile). Returns once all are held.
   std::shared_ptr<void> hold_render_workers();
+  // The (method, pattern) of every /v1 route (patterns as httplib matches
+  // them), for the OpenAPI document's test.
+  std::vector<std::pair<std::string, std::string>> api_routes() const;
   bool running() const;
   int port() const;
   // The viewer's address, e.g. "http://127.0.0.1:8080/".

@@ -193,6 +193,7 @@ struct Server::Impl {
   void post_shell(const httplib::Request&, httplib::Response&);
   void post_projection(const httplib::Request&, httplib::Response&);
   void get_metrics(const httplib::Request&, httplib::Response&);
+  void get_openapi(const httplib::Request&, httplib::Response&);
 };
 
 template <class T>
