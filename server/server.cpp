@@ -34,9 +34,13 @@ VolumeStore::Options volume_store_options(const ServerConfig& c) {
 
 // Health checks need no token.
 constexpr const char* kHealthPath = "/v1/health";
+// Prometheus's text format: the /v1/metrics counters, per-route latency; token as /v1.
+constexpr const char* kPrometheusPath = "/metrics";
 
 bool Server::Impl::authorised(const httplib::Request& req, httplib::Response& res) const {
-  if (config.token.empty() || req.path.rfind("/v1", 0) != 0 || req.path == kHealthPath) return true;
+  if (config.token.empty() || (req.path.rfind("/v1", 0) != 0 && req.path != kPrometheusPath) ||
+      req.path == kHealthPath)
+    return true;
   // "Bearer" is case-insensitive (RFC 7235 2.1), then one or more spaces.
   const std::string got = req.get_header_value("Authorization");
   std::string token;
@@ -142,6 +146,7 @@ void Server::Impl::routes() {
   route("POST", "/v1/projections", bind(&Impl::post_projection));
   route("GET", "/v1/metrics", bind(&Impl::get_metrics));
   route("GET", "/v1/openapi.json", bind(&Impl::get_openapi));
+  route("GET", kPrometheusPath, bind(&Impl::get_prometheus));
   // Health: no token, no worker (answered even when every worker is busy).
   route("GET", kHealthPath, [](const httplib::Request&, httplib::Response& res) {
     send_json(res, {{"status", "ok"}});
@@ -160,7 +165,13 @@ void Server::Impl::routes() {
   refuse_other_methods();
 }
 
-void Server::Impl::route(const char* method, const std::string& pattern, httplib::Server::Handler h) {
+void Server::Impl::route(const char* method, const std::string& pattern, httplib::Server::Handler handler) {
+  // Timed per pattern for GET /metrics (the handlers are guarded: they do not throw).
+  auto h = [this, pattern, handler = std::move(handler)](const httplib::Request& req, httplib::Response& res) {
+    const auto t0 = Clock::now();
+    handler(req, res);
+    latency.record(pattern, ms_since(t0) / 1000);
+  };
   if (std::string(method) == "GET") http.Get(pattern, std::move(h));
   else http.Post(pattern, std::move(h));
   route_methods[pattern].push_back(method);

@@ -75,6 +75,20 @@ struct Superseded : std::runtime_error {
   Superseded() : std::runtime_error("superseded by a newer request of the same client") {}
 };
 
+// Per route pattern: a histogram of the handler's time (GET /metrics).
+struct RouteLatency {
+  static constexpr double kBoundsS[] = {0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30};
+  static constexpr std::size_t kBuckets = sizeof(kBoundsS) / sizeof(kBoundsS[0]);
+  struct Histogram {
+    std::int64_t buckets[kBuckets] = {};  // cumulative: samples <= each bound
+    std::int64_t count = 0;
+    double sum = 0;
+  };
+  void record(const std::string& route, double seconds);
+  std::mutex mutex;
+  std::map<std::string, Histogram> routes;
+};
+
 struct Metrics {
   std::atomic<std::int64_t> requests{0}, renders{0}, composites{0}, rays{0}, shells_built{0};
   std::atomic<std::int64_t> timeouts{0}, disconnects{0}, projections{0};
@@ -127,6 +141,7 @@ struct Server::Impl {
   LruCache<RenderPtr> render_cache;
   LruCache<ShellPtr> shell_cache;
   Metrics metrics;
+  RouteLatency latency;
   GuardedServer http;
   std::thread thread;
   int bound_port = -1;
@@ -194,6 +209,8 @@ struct Server::Impl {
   void post_projection(const httplib::Request&, httplib::Response&);
   void get_metrics(const httplib::Request&, httplib::Response&);
   void get_openapi(const httplib::Request&, httplib::Response&);
+  json metrics_json();
+  void get_prometheus(const httplib::Request&, httplib::Response&);
 };
 
 template <class T>
