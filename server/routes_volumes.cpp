@@ -211,14 +211,15 @@ void Server::Impl::post_orthanc_volume(const json& o, httplib::Response& res) {
   // (none when it cannot be asked: the load then reports why).
   std::string state;
   try {
-    state = orthanc_series_state(url, uid);
+    state = orthanc_series_state(url, uid, config.source_auth);
   } catch (const IoError&) {
   }
   const std::string id = "o-" + hex64(fnv1a(url + "\n" + uid + "\n" + state)).substr(0, 12);
   const std::string key = "orthanc\n" + url + "\n" + uid;
   const std::string got = volumes.add_source(
       id, "Orthanc series " + uid, "orthanc",
-      [url, uid, state](Progress* p) { return load_orthanc_series(url, uid, p, state); }, key, state);
+      [url, uid, state, auth = config.source_auth](Progress* p) { return load_orthanc_series(url, uid, p, state, auth); },
+      key, state);
   send_added(got, res);
 }
 
@@ -232,11 +233,7 @@ std::string without_trailing_slash(std::string url) {
 void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
   if (!d.is_object()) throw HttpError(400, "dicomweb: must be an object", "dicomweb");
   only_keys(d, "dicomweb", {"url", "study", "series"});
-  std::string root = config.dicomweb;
-  if (root.empty() && !config.orthanc.empty()) root = without_trailing_slash(config.orthanc) + "/dicom-web";
-  if (root.empty())
-    throw HttpError(403, "dicomweb: the server has no DICOMweb source (--dicomweb or --orthanc)", "dicomweb");
-  root = without_trailing_slash(root);
+  const std::string root = dicomweb_root("dicomweb");
   if (d.contains("url") && without_trailing_slash(get_string(d, "url", false)) != root)
     throw HttpError(403, "dicomweb.url: only the configured DICOMweb server", "dicomweb.url");
   std::string uids[2];
@@ -254,13 +251,13 @@ void Server::Impl::post_dicomweb_volume(const json& d, httplib::Response& res) {
   // QIDO-RS answer (none when the server does not answer QIDO-RS).
   std::string state;
   try {
-    state = dicomweb_series_state(root, study, series);
+    state = dicomweb_series_state(root, study, series, config.source_auth);
   } catch (const IoError&) {
   }
   const std::string id = "w-" + hex64(fnv1a(root + "\n" + study + "\n" + series + "\n" + state)).substr(0, 12);
   const std::string key = "dicomweb\n" + root + "\n" + study + "\n" + series;
-  const std::string got = volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series](Progress* p) {
-    return load_dicomweb_series(root, study, series, p);
+  const std::string got = volumes.add_source(id, "DICOMweb series " + series, "dicomweb", [root, study, series, auth = config.source_auth](Progress* p) {
+    return load_dicomweb_series(root, study, series, p, auth);
   }, key, state);
   send_added(got, res);
 }

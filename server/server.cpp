@@ -16,6 +16,7 @@
 #include <thread>
 
 #include "samples/phantoms.h"
+#include "server/openapi.h"
 #include "server/server_impl.h"
 #include "server/web_assets.h"
 
@@ -34,9 +35,13 @@ VolumeStore::Options volume_store_options(const ServerConfig& c) {
 
 // Health checks need no token.
 constexpr const char* kHealthPath = "/v1/health";
+// Prometheus's text format: the /v1/metrics counters, per-route latency; token as /v1.
+constexpr const char* kPrometheusPath = "/metrics";
 
 bool Server::Impl::authorised(const httplib::Request& req, httplib::Response& res) const {
-  if (config.token.empty() || req.path.rfind("/v1", 0) != 0 || req.path == kHealthPath) return true;
+  if (config.token.empty() || (req.path.rfind("/v1", 0) != 0 && req.path != kPrometheusPath) ||
+      req.path == kHealthPath)
+    return true;
   // "Bearer" is case-insensitive (RFC 7235 2.1), then one or more spaces.
   const std::string got = req.get_header_value("Authorization");
   std::string token;
@@ -126,6 +131,8 @@ void Server::Impl::routes() {
   };
   const std::string id = "([0-9a-f]{16})";
   route("GET", "/v1/series", bind(&Impl::get_series));
+  route("GET", "/v1/studies", bind(&Impl::get_studies));
+  route("GET", R"(/v1/studies/([0-9.]+)/series)", bind(&Impl::get_study_series));
   route("GET", "/v1/volumes", bind(&Impl::get_volumes));
   route("GET", R"(/v1/volumes/([A-Za-z0-9_.\-]+))", bind(&Impl::get_volume));
   route("POST", "/v1/volumes", bind(&Impl::post_volume));
@@ -139,6 +146,8 @@ void Server::Impl::routes() {
   route("POST", "/v1/shells", bind(&Impl::post_shell));
   route("POST", "/v1/projections", bind(&Impl::post_projection));
   route("GET", "/v1/metrics", bind(&Impl::get_metrics));
+  route("GET", "/v1/openapi.json", bind(&Impl::get_openapi));
+  route("GET", kPrometheusPath, bind(&Impl::get_prometheus));
   // Health: no token, no worker (answered even when every worker is busy).
   route("GET", kHealthPath, [](const httplib::Request&, httplib::Response& res) {
     send_json(res, {{"status", "ok"}});
@@ -157,7 +166,13 @@ void Server::Impl::routes() {
   refuse_other_methods();
 }
 
-void Server::Impl::route(const char* method, const std::string& pattern, httplib::Server::Handler h) {
+void Server::Impl::route(const char* method, const std::string& pattern, httplib::Server::Handler handler) {
+  // Timed per pattern for GET /metrics (the handlers are guarded: they do not throw).
+  auto h = [this, pattern, handler = std::move(handler)](const httplib::Request& req, httplib::Response& res) {
+    const auto t0 = Clock::now();
+    handler(req, res);
+    latency.record(pattern, ms_since(t0) / 1000);
+  };
   if (std::string(method) == "GET") http.Get(pattern, std::move(h));
   else http.Post(pattern, std::move(h));
   route_methods[pattern].push_back(method);
@@ -305,6 +320,14 @@ void Server::stop() {
   if (!impl_) return;
   impl_->http.stop();
   if (impl_->thread.joinable()) impl_->thread.join();
+}
+
+std::vector<std::pair<std::string, std::string>> Server::api_routes() const {
+  std::vector<std::pair<std::string, std::string>> out;
+  for (const auto& [pattern, methods] : impl_->route_methods)
+    if (pattern.rfind("/v1/", 0) == 0)
+      for (const std::string& m : methods) out.emplace_back(m, pattern);
+  return out;
 }
 
 bool Server::running() const { return impl_->http.is_running(); }

@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 #include <httplib.h>
 
+#include <algorithm>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -15,6 +17,7 @@
 #include "io/load.h"
 #include "samples/dicom_writer.h"
 #include "samples/phantoms.h"
+#include "server/config.h"
 #include "server/dicomweb.h"
 #include "tests/common/testing.h"
 
@@ -127,6 +130,7 @@ struct FakeDicomWeb {
     http.Get(std::string("/dicom-web/studies/") + kStudy + "/series/" + kSeries,
              [ct = std::move(content_type), b = std::move(body)](const httplib::Request& req, httplib::Response& res) {
                accept = req.get_header_value("Accept");
+               authorization = req.get_header_value("Authorization");
                res.set_content(b, ct);
              });
     port = http.bind_to_any_port("127.0.0.1");
@@ -141,7 +145,7 @@ struct FakeDicomWeb {
   httplib::Server http;
   std::thread thread;
   int port = -1;
-  static inline std::string accept;
+  static inline std::string accept, authorization;
 };
 
 TEST(DicomWebSource, RetrievesTheSeriesAsOnDisk) {
@@ -156,14 +160,70 @@ TEST(DicomWebSource, RetrievesTheSeriesAsOnDisk) {
   const std::string boundary = "isocast-test-boundary";
   FakeDicomWeb pacs("multipart/related; type=\"application/dicom\"; boundary=" + boundary,
                     multipart(files, boundary, true));
-  const Volume got = load_dicomweb_series(pacs.root(), kStudy, kSeries, nullptr);
-  EXPECT_EQ(FakeDicomWeb::accept, "multipart/related; type=\"application/dicom\"");
+  // Progress as the answer streams in (bytes of its Content-Length), then the instances.
+  struct Recorder : Progress {
+    void update(double f, std::string_view stage) override { seen.emplace_back(f, std::string(stage)); }
+    std::vector<std::pair<double, std::string>> seen;
+  } progress;
+  const Volume got = load_dicomweb_series(pacs.root(), kStudy, kSeries, &progress);
+  ASSERT_GE(progress.seen.size(), 3u);
+  for (std::size_t i = 1; i < progress.seen.size(); ++i) EXPECT_GE(progress.seen[i].first, progress.seen[i - 1].first);
+  EXPECT_TRUE(std::any_of(progress.seen.begin(), progress.seen.end(), [](const auto& p) {
+    return p.second.rfind("retrieving the series (WADO-RS): ", 0) == 0 && p.first == 0.6;
+  }));
+  EXPECT_EQ(progress.seen.back().first, 1.0);
+  // Every instance as stored: Orthanc and others transcode without transfer-syntax=*.
+  EXPECT_EQ(FakeDicomWeb::accept, "multipart/related; type=\"application/dicom\"; transfer-syntax=*");
   const Volume disk = load_volume(dir);
   EXPECT_EQ(got.dims, disk.dims);
   EXPECT_EQ(got.to_float(), disk.to_float());
   for (int r = 0; r < 4; ++r)
     for (int c = 0; c < 4; ++c) EXPECT_EQ(got.affine(r, c), disk.affine(r, c));
   EXPECT_EQ(temp_entries("isocast-orthanc-"), before);
+}
+
+// Credentials towards the source (config source_token, or source_user and
+// source_password; $ISOCAST_SOURCE_*): sent as Authorization.
+TEST(DicomWebSource, SendsTheConfiguredCredentials) {
+  const fs::path dir = testing::scratch_dir("dicomweb_auth");
+  DicomWriteOptions opt;
+  opt.series_uid = kSeries;
+  opt.study_uid = kStudy;
+  std::vector<std::string> files;
+  for (const fs::path& f : write_dicom_series(make_phantom("cone"), dir, opt)) files.push_back(read_all(f));
+  FakeDicomWeb pacs("multipart/related; type=\"application/dicom\"; boundary=b0", multipart(files, "b0", false));
+  SourceAuth token;
+  token.token = "t0ken";
+  load_dicomweb_series(pacs.root(), kStudy, kSeries, nullptr, token);
+  EXPECT_EQ(FakeDicomWeb::authorization, "Bearer t0ken");
+  SourceAuth basic;
+  basic.user = "u";
+  basic.password = "p";
+  load_dicomweb_series(pacs.root(), kStudy, kSeries, nullptr, basic);
+  EXPECT_EQ(FakeDicomWeb::authorization, "Basic dTpw");  // base64("u:p")
+  load_dicomweb_series(pacs.root(), kStudy, kSeries, nullptr);
+  EXPECT_EQ(FakeDicomWeb::authorization, "");
+}
+
+TEST(DicomWebSource, CredentialsComeFromTheFileOrTheEnvironment) {
+  ServerConfig c;
+  apply_config_json(R"({"source_user": "file-user", "source_password": "file-pass"})", &c, "serve.json");
+  unsetenv("ISOCAST_SOURCE_TOKEN");
+  unsetenv("ISOCAST_SOURCE_USER");
+  load_source_auth(&c);
+  EXPECT_EQ(c.source_auth.user, "file-user");
+  EXPECT_EQ(c.source_auth.password, "file-pass");
+  setenv("ISOCAST_SOURCE_TOKEN", "env-token", 1);
+  load_source_auth(&c);
+  EXPECT_EQ(c.source_auth.token, "env-token");
+  EXPECT_EQ(c.source_auth.user, "");
+  unsetenv("ISOCAST_SOURCE_TOKEN");
+  ServerConfig both;
+  apply_config_json(R"({"source_token": "t", "source_user": "u", "source_password": "p"})", &both, "serve.json");
+  EXPECT_THROW(load_source_auth(&both), std::invalid_argument);
+  ServerConfig no_password;
+  apply_config_json(R"({"source_user": "u"})", &no_password, "serve.json");
+  EXPECT_THROW(load_source_auth(&no_password), std::invalid_argument);
 }
 
 TEST(DicomWebSource, ErrorsNameTheUrlAndLeaveNothingBehind) {
