@@ -39,4 +39,7 @@ cmake --build build-tsan -j "${JOBS:-$(nproc)}" --target "${TARGETS[@]}"
 export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 history_size=7 suppressions=$PWD/scripts/tsan.supp"
 regex="^($(IFS='|'; echo "${TARGETS[*]}"))\$"
 echo "== tests (ThreadSanitizer)"
-ctest --test-dir build-tsan --output-on-failure -R "$regex"
+# SeriesTest.Cli* runs `isocast project`/`render` on real CT as child
+# processes: no thread of the service in it, and minutes under TSan (it runs
+# in the release and ASan suites).
+GTEST_FILTER='-SeriesTest.Cli*' ctest --test-dir build-tsan --output-on-failure -R "$regex"
