@@ -71,7 +71,9 @@ std::string Server::Impl::dicomweb_root(const std::string& field) const {
 void Server::Impl::get_studies(const httplib::Request& req, httplib::Response& res) {
   const std::string root = dicomweb_root("studies");
   std::string query;
-  for (const auto& [key, value] : req.params) {
+  for (const auto& param : req.params) {
+    const std::string& key = param.first;
+    const std::string& value = param.second;
     if (std::none_of(std::begin(kStudyKeys), std::end(kStudyKeys), [&](const char* k) { return key == k; }))
       throw HttpError(400, key + ": not a QIDO-RS study query key", key);
     if (value.size() > 256) throw HttpError(400, key + ": at most 256 characters", key);
