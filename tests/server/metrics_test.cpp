@@ -46,13 +46,17 @@ TEST(Prometheus, CountersAndPerRouteHistogramsBehindTheToken) {
   }
   const json scene{{"volume", "cone"}, {"width", 16}, {"height", 16}};
   for (int i = 0; i < 2; ++i) ASSERT_EQ(run.post("/v1/renders", scene, auth)->status, 200);
+  // A render's answer can leave before the queue counts it completed: the
+  // Prometheus text, read between two JSON reads, lies between them.
   const json m = json::parse(run.client->Get("/v1/metrics", auth)->body);
   auto r = run.client->Get("/metrics", auth);
+  const json m2 = json::parse(run.client->Get("/v1/metrics", auth)->body);
   ASSERT_EQ(r->status, 200);
   EXPECT_EQ(r->get_header_value("Content-Type"), "text/plain; version=0.0.4");
   const auto s = samples(r->body);
   EXPECT_EQ(s.at("isocast_renders_total"), m["renders_total"].get<double>());
-  EXPECT_EQ(s.at("isocast_queue_completed"), m["queue"]["completed"].get<double>());
+  EXPECT_GE(s.at("isocast_queue_completed"), m["queue"]["completed"].get<double>());
+  EXPECT_LE(s.at("isocast_queue_completed"), m2["queue"]["completed"].get<double>());
   EXPECT_EQ(s.at("isocast_draining"), 0);
   EXPECT_NE(r->body.find("# TYPE isocast_renders_total counter"), std::string::npos);
   // The renders route: 2 samples, cumulative buckets up to +Inf.

@@ -23,9 +23,11 @@ struct Running {
     client = std::make_unique<httplib::Client>("127.0.0.1", server.port());
     client->set_read_timeout(120, 0);
   }
-  // Polls the volume until it is ready (bounded).
+  // Polls the volume until it is ready (bounded: 180 s, for the sanitizer
+  // builds, where a real series loads many times slower).
   nlohmann::json wait_ready(const std::string& id) {
-    for (int i = 0; i < 600; ++i) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(180);
+    while (std::chrono::steady_clock::now() < deadline) {
       auto r = client->Get("/v1/volumes/" + id);
       if (!r) break;
       nlohmann::json j = nlohmann::json::parse(r->body);
