@@ -39,7 +39,9 @@ cmake --build build-tsan -j "${JOBS:-$(nproc)}" --target "${TARGETS[@]}"
 export TSAN_OPTIONS="halt_on_error=1 second_deadlock_stack=1 history_size=7 suppressions=$PWD/scripts/tsan.supp"
 regex="^($(IFS='|'; echo "${TARGETS[*]}"))\$"
 echo "== tests (ThreadSanitizer)"
-# SeriesTest.Cli* runs `isocast project`/`render` on real CT as child
-# processes: no thread of the service in it, and minutes under TSan (it runs
-# in the release and ASan suites).
-GTEST_FILTER='-SeriesTest.Cli*' ctest --test-dir build-tsan --output-on-failure -R "$regex"
+# SeriesTest.* loads real CT series (and runs `isocast project`/`render` on
+# them as child processes) to check the series choice, not threads; under
+# TSan one load took minutes, past the tests' deadlines. They run in the
+# release and ASan suites; the loader pool's threading is tested here by
+# test_server_faults.
+GTEST_FILTER='-SeriesTest.*' ctest --test-dir build-tsan --output-on-failure -R "$regex"
