@@ -17,6 +17,9 @@ function(isocast_test name)
   cmake_parse_arguments(T "" "TIMEOUT" "SOURCES;LIBS" ${ARGN})
   add_executable(${name} ${T_SOURCES})
   target_link_libraries(${name} PRIVATE isocast_testing GTest::gtest_main ${T_LIBS})
+  if(ISOCAST_TSAN)
+    target_sources(${name} PRIVATE ${PROJECT_SOURCE_DIR}/tests/common/tsan_serial_tbb.cpp)
+  endif()
   # Shuffled (with a fixed seed, so a failure reproduces): no test may
   # depend on running after another.
   add_test(NAME ${name} COMMAND ${name} --gtest_brief=1 --gtest_shuffle --gtest_random_seed=1
