@@ -15,7 +15,7 @@ PACKAGES=(
   dicom3tools dcm2niix python3-nibabel
   chromium nodejs orthanc orthanc-dicomweb
   clang libclang-rt-14-dev ccache
-  haproxy curl
+  haproxy curl libspdlog-dev
 )
 
 want_asan=0

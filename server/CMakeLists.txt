@@ -15,10 +15,14 @@ add_custom_command(
 add_library(isocast_server STATIC
   config.cpp paths.cpp volume_store.cpp render_queue.cpp connection.cpp http_guard.cpp route_alias.cpp orthanc.cpp dicomweb.cpp respond.cpp series_list.cpp frame_codec.cpp server.cpp
   routes_volumes.cpp routes_renders.cpp routes_shells.cpp routes_projections.cpp routes_metrics.cpp routes_studies.cpp openapi.cpp
+  routes_front.cpp access_log.cpp cors.cpp
   ${ISOCAST_WEB_CPP})
+# GET /v1/health answers the project's version.
+set_source_files_properties(routes_front.cpp PROPERTIES COMPILE_DEFINITIONS ISOCAST_VERSION="${PROJECT_VERSION}")
+find_package(spdlog CONFIG REQUIRED)
 target_link_libraries(isocast_server PUBLIC isocast_core
   PRIVATE isocast_io isocast_render isocast_samples isocast_image
-          PkgConfig::HTTPLIB PkgConfig::TURBOJPEG nlohmann_json::nlohmann_json TBB::tbb Threads::Threads)
+          PkgConfig::HTTPLIB PkgConfig::TURBOJPEG nlohmann_json::nlohmann_json TBB::tbb Threads::Threads spdlog::spdlog)
 
 # A small load benchmark: requests/s and latency percentiles over loopback.
 if(ISOCAST_BENCH)

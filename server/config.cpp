@@ -61,6 +61,8 @@ void apply_config_json(const std::string& input, ServerConfig* c, const std::str
     else if (key == "orthanc") c->orthanc = text(v, origin, key);
     else if (key == "dicomweb") c->dicomweb = text(v, origin, key);
     else if (key == "node_name") c->node_name = text(v, origin, key);
+    else if (key == "access_log") c->access_log = text(v, origin, key);
+    else if (key == "cors_origins") c->cors_origins = texts(v, origin, key);
     else if (key == "source_token") c->source_auth.token = text(v, origin, key);
     else if (key == "source_user") c->source_auth.user = text(v, origin, key);
     else if (key == "source_password") c->source_auth.password = text(v, origin, key);
@@ -159,6 +161,18 @@ void validate(const ServerConfig& c) {
   for (const std::string& o : c.allowed_origins)
     if (o.rfind("http://", 0) != 0 && o.rfind("https://", 0) != 0)
       throw std::invalid_argument("allowed_origins: " + o + " is not an http:// or https:// origin");
+  for (const std::string& o : c.cors_origins)
+    if ((o.rfind("http://", 0) != 0 && o.rfind("https://", 0) != 0) || o.find_first_of("/", o.find("//") + 2) != std::string::npos)
+      throw std::invalid_argument("cors_origins: " + o + " is not an origin (http:// or https://, host and port, no path)");
+  if (c.access_log.empty()) throw std::invalid_argument("access_log: must be \"-\" (stderr), \"off\" or a file");
+  if (c.data && c.access_log != "-" && c.access_log != "off") {
+    // The data folder is never written: the log may not lie beneath it.
+    std::error_code e1, e2;
+    const auto root = std::filesystem::weakly_canonical(*c.data, e1);
+    const auto file = std::filesystem::weakly_canonical(c.access_log, e2);
+    if (!e1 && !e2 && std::mismatch(root.begin(), root.end(), file.begin(), file.end()).first == root.end())
+      throw std::invalid_argument("access_log: " + c.access_log + " lies inside the data folder, which is never written");
+  }
   if (c.token.find_first_of(" \t\r\n") != std::string::npos)
     throw std::invalid_argument("token: must not contain white space");
   if (c.node_name.size() > 64 || std::any_of(c.node_name.begin(), c.node_name.end(), [](char ch) {

@@ -54,6 +54,12 @@ struct ServerConfig {
   std::int64_t volume_cache_bytes = -1;     // volume_cache_mb: budget of the ready volumes (-1: half the RAM, 0: none)
   double load_timeout_s = 300;              // a load running longer ends failed, its thread replaced
   std::string node_name;                    // X-Isocast-Node on every answer ("": bind:port)
+  // One line per answer (server/access_log.h): "-" stderr, "off" none, else
+  // a file appended to (never inside the data folder).
+  std::string access_log = "-";
+  // Origins (scheme://host:port) allowed cross-origin (CORS, server/cors.h);
+  // allowed_origins above is the older name of the same list.
+  std::vector<std::string> cors_origins;
 };
 
 // Applies the keys of a JSON object over `config` (strict: unknown keys,

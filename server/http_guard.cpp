@@ -14,6 +14,7 @@
 #include <thread>
 #include <vector>
 
+#include "server/access_log.h"
 #include "server/connection.h"
 #include "server/route_alias.h"
 
@@ -61,12 +62,14 @@ const char* reason(int status) {
 }
 
 // A refusal made here, in the service's JSON error shape, closing the connection.
-std::string refusal(int status, const std::string& message, const std::string& field, const std::string& node) {
+std::string refusal(int status, const std::string& message, const std::string& field, const std::string& node,
+                    const std::string& id) {
   const nlohmann::json body{{"error", message}, {"field", field.empty() ? nlohmann::json(nullptr) : nlohmann::json(field)}};
   const std::string text = body.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
   std::string r = "HTTP/1.1 " + std::to_string(status) + " " + reason(status) + "\r\n";
   r += "Content-Type: application/json\r\nContent-Length: " + std::to_string(text.size()) + "\r\n";
   if (!node.empty()) r += "X-Isocast-Node: " + node + "\r\n";
+  r += "X-Request-Id: " + id + "\r\n";
   if (status == 503) r += "Retry-After: 1\r\n";
   r += "Connection: close\r\n\r\n" + text;
   return r;
@@ -120,11 +123,30 @@ class RequestStream final : public httplib::Stream {
   int peer_port_, local_port_;
 };
 
-// The answer with X-Isocast-Node after its status line.
-void add_node_header(std::string* answer, const std::string& node) {
-  if (node.empty()) return;
+// The answer with X-Isocast-Node and X-Request-Id after its status line.
+void add_node_header(std::string* answer, const std::string& node, const std::string& id) {
+  std::string lines = "X-Request-Id: " + id + "\r\n";
+  if (!node.empty()) lines = "X-Isocast-Node: " + node + "\r\n" + lines;
   const auto eol = answer->find("\r\n");
-  if (eol != std::string::npos) answer->insert(eol + 2, "X-Isocast-Node: " + node + "\r\n");
+  if (eol != std::string::npos) answer->insert(eol + 2, lines);
+}
+
+// The status of an answer ("HTTP/1.1 200 OK") and its body's bytes.
+int answer_status(const std::string& answer) {
+  return answer.size() > 12 ? std::atoi(answer.c_str() + 9) : 0;
+}
+std::size_t answer_body_bytes(const std::string& answer) {
+  const auto end = answer.find("\r\n\r\n");
+  return end == std::string::npos ? 0 : answer.size() - end - 4;
+}
+
+// The value of a header among the lines of a request's head ("" when absent).
+std::string header_value(const std::vector<std::string>& lines, const std::string& name) {
+  for (const std::string& l : lines) {
+    const auto colon = l.find(':');
+    if (colon != std::string::npos && lower(l.substr(0, colon)) == name) return trim(l.substr(colon + 1));
+  }
+  return "";
 }
 
 // True when the answer's head says Connection: close.
@@ -193,11 +215,17 @@ class GuardedServer::Connection {
       // Wait for the request's first byte (idle keep-alive), then its head.
       auto until = after(lim.idle_timeout_s);
       if (in_.empty() && fill(&until) != Read::Ok) return;
+      entry_ = AccessEntry{};
+      entry_.peer = peer;
+      t0_ = Clock::now();
       Head head;
       int status = 0;
       std::string why, field = "body";
       until = after(lim.header_timeout_s);
       const Read got = read_head(&until, &head, &status, &why);
+      entry_.method = head.method;
+      entry_.target = head.target;
+      entry_.id = request_id(header_value(head.lines, "x-request-id"));
       if (got == Read::Closed) return;
       if (got == Read::Timeout) {
         ++server_.timeouts_;
@@ -257,8 +285,13 @@ class GuardedServer::Connection {
         t_socket = -1;
         answer = std::move(stream.answer());
       }
-      add_node_header(&answer, server_.node_name_);
-      if (!write_all(answer) || !ok || closed || answer_closes(answer)) return;
+      add_node_header(&answer, server_.node_name_, entry_.id);
+      const bool written = write_all(answer);
+      entry_.status = answer_status(answer);
+      entry_.bytes = answer_body_bytes(answer);
+      entry_.ms = std::chrono::duration<double, std::milli>(Clock::now() - t0_).count();
+      server_.log(entry_);
+      if (!written || !ok || closed || answer_closes(answer)) return;
     }
   }
 
@@ -266,7 +299,13 @@ class GuardedServer::Connection {
   // moment, so it sees the answer rather than a reset.
   void refuse(int status, const std::string& message, const std::string& field) {
     if (status != 408) ++server_.refusals_;
-    write_all(refusal(status, message, field, server_.node_name_));
+    if (entry_.id.empty()) entry_.id = request_id("");
+    const std::string answer = refusal(status, message, field, server_.node_name_, entry_.id);
+    write_all(answer);
+    entry_.status = status;
+    entry_.bytes = answer_body_bytes(answer);
+    entry_.ms = std::chrono::duration<double, std::milli>(Clock::now() - t0_).count();
+    server_.log(entry_);
     ::shutdown(sock_, SHUT_WR);
     auto until = after(kStopGraceS);
     in_.clear();
@@ -475,6 +514,8 @@ class GuardedServer::Connection {
   GuardedServer& server_;
   socket_t sock_;
   std::string in_;  // received, not yet consumed (pipelined requests)
+  AccessEntry entry_;  // the request being served, for its access-log line
+  Clock::time_point t0_ = Clock::now();  // its first byte
 };
 
 // ---------------------------------------------------------------------------
@@ -495,6 +536,12 @@ void GuardedServer::widen_backlog() {
 void GuardedServer::set_priority_path(const std::string& path) { priority_paths_.insert(path); }
 
 void GuardedServer::set_node_name(const std::string& name) { node_name_ = name; }
+
+void GuardedServer::set_access_log(AccessLog* log) { access_log_ = log; }
+
+void GuardedServer::log(const AccessEntry& e) {
+  if (access_log_) access_log_->write(e);
+}
 
 int GuardedServer::connection_socket() { return t_socket; }
 
@@ -560,10 +607,16 @@ bool GuardedServer::process_and_close_socket(socket_t sock) {
   if (refused) {
     ++refused_;
     // On the accept thread or a fresh one: answered without waiting for reads.
-    const std::string busy = refusal(503, refused, "", node_name_);
+    AccessEntry e;
+    e.peer = peer;
+    e.id = request_id("");
+    e.status = 503;
+    const std::string busy = refusal(503, refused, "", node_name_, e.id);
+    e.bytes = answer_body_bytes(busy);
     (void)::send(sock, busy.data(), busy.size(), MSG_NOSIGNAL | MSG_DONTWAIT);
     ::shutdown(sock, SHUT_RDWR);
     ::close(sock);
+    log(e);
     return false;
   }
   c.serve(peer, peer_port, local, local_port);

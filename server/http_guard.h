@@ -37,7 +37,9 @@
 //   are answered even when every worker is busy.
 // - A request whose path carries a volume id (/v1/volumes/{vid}/renders,
 //   ...) is routed as the unprefixed route (server/route_alias.h).
-// - Every answer, refusals included, carries X-Isocast-Node (set_node_name).
+// - Every answer, refusals included, carries X-Isocast-Node (set_node_name)
+//   and X-Request-Id (the client's own when sane, else a new one; one line
+//   of the access log per answer, server/access_log.h).
 #pragma once
 
 #include <httplib.h>
@@ -51,6 +53,9 @@
 #include <string>
 
 namespace isocast::server {
+
+class AccessLog;
+struct AccessEntry;
 
 struct GuardLimits {
   std::int64_t max_body_bytes = 1ll << 20;  // decoded bytes
@@ -82,6 +87,8 @@ class GuardedServer : public httplib::Server {
   void set_priority_path(const std::string& path);
   // Sent as X-Isocast-Node on every answer (before listening; "" sends none).
   void set_node_name(const std::string& name);
+  // Every answer is logged there (before listening; null: none). Not owned.
+  void set_access_log(AccessLog* log);
   GuardCounters counters() const;
   // The socket of the request this thread is handling (-1 outside a
   // handler): open, and owned by this thread, until the handler returns.
@@ -108,6 +115,8 @@ class GuardedServer : public httplib::Server {
   const GuardLimits limits_;
   std::set<std::string> priority_paths_;
   std::string node_name_;
+  AccessLog* access_log_ = nullptr;
+  void log(const AccessEntry& e);
 
   mutable std::mutex mutex_;
   std::condition_variable worker_cv_;

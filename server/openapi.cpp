@@ -6,11 +6,15 @@ const std::string& openapi_json() {
   static const std::string doc = R"json({
   "openapi": "3.0.3",
   "info": {"title": "isocast serve", "version": "1",
-           "description": "Iso-surface rendering of CT/MR volumes (server/README.md). Every refusal is an Error naming its field."},
+           "description": "Iso-surface rendering of CT/MR volumes (server/README.md). Every refusal is an Error naming its field. Every answer carries X-Request-Id (the client's own when sane, else a new one) and X-Isocast-Node; origins of cors_origins get CORS headers and their preflight OPTIONS 204."},
   "components": {
     "schemas": {
       "Error": {"type": "object", "required": ["error", "field"],
                 "properties": {"error": {"type": "string"}, "field": {"type": "string", "nullable": true}}},
+      "Health": {"type": "object", "required": ["status", "version", "uptime_s", "node"], "properties": {
+        "status": {"type": "string", "enum": ["ok"]}, "version": {"type": "string", "description": "the isocast release (CMake project version)"},
+        "uptime_s": {"type": "number", "description": "seconds since the server started, to the millisecond"},
+        "node": {"type": "string", "description": "node_name, as X-Isocast-Node"}}},
       "VolumeSummary": {"type": "object", "properties": {
         "id": {"type": "string"}, "name": {"type": "string"}, "source": {"type": "string"},
         "status": {"type": "string", "enum": ["unloaded", "loading", "ready", "failed", "gone"]},
@@ -42,7 +46,9 @@ const std::string& openapi_json() {
     }
   },
   "paths": {
-    "/v1/health": {"get": {"summary": "status, no token", "responses": {"200": {"$ref": "#/components/responses/Json"}}}},
+    "/v1/health": {"get": {"summary": "the balancer's check: no token, no worker; 503 while draining",
+      "responses": {"200": {"description": "up", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Health"}}}},
+                    "503": {"$ref": "#/components/responses/Refused"}}}},
     "/v1/metrics": {"get": {"summary": "counters", "responses": {"200": {"$ref": "#/components/responses/Json"}}}},
     "/v1/openapi.json": {"get": {"summary": "this document", "responses": {"200": {"$ref": "#/components/responses/Json"}}}},
     "/v1/series": {"get": {"summary": "the series of a file or folder under the data folder, headers only",

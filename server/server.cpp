@@ -18,7 +18,6 @@
 #include "samples/phantoms.h"
 #include "server/openapi.h"
 #include "server/server_impl.h"
-#include "server/web_assets.h"
 
 namespace isocast::server {
 
@@ -79,8 +78,8 @@ bool Server::Impl::host_allowed(const std::string& host) const {
 }
 
 // Host as above; an Origin, when the client sends one, must be the server's
-// own ("http://" + Host) or one of allowed_origins (answered with
-// Access-Control-Allow-Origin, and its CORS preflight 204). 403 otherwise.
+// own ("http://" + Host) or one of cors_origins (answered with CORS headers,
+// server/cors.h, and its preflight 204). 403 otherwise.
 bool Server::Impl::same_site(const httplib::Request& req, httplib::Response& res) const {
   if (req.path == kHealthPath) return true;
   if (!req.has_header("Host")) {
@@ -96,13 +95,11 @@ bool Server::Impl::same_site(const httplib::Request& req, httplib::Response& res
   if (!req.has_header("Origin")) return true;
   const std::string origin = req.get_header_value("Origin");
   if (lower(origin) == "http://" + lower(host)) return true;
-  if (std::find(config.allowed_origins.begin(), config.allowed_origins.end(), origin) !=
-      config.allowed_origins.end()) {
-    res.set_header("Access-Control-Allow-Origin", origin);
-    res.set_header("Vary", "Origin");
+  if (cors.allowed(origin)) {
+    cors.allow(res, origin);
     return true;
   }
-  send_error(res, 403, "Origin: " + origin + " may not use this server (allowed_origins)", "Origin");
+  send_error(res, 403, "Origin: " + origin + " may not use this server (cors_origins)", "Origin");
   return false;
 }
 
@@ -149,20 +146,10 @@ void Server::Impl::routes() {
   route("GET", "/v1/openapi.json", bind(&Impl::get_openapi));
   route("GET", kPrometheusPath, bind(&Impl::get_prometheus));
   // Health: no token, no worker (answered even when every worker is busy).
-  route("GET", kHealthPath, [](const httplib::Request&, httplib::Response& res) {
-    send_json(res, {{"status", "ok"}});
-  });
+  route("GET", kHealthPath, guarded([this](const httplib::Request& q, httplib::Response& r) { get_health(q, r); }));
   http.set_priority_path(kHealthPath);
-  // The viewer's static files, from the binary.
-  for (const WebAsset& a : web_assets()) {
-    const std::string body(reinterpret_cast<const char*>(a.data), a.size);
-    const std::string mime = a.mime;
-    auto serve = [body, mime](const httplib::Request&, httplib::Response& res) {
-      res.set_content(body, mime);
-    };
-    route("GET", "/" + std::string(a.name), serve);
-    if (std::string(a.name) == "index.html") route("GET", "/", serve);
-  }
+  // The viewer's static files, from the binary, with ETags (routes_front.cpp).
+  web_routes();
   refuse_other_methods();
 }
 
@@ -189,6 +176,7 @@ void Server::Impl::refuse_other_methods() {
   for (const auto& [pattern, methods] : route_methods) {
     std::string allow;
     for (const std::string& m : methods) allow += (allow.empty() ? "" : ", ") + m + (m == "GET" ? ", HEAD" : "");
+    route_allow.emplace_back(std::regex(pattern), allow);
     for (const auto& [method, add] : all) {
       if (std::find(methods.begin(), methods.end(), method) != methods.end()) continue;
       (http.*add)(pattern, [allow](const httplib::Request& req, httplib::Response& res) {
@@ -203,6 +191,7 @@ Server::Server(ServerConfig config) {
   validate(config);
   impl_ = std::make_unique<Impl>(std::move(config));
   Impl& im = *impl_;
+  im.http.set_access_log(&im.access_log);
   if (im.config.phantoms)
     for (const PhantomInfo& p : phantom_list()) im.volumes.add_phantom(p.name);
   im.http.set_pre_routing_handler([&im](const httplib::Request& req, httplib::Response& res) {
@@ -213,15 +202,17 @@ Server::Server(ServerConfig config) {
       send_error(res, 503, "the server is shutting down", "");
       return httplib::Server::HandlerResponse::Handled;
     }
-    if (!im.same_site(req, res) || !im.authorised(req, res)) return httplib::Server::HandlerResponse::Handled;
-    // The CORS preflight of an allowed origin (same_site set its header).
-    if (req.method == "OPTIONS" && res.has_header("Access-Control-Allow-Origin")) {
-      res.status = 204;
-      res.set_header("Access-Control-Allow-Methods", "GET, POST");
-      res.set_header("Access-Control-Allow-Headers", "Authorization, Content-Type");
-      res.set_header("Access-Control-Max-Age", "600");
-      return httplib::Server::HandlerResponse::Handled;
-    }
+    im.cors.vary(res);
+    if (!im.same_site(req, res)) return httplib::Server::HandlerResponse::Handled;
+    // The CORS preflight of an allowed origin (same_site set its headers) to
+    // a routed path, before the token: browsers send preflights without it.
+    if (Cors::is_preflight(req) && res.has_header("Access-Control-Allow-Origin"))
+      for (const auto& [pattern, allow] : im.route_allow)
+        if (std::regex_match(req.path, pattern)) {
+          im.cors.preflight(res, allow);
+          return httplib::Server::HandlerResponse::Handled;
+        }
+    if (!im.authorised(req, res)) return httplib::Server::HandlerResponse::Handled;
     return httplib::Server::HandlerResponse::Unhandled;
   });
   // Refusals httplib makes itself (413, 404 of unknown paths) get a JSON body too.

@@ -15,6 +15,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <regex>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -25,7 +26,9 @@
 #include "render/filter.h"
 #include "render/layers.h"
 #include "render/shell.h"
+#include "server/access_log.h"
 #include "server/connection.h"
+#include "server/cors.h"
 #include "server/http_guard.h"
 #include "server/lru_cache.h"
 #include "server/render_queue.h"
@@ -122,6 +125,12 @@ struct Server::Impl {
   // The caches go before the store: no loader may reach them meanwhile.
   ~Impl() { volumes.on_gone({}); }
 
+  // cors_origins and their older name, allowed_origins.
+  static std::vector<std::string> cors_origins(const ServerConfig& c) {
+    std::vector<std::string> o = c.cors_origins;
+    o.insert(o.end(), c.allowed_origins.begin(), c.allowed_origins.end());
+    return o;
+  }
   static GuardLimits guard_limits(const ServerConfig& c) {
     GuardLimits g;
     g.max_body_bytes = c.max_body_bytes;
@@ -136,6 +145,9 @@ struct Server::Impl {
   }
 
   ServerConfig config;
+  AccessLog access_log{config.access_log};  // before http, which writes to it
+  Clock::time_point started = Clock::now();  // GET /v1/health's uptime_s
+  Cors cors{cors_origins(config)};
   // Files open only inside it (null without --data).
   std::shared_ptr<const InputRoot> data_root =
       config.data ? std::make_shared<const InputRoot>(*config.data) : nullptr;
@@ -157,6 +169,8 @@ struct Server::Impl {
 
   // Each route pattern's methods, for 405 with Allow.
   std::map<std::string, std::vector<std::string>> route_methods;
+  // The patterns compiled with their Allow value, for CORS preflights.
+  std::vector<std::pair<std::regex, std::string>> route_allow;
 
   void routes();
   void route(const char* method, const std::string& pattern, httplib::Server::Handler h);
@@ -210,6 +224,8 @@ struct Server::Impl {
   void post_shell(const httplib::Request&, httplib::Response&);
   void post_projection(const httplib::Request&, httplib::Response&);
   void get_metrics(const httplib::Request&, httplib::Response&);
+  void get_health(const httplib::Request&, httplib::Response&);
+  void web_routes();
   void get_openapi(const httplib::Request&, httplib::Response&);
   json metrics_json();
   void get_prometheus(const httplib::Request&, httplib::Response&);
