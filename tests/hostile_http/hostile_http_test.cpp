@@ -506,7 +506,7 @@ TEST(HostileHttp, HealthIsAnsweredWhileEveryWorkerIsBusy) {
   ASSERT_EQ(faults::wait_loaded(s.port, "cone", 60).value("status", ""), "ready");
   const Answer health = s.get("/v1/health");
   ASSERT_EQ(health.status, 200);
-  EXPECT_EQ(json::parse(health.body), json({{"status", "ok"}}));
+  EXPECT_EQ(json::parse(health.body).value("status", ""), "ok");  // also version, uptime_s, node (tests/server/front_test.cpp)
   const double bound = bound_ms(s, "/v1/health");
   // Both HTTP workers wait for renders that cannot start.
   std::shared_ptr<void> hold = s.server.hold_render_workers();
