@@ -2,11 +2,15 @@
 """Three `isocast serve` nodes behind HAProxy on loopback (issue 17):
 scripts/cluster.sh start, affinity and spread by URL, a node killed
 (failover and render_unknown), a rolling restart under a request loop.
+The nodes read one shared data folder and one Orthanc (Debian's, with its
+DICOMweb plugin, started here on loopback as the Orthanc integration test
+starts it): a series in Orthanc loads and renders on the node its id
+hashes to, and again on another node after a failover.
 
   cluster_test.py ISOCAST_EXE
 
 Exits 77 (skipped) when haproxy or curl is missing (scripts/setup.sh
-installs both). Every wait polls against a deadline; no sleep is an
+installs both); without Orthanc the Orthanc checks fail. Every wait polls against a deadline; no sleep is an
 assertion. Times are printed, never asserted.
 """
 import hashlib
@@ -26,6 +30,8 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 CLUSTER = os.path.join(HERE, "..", "..", "scripts", "cluster.sh")
 VOLUMES = ["voxel", "cube", "cone"]  # small phantoms: every node has them
+ORTHANC = "/usr/sbin/Orthanc"
+DICOMWEB_PLUGIN = "/usr/share/orthanc/plugins/libOrthancDicomWeb.so"
 SCENE = {"width": 24, "height": 24, "layers": 2}
 T0 = time.monotonic()
 failures = 0
@@ -71,6 +77,82 @@ def request(port, method, path, body=None, timeout=30):
         return r.status, {k.lower(): v for k, v in r.getheaders()}, r.read()
     finally:
         c.close()
+
+
+class Orthanc:
+    """Debian's Orthanc on a free loopback port, storage in a temporary
+    folder of its own (it runs as nobody when started by root). Each attempt
+    has a name of its own and counts as started only when /system answers
+    with it; one whose port was taken meanwhile is tried on another."""
+
+    def __init__(self):
+        self.dir = tempfile.mkdtemp(prefix="isocast-cluster-orthanc-")
+        os.chmod(self.dir, 0o777)
+        self.proc, self.port, self.url = None, None, None
+        for attempt in range(5):
+            self.stop()
+            with socket.socket() as s:
+                s.bind(("127.0.0.1", 0))
+                port = s.getsockname()[1]
+            name = f"isocast-cluster-{os.getpid()}-{attempt}"
+            run = os.path.join(self.dir, name)
+            os.makedirs(run)
+            os.chmod(run, 0o777)
+            conf = os.path.join(run, "orthanc.json")
+            with open(conf, "w") as f:
+                json.dump({"Name": name, "StorageDirectory": os.path.join(run, "storage"),
+                           "IndexDirectory": os.path.join(run, "index"), "HttpPort": port,
+                           "DicomServerEnabled": False, "RemoteAccessAllowed": False,
+                           "AuthenticationEnabled": False, "HttpServerEnabled": True,
+                           "Plugins": [DICOMWEB_PLUGIN], "DicomWeb": {"Enable": True, "Root": "/dicom-web/"}}, f)
+            cmd = [ORTHANC, conf]
+            if os.geteuid() == 0:
+                cmd = ["runuser", "-u", "nobody", "--"] + cmd
+            with open(os.path.join(run, "orthanc.log"), "w") as out:
+                self.proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+            end = time.monotonic() + 20
+            while time.monotonic() < end and self.proc.poll() is None:
+                try:
+                    st, _, body = request(port, "GET", "/system", timeout=2)
+                    if st == 200:
+                        if json.loads(body).get("Name") == name:
+                            self.port, self.url = port, f"http://127.0.0.1:{port}"
+                            return
+                        break  # another process's Orthanc on that port
+                except OSError:
+                    pass
+                time.sleep(0.1)
+
+    def upload(self, files):
+        for f in files:
+            with open(f, "rb") as fh:
+                c = http.client.HTTPConnection("127.0.0.1", self.port, timeout=30)
+                c.request("POST", "/instances", body=fh.read(), headers={"Content-Type": "application/dicom"})
+                r = c.getresponse()
+                r.read()
+                c.close()
+                if r.status != 200:
+                    return False
+        return True
+
+    def series_uids(self):
+        _, _, body = request(self.port, "GET", "/series")
+        return [json.loads(request(self.port, "GET", f"/series/{s}")[2])["MainDicomTags"]["SeriesInstanceUID"]
+                for s in json.loads(body)]
+
+    def stop(self):
+        if self.proc and self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+        self.proc = None
+
+    def close(self):
+        self.stop()
+        shutil.rmtree(self.dir, ignore_errors=True)
 
 
 def until(limit_s, what, fn):
@@ -131,10 +213,27 @@ def main():
     subprocess.run([exe, "phantom", "cone", "--out", data, "--format", "nifti"], check=True,
                    capture_output=True, timeout=60)
     before = tree_digest(data)
+    # One Orthanc all nodes read, holding a DICOM phantom series.
+    t_orthanc = time.monotonic()
+    orthanc = Orthanc()
+    series_uid = None
+    if check(orthanc.url is not None, f"Orthanc started on loopback ({ORTHANC}, {DICOMWEB_PLUGIN})"):
+        dicom = os.path.join(tmp, "dicom")
+        subprocess.run([exe, "phantom", "cone", "--out", dicom, "--format", "dicom"], check=True,
+                       capture_output=True, timeout=60)
+        files = sorted(os.path.join(root, f) for root, _, fs in os.walk(dicom) for f in fs)
+        uids = orthanc.series_uids() if orthanc.upload(files) else []
+        if check(len(uids) == 1, f"{len(files)} instances uploaded to Orthanc: one series {uids} "
+                                 f"({time.monotonic() - t_orthanc:.1f} s)"):
+            series_uid = uids[0]
     P = free_base_port()
-    r = cluster("start", "--nodes", "3", "--port", str(P), "--data", data, env=env)
+    args = ["start", "--nodes", "3", "--port", str(P), "--data", data]
+    if orthanc.url:
+        args += ["--orthanc", orthanc.url]
+    r = cluster(*args, env=env)
     if not check(r.returncode == 0, f"cluster.sh start --nodes 3 --port {P}: {r.stderr.strip()}"):
         cluster("stop", "--port", str(P), env=env)
+        orthanc.close()
         return 1
     run_dir = os.path.join(tmp, f"isocast-cluster-{os.getuid()}-{P}")
     try:
@@ -145,8 +244,9 @@ def main():
               f"status: {r.stdout.strip()}")
         ports = {n["name"]: n["port"] for n in status["nodes"]}
         pids = {n["name"]: n["pid"] for n in status["nodes"]}
-        scenario(P, ports, pids, env)
+        scenario(P, ports, pids, env, series_uid)
     finally:
+        orthanc.close()
         r = cluster("stop", "--port", str(P), env=env)
         check(r.returncode == 0 and not os.path.exists(run_dir), "cluster.sh stop: run folder removed")
         st = cluster("status", "--port", str(P), env=env)
@@ -157,7 +257,26 @@ def main():
     return 1 if failures else 0
 
 
-def scenario(P, ports, pids, env):
+def orthanc_volume(P, series_uid, dead=None):
+    """The Orthanc series through the balancer: its id from POST /v1/volumes,
+    loaded under that id on the node it hashes to, rendered there. The
+    node's name, or None."""
+    src = {"orthanc": {"series": series_uid}}
+    st, h, body = request(P, "POST", "/v1/volumes", src)
+    vid = json.loads(body).get("id", "") if st in (200, 202) else ""
+    st2, h2, body2 = request(P, "POST", f"/v1/volumes/{vid}", src)
+    if not check(vid.startswith("o-") and st2 in (200, 202) and json.loads(body2).get("id") == vid,
+                 f"Orthanc series: id {vid} ({st}), loaded by {h2.get('x-isocast-node')} ({st2})"):
+        return None, vid
+    until(30, f"{vid} ready through the balancer", lambda: ready(P, vid))
+    st3, h3, _ = request(P, "POST", f"/v1/volumes/{vid}/renders", SCENE)
+    node = h3.get("x-isocast-node")
+    check(st3 == 200 and node == h2.get("x-isocast-node") and node not in (None, dead),
+          f"{vid} rendered by the node that loaded it from Orthanc ({st3}, {node})")
+    return node, vid
+
+
+def scenario(P, ports, pids, env, series_uid):
     # 1. Affinity: every request of one volume on one node; volumes spread.
     owner, rids = {}, {}
     for v in VOLUMES:
@@ -203,6 +322,14 @@ def scenario(P, ports, pids, env):
         check(all((s == "ready") == (name == owner[v]) for name, s in states.items()),
               f"{v} loaded on {owner[v]} only: {states}")
 
+    # The Orthanc series (the node that answered its id may have loaded it
+    # too: POST /v1/volumes hashes by its own path); ready on its node,
+    # asked directly.
+    if series_uid:
+        o_node, o_vid = orthanc_volume(P, series_uid)
+        if o_node in ports:
+            check(ready(ports[o_node], o_vid), f"{o_vid} ready on {o_node}, asked directly")
+
     # 2. Failover: the cone's node killed; HAProxy marks it down, the cone
     # hashes to another node, which loads it on first use; the old render
     # id is unknown there (404 render_unknown: the viewer renders again).
@@ -225,6 +352,10 @@ def scenario(P, ports, pids, env):
     st2, h2, _ = request(P, "POST", f"/v1/volumes/{vid}/renders", SCENE)
     check(st in (200, 202) and st2 == 200 and h2.get("x-isocast-node") not in (None, dead),
           f"{vid} loaded again ({st}) and rendered ({st2}) on {h2.get('x-isocast-node')}")
+    # The Orthanc series again: loaded from Orthanc by whichever node its id
+    # now hashes to (another one if its node died).
+    if series_uid:
+        orthanc_volume(P, series_uid, dead=dead)
     for v in VOLUMES:
         if owner[v] != dead:
             st, h, _ = request(P, "POST", f"/v1/volumes/{v}/renders", SCENE)
@@ -271,6 +402,10 @@ def scenario(P, ports, pids, env):
     check(len(nodes) == 3 and all(isinstance(n["pid"], int) and n["pid"] != pids[n["name"]] for n in nodes),
           f"every node runs with a new pid: {r.stdout.strip()}")
     check(all(n["state"] == "UP" for n in nodes), "HAProxy sees every node up")
+    # Every node restarted with empty memory: the Orthanc series is loaded
+    # from Orthanc again by the node it hashes to.
+    if series_uid:
+        orthanc_volume(P, series_uid)
 
 
 if __name__ == "__main__":
