@@ -10,3 +10,12 @@ if(ISOCAST_PYTHON3)
            COMMAND ${ISOCAST_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/cluster_test.py $<TARGET_FILE:isocast>)
   set_tests_properties(cluster_haproxy PROPERTIES TIMEOUT 120 SKIP_RETURN_CODE 77)
 endif()
+
+# The viewer through the balancer while its node dies (headless chromium,
+# tests/browser's playwright-core; about 18 s).
+find_program(ISOCAST_NODE node)
+if(ISOCAST_NODE)
+  add_test(NAME cluster_browser
+           COMMAND ${ISOCAST_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/failover_browser.mjs $<TARGET_FILE:isocast>)
+  set_tests_properties(cluster_browser PROPERTIES TIMEOUT 180)
+endif()
