@@ -193,6 +193,8 @@ extern "C" int LLVMFuzzerInitialize(int*, char***) {
   config.render_timeout_s = 10;
   config.render_cache_bytes = 4ll << 20;
   config.shell_cache_bytes = 4ll << 20;
+  // Every line formatted and written, where it floods nothing (server/access_log.h).
+  config.access_log = "/dev/null";
   g_server = std::make_unique<isocast::server::Server>(config);
   g_server->start();
   std::atexit(stop_server);
