@@ -63,11 +63,11 @@ def free_base_port():
     raise RuntimeError("no 4 free ports")
 
 
-def request(port, method, path, body=None, timeout=30):
+def request(port, method, path, body=None, timeout=30, headers=None):
     """(status, headers as a dict of lower-case names, body bytes)."""
     c = http.client.HTTPConnection("127.0.0.1", port, timeout=timeout)
     try:
-        headers = {}
+        headers = dict(headers or {})
         data = None
         if body is not None:
             data = json.dumps(body).encode()
@@ -244,6 +244,7 @@ def main():
               f"status: {r.stdout.strip()}")
         ports = {n["name"]: n["port"] for n in status["nodes"]}
         pids = {n["name"]: n["pid"] for n in status["nodes"]}
+        request_ids(P, run_dir)
         scenario(P, ports, pids, env, series_uid)
     finally:
         orthanc.close()
@@ -274,6 +275,29 @@ def orthanc_volume(P, series_uid, dead=None):
     check(st3 == 200 and node == h2.get("x-isocast-node") and node not in (None, dead),
           f"{vid} rendered by the node that loaded it from Orthanc ({st3}, {node})")
     return node, vid
+
+
+def request_ids(P, run_dir):
+    """The balancer sets a UUID as X-Request-Id when the client sends none
+    and passes a client's own on; the node answers it and logs it (its
+    access log on stderr, in cluster.sh's node log)."""
+    st, h, _ = request(P, "GET", "/v1/volumes")
+    rid = h.get("x-request-id", "")
+    check(st == 200 and len(rid) == 36 and rid.count("-") == 4
+          and all(ch in "0123456789abcdef-" for ch in rid.lower()), f"X-Request-Id from the balancer: {rid}")
+    st, h, _ = request(P, "GET", "/v1/volumes?PatientID=SECRET-1", headers={"X-Request-Id": "client-abc-1"})
+    check(h.get("x-request-id") == "client-abc-1", f"a client's X-Request-Id passed on: {h.get('x-request-id')}")
+
+    def logged():
+        lines = []
+        for name in ("node1", "node2", "node3"):
+            with open(os.path.join(run_dir, f"{name}.log"), errors="replace") as f:
+                lines += [(name, l) for l in f if "id=client-abc-1 " in l or f"id={rid} " in l]
+        return lines if len(lines) == 2 else None
+    lines = until(5, "both requests in the nodes' access logs", logged) or []
+    check(len(lines) == 2 and all("path=/v1/volumes" in l and "SECRET" not in l for _, l in lines)
+          and any("path=/v1/volumes?PatientID status=" in l for _, l in lines),
+          f"access log lines: {[l.strip()[25:110] for _, l in lines]}")
 
 
 def scenario(P, ports, pids, env, series_uid):
