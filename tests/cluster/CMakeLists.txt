@@ -12,9 +12,11 @@ if(ISOCAST_PYTHON3)
 endif()
 
 # The viewer through the balancer while its node dies (headless chromium,
-# tests/browser's playwright-core; about 18 s).
+# tests/browser's playwright-core; about 18 s). Release build only: what it
+# checks is routing and the viewer's recovery, which a sanitizer build does
+# not check better, and CI's time is short.
 find_program(ISOCAST_NODE node)
-if(ISOCAST_NODE)
+if(ISOCAST_NODE AND NOT ISOCAST_SANITIZE AND NOT ISOCAST_TSAN)
   add_test(NAME cluster_browser
            COMMAND ${ISOCAST_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/failover_browser.mjs $<TARGET_FILE:isocast>)
   set_tests_properties(cluster_browser PROPERTIES TIMEOUT 180)
