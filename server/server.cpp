@@ -165,7 +165,8 @@ void Server::Impl::route(const char* method, const std::string& pattern, httplib
   route_methods[pattern].push_back(method);
 }
 
-// A known path asked with another method: 405 with Allow. Registered after
+// A known path asked with another method: 405 with Allow (OPTIONS: the CORS
+// preflight of an allowed origin is answered 204 instead). Registered after
 // every route, as httplib's handlers of the other methods (httplib matches
 // the patterns; HEAD goes to the GET handlers).
 void Server::Impl::refuse_other_methods() {
@@ -176,10 +177,12 @@ void Server::Impl::refuse_other_methods() {
   for (const auto& [pattern, methods] : route_methods) {
     std::string allow;
     for (const std::string& m : methods) allow += (allow.empty() ? "" : ", ") + m + (m == "GET" ? ", HEAD" : "");
-    route_allow.emplace_back(std::regex(pattern), allow);
     for (const auto& [method, add] : all) {
       if (std::find(methods.begin(), methods.end(), method) != methods.end()) continue;
-      (http.*add)(pattern, [allow](const httplib::Request& req, httplib::Response& res) {
+      (http.*add)(pattern, [this, allow](const httplib::Request& req, httplib::Response& res) {
+        // The CORS preflight of an allowed origin (same_site set its headers).
+        if (Cors::is_preflight(req) && res.has_header("Access-Control-Allow-Origin"))
+          return cors.preflight(res, allow);
         res.set_header("Allow", allow);
         send_error(res, 405, req.method + " is not allowed on " + req.path + " (Allow: " + allow + ")", "method");
       });
@@ -204,14 +207,11 @@ Server::Server(ServerConfig config) {
     }
     im.cors.vary(res);
     if (!im.same_site(req, res)) return httplib::Server::HandlerResponse::Handled;
-    // The CORS preflight of an allowed origin (same_site set its headers) to
-    // a routed path, before the token: browsers send preflights without it.
+    // The CORS preflight of an allowed origin (same_site set its headers)
+    // goes to the route's OPTIONS handler (refuse_other_methods) without
+    // the token: browsers send preflights without it.
     if (Cors::is_preflight(req) && res.has_header("Access-Control-Allow-Origin"))
-      for (const auto& [pattern, allow] : im.route_allow)
-        if (std::regex_match(req.path, pattern)) {
-          im.cors.preflight(res, allow);
-          return httplib::Server::HandlerResponse::Handled;
-        }
+      return httplib::Server::HandlerResponse::Unhandled;
     if (!im.authorised(req, res)) return httplib::Server::HandlerResponse::Handled;
     return httplib::Server::HandlerResponse::Unhandled;
   });

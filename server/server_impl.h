@@ -15,7 +15,6 @@
 #include <map>
 #include <memory>
 #include <mutex>
-#include <regex>
 #include <stdexcept>
 #include <string>
 #include <thread>
@@ -169,8 +168,6 @@ struct Server::Impl {
 
   // Each route pattern's methods, for 405 with Allow.
   std::map<std::string, std::vector<std::string>> route_methods;
-  // The patterns compiled with their Allow value, for CORS preflights.
-  std::vector<std::pair<std::regex, std::string>> route_allow;
 
   void routes();
   void route(const char* method, const std::string& pattern, httplib::Server::Handler h);
