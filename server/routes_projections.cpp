@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
 #include <limits>
 #include <memory>
 #include <mutex>
@@ -87,6 +88,33 @@ void Server::Impl::post_projection(const httplib::Request& req, httplib::Respons
   res.set_header("Cache-Control", "private, no-cache");
   if (not_modified(req, res, e->etag)) return;
   res.set_content(std::string(e->png.begin(), e->png.end()), "image/png");
+}
+
+// GET /v1/volumes/{id}/value?x=&y=&z=: the sample nearest the LPS point
+// (mm) as the grid holds it (HU for CT), with its index; nulls outside.
+void Server::Impl::get_value(const httplib::Request& req, httplib::Response& res) {
+  const std::string volume = req.matches[1];
+  double p[3];
+  const char* names[3] = {"x", "y", "z"};
+  for (const auto& [key, value] : req.params)
+    if (key != "x" && key != "y" && key != "z") throw HttpError(400, key + ": unknown query parameter", key);
+  for (int c = 0; c < 3; ++c) {
+    const std::string text = req.has_param(names[c]) ? req.get_param_value(names[c]) : "";
+    char* end = nullptr;
+    p[c] = std::strtod(text.c_str(), &end);
+    if (text.empty() || *end != '\0' || !std::isfinite(p[c]))
+      throw HttpError(400, std::string(names[c]) + ": must be a number (LPS mm)", names[c]);
+  }
+  const VolumeSnapshot v = ready_volume(volume);
+  const Grid& g = *v.grid;
+  const Vec3 ijk = g.to_index.transform_point(Vec3{p[0], p[1], p[2]});
+  const long i = std::lround(ijk.x), j = std::lround(ijk.y), k = std::lround(ijk.z);
+  json out{{"point", {p[0], p[1], p[2]}}, {"index", nullptr}, {"value", nullptr}};
+  if (i >= 0 && j >= 0 && k >= 0 && i < g.nx && j < g.ny && k < g.nz) {
+    out["index"] = {i, j, k};
+    out["value"] = g.at(static_cast<int>(i), static_cast<int>(j), static_cast<int>(k));
+  }
+  send_json(res, out);
 }
 
 }  // namespace isocast::server

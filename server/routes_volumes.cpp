@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <memory>
 #include <mutex>
@@ -110,10 +111,28 @@ void Server::Impl::get_series(const httplib::Request& req, httplib::Response& re
   for (const auto& [key, value] : req.params)
     if (key != "path") throw HttpError(400, key + ": unknown query parameter", key);
   if (!req.has_param("path")) throw HttpError(400, "path: required (GET /v1/series?path=REL)", "path");
-  const std::vector<NumberedSeries> list = series_of(confined(req.get_param_value("path"), "path"));
+  const fs::path resolved = confined(req.get_param_value("path"), "path");
+  const std::vector<NumberedSeries> list = series_of(resolved);
   json out = json::array();
   for (const NumberedSeries& n : list) out.push_back(series_json(n.info, n.number));
-  send_json(res, {{"series", out}});
+  // For the viewer's study browser: the folder's subfolders and NIfTI/NRRD files (names, sorted).
+  std::vector<std::string> folders, volume_files;
+  std::error_code ec;
+  if (fs::is_directory(resolved, ec))
+    for (const fs::directory_entry& e : fs::directory_iterator(resolved, ec)) {
+      const std::string name = e.path().filename().string();
+      if (name.empty() || name[0] == '.') continue;
+      if (e.is_directory(ec)) folders.push_back(name);
+      else
+        for (const char* ext : {".nii", ".nii.gz", ".nrrd", ".nhdr", ".hdr"})
+          if (name.size() > std::strlen(ext) && name.compare(name.size() - std::strlen(ext), std::string::npos, ext) == 0) {
+            volume_files.push_back(name);
+            break;
+          }
+    }
+  std::sort(folders.begin(), folders.end());
+  std::sort(volume_files.begin(), volume_files.end());
+  send_json(res, {{"series", out}, {"folders", folders}, {"volume_files", volume_files}});
 }
 
 // "series": "UID" or {"number": N}, "volume_index", "allow_nonuniform" of

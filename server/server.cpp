@@ -136,6 +136,7 @@ void Server::Impl::routes() {
   route("GET", "/v1/volumes", bind(&Impl::get_volumes));
   route("GET", R"(/v1/volumes/([A-Za-z0-9_.\-]+))", bind(&Impl::get_volume));
   route("POST", "/v1/volumes", bind(&Impl::post_volume));
+  route("GET", R"(/v1/volumes/([A-Za-z0-9_.\-]+)/value)", bind(&Impl::get_value));
   route("POST", "/v1/renders", bind(&Impl::post_render));
   route("GET", "/v1/renders/" + id, bind(&Impl::get_render));
   route("GET", "/v1/renders/" + id + "/image.png", bind(&Impl::get_render_png));

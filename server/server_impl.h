@@ -209,6 +209,7 @@ struct Server::Impl {
   void post_composite(const httplib::Request&, httplib::Response&);
   void post_shell(const httplib::Request&, httplib::Response&);
   void post_projection(const httplib::Request&, httplib::Response&);
+  void get_value(const httplib::Request&, httplib::Response&);
   void get_metrics(const httplib::Request&, httplib::Response&);
   void get_openapi(const httplib::Request&, httplib::Response&);
   json metrics_json();
