@@ -80,11 +80,3 @@ export function lightDirection(camera, azimuthDeg, elevationDeg) {
   const towards = add(add(scale(right, l[0]), scale(up, l[1])), scale(forward, -l[2]));
   return normalize(scale(towards, -1));
 }
-
-// MPR planes (LPS): the plane normal and the image's up for each standard
-// orientation.
-export const PLANES = {
-  axial: { normal: [0, 0, 1], up: [0, -1, 0] },
-  coronal: { normal: [0, 1, 0], up: [0, 0, 1] },
-  sagittal: { normal: [1, 0, 0], up: [0, 0, 1] },
-};

@@ -18,11 +18,18 @@
 // 409 while it loads there): the viewer renders the same scene again,
 // without an error.
 import { ApiError, Channel, api, apiJson, check, isAbort } from './api.js';
-import { PLANES, add, boxRange, cameraBasis, endoscopeCamera, lightDirection, normalize,
+import { add, boxRange, cameraBasis, dot, endoscopeCamera, lightDirection, normalize,
          orbitCamera, orientation, scale, volumeFrame } from './camera.js';
+import { recent, setupBrowser } from './browser.js';
+import { niceLength, pixelToWorld, sideLabels, slicePlane } from './mpr.js';
+import { drawOverlay } from './overlay.js';
+import { readView, writeView } from './view_url.js';
 
-// The rendered size (square): 512, or #size=N in the URL (64..2048).
-const SIZE = Math.round(Math.max(64, Math.min(2048, Number(new URLSearchParams(location.hash.slice(1)).get('size')) || 512)));
+// The rendered size (square): the image's place in the window at
+// devicePixelRatio, or fixed by #size=N in the URL (64..2048).
+const HASH = new URLSearchParams(location.hash.slice(1));
+const FIXED_SIZE = HASH.get('size') ? Math.round(Math.max(64, Math.min(2048, Number(HASH.get('size')) || 512))) : 0;
+let SIZE = FIXED_SIZE || 512;
 const LAYERS = 2;        // depth layers kept per tissue: a cut or a see-through tissue reuses them
 const MAX_TISSUES = 8;   // the service's default max_tissues
 const clientId = 'viewer-' + Math.random().toString(36).slice(2, 10);
@@ -35,7 +42,9 @@ const state = window.isocastViewer = {
   endo: { on: false, position: [0, 0, 0], yaw: 0, pitch: 0, fov: 120 },
   cut: { on: false, offset: 0, face: 'mpr' },
   light: { head: true, az: 0, el: 0 },
-  mpr: { plane: 'axial', slice: 0 },
+  mpr: { plane: 'axial', slices: {}, zoom: 1, pan: [0, 0] },
+  invert: false, measurements: [], probe: null, scaleBar: null, marker: null, labels: null,
+  sent: null,  // the last projection or render body sent (the tests read it)
   window: { center: 0, width: 1 }, threshold: 0,
   renderId: null, renderedCamera: null, renderedLook: null, lookDirty: false,
   // counters and the last answer, for the status line and the tests
@@ -106,11 +115,30 @@ async function loadVolumes() {
     o.textContent = v.name + (v.source && v.source !== 'phantom' ? ` (${v.source})` : '');
     select.appendChild(o);
   }
-  const preferred = list.find((v) => v.id === 'head') || list[0];
+  const wanted = restore && restore.volume;
+  if (wanted && !list.some((v) => v.id === wanted) && restore.source) {
+    // Not held here (another node, a restart): load its source again.
+    await apiJson('/volumes', { method: 'POST', json: restore.source });
+    return loadVolumes();
+  }
+  const preferred = list.find((v) => v.id === wanted) || list.find((v) => v.id === 'head') || list[0];
   if (preferred) {
     select.value = preferred.id;
     await chooseVolume(preferred.id);
+  } else {
+    browser.show();
   }
+}
+
+// A volume opened in the study browser: listed, chosen.
+async function openVolume(id, label, body) {
+  const select = $('volume');
+  let o = [...select.options].find((x) => x.value === id);
+  if (!o) { o = document.createElement('option'); o.value = id; select.appendChild(o); }
+  o.textContent = label;
+  select.value = id;
+  state.source = body;
+  await chooseVolume(id);
 }
 
 // Polls volume `id` until it is ready (progress bar meanwhile): its info,
@@ -145,9 +173,16 @@ async function chooseVolume(id) {
   if (!info) return;
   state.info = info;
   state.frame = volumeFrame(info);
+  if (!state.source || state.sourceOf !== id) {
+    const r = recent().find((x) => x.id === id);
+    state.source = r ? r.body : null;
+  }
+  state.sourceOf = id;
   resetForVolume(info);
+  if (restore && restore.volume === id) { applyView(restore); restore = null; }
   clearError();
-  status(`${info.name || id}: ${info.dims.join('×')}, ${info.modality || ''}`);
+  status(`${info.description || info.name || id}: ${info.dims.join('×')}, ${info.modality || ''}`);
+  syncControls();
   refresh('still');
 }
 
@@ -157,7 +192,11 @@ function resetForVolume(info) {
   state.window = info.window ? { center: info.window.center, width: info.window.width }
                              : { center: (h.min + h.max) / 2, width: Math.max(h.max - h.min, 1e-6) };
   state.threshold = info.default_iso;
+  state.mpr = { plane: 'axial', slices: {}, zoom: 1, pan: [0, 0] };
+  for (const v of ['axial', 'coronal', 'sagittal']) state.mpr.slices[v] = Math.floor(slicePlane(info, v, 0).count / 2);
+  state.measurements = [];
   state.endo.position = state.frame.centre.slice();
+  fillPresets(info);
   resetView();
   renderTissues();
   syncControls();
@@ -235,6 +274,7 @@ function show(blob, seq) {
 async function imageRequest(kind, path, body, onAnswer) {
   const signal = imageChannel.start();
   const seq = ++state.seq;
+  state.sent = { kind, path, body };
   inflight = kind;
   state.busy++;
   let answered = false, again = false;
@@ -263,6 +303,8 @@ async function imageRequest(kind, path, body, onAnswer) {
 
 function refresh(quality) {
   if (!state.info) return;
+  writeView(viewForUrl());
+  drawOverlays();
   if (state.mode === '3d') requestRender(quality);
   else requestProjection(quality);
 }
@@ -319,20 +361,25 @@ async function recomposite(quality) {
   });
 }
 
+// The MPR plane shown: the chosen view's slice along the volume's own index
+// axis, centred on the slice (plus the pan, mm along right and up), pixels
+// fitting the box's larger in-plane side (5 % margin) at zoom 1.
+function mprGeometry() {
+  const plane = slicePlane(state.info, state.mpr.plane, state.mpr.slices[state.mpr.plane]);
+  const side = 2 * Math.max(plane.halfWidth, plane.halfHeight, 1e-3);
+  const pixelMm = 1.05 * side / SIZE / state.mpr.zoom;
+  const point = add(plane.centre, add(scale(plane.right, state.mpr.pan[0]), scale(plane.up, state.mpr.pan[1])));
+  return { plane, point, pixelMm, size: SIZE };
+}
+
 // The projection JSON (render/projection_json.h) for the current mode.
 function projectionBody(quality) {
   const body = { volume: state.volume, quality, mode: state.mode, width: SIZE, height: SIZE,
                  window: { center: state.window.center, width: state.window.width } };
   if (state.mode === 'mpr') {
-    const n = PLANES[state.mpr.plane].normal;
-    const [lo, hi] = boxRange(state.frame, n);
-    const mm = lo + (state.mpr.slice + 1) / 2 * (hi - lo);
-    // Pixels fit the box's larger in-plane side (5 % margin).
-    const inPlane = [[1, 0, 0], [0, 1, 0], [0, 0, 1]].filter((a) => Math.abs(a[0] * n[0] + a[1] * n[1] + a[2] * n[2]) < 0.5);
-    const side = Math.max(...inPlane.map((a) => { const r = boxRange(state.frame, a); return r[1] - r[0]; }));
-    body.plane = { orientation: state.mpr.plane, point: add(state.frame.centre, scale(n, mm)),
-                   pixel_mm: Math.max(1.05 * side / SIZE, 1e-3) };
-    $('slice-text').textContent = ` ${mm.toFixed(1)} mm`;
+    const g = mprGeometry();
+    body.plane = { orientation: 'oblique', normal: g.plane.normal, up: g.plane.up, point: g.point,
+                   pixel_mm: Math.max(g.pixelMm, 1e-4) };
   } else {
     body.camera = camera();
     if (state.mode === 'cvp') body.threshold = state.threshold;
@@ -364,6 +411,7 @@ function interactive() {
 }
 
 async function refreshMetrics() {
+  if (!$('dev').checked) return;  // the developer counters, behind their toggle
   try {
     const m = await apiJson('/metrics');
     $('metrics').textContent =
@@ -458,12 +506,75 @@ function addTissue() {
 // ---------------------------------------------------------------------------
 // The other panels.
 
+// CT window presets (width / level in HU), as radiology viewers offer them.
+const CT_WINDOWS = [
+  ['brain', 80, 40], ['subdural', 200, 75], ['soft tissue', 400, 40], ['lung', 1500, -600],
+  ['liver', 150, 90], ['bone', 2500, 480],
+];
+
+function fillPresets(info) {
+  const select = $('wl-preset');
+  select.innerHTML = '';
+  const add = (value, text) => { const o = document.createElement('option'); o.value = value; o.textContent = text; select.appendChild(o); };
+  add('', 'custom');
+  if (info.window) add('dicom', `DICOM default (W ${info.window.width} L ${info.window.center})`);
+  add('range', 'data range');
+  for (const [name, w, l] of CT_WINDOWS) add(name, `${name} (W ${w} L ${l})`);
+  select.value = info.window ? 'dicom' : 'range';
+}
+
+function windowPreset(name) {
+  const h = state.info.histogram;
+  if (name === 'dicom' && state.info.window) return { center: state.info.window.center, width: state.info.window.width };
+  if (name === 'range') return { center: (h.min + h.max) / 2, width: Math.max(h.max - h.min, 1e-6) };
+  const p = CT_WINDOWS.find((x) => x[0] === name);
+  return p ? { center: p[2], width: p[1] } : null;
+}
+
+// Tissue presets for the 3D view (iso, colour, opacity; editable after) and
+// MRA vessels as a closest vessel projection (Bosma 2000, ch. 3.3.2).
+const TISSUE_PRESETS = {
+  skin: { tissues: [{ iso: -500, color: '#e8c0a0', opacity: 1 }] },
+  bone: { tissues: [{ iso: 300, color: '#f0ead8', opacity: 1 }] },
+  'skin + bone': { tissues: [{ iso: -500, color: '#e8c0a0', opacity: 0.3 }, { iso: 300, color: '#f0ead8', opacity: 1 }] },
+  'CTA vessels': { tissues: [{ iso: 150, color: '#d02020', opacity: 1 }, { iso: 500, color: '#f0ead8', opacity: 0.4 }] },
+  'MRA vessels': { cvp: 0.9 },  // the 90th value percentile as the CVP threshold
+};
+
+function percentile(h, q) {
+  const total = h.bins.reduce((a, b) => a + b, 0);
+  let run = 0;
+  for (let i = 0; i < h.bins.length; ++i) {
+    run += h.bins[i];
+    if (run >= q * total) return h.min + (i + 1) / h.bins.length * (h.max - h.min);
+  }
+  return h.max;
+}
+
+function applyTissuePreset(name) {
+  const p = TISSUE_PRESETS[name];
+  if (!p || !state.info) return;
+  const h = state.info.histogram;
+  if (p.cvp) {
+    state.threshold = percentile(h, p.cvp);
+    setMode('cvp');
+    return;
+  }
+  state.tissues = p.tissues.filter((t) => t.iso > h.min && t.iso < h.max).map((t) => Object.assign({ visible: true }, t));
+  if (!state.tissues.length) state.tissues = [{ iso: state.info.default_iso, color: '#e8dcc8', opacity: 1, visible: true }];
+  renderTissues();
+  if (state.mode !== '3d') setMode('3d'); else refresh('still');
+}
+
 function syncControls() {
   const h = state.info ? state.info.histogram : { min: 0, max: 1 };
   $('threshold').min = h.min; $('threshold').max = h.max; $('threshold').value = state.threshold;
   $('threshold-text').textContent = ' ' + Number(state.threshold).toFixed(1);
-  $('win-center').value = state.window.center;
-  $('win-width').value = state.window.width;
+  $('win-center').value = +state.window.center.toFixed(2);
+  $('win-width').value = +state.window.width.toFixed(2);
+  $('wl-text').textContent = `W ${state.window.width.toFixed(0)} L ${state.window.center.toFixed(0)}`;
+  $('image').classList.toggle('inverted', state.invert);
+  $('invert').checked = state.invert;
   $('fov-text').textContent = state.endo.fov + '°';
   $('light-az').disabled = $('light-el').disabled = state.light.head || state.endo.on;
   $('head-light').disabled = state.endo.on;
@@ -477,17 +588,47 @@ function syncControls() {
     const [lo, hi] = cutRange(camera());
     $('cut-text').textContent = ` ${(lo + (state.cut.offset + 1) / 2 * (hi - lo)).toFixed(1)} mm`;
   }
+  if (state.info) {
+    const g = mprGeometry();
+    $('slice').max = g.plane.count - 1;
+    $('slice').value = g.plane.index;
+    $('plane').value = state.mpr.plane;
+    $('slice-text').textContent = ` ${g.plane.index + 1} / ${g.plane.count}`;
+  }
   for (const p of document.querySelectorAll('.panel[data-modes]'))
     p.hidden = !p.dataset.modes.split(' ').includes(state.mode);
   for (const b of document.querySelectorAll('#modes button'))
     b.classList.toggle('active', b.dataset.mode === state.mode);
+  $('metrics-panel').hidden = !$('dev').checked;
 }
 
 function setMode(mode) {
   state.mode = mode;
-  $('readout').textContent = mode === '3d' ? 'depth: –' : 'depth: only in the 3D view';
+  $('readout').textContent = mode === '3d' ? 'depth: –' : mode === 'mpr' ? 'value: –' : '';
   syncControls();
   refresh('still');
+}
+
+function setWindow(w, preset = '') {
+  state.window = { center: w.center, width: Math.max(w.width, 1) };
+  $('wl-preset').value = preset;
+  syncControls();
+}
+
+// One slice along the view's index axis (wheel notch, Page Up/Down).
+function moveSlice(steps, quality = 'still') {
+  const g = mprGeometry();
+  const next = Math.max(0, Math.min(g.plane.count - 1, g.plane.index + steps));
+  if (next === g.plane.index) return;
+  state.mpr.slices[state.mpr.plane] = next;
+  state.measurements = [];
+  syncControls();
+  if (quality === 'still') refresh('still'); else interactive();
+}
+
+function zoomMpr(factor) {
+  state.mpr.zoom = Math.max(0.25, Math.min(32, state.mpr.zoom * factor));
+  interactive();
 }
 
 function setupPanels() {
@@ -512,22 +653,40 @@ function setupPanels() {
   }
   // Camera: geometry (a render).
   $('perspective').addEventListener('change', (e) => { state.view.perspective = e.target.checked; refresh('still'); });
-  $('reset-view').addEventListener('click', () => { resetView(); refresh('still'); });
+  $('reset-view').addEventListener('click', () => { resetView(); state.mpr.zoom = 1; state.mpr.pan = [0, 0]; refresh('still'); });
   $('endoscopy').addEventListener('change', (e) => setEndoscopy(e.target.checked));
   $('fov').addEventListener('input', (e) => { state.endo.fov = Number(e.target.value); syncControls(); if (state.endo.on) interactive(); });
   // Projections.
-  $('plane').addEventListener('change', (e) => { state.mpr.plane = e.target.value; refresh('still'); });
-  $('slice').addEventListener('input', (e) => { state.mpr.slice = Number(e.target.value); interactive(); });
-  $('slice').addEventListener('change', (e) => { state.mpr.slice = Number(e.target.value); refresh('still'); });
+  $('plane').addEventListener('change', (e) => { state.mpr.plane = e.target.value; state.mpr.pan = [0, 0]; state.measurements = []; syncControls(); refresh('still'); });
+  $('slice').addEventListener('input', (e) => { moveSlice(Number(e.target.value) - mprGeometry().plane.index, 'interactive'); });
+  $('slice').addEventListener('change', (e) => {
+    state.mpr.slices[state.mpr.plane] = Number(e.target.value); state.measurements = []; syncControls(); refresh('still');
+  });
   const windowInput = () => {
     const c = Number($('win-center').value), w = Number($('win-width').value);
     if (!Number.isFinite(c) || !(w > 0)) { fail(new Error('window: centre must be a number and width > 0')); return; }
-    state.window = { center: c, width: w };
+    setWindow({ center: c, width: w });
     refresh('still');
   };
   $('win-center').addEventListener('change', windowInput);
   $('win-width').addEventListener('change', windowInput);
+  $('wl-preset').addEventListener('change', (e) => {
+    const w = windowPreset(e.target.value);
+    if (!w) return;
+    setWindow(w, e.target.value);
+    refresh('still');
+  });
+  $('invert').addEventListener('change', (e) => { state.invert = e.target.checked; syncControls(); writeView(viewForUrl()); });
   $('threshold').addEventListener('input', (e) => { state.threshold = Number(e.target.value); syncControls(); interactive(); });
+  $('tissue-preset').addEventListener('change', (e) => { applyTissuePreset(e.target.value); e.target.value = ''; });
+  $('dev').addEventListener('change', () => { syncControls(); if ($('dev').checked) refreshMetrics(); });
+  $('help-button').addEventListener('click', () => toggleHelp());
+  $('help-close').addEventListener('click', () => toggleHelp(false));
+  $('clear-measurements').addEventListener('click', () => { state.measurements = []; drawOverlays(); });
+}
+
+function toggleHelp(on) {
+  $('help').hidden = on === undefined ? !$('help').hidden : !on;
 }
 
 // Endoscopy: the camera goes inside the volume (at the orbit's centre,
@@ -580,9 +739,23 @@ function fly(forwardSteps, sideSteps, turnSteps) {
 
 function setupKeys() {
   window.addEventListener('keydown', (e) => {
-    if (!state.endo.on || !state.info || e.ctrlKey || e.metaKey || e.altKey) return;
-    const a = document.activeElement;  // typing into a field or moving a slider is not flying
+    const a = document.activeElement;  // typing into a field or moving a slider is not a shortcut
     if (a && (a.tagName === 'SELECT' || a.tagName === 'TEXTAREA' || (a.tagName === 'INPUT' && a.type !== 'checkbox'))) return;
+    if (e.ctrlKey || e.metaKey || e.altKey) return;
+    if (e.key === '?') { toggleHelp(); e.preventDefault(); return; }
+    if (e.key === 'Escape') { toggleHelp(false); $('browser').hidden = true; state.measurements = []; drawOverlays(); return; }
+    if (!state.info) return;
+    if (e.key === 'i' && state.mode !== '3d') { state.invert = !state.invert; syncControls(); writeView(viewForUrl()); return; }
+    if (state.mode === 'mpr') {
+      const steps = { PageDown: 1, PageUp: -1, ArrowDown: 1, ArrowUp: -1 }[e.key];
+      if (steps) { e.preventDefault(); moveSlice(steps); return; }
+      if (e.key === '+' || e.key === '=') { zoomMpr(1.25); return; }
+      if (e.key === '-') { zoomMpr(0.8); return; }
+      const view = { a: 'axial', c: 'coronal', s: 'sagittal' }[e.key];
+      if (view) { state.mpr.plane = view; state.mpr.pan = [0, 0]; state.measurements = []; syncControls(); refresh('still'); }
+      return;
+    }
+    if (!state.endo.on) return;
     const move = FLY_KEYS[e.key.toLowerCase()];
     if (!move) return;
     e.preventDefault();
@@ -592,71 +765,167 @@ function setupKeys() {
 }
 
 // ---------------------------------------------------------------------------
-// The image: drag to rotate (shift: move the light), wheel to zoom, hover
-// for the depth under the cursor.
+// The image. 3D: drag to rotate (shift: move the light), wheel to zoom,
+// hover for the depth. MPR (and the other projections): right button or
+// Ctrl + left drags the window (horizontal: width, vertical: level, as
+// Cornerstone's WindowLevelTool, by range/1024 per pixel); MPR: left drag
+// measures a length, middle drag pans, wheel moves one slice a notch
+// (Shift + wheel zooms), hover reads the value.
+
+// The pointer in image pixels (continuous: 0 .. SIZE across the image).
+function imagePoint(e) {
+  const rect = $('image').getBoundingClientRect();
+  return [(e.clientX - rect.left) / rect.width * SIZE, (e.clientY - rect.top) / rect.height * SIZE];
+}
+
+// The LPS point of an image position in the shown MPR plane.
+function mprWorld(g, u, v) {
+  return pixelToWorld(g.plane, g.point, g.pixelMm, g.size, g.size, u - 0.5, v - 0.5);
+}
 
 function setupImage() {
   const img = $('image');
   let drag = null;
+  img.addEventListener('contextmenu', (e) => e.preventDefault());
+  img.addEventListener('load', () => drawOverlays());
   img.addEventListener('pointerdown', (e) => {
     if (!state.info) return;
     img.focus();
-    const lightDrag = e.shiftKey && state.mode === '3d' && !state.endo.on;
+    e.preventDefault();
+    const grey = state.mode !== '3d';
+    let kind = 'rotate';
+    if (grey && (e.button === 2 || (e.button === 0 && e.ctrlKey))) kind = 'window';
+    else if (state.mode === 'mpr' && e.button === 1) kind = 'pan';
+    else if (state.mode === 'mpr' && e.button === 0) kind = 'length';
+    else if (state.mode === '3d' && e.shiftKey && !state.endo.on) kind = 'light';
+    else if (e.button !== 0) return;
     const angles = state.endo.on ? state.endo : state.view;
-    drag = { x: e.clientX, y: e.clientY, light: lightDrag, yaw: angles.yaw, pitch: angles.pitch,
-             az: state.light.az, el: state.light.el };
-    if (lightDrag) { state.light.head = false; $('head-light').checked = false; }
+    drag = { kind, x: e.clientX, y: e.clientY, yaw: angles.yaw, pitch: angles.pitch,
+             az: state.light.az, el: state.light.el, window: Object.assign({}, state.window),
+             pan: state.mpr.pan.slice(), start: imagePoint(e), g: state.mode === 'mpr' ? mprGeometry() : null };
+    if (kind === 'light') { state.light.head = false; $('head-light').checked = false; }
     img.setPointerCapture(e.pointerId);
     img.classList.add('dragging');
   });
   img.addEventListener('pointermove', (e) => {
-    if (!drag) { readDepth(e); return; }
+    if (!drag) { readDepth(e); readValue(e); return; }
     const dx = e.clientX - drag.x, dy = e.clientY - drag.y;
     if (dx === 0 && dy === 0) return;
     drag.moved = true;
-    if (drag.light) {
-      state.light.az = Math.round(Math.max(-85, Math.min(85, drag.az + dx * 0.5)));
-      state.light.el = Math.round(Math.max(-85, Math.min(85, drag.el - dy * 0.5)));
-      $('light-az').value = state.light.az; $('light-el').value = state.light.el;
-      syncControls();
-      lookChanged('interactive');
-      return;
+    const rect = img.getBoundingClientRect();
+    const perCss = SIZE / rect.width;  // image pixels per CSS pixel
+    switch (drag.kind) {
+      case 'light':
+        state.light.az = Math.round(Math.max(-85, Math.min(85, drag.az + dx * 0.5)));
+        state.light.el = Math.round(Math.max(-85, Math.min(85, drag.el - dy * 0.5)));
+        $('light-az').value = state.light.az; $('light-el').value = state.light.el;
+        syncControls();
+        lookChanged('interactive');
+        return;
+      case 'window': {
+        const h = state.info.histogram;
+        const k = Math.max((h.max - h.min) / 1024, 0.01);
+        setWindow({ center: drag.window.center + dy * k, width: drag.window.width + dx * k });
+        refresh('interactive');
+        return;
+      }
+      case 'pan':
+        state.mpr.pan = [drag.pan[0] - dx * perCss * drag.g.pixelMm, drag.pan[1] + dy * perCss * drag.g.pixelMm];
+        refresh('interactive');
+        return;
+      case 'length': {
+        const end = imagePoint(e);
+        const a = mprWorld(drag.g, ...drag.start), b = mprWorld(drag.g, ...end);
+        drag.line = { from: drag.start, to: end, mm: Math.hypot(...add(b, scale(a, -1))) };
+        state.measuring = drag.line;
+        drawOverlays();
+        return;
+      }
+      default:
+        if (state.mode === 'mpr') return;
+        if (state.endo.on) {
+          state.endo.yaw = drag.yaw + dx * 0.005;
+          state.endo.pitch = Math.max(-1.45, Math.min(1.45, drag.pitch - dy * 0.005));
+        } else {
+          state.view.yaw = drag.yaw + dx * 0.01;
+          state.view.pitch = Math.max(-1.45, Math.min(1.45, drag.pitch + dy * 0.01));
+        }
+        refresh('interactive');
     }
-    if (state.mode === 'mpr') return;
-    if (state.endo.on) {
-      state.endo.yaw = drag.yaw + dx * 0.005;
-      state.endo.pitch = Math.max(-1.45, Math.min(1.45, drag.pitch - dy * 0.005));
-    } else {
-      state.view.yaw = drag.yaw + dx * 0.01;
-      state.view.pitch = Math.max(-1.45, Math.min(1.45, drag.pitch + dy * 0.01));
-    }
-    refresh('interactive');
   });
   const release = () => {
     if (!drag) return;
-    const { light: wasLight, moved } = drag;
+    const { kind, moved, line } = drag;
     drag = null;
+    state.measuring = null;
     img.classList.remove('dragging');
     if (!moved) return;  // a click, not a drag
-    if (wasLight) lookChanged('still');
-    else if (state.mode !== 'mpr') refresh('still');
+    if (kind === 'light') lookChanged('still');
+    else if (kind === 'length') {
+      if (line) state.measurements.push(line);
+      drawOverlays();
+      $('measure-text').textContent = line ? `length ${line.mm.toFixed(1)} mm` : '';
+    } else if (kind !== 'rotate' || state.mode !== 'mpr') refresh('still');
   };
   img.addEventListener('pointerup', release);
   img.addEventListener('pointercancel', release);
   img.addEventListener('dblclick', placeEndoscope);
+  let wheelRest = 0;
   img.addEventListener('wheel', (e) => {
     e.preventDefault();
     if (!state.info) return;
     if (state.mode === 'mpr') {
-      state.mpr.slice = Math.max(-1, Math.min(1, state.mpr.slice - Math.sign(e.deltaY) * 0.01));
-      $('slice').value = state.mpr.slice;
-    } else if (state.endo.on) {
+      const dy = e.deltaMode === 1 ? e.deltaY * 33 : e.deltaMode === 2 ? e.deltaY * 800 : e.deltaY;
+      if (e.shiftKey) { zoomMpr(Math.exp(-dy * 0.002)); return; }
+      // One notch (100 pixels in Chromium, 3 lines elsewhere) is one slice;
+      // small trackpad deltas add up to one.
+      wheelRest += dy;
+      const steps = Math.abs(wheelRest) >= 50 ? Math.sign(wheelRest) * Math.max(1, Math.floor(Math.abs(wheelRest) / 100)) : 0;
+      if (!steps) return;
+      wheelRest = 0;
+      moveSlice(steps, 'interactive');
+      return;
+    }
+    if (state.endo.on) {
       fly(-Math.sign(e.deltaY), 0, 0);
     } else {
       state.view.zoom = Math.max(0.2, Math.min(20, state.view.zoom * Math.exp(-e.deltaY * 0.001)));
     }
     interactive();
   }, { passive: false });
+}
+
+// The value under the cursor in MPR (GET /v1/volumes/{id}/value: the
+// nearest sample, HU for CT); one request at a time, the latest next.
+let valueBusy = false, valueNext = null;
+function readValue(e) {
+  if (state.mode !== 'mpr' || !state.info) return;
+  const [u, v] = imagePoint(e);
+  if (u < 0 || v < 0 || u >= SIZE || v >= SIZE) return;
+  const g = mprGeometry();
+  valueNext = { px: [Math.floor(u), Math.floor(v)], point: pixelToWorld(g.plane, g.point, g.pixelMm, SIZE, SIZE, Math.floor(u), Math.floor(v)) };
+  pumpValue();
+}
+
+async function pumpValue() {
+  if (valueBusy || !valueNext) return;
+  const { px, point } = valueNext;
+  valueNext = null;
+  valueBusy = true;
+  try {
+    const q = point.map((c, i) => `${'xyz'[i]}=${c.toFixed(3)}`).join('&');
+    const d = await apiJson(`${volumePath()}/value?${q}`);
+    const unit = state.info.modality === 'CT' ? ' HU' : '';
+    state.probe = { px, point: d.point, value: d.value, index: d.index };
+    $('readout').textContent = d.value === null ? `value at (${px.join(', ')}): outside the volume`
+      : `value at (${px.join(', ')}): ${Number(d.value.toFixed(1))}${unit}, voxel [${d.index.join(', ')}], ` +
+        `LPS (${d.point.map((c) => c.toFixed(1)).join(', ')})`;
+  } catch (err) {
+    fail(err);
+  } finally {
+    valueBusy = false;
+  }
+  pumpValue();
 }
 
 // Depth under the cursor, from the last still render (one request at a
@@ -691,15 +960,128 @@ async function pumpDepth() {
 }
 
 // ---------------------------------------------------------------------------
+// Overlays: orientation labels, slice, window, scale bar and lengths (MPR);
+// the orientation marker and scale bar (3D).
+
+function drawOverlays() {
+  const canvas = $('overlay'), img = $('image');
+  const rect = img.getBoundingClientRect();
+  const dpr = window.devicePixelRatio || 1;
+  const cw = Math.max(1, Math.round(rect.width * dpr)), ch = Math.max(1, Math.round(rect.height * dpr));
+  if (canvas.width !== cw || canvas.height !== ch) { canvas.width = cw; canvas.height = ch; }
+  canvas.style.width = rect.width + 'px';
+  canvas.style.height = rect.height + 'px';
+  const labels = $('labels');
+  labels.hidden = state.mode !== 'mpr' || !state.info;
+  const o = { mode: state.mode, scale: cw / SIZE, size: SIZE, lines: [] };
+  if (state.info && state.mode === 'mpr') {
+    const g = mprGeometry();
+    state.labels = sideLabels(g.plane);
+    for (const side of ['left', 'right', 'top', 'bottom']) $('label-' + side).textContent = state.labels[side];
+    $('slice-info').textContent = `${state.mpr.plane} ${g.plane.index + 1}/${g.plane.count}, ` +
+      `${g.plane.position.toFixed(1)} mm (step ${g.plane.step.toFixed(2)} mm)`;
+    $('wl-info').textContent = `W ${state.window.width.toFixed(0)} L ${state.window.center.toFixed(0)}`;
+    const mm = niceLength(0.25 * SIZE * g.pixelMm);
+    state.scaleBar = { mm, px: mm / g.pixelMm, pixelMm: g.pixelMm };
+    o.lines = state.measurements.concat(state.measuring ? [state.measuring] : []);
+  } else if (state.info && state.mode === '3d') {
+    const cam = camera();
+    const b = cameraBasis(cam);
+    state.marker = {};
+    for (const [name, axis] of [['L', [1, 0, 0]], ['P', [0, 1, 0]], ['S', [0, 0, 1]]])
+      state.marker[name] = [dot(axis, b.right), -dot(axis, b.up)];
+    if (cam.projection === 'orthographic') {
+      const pixelMm = cam.height_mm / SIZE;
+      const mm = niceLength(0.25 * SIZE * pixelMm);
+      state.scaleBar = { mm, px: mm / pixelMm, pixelMm };
+    } else {
+      state.scaleBar = null;  // no single scale in perspective
+    }
+    o.marker = state.marker;
+  } else {
+    state.scaleBar = null;
+  }
+  o.scaleBar = state.mode === 'mpr' || state.mode === '3d' ? state.scaleBar : null;
+  drawOverlay(canvas, o);
+}
+
+// ---------------------------------------------------------------------------
+// The view in the URL (volume, its source, mode, camera, tissues, window,
+// plane and slice): a reload or a shared link shows the same view.
+
+let restore = readView();
+
+function viewForUrl() {
+  return {
+    volume: state.volume, source: state.source, mode: state.mode,
+    view: state.view, endo: state.endo.on ? state.endo : null,
+    tissues: state.tissues, window: state.window, invert: state.invert,
+    mpr: state.mpr, threshold: state.threshold,
+  };
+}
+
+function applyView(v) {
+  if (v.mode) state.mode = v.mode;
+  if (v.view) Object.assign(state.view, v.view);
+  if (v.tissues && v.tissues.length) { state.tissues = v.tissues; renderTissues(); }
+  if (v.window && v.window.width > 0) state.window = v.window;
+  if (typeof v.invert === 'boolean') state.invert = v.invert;
+  if (v.mpr && v.mpr.slices) Object.assign(state.mpr, v.mpr);
+  if (Number.isFinite(v.threshold)) state.threshold = v.threshold;
+  if (v.endo) { Object.assign(state.endo, v.endo); $('endoscopy').checked = state.endo.on; }
+  if (v.window) $('wl-preset').value = '';
+}
+
+// ---------------------------------------------------------------------------
+// Size: the image fills its place in the window, rendered at
+// devicePixelRatio (unless #size= fixes it).
+
+function fitImage() {
+  const img = $('image');
+  let css;
+  if (FIXED_SIZE) {
+    SIZE = FIXED_SIZE;
+    css = FIXED_SIZE;
+  } else {
+    const aside = document.querySelector('aside').getBoundingClientRect().width;
+    const top = $('stage').getBoundingClientRect().top;
+    css = Math.floor(Math.max(128, Math.min(window.innerWidth - aside - 48, window.innerHeight - top - 48)));
+    SIZE = Math.max(64, Math.min(2048, Math.round(css * (window.devicePixelRatio || 1))));
+  }
+  img.style.width = img.style.height = css + 'px';
+  img.width = img.height = css;
+  drawOverlays();
+}
+
+let resizeTimer = null;
+function setupResize() {
+  window.addEventListener('resize', () => {
+    clearTimeout(resizeTimer);
+    resizeTimer = setTimeout(() => {
+      const before = SIZE;
+      fitImage();
+      if (SIZE !== before) refresh('still');
+    }, 200);
+  });
+}
+
+// ---------------------------------------------------------------------------
+
+let browser = null;
 
 function setup() {
-  $('volume').addEventListener('change', (e) => chooseVolume(e.target.value).catch(fail));
+  $('volume').addEventListener('change', (e) => { state.source = null; chooseVolume(e.target.value).catch(fail); });
+  browser = setupBrowser({ open: openVolume, fail });
   setupPanels();
   setupImage();
   setupKeys();
+  setupResize();
+  fitImage();
   syncControls();
   // For the browser test and the console.
   state.chooseVolume = (id) => chooseVolume(id).catch(fail);
+  state.browser = browser.state;
+  state.mprGeometry = () => mprGeometry();
   state.idle = () => state.busy === 0 && state.timers === 0 && !state.lookDirty;
   loadVolumes().catch(fail);
 }

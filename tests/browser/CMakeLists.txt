@@ -5,7 +5,7 @@ find_program(ISOCAST_NODE node)
 if(ISOCAST_NODE)
   add_test(NAME browser_viewer
            COMMAND ${ISOCAST_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/viewer_test.mjs
-                   $<TARGET_FILE:isocast> ${CMAKE_CURRENT_BINARY_DIR}/artefacts
+                   $<TARGET_FILE:isocast> ${CMAKE_CURRENT_BINARY_DIR}/artefacts ${ISOCAST_REAL_DATA}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
 else()
   add_test(NAME browser_viewer

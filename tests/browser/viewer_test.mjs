@@ -1,6 +1,6 @@
 // Real-browser test of the isocast viewer: `isocast serve` on loopback (any
 // free port), headless Debian chromium driven by playwright-core.
-//   node viewer_test.mjs ISOCAST_EXE ARTEFACT_DIR
+//   node viewer_test.mjs ISOCAST_EXE ARTEFACT_DIR [REAL_DATA_DIR]
 // Loads the page, lets it pick the head phantom, rotates, changes the
 // iso-value, recolours, moves the light and a cut plane, flies the
 // endoscope, switches to MIP and MPR. Every image is decoded in the page
@@ -17,7 +17,9 @@ import path from 'node:path';
 const CHROMIUM = '/usr/bin/chromium';
 // The viewer renders S x S (#size=S): small enough for the ASan build.
 const S = 256;
-const [exe, artefacts] = process.argv.slice(2);
+const [exe, artefacts, realArg] = process.argv.slice(2);
+// The real scans (../shared/data/real; $ISOCAST_REAL_DATA wins, as for the C++ tests).
+const real = process.env.ISOCAST_REAL_DATA || realArg || '';
 let passed = 0, failed = 0;
 const t0 = Date.now();
 
@@ -43,9 +45,36 @@ try {
 }
 fs.mkdirSync(artefacts, { recursive: true });
 
+// The service's data folder, in a temporary folder, copied from the real
+// scans (the service refuses symlinks leading out of its data folder; the
+// real data is never written): study/ holds the Philips CT (SeriesNumber
+// 201, 54 gantry-tilted slices) and the GE CT (2, irregular spacing: a
+// problem), sag/ the Siemens sagittal MR (one Enhanced file), cthead/ the
+// CT head's raw slices with an NRRD header listing them (axial, 1 x 1 x 2 mm).
+const dataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'isocast-viewer-data-'));
+const haveReal = real !== '' && fs.existsSync(path.join(real, 'dcm_qa_ct/In/Philips/S21610/S2010/I10'));
+if (haveReal) {
+  const copyDir = (from, to, keep) => {
+    fs.mkdirSync(to, { recursive: true });
+    for (const f of fs.readdirSync(from)) if (keep(f)) fs.copyFileSync(path.join(from, f), path.join(to, f));
+  };
+  copyDir(path.join(real, 'dcm_qa_ct/In/Philips/S21610/S2010'), path.join(dataDir, 'study/philips'), (f) => /^I\d+$/.test(f));
+  copyDir(path.join(real, 'dcm_qa_ct/In/GE'), path.join(dataDir, 'study/ge'), (f) => f.endsWith('.dcm'));
+  copyDir(path.join(real, 'dcm_qa_sag/In/XA30/enhanced/5_Product_EPI_Sag_Ascending'), path.join(dataDir, 'sag'), (f) => f === '0063.dcm');
+  copyDir(path.join(real, 'cthead-unc/CThead'), path.join(dataDir, 'cthead'), (f) => /^CThead\.\d+$/.test(f));
+  const list = Array.from({ length: 113 }, (_, i) => `CThead.${i + 1}`).join('\n');
+  // Slice 1 is the vertex, row 0 anterior (SOURCE.md): k runs inferior, j posterior.
+  fs.writeFileSync(path.join(dataDir, 'cthead/cthead.nhdr'),
+                   'NRRD0004\ntype: uint16\ndimension: 3\nsizes: 256 256 113\nendian: big\nencoding: raw\n' +
+                   'space: left-posterior-superior\nspace directions: (1,0,0) (0,1,0) (0,0,-2)\nspace origin: (0,0,0)\n' +
+                   'data file: LIST\n' + list + '\n');
+} else {
+  console.log('skip: no real data (' + (real || 'no REAL_DATA_DIR') + '): the study browser, window, orientation, MPR and measurement checks');
+}
+
 // Starts the server and resolves with the viewer's URL from its first line.
 function startServer() {
-  const proc = spawn(exe, ['serve', '--port', '0'], { stdio: ['ignore', 'pipe', 'pipe'] });
+  const proc = spawn(exe, ['serve', '--port', '0', '--data', dataDir], { stdio: ['ignore', 'pipe', 'pipe'] });
   return new Promise((resolve, reject) => {
     let out = '';
     const timer = setTimeout(() => reject(new Error('the server printed no URL in 60 s: ' + out)), 60000);
@@ -164,18 +193,23 @@ try {
   const image = async (name) => {
     const file = `${String(++shots).padStart(2, '0')}-${name}.png`;
     fs.writeFileSync(path.join(artefacts, file), await page.locator('#image').screenshot());
-    const { w, h, b64 } = await page.evaluate(async () => {
-      const img = document.getElementById('image');
-      await img.decode();
+    return decoded(null);
+  };
+  // RGBA of the shown image (png64 null) or of a PNG given in base64, decoded by the browser.
+  const decoded = async (png64) => {
+    const { w, h, b64 } = await page.evaluate(async (src) => {
+      let img = document.getElementById('image');
+      if (src) img = await createImageBitmap(await (await fetch('data:image/png;base64,' + src)).blob());
+      else await img.decode();
       const c = document.createElement('canvas');
-      c.width = img.naturalWidth; c.height = img.naturalHeight;
+      c.width = img.naturalWidth || img.width; c.height = img.naturalHeight || img.height;
       const ctx = c.getContext('2d');
       ctx.drawImage(img, 0, 0);
       const d = ctx.getImageData(0, 0, c.width, c.height).data;
       let s = '';
       for (let i = 0; i < d.length; i += 0x8000) s += String.fromCharCode.apply(null, d.subarray(i, i + 0x8000));
       return { w: c.width, h: c.height, b64: btoa(s) };
-    });
+    }, png64);
     return { w, h, data: Buffer.from(b64, 'base64') };
   };
   const setInput = (selector, value, event) => page.evaluate(([sel, val, ev]) => {
@@ -360,7 +394,7 @@ try {
   const axial = await image('mpr-axial');
   check(axial.w === S && bright(axial) > 0.1 * S * S && pixelsDiffering(axial, mip) > 1000, 'an axial MPR arrives and differs from the MIP');
   v = await viewer();
-  await setInput('#slice', 0.5, 'change');
+  await setInput('#slice', 80, 'change');
   await settle(`s.projections >= ${v.projections + 1}`, 'the MPR of another slice');
   const slice = await image('mpr-slice');
   check(pixelsDiffering(slice, axial) > 100, `another slice gives another image (${pixelsDiffering(slice, axial)} pixels)`);
@@ -455,12 +489,348 @@ try {
   await page.evaluate(() => window.isocastViewer.chooseVolume('no-such-volume'));
   const error = await page.locator('#error').textContent();
   check(/no-such-volume/.test(error) && /404/.test(error), `a refused request shows its error (${error})`);
+  failedRequests.length = 0;
+
+  // ---------------------------------------------------------------------------
+  // Real studies (issue 16), on the copies in the data folder.
+  const sent = () => page.evaluate(() => JSON.parse(JSON.stringify(window.isocastViewer.sent)));
+  const near = (a, b, eps) => a.length === b.length && a.every((x, i) => Math.abs(x - b[i]) <= eps);
+  const sub = (a, b) => a.map((x, i) => x - b[i]);
+  const dot3 = (a, b) => a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+  const cross3 = (a, b) => [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+  const labels = () => page.evaluate(() => Object.fromEntries(['top', 'bottom', 'left', 'right'].map(
+    (s) => [s, document.getElementById('label-' + s).textContent])));
+  const lastRequestOf = (pred) => page.waitForRequest(pred, { timeout: 20000 });
+  // An element's screenshot decoded in the page (RGBA).
+  const shotPixels = (buf) => decoded(buf.toString('base64'));
+
+  // Page coordinates of image pixel (u, v) (continuous, 0..S).
+  const pageAt = async (u, v) => {
+    const b = await page.locator('#image').boundingBox();
+    return [b.x + u / S * b.width, b.y + v / S * b.height];
+  };
+  // The image position of LPS point x in the plane of a sent MPR body.
+  const imageOf = (body, x) => {
+    const p = body.plane, right = cross3(p.normal, p.up);
+    const d = sub(x, p.point);
+    return [body.width / 2 + dot3(d, right) / p.pixel_mm, body.height / 2 - dot3(d, p.up) / p.pixel_mm];
+  };
+  const drag = async (from, to, { button = 'left', steps = 6 } = {}) => {
+    await page.mouse.move(...from);
+    await page.mouse.down({ button });
+    for (let i = 1; i <= steps; ++i) {
+      await page.mouse.move(from[0] + (to[0] - from[0]) * i / steps, from[1] + (to[1] - from[1]) * i / steps);
+      await page.waitForTimeout(30);
+    }
+    await page.mouse.up({ button });
+  };
+
+  if (haveReal) {
+    // 10. Open a study: the data folder's folders, then study/'s two series
+    // with their number, description, modality, dims, files and problems.
+    await page.locator('#open-study').click();
+    await page.waitForFunction(() => window.isocastViewer.browser.listings >= 1, null, { timeout: 20000 });
+    const folders = await page.locator('#browser-folders .folder').allTextContents();
+    check(['cthead', 'sag', 'study'].every((f) => folders.some((t) => t.endsWith(' ' + f))),
+          `the browser lists the data folder's folders (${folders.join(', ')})`);
+    await page.locator('#browser-folders .folder', { hasText: 'study' }).click();
+    await page.waitForFunction(() => window.isocastViewer.browser.path === 'study' &&
+                                     document.querySelectorAll('#browser-series tr').length > 0, null, { timeout: 20000 });
+    const rows = await page.evaluate(() => [...document.querySelectorAll('#browser-series tr')].map(
+      (tr) => ({ problem: tr.classList.contains('problem'), cells: [...tr.cells].map((c) => c.textContent) })));
+    check(rows.length === 2 && rows[0].cells[0] === '2' && rows[0].problem && /non-uniform slice spacing/.test(rows[0].cells[5]) &&
+          rows[0].cells[3] === '512×512×28',
+          `series 2 (GE) is listed with its problem (${JSON.stringify(rows[0] && rows[0].cells.slice(0, 5))})`);
+    check(rows.length === 2 && JSON.stringify(rows[1].cells.slice(0, 5)) === JSON.stringify(['201', 'STEREOTAXIS', 'CT', '512×512×54', '54']) &&
+          !rows[1].problem && /gantry tilt/.test(rows[1].cells[5]),
+          `series 201 (Philips) is listed: number, description, modality, dims, files, warning (${JSON.stringify(rows[1] && rows[1].cells)})`);
+    // The problem series: its load is refused, the service's message shown.
+    let v10 = await viewer();
+    await page.locator('#browser-series tr').nth(0).locator('.open').click();
+    await page.waitForFunction((n) => window.isocastViewer.errors.length > n, v10.errors.length, { timeout: 20000 });
+    const refused = await page.locator('#error').textContent();
+    check(/non-uniform slice spacing/.test(refused) && /allow_nonuniform/.test(refused),
+          `opening the problem series shows the service's reason (${refused.slice(0, 90)}…)`);
+    // Series 201 opens with the load's progress; the POST names the series.
+    const listing = await page.evaluate(() => fetch('/v1/series?path=study').then((r) => r.json()));
+    const philipsUid = listing.series.find((x) => x.number === 201).uid;
+    await page.locator('#open-study').click();
+    await page.waitForFunction(() => document.querySelectorAll('#browser-series tr').length === 2, null, { timeout: 20000 });
+    v10 = await viewer();
+    const progressSeen = page.waitForFunction(() => !document.getElementById('progress').hidden, null,
+                                              { timeout: 15000, polling: 20 }).then(() => true).catch(() => false);
+    const post = lastRequestOf((r) => r.method() === 'POST' && r.url().endsWith('/v1/volumes'));
+    await page.locator('#browser-series tr').nth(1).locator('.open').click();
+    const postBody = (await post).postDataJSON();
+    check(postBody.path === 'study' && postBody.series === philipsUid, `the open asks for series 201 by UID (${JSON.stringify(postBody)})`);
+    check(await progressSeen, 'the load shows its progress');
+    await settle(`s.info && s.info.description === 'STEREOTAXIS' && s.stillRenders >= ${v10.still + 1}`, 'the Philips CT in 3D');
+    check(await page.locator('#error').isHidden(), 'the error goes once a volume opens');
+    const philips = await page.evaluate(() => window.isocastViewer.volume);
+    await image('philips-3d');
+    const recentLabels = await page.evaluate(() => { document.getElementById('open-study').click(); return [...document.querySelectorAll('#recent .recent')].map((b) => b.textContent); });
+    check(recentLabels[0] === '201 STEREOTAXIS (CT)', `the recent volumes list it first (${JSON.stringify(recentLabels)})`);
+    // A refused listing: the service's message and the field it names.
+    await setInput('#browser-path', '../outside', 'change');
+    await page.waitForFunction(() => /outside/.test(document.getElementById('error').textContent), null, { timeout: 10000 });
+    const pathError = await page.locator('#error').textContent();
+    check(/path: leads outside the data folder/.test(pathError) && /field: path/.test(pathError) && /403/.test(pathError),
+          `a refused folder shows the message and its field (${pathError})`);
+    failedRequests.splice(0, failedRequests.length, ...failedRequests.filter((f) => !/series\?path=\.\.%2Foutside: 403/.test(f)));
+    await page.locator('#browser-close').click();
+
+    // 11. Window/level in MPR: the series' DICOM default, a preset, a right
+    // drag and a Ctrl + left drag (width by x, level by y, range/1024 a pixel).
+    let v11 = await viewer();
+    await page.locator('#modes button[data-mode="mpr"]').click();
+    await settle(`s.projections >= ${v11.projections + 1} && s.mode === 'mpr'`, 'the Philips MPR');
+    let b11 = (await sent()).body;
+    check(b11.window.center === 40 && b11.window.width === 80 && await page.locator('#wl-preset').inputValue() === 'dicom',
+          `MPR starts at the series' DICOM window (${JSON.stringify(b11.window)})`);
+    const brain = await image('philips-mpr-dicom-window');
+    v11 = await viewer();
+    await page.locator('#wl-preset').selectOption('bone');
+    await settle(`s.projections >= ${v11.projections + 1}`, 'the bone window');
+    b11 = (await sent()).body;
+    const bone = await image('philips-mpr-bone');
+    check(b11.window.center === 480 && b11.window.width === 2500 && pixelsDiffering(bone, brain) > 1000,
+          `the bone preset sends W 2500 L 480 and changes the image (${pixelsDiffering(bone, brain)} pixels)`);
+    const hist = await page.evaluate(() => window.isocastViewer.info.histogram);
+    const perPixel = (hist.max - hist.min) / 1024;
+    const box11 = await page.locator('#image').boundingBox();
+    const c11 = [box11.x + box11.width / 2, box11.y + box11.height / 2];
+    let asked = 0;
+    const countInteractive = (r) => { if (r.url().endsWith('/projections') && /"interactive"/.test(r.postData() || '')) asked++; };
+    page.on('request', countInteractive);
+    v11 = await viewer();
+    await drag(c11, [c11[0] + 60, c11[1] + 30], { button: 'right' });
+    await settle(`s.projections >= ${v11.projections + 1} && s.last.quality === 'still'`, 'the window after a right drag');
+    page.off('request', countInteractive);
+    b11 = (await sent()).body;
+    const dragged = await image('philips-mpr-wl-drag');
+    check(Math.abs(b11.window.width - (2500 + 60 * perPixel)) < 1e-6 && Math.abs(b11.window.center - (480 + 30 * perPixel)) < 1e-6,
+          `a right drag of (60, 30) px sends W ${b11.window.width.toFixed(2)} L ${b11.window.center.toFixed(2)} ` +
+          `(want ${(2500 + 60 * perPixel).toFixed(2)}, ${(480 + 30 * perPixel).toFixed(2)})`);
+    check(asked >= 2 && pixelsDiffering(dragged, bone) > 1000, `the drag sent interactive frames (${asked}) and changed the image`);
+    const wlText = await page.locator('#wl-info').textContent();
+    check(wlText === `W ${b11.window.width.toFixed(0)} L ${b11.window.center.toFixed(0)}`, `the current W/L is shown (${wlText})`);
+    v11 = await viewer();
+    await page.keyboard.down('Control');
+    await drag(c11, [c11[0] - 40, c11[1]]);
+    await page.keyboard.up('Control');
+    await settle(`s.projections >= ${v11.projections + 1}`, 'the window after a Ctrl drag');
+    const b11c = (await sent()).body;
+    check(Math.abs(b11c.window.width - (b11.window.width - 40 * perPixel)) < 1e-6 && b11c.window.center === b11.window.center,
+          `Ctrl + left drag narrows the window (W ${b11c.window.width.toFixed(2)})`);
+    // The image alone (labels and scale bar hidden for the comparison).
+    const overlays = (on) => page.evaluate((v) => { for (const id of ['labels', 'overlay']) document.getElementById(id).style.visibility = v; },
+                                            on ? '' : 'hidden');
+    await overlays(false);
+    const plain = await shotPixels(await page.locator('#image').screenshot());
+    await page.locator('#invert').check();
+    const inverted = await shotPixels(await page.locator('#image').screenshot());
+    await overlays(true);
+    let inv = 0;
+    for (let i = 0; i < plain.data.length; i += 4) if (Math.abs(plain.data[i] + inverted.data[i] - 255) <= 2) ++inv;
+    check(inv > 0.98 * plain.w * plain.h, `invert shows 255 - grey (${inv} of ${plain.w * plain.h} pixels)`);
+    await page.locator('#invert').uncheck();
+
+    // 12. Orientation from the affine: the tilted Philips axial (IOP 1,0,0,
+    // 0,0.9483,-0.3173: rows run anterior and a little superior), its
+    // sagittal, and the scale bar.
+    let l12 = await labels();
+    b11 = (await sent()).body;
+    check(l12.top === 'AS' && l12.bottom === 'PI' && l12.left === 'R' && l12.right === 'L',
+          `the tilted axial is labelled from its affine (${JSON.stringify(l12)})`);
+    check(near(b11.plane.up, [0, -0.9483, 0.3173], 2e-3) && near(b11.plane.normal, [0, 0.3173, 0.9483], 2e-3),
+          `the axial plane is the acquired (tilted) slice (normal ${b11.plane.normal.map((x) => x.toFixed(4))})`);
+    const bar = await page.evaluate(() => window.isocastViewer.scaleBar);
+    check(Math.abs(bar.px * b11.plane.pixel_mm - bar.mm) < 1e-9 && bar.mm <= 0.25 * S * b11.plane.pixel_mm &&
+          /^[125]0*$/.test(String(bar.mm)), `the scale bar is ${bar.mm} mm over ${bar.px.toFixed(1)} pixels of ${b11.plane.pixel_mm.toFixed(3)} mm`);
+    v11 = await viewer();
+    await page.locator('#plane').selectOption('sagittal');
+    await settle(`s.projections >= ${v11.projections + 1}`, 'the Philips sagittal');
+    l12 = await labels();
+    let g12 = await page.evaluate(() => window.isocastViewer.mprGeometry().plane);
+    check(l12.top === 'S' && l12.bottom === 'I' && l12.left === 'A' && l12.right === 'P' && g12.count === 512,
+          `the sagittal is labelled S, I, A, P and has 512 slices (${JSON.stringify(l12)}, ${g12.count})`);
+    await image('philips-sagittal');
+    v11 = await viewer();
+    await page.locator('#plane').selectOption('axial');
+    await settle(`s.projections >= ${v11.projections + 1}`, 'the Philips axial again');
+
+    // 13. MPR navigation: one wheel notch is one slice (2.5 mm stacking at
+    // 18.5 deg: 2.371 mm along the normal), Page Down/Up, pan, zoom.
+    const s0 = (await sent()).body;
+    const g0 = await page.evaluate(() => window.isocastViewer.mprGeometry().plane);
+    const a0 = await image('philips-axial');
+    await page.mouse.move(c11[0], c11[1]);
+    v11 = await viewer();
+    await page.mouse.wheel(0, 100);
+    await settle(`s.projections >= ${v11.projections + 1} && s.last.quality === 'still'`, 'the next slice');
+    const s1 = (await sent()).body;
+    const moved = dot3(sub(s1.plane.point, s0.plane.point), s0.plane.normal);
+    const want = 2.5 * Math.cos(18.5 * Math.PI / 180);
+    check(Math.abs(moved - want) < 2e-3 && near(sub(s1.plane.point, s0.plane.point), s0.plane.normal.map((x) => x * moved), 1e-6),
+          `one wheel notch moves one slice: ${moved.toFixed(4)} mm along the normal (want ${want.toFixed(4)})`);
+    const sliceInfo = await page.locator('#slice-info').textContent();
+    check(sliceInfo.includes(`${g0.index + 2}/54`), `the slice number is shown (${sliceInfo})`);
+    const a1 = await image('philips-axial-next');
+    check(pixelsDiffering(a1, a0) > 100, `the next slice is another image (${pixelsDiffering(a1, a0)} pixels)`);
+    v11 = await viewer();
+    await page.keyboard.press('PageDown');
+    await page.keyboard.press('PageDown');
+    await page.keyboard.press('PageUp');
+    await settle(`s.projections >= ${v11.projections + 1}`, 'Page Down, Down, Up');
+    const gp = await page.evaluate(() => window.isocastViewer.mprGeometry().plane);
+    check(gp.index === g0.index + 2, `Page Down twice and Up once: slice ${gp.index + 1} (from ${g0.index + 2})`);
+    const s2 = (await sent()).body;
+    v11 = await viewer();
+    await drag(c11, [c11[0] + 40, c11[1]], { button: 'middle' });
+    await settle(`s.projections >= ${v11.projections + 1} && s.last.quality === 'still'`, 'the pan');
+    const s3 = (await sent()).body;
+    const right0 = cross3(s2.plane.normal, s2.plane.up);
+    const perCss = S / box11.width;
+    check(Math.abs(dot3(sub(s3.plane.point, s2.plane.point), right0) + 40 * perCss * s2.plane.pixel_mm) < 1e-6,
+          `a middle drag of 40 px pans ${dot3(sub(s3.plane.point, s2.plane.point), right0).toFixed(2)} mm`);
+    v11 = await viewer();
+    await page.keyboard.down('Shift');
+    await page.mouse.wheel(0, -100);
+    await page.keyboard.up('Shift');
+    await settle(`s.projections >= ${v11.projections + 1} && s.last.quality === 'still'`, 'the zoom');
+    const s4 = (await sent()).body;
+    check(Math.abs(s4.plane.pixel_mm * Math.exp(0.2) - s3.plane.pixel_mm) < 1e-9, `Shift + wheel zooms (pixel ${s3.plane.pixel_mm.toFixed(4)} -> ${s4.plane.pixel_mm.toFixed(4)} mm)`);
+
+    // 14. Measurement: a length between two points 100 mm apart in the
+    // plane, within one pixel; the value probe at a pixel as the service holds it.
+    const pA = s4.plane.point.map((x, i) => x - 50 * right0[i]), pB = s4.plane.point.map((x, i) => x + 50 * right0[i]);
+    await drag(await pageAt(...imageOf(s4, pA)), await pageAt(...imageOf(s4, pB)), { steps: 8 });
+    const length = await page.locator('#measure-text').textContent();
+    const mm = Number((length.match(/([\d.]+) mm/) || [])[1]);
+    check(Math.abs(mm - 100) <= s4.plane.pixel_mm, `a 100 mm length measures ${mm} mm (one pixel: ${s4.plane.pixel_mm.toFixed(3)} mm)`);
+    await image('philips-length');
+    await page.screenshot({ path: path.join(artefacts, `${String(++shots).padStart(2, '0')}-philips-length-page.png`) });
+    const px = [Math.floor(S / 2) + 10, Math.floor(S / 2) - 20];
+    await page.evaluate(() => { document.getElementById('readout').textContent = 'value: –'; });
+    await page.mouse.move(...await pageAt(px[0] + 0.5, px[1] + 0.5));
+    await page.waitForFunction((at) => document.getElementById('readout').textContent.startsWith(`value at (${at})`),
+                               px.join(', '), { timeout: 10000 }).catch(() => {});
+    const probe = await page.locator('#readout').textContent();
+    const right4 = cross3(s4.plane.normal, s4.plane.up);
+    const at = s4.plane.point.map((x, i) => x + (px[0] + 0.5 - S / 2) * s4.plane.pixel_mm * right4[i] -
+                                         (px[1] + 0.5 - S / 2) * s4.plane.pixel_mm * s4.plane.up[i]);
+    const truth = await page.evaluate(([id, p]) => fetch(`/v1/volumes/${id}/value?x=${p[0]}&y=${p[1]}&z=${p[2]}`).then((r) => r.json()), [philips, at]);
+    const shownValue = Number((probe.match(/: (-?[\d.]+) HU/) || [])[1]);
+    const shownPoint = (probe.match(/LPS \(([^)]+)\)/) || ['', ''])[1].split(', ').map(Number);
+    check(truth.value !== null && shownValue === Number(truth.value.toFixed(1)) && near(shownPoint, at, 0.051),
+          `the probe shows the HU at the pixel's LPS point (${probe}; service: ${truth.value} at voxel ${truth.index})`);
+    check(truth.value >= -1024 && truth.value <= 3071, `the probed CT value is in the HU range (${truth.value})`);
+
+    // 15. Labels of other acquisitions: the sagittal MR (63 slices along x)
+    // and the CT head from its NRRD header (axial, 113 slices).
+    for (const [folder, item, plane, want3, count] of [
+      ['sag', '#browser-series tr .open', 'sagittal', { top: 'S', bottom: 'I', left: 'A', right: 'P' }, 63],
+      ['cthead', '#browser-folders .volume-file', 'axial', { top: 'A', bottom: 'P', left: 'R', right: 'L' }, 113]]) {
+      await page.locator('#open-study').click();
+      await setInput('#browser-path', folder, 'change');
+      await page.waitForFunction((f) => window.isocastViewer.browser.path === f && window.isocastViewer.browser.listing, folder, { timeout: 20000 });
+      const vv = await viewer();
+      await page.locator(item).first().click();
+      await settle(`s.volume !== '${vv.volume}' && s.info && s.projections >= ${vv.projections + 1}`, 'the ' + folder + ' MPR');
+      v11 = await viewer();
+      await page.locator('#plane').selectOption(plane);
+      await settle(`s.projections >= ${v11.projections}`, 'the ' + folder + ' ' + plane);
+      const l = await labels();
+      const g = await page.evaluate(() => window.isocastViewer.mprGeometry().plane);
+      check(JSON.stringify(l) === JSON.stringify(want3) && g.count === count,
+            `${folder}: the ${plane} view is labelled ${JSON.stringify(l)} with ${g.count} slices`);
+      await image(folder + '-' + plane);
+    }
+
+    // 16. The URL keeps the view: the CT head's axial MPR at another slice
+    // and window, reloaded, asks for the same plane and window.
+    v11 = await viewer();
+    await page.locator('#image').focus();
+    for (let i = 0; i < 3; ++i) await page.keyboard.press('PageUp');
+    await page.locator('#wl-preset').selectOption('soft tissue');
+    await settle(`s.projections >= ${v11.projections + 1}`, 'the CT head at another slice and window');
+    const before = (await sent()).body;
+    await page.reload();
+    await settle('s.info && s.projections >= 1', 'the reloaded view');
+    const after16 = (await sent()).body;
+    check(after16.mode === 'mpr' && JSON.stringify(after16.plane) === JSON.stringify(before.plane) &&
+          JSON.stringify(after16.window) === JSON.stringify(before.window) && after16.volume === before.volume,
+          `a reload restores the MPR view (${after16.volume}, ${JSON.stringify(after16.plane.point)}, W ${after16.window.width})`);
+
+    // 17. Tissue presets in 3D (bone on the Philips CT), the orientation
+    // marker from the camera, a reload restoring the camera.
+    await page.locator('#volume').selectOption(philips);
+    await settle(`s.volume === '${philips}' && s.info && s.info.id === '${philips}'`, 'the Philips CT again');
+    v11 = await viewer();
+    await page.locator('#tissue-preset').selectOption('bone');
+    await settle(`s.mode === '3d' && s.stillRenders >= ${v11.still + 1}`, 'the bone preset');
+    const boneMeta = await page.evaluate(() => fetch(`/v1/renders/${window.isocastViewer.renderId}`).then((r) => r.json()));
+    const bone3d = await image('philips-bone-3d');
+    check(boneMeta.scene.tissues.length === 1 && boneMeta.scene.tissues[0].iso === 300 && covered(bone3d) > 0.05 * S * S,
+          `the bone preset renders iso 300 HU (${covered(bone3d)} pixels)`);
+    let marker = await page.evaluate(() => window.isocastViewer.marker);
+    check(near(marker.L, [1, 0], 1e-9) && near(marker.S, [0, -1], 1e-9) && near(marker.P, [0, 0], 1e-9),
+          `the front view's marker: L right, S up, P into the screen (${JSON.stringify(marker)})`);
+    const b17 = await page.locator('#image').boundingBox();
+    v11 = await viewer();
+    await drag([b17.x + b17.width / 2, b17.y + b17.height / 2], [b17.x + b17.width / 2 + 80, b17.y + b17.height / 2 + 20]);
+    await settle(`s.stillRenders >= ${v11.still + 1}`, 'the rotated bone');
+    const cam = (await sent()).body.camera;
+    const fwd = sub(cam.look_at, cam.position), rightC = cross3(fwd, cam.up), upC = cross3(rightC, fwd);
+    const unit = (a) => a.map((x) => x / Math.hypot(...a));
+    marker = await page.evaluate(() => window.isocastViewer.marker);
+    check(near(marker.L, [unit(rightC)[0], -unit(upC)[0]], 1e-9) && near(marker.S, [unit(rightC)[2], -unit(upC)[2]], 1e-9),
+          `the marker follows the rendered camera (L ${marker.L.map((x) => x.toFixed(2))})`);
+    await page.reload();
+    await settle('s.info && s.stillRenders >= 1', 'the reloaded 3D view');
+    const cam2 = (await sent()).body.camera;
+    check(JSON.stringify(cam2) === JSON.stringify(cam), 'a reload restores the camera');
+    await image('philips-bone-reloaded');
+
+    // 18. Help (?), the developer counters behind their toggle.
+    check(await page.locator('#help').isHidden() && await page.locator('#metrics-panel').isHidden(),
+          'help and developer counters start hidden');
+    await page.locator('#image').focus();
+    await page.keyboard.press('?');
+    const helpText = await page.locator('#help').isVisible() ? await page.locator('#help').textContent() : '';
+    check(/Page Up\/Down/.test(helpText) && /right drag/.test(helpText), 'the help lists the shortcuts');
+    await page.screenshot({ path: path.join(artefacts, `${String(++shots).padStart(2, '0')}-help.png`) });
+    await page.keyboard.press('Escape');
+    check(await page.locator('#help').isHidden(), 'Escape closes the help');
+    await page.locator('#dev').check();
+    await page.waitForFunction(() => /renders \d+/.test(document.getElementById('metrics').textContent), null, { timeout: 10000 }).catch(() => {});
+    check(/renders \d+/.test(await page.locator('#metrics').textContent()), 'the dev toggle shows the counters');
+
+    // 19. Without #size the image fills its place at devicePixelRatio 2.
+    const cdp = await page.context().newCDPSession(page);
+    await cdp.send('Emulation.setDeviceMetricsOverride', { width: 1000, height: 760, deviceScaleFactor: 2, mobile: false });
+    const fitted = server.url + '#' + new URLSearchParams(new URL(page.url()).hash.slice(1)).toString().replace(/(^|&)size=\d+/, '');
+    await page.goto('about:blank');
+    await page.goto(fitted);
+    await settle('s.info && s.stillRenders >= 1', 'the view at devicePixelRatio 2');
+    const css = await page.evaluate(() => document.getElementById('image').getBoundingClientRect().width);
+    const w19 = (await sent()).body.width;
+    const hiDpi = await image('philips-dpr2');
+    check(css > 300 && w19 === Math.round(css * 2) && hiDpi.w === w19,
+          `the render is ${w19} pixels for ${css} CSS pixels at devicePixelRatio 2 (image ${hiDpi.w})`);
+    await page.screenshot({ path: path.join(artefacts, `${String(++shots).padStart(2, '0')}-viewer-page.png`) });
+    await cdp.send('Emulation.clearDeviceMetricsOverride');
+    v = await viewer();
+    check(v.errors.length === 0, 'the real studies raised no unexpected error ' + JSON.stringify(v.errors));
+    check(failedRequests.length === 0, 'no unexpected failed requests ' + JSON.stringify(failedRequests));
+  }
 } catch (e) {
   check(false, 'browser session: ' + e.message);
 } finally {
   if (context) await context.close().catch(() => {});
   server.proc.kill('SIGTERM');
   fs.rmSync(userDir, { recursive: true, force: true });
+  fs.rmSync(dataDir, { recursive: true, force: true });
 }
 console.log(`${passed} passed, ${failed} failed`);
 process.exit(failed === 0 && passed > 0 ? 0 : 1);

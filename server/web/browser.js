@@ -1,0 +1,135 @@
+// isocast viewer: the study browser. The data folder's series through
+// GET /v1/series?path= (headers only: description, modality, SeriesNumber,
+// dims, problems; subfolders and NIfTI/NRRD files to navigate), opened with
+// POST /v1/volumes {"path", "series"}; the recently opened ones (their
+// POST bodies) kept in localStorage.
+import { apiJson } from './api.js';
+
+const RECENT_KEY = 'isocast.recent';
+const $ = (id) => document.getElementById(id);
+
+export function recent() {
+  try {
+    const list = JSON.parse(localStorage.getItem(RECENT_KEY) || '[]');
+    return Array.isArray(list) ? list : [];
+  } catch (_) {
+    return [];
+  }
+}
+
+function remember(entry) {
+  const list = recent().filter((r) => r.id !== entry.id).slice(0, 7);
+  list.unshift(entry);
+  try { localStorage.setItem(RECENT_KEY, JSON.stringify(list)); } catch (_) { /* private mode: no list */ }
+}
+
+// A series' label: "201 STEREOTAXIS (CT)".
+export function seriesLabel(s) {
+  return [s.number === null || s.number === undefined ? '' : String(s.number), s.description || '(no description)',
+          s.modality ? `(${s.modality})` : ''].filter(Boolean).join(' ');
+}
+
+const joinPath = (dir, name) => (dir === '.' || dir === '' ? name : dir + '/' + name);
+
+// hooks: open(body, label) -> Promise (adds and shows the volume), fail(err).
+export function setupBrowser(hooks) {
+  const state = { path: '.', listing: null, listings: 0 };
+  const panel = $('browser');
+
+  async function list(path) {
+    $('browser-path').value = path;
+    $('browser-series').innerHTML = '';
+    $('browser-folders').innerHTML = '';
+    state.listing = null;
+    try {
+      const answer = await apiJson('/series?path=' + encodeURIComponent(path));
+      state.path = path;
+      state.listing = answer;
+      state.listings++;
+      draw(answer);
+    } catch (err) {
+      $('browser-note').textContent = '';
+      hooks.fail(err);
+    }
+  }
+
+  function item(ul, text, cls, onClick) {
+    const li = document.createElement('li');
+    const b = document.createElement('button');
+    b.type = 'button';
+    b.className = cls;
+    b.textContent = text;
+    b.addEventListener('click', onClick);
+    li.appendChild(b);
+    ul.appendChild(li);
+    return b;
+  }
+
+  function draw(answer) {
+    const folders = $('browser-folders');
+    if (state.path !== '.') {
+      const up = state.path.split('/').slice(0, -1).join('/') || '.';
+      item(folders, '⬑ ..', 'folder up', () => list(up));
+    }
+    for (const f of answer.folders || []) item(folders, '📁 ' + f, 'folder', () => list(joinPath(state.path, f)));
+    for (const f of answer.volume_files || []) {
+      const rel = joinPath(state.path, f);
+      item(folders, '▶ ' + f, 'volume-file', () => open({ path: rel }, f));
+    }
+    const body = $('browser-series');
+    for (const s of answer.series) {
+      const tr = document.createElement('tr');
+      tr.className = 'series' + (s.problems.length ? ' problem' : '');
+      const cells = [s.number === null ? '' : s.number, s.description || '(none)', s.modality || '',
+                     s.dims.join('×'), s.files];
+      for (const c of cells) {
+        const td = document.createElement('td');
+        td.textContent = String(c);
+        tr.appendChild(td);
+      }
+      const notes = document.createElement('td');
+      notes.className = 'notes';
+      notes.textContent = [...s.problems.map((p) => '⚠ ' + p), ...s.warnings].join('\n');
+      tr.appendChild(notes);
+      const act = document.createElement('td');
+      const b = document.createElement('button');
+      b.type = 'button';
+      b.className = 'open';
+      b.textContent = 'open';
+      const request = { path: state.path };
+      if (s.uid) request.series = s.uid;
+      b.addEventListener('click', () => open(request, seriesLabel(s)));
+      act.appendChild(b);
+      tr.appendChild(act);
+      body.appendChild(tr);
+    }
+    $('browser-note').textContent = answer.series.length ? `${answer.series.length} series in ${state.path}`
+      : `no DICOM series in ${state.path}`;
+  }
+
+  function drawRecent() {
+    const ul = $('recent');
+    ul.innerHTML = '';
+    for (const r of recent()) item(ul, r.label, 'recent', () => open(r.body, r.label));
+  }
+
+  async function open(body, label) {
+    try {
+      const summary = await apiJson('/volumes', { method: 'POST', json: body });
+      remember({ id: summary.id, label, body });
+      drawRecent();
+      panel.hidden = true;
+      await hooks.open(summary.id, label, body);
+    } catch (err) {
+      hooks.fail(err);
+    }
+  }
+
+  $('open-study').addEventListener('click', () => {
+    panel.hidden = !panel.hidden;
+    if (!panel.hidden) { drawRecent(); list(state.path); }
+  });
+  $('browser-close').addEventListener('click', () => { panel.hidden = true; });
+  $('browser-path').addEventListener('change', (e) => list(e.target.value.trim() || '.'));
+  return { state, list, open, show: () => { panel.hidden = false; drawRecent(); return list(state.path); } };
+}

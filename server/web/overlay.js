@@ -1,0 +1,49 @@
+// isocast viewer: the overlay canvas over the image (device pixels):
+// lengths measured in MPR, the scale bar, the 3D orientation marker.
+
+const COLOURS = { L: '#f55', P: '#5d5', S: '#59f' };
+
+// o: {mode, scale (canvas pixels per image pixel), size, lines: [{from, to, mm}]
+// in image pixels, scaleBar: {mm, px} in image pixels, marker: {L, P, S}: the
+// screen direction (x right, y down) of each LPS axis}.
+export function drawOverlay(canvas, o) {
+  const ctx = canvas.getContext('2d');
+  ctx.clearRect(0, 0, canvas.width, canvas.height);
+  const k = o.scale, dpr = window.devicePixelRatio || 1;
+  ctx.font = `${Math.round(12 * dpr)}px system-ui, sans-serif`;
+  ctx.lineWidth = Math.max(1, dpr);
+  for (const l of o.lines || []) {
+    ctx.strokeStyle = '#ff0';
+    ctx.fillStyle = '#ff0';
+    ctx.beginPath();
+    ctx.moveTo(l.from[0] * k, l.from[1] * k);
+    ctx.lineTo(l.to[0] * k, l.to[1] * k);
+    ctx.stroke();
+    for (const p of [l.from, l.to]) ctx.fillRect(p[0] * k - 2 * dpr, p[1] * k - 2 * dpr, 4 * dpr, 4 * dpr);
+    ctx.fillText(`${l.mm.toFixed(1)} mm`, l.to[0] * k + 6 * dpr, l.to[1] * k - 6 * dpr);
+  }
+  if (o.scaleBar) {
+    const len = o.scaleBar.px * k, x1 = canvas.width - 12 * dpr, y = canvas.height - 14 * dpr;
+    ctx.strokeStyle = '#fff';
+    ctx.fillStyle = '#fff';
+    ctx.beginPath();
+    ctx.moveTo(x1 - len, y - 4 * dpr); ctx.lineTo(x1 - len, y); ctx.lineTo(x1, y); ctx.lineTo(x1, y - 4 * dpr);
+    ctx.stroke();
+    const text = `${o.scaleBar.mm} mm`;
+    ctx.fillText(text, x1 - len / 2 - ctx.measureText(text).width / 2, y - 6 * dpr);
+  }
+  if (o.marker) {
+    // Axes from a centre near the lower left corner, each LPS axis's end labelled.
+    const r = 28 * dpr, cx = 14 * dpr + r, cy = canvas.height - 14 * dpr - r;
+    for (const name of ['L', 'P', 'S']) {
+      const [dx, dy] = o.marker[name];
+      ctx.strokeStyle = COLOURS[name];
+      ctx.fillStyle = COLOURS[name];
+      ctx.beginPath();
+      ctx.moveTo(cx, cy);
+      ctx.lineTo(cx + dx * r, cy + dy * r);
+      ctx.stroke();
+      ctx.fillText(name, cx + dx * (r + 8 * dpr) - 4 * dpr, cy + dy * (r + 8 * dpr) + 4 * dpr);
+    }
+  }
+}
