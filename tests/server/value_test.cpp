@@ -1,0 +1,87 @@
+// The routes the viewer's study browser and value probe use (issue 16):
+// GET /v1/volumes/{id}/value (the sample nearest an LPS point) and the
+// "folders" and "volume_files" of GET /v1/series.
+#include <gtest/gtest.h>
+#include <httplib.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <string>
+
+#include "render/grid.h"
+#include "samples/phantoms.h"
+#include "tests/common/testing.h"
+#include "tests/server/running.h"
+
+namespace isocast::server {
+namespace {
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+class ValueTest : public PhantomServerTest {};
+
+std::string query(const Vec3& p) {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "?x=%.17g&y=%.17g&z=%.17g", p.x, p.y, p.z);
+  return buf;
+}
+
+TEST_F(ValueTest, AnswersTheNearestSampleAndItsIndex) {
+  const Grid grid = Grid::from_volume(make_phantom("cone"));
+  // Voxel centres and points up to 0.45 voxel off them (in index space, so
+  // the nearest sample is known whatever the affine).
+  const int picks[][3] = {{16, 16, 16}, {0, 0, 0}, {31, 31, 31}, {10, 20, 5}, {16, 3, 28}};
+  for (const auto& p : picks)
+    for (const Vec3 off : {Vec3{0, 0, 0}, Vec3{0.45, -0.45, 0.3}, Vec3{-0.3, 0.45, -0.45}}) {
+      const Vec3 world = grid.to_world.transform_point(Vec3{p[0] + off.x, p[1] + off.y, p[2] + off.z});
+      auto r = running->client->Get(("/v1/volumes/cone/value" + query(world)).c_str());
+      ASSERT_TRUE(r);
+      ASSERT_EQ(r->status, 200) << r->body;
+      const json j = json::parse(r->body);
+      EXPECT_EQ(j["index"], json({p[0], p[1], p[2]})) << r->body;
+      EXPECT_EQ(j["value"].get<float>(), grid.at(p[0], p[1], p[2])) << r->body;
+    }
+}
+
+TEST_F(ValueTest, OutsideTheGridIsNullAndABadQueryNamesItsField) {
+  const Grid grid = Grid::from_volume(make_phantom("cone"));
+  const Vec3 outside = grid.to_world.transform_point(Vec3{-0.6, 16, 16});
+  auto r = running->client->Get(("/v1/volumes/cone/value" + query(outside)).c_str());
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 200);
+  EXPECT_EQ(json::parse(r->body), json({{"point", {outside.x, outside.y, outside.z}}, {"index", nullptr}, {"value", nullptr}}));
+  for (const auto& [q, field] : std::vector<std::pair<std::string, std::string>>{
+           {"?x=1&y=2", "z"}, {"?x=1&y=abc&z=3", "y"}, {"?x=nan&y=2&z=3", "x"}, {"?x=1&y=2&z=3&w=4", "w"}}) {
+    auto bad = running->client->Get(("/v1/volumes/cone/value" + q).c_str());
+    ASSERT_TRUE(bad);
+    EXPECT_EQ(bad->status, 400) << q;
+    EXPECT_EQ(json::parse(bad->body)["field"], field) << q << ": " << bad->body;
+  }
+  auto unknown = running->client->Get("/v1/volumes/no-such/value?x=0&y=0&z=0");
+  ASSERT_TRUE(unknown);
+  EXPECT_EQ(unknown->status, 404);
+}
+
+TEST(SeriesFolders, ListsSubfoldersAndVolumeFilesByName) {
+  const fs::path data = testing::scratch_dir("series_folders");
+  for (const char* d : {"b", "a", ".hidden", "a/deeper"}) fs::create_directories(data / d);
+  for (const char* f : {"x.nii.gz", "y.txt", "c.nhdr", "a/z.nrrd", ".h.nii"}) std::ofstream(data / f) << "not a volume";
+  ServerConfig c = test_config();
+  c.phantoms = false;
+  c.data = data;
+  Running run(c);
+  auto r = run.client->Get("/v1/series?path=.");
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const json j = json::parse(r->body);
+  EXPECT_EQ(j["folders"], json({"a", "b"}));
+  EXPECT_EQ(j["volume_files"], json({"c.nhdr", "x.nii.gz"}));
+  auto sub = run.client->Get("/v1/series?path=a");
+  ASSERT_TRUE(sub);
+  EXPECT_EQ(json::parse(sub->body)["folders"], json({"deeper"}));
+  EXPECT_EQ(json::parse(sub->body)["volume_files"], json({"z.nrrd"}));
+}
+
+}  // namespace
+}  // namespace isocast::server
