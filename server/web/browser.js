@@ -34,6 +34,7 @@ const joinPath = (dir, name) => (dir === '.' || dir === '' ? name : dir + '/' + 
 // hooks: open(body, label) -> Promise (adds and shows the volume), fail(err).
 export function setupBrowser(hooks) {
   const state = { path: '.', listing: null, listings: 0 };
+  let asked = 0;  // latest wins: an older listing answering late is dropped
   const panel = $('browser');
 
   async function list(path) {
@@ -41,13 +42,16 @@ export function setupBrowser(hooks) {
     $('browser-series').innerHTML = '';
     $('browser-folders').innerHTML = '';
     state.listing = null;
+    const mine = ++asked;
     try {
       const answer = await apiJson('/series?path=' + encodeURIComponent(path));
+      if (mine !== asked) return;
       state.path = path;
       state.listing = answer;
       state.listings++;
       draw(answer);
     } catch (err) {
+      if (mine !== asked) return;
       $('browser-note').textContent = '';
       hooks.fail(err);
     }

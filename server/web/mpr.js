@@ -62,8 +62,9 @@ export function slicePlane(info, view, index) {
     rw = Math.max(rw, Math.abs(dot(p, right)));
     uh = Math.max(uh, Math.abs(dot(p, up)));
   }
+  // location: the LPS coordinate of the view's axis (x sagittal, y coronal, z axial), as scanners label slices.
   return { axis: k, index: i, count, normal, up, right, centre, step: Math.abs(dot(cols[k], normal)),
-           position: dot(centre, normal), halfWidth: rw, halfHeight: uh };
+           position: dot(centre, normal), location: dot(centre, v.axis), halfWidth: rw, halfHeight: uh };
 }
 
 // Pixel (px, py) of a width x height image of the plane centred at `point`

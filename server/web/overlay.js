@@ -3,7 +3,8 @@
 
 const COLOURS = { L: '#f55', P: '#5d5', S: '#59f' };
 
-// o: {mode, scale (canvas pixels per image pixel), size, lines: [{from, to, mm}]
+// o: {mode, scale (canvas pixels per image pixel), size, cross: [u, v] (the
+// linked crosshair), lines: [{from, to, mm}]
 // in image pixels, scaleBar: {mm, px} in image pixels, marker: {L, P, S}: the
 // screen direction (x right, y down) of each LPS axis}.
 export function drawOverlay(canvas, o) {
@@ -21,6 +22,13 @@ export function drawOverlay(canvas, o) {
     ctx.stroke();
     for (const p of [l.from, l.to]) ctx.fillRect(p[0] * k - 2 * dpr, p[1] * k - 2 * dpr, 4 * dpr, 4 * dpr);
     ctx.fillText(`${l.mm.toFixed(1)} mm`, l.to[0] * k + 6 * dpr, l.to[1] * k - 6 * dpr);
+  }
+  if (o.cross) {
+    ctx.strokeStyle = '#0ff';
+    ctx.beginPath();
+    ctx.moveTo(o.cross[0] * k, 0); ctx.lineTo(o.cross[0] * k, canvas.height);
+    ctx.moveTo(0, o.cross[1] * k); ctx.lineTo(canvas.width, o.cross[1] * k);
+    ctx.stroke();
   }
   if (o.scaleBar) {
     const len = o.scaleBar.px * k, x1 = canvas.width - 12 * dpr, y = canvas.height - 14 * dpr;

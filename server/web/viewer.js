@@ -44,6 +44,8 @@ const state = window.isocastViewer = {
   light: { head: true, az: 0, el: 0 },
   mpr: { plane: 'axial', slices: {}, zoom: 1, pan: [0, 0] },
   invert: false, measurements: [], probe: null, scaleBar: null, marker: null, labels: null,
+  cross: null, crossAt: null,  // the linked crosshair: an LPS point, and where it shows in the MPR image
+  slab: 0,  // MIP/MinIP/CVP slab thickness as a fraction of the box diagonal (0: the whole volume)
   sent: null,  // the last projection or render body sent (the tests read it)
   window: { center: 0, width: 1 }, threshold: 0,
   renderId: null, renderedCamera: null, renderedLook: null, lookDirty: false,
@@ -112,7 +114,8 @@ async function loadVolumes() {
   for (const v of list) {
     const o = document.createElement('option');
     o.value = v.id;
-    o.textContent = v.name + (v.source && v.source !== 'phantom' ? ` (${v.source})` : '');
+    const r = recent().find((x) => x.id === v.id);
+    o.textContent = r ? r.label : v.name + (v.source && v.source !== 'phantom' ? ` (${v.source})` : '');
     select.appendChild(o);
   }
   const wanted = restore && restore.volume;
@@ -195,6 +198,9 @@ function resetForVolume(info) {
   state.mpr = { plane: 'axial', slices: {}, zoom: 1, pan: [0, 0] };
   for (const v of ['axial', 'coronal', 'sagittal']) state.mpr.slices[v] = Math.floor(slicePlane(info, v, 0).count / 2);
   state.measurements = [];
+  state.cross = null;
+  state.endo.on = false;  // a new volume opens in the orbit view
+  $('endoscopy').checked = false;
   state.endo.position = state.frame.centre.slice();
   fillPresets(info);
   resetView();
@@ -383,6 +389,12 @@ function projectionBody(quality) {
   } else {
     body.camera = camera();
     if (state.mode === 'cvp') body.threshold = state.threshold;
+    if (state.slab > 0) {
+      // A slab of that thickness around the box's centre, in mm along the rays.
+      const d = dot(add(state.frame.centre, scale(body.camera.position, -1)), cameraBasis(body.camera).forward);
+      const t = state.slab * state.frame.extent;
+      body.slab = { near: Math.max(0, d - t / 2), far: d + t / 2 };
+    }
   }
   return body;
 }
@@ -600,6 +612,8 @@ function syncControls() {
   for (const b of document.querySelectorAll('#modes button'))
     b.classList.toggle('active', b.dataset.mode === state.mode);
   $('metrics-panel').hidden = !$('dev').checked;
+  $('slab').value = state.slab;
+  $('slab-text').textContent = state.slab > 0 && state.frame ? ` ${(state.slab * state.frame.extent).toFixed(0)} mm` : ' whole';
 }
 
 function setMode(mode) {
@@ -624,6 +638,21 @@ function moveSlice(steps, quality = 'still') {
   state.measurements = [];
   syncControls();
   if (quality === 'still') refresh('still'); else interactive();
+}
+
+// A view chosen: with a crosshair point, the slice through it (the views
+// are linked by that point).
+function chooseView(view) {
+  state.mpr.plane = view;
+  state.mpr.pan = [0, 0];
+  state.measurements = [];
+  if (state.cross) {
+    const p0 = slicePlane(state.info, view, 0), p1 = slicePlane(state.info, view, 1);
+    const along = p1.position - p0.position;
+    if (Math.abs(along) > 1e-9) state.mpr.slices[view] = Math.round((dot(state.cross, p0.normal) - p0.position) / along);
+  }
+  syncControls();
+  refresh('still');
 }
 
 function zoomMpr(factor) {
@@ -657,7 +686,9 @@ function setupPanels() {
   $('endoscopy').addEventListener('change', (e) => setEndoscopy(e.target.checked));
   $('fov').addEventListener('input', (e) => { state.endo.fov = Number(e.target.value); syncControls(); if (state.endo.on) interactive(); });
   // Projections.
-  $('plane').addEventListener('change', (e) => { state.mpr.plane = e.target.value; state.mpr.pan = [0, 0]; state.measurements = []; syncControls(); refresh('still'); });
+  $('plane').addEventListener('change', (e) => chooseView(e.target.value));
+  $('slab').addEventListener('change', (e) => { state.slab = Number(e.target.value); syncControls(); refresh('still'); });
+  $('slab').addEventListener('input', (e) => { state.slab = Number(e.target.value); syncControls(); interactive(); });
   $('slice').addEventListener('input', (e) => { moveSlice(Number(e.target.value) - mprGeometry().plane.index, 'interactive'); });
   $('slice').addEventListener('change', (e) => {
     state.mpr.slices[state.mpr.plane] = Number(e.target.value); state.measurements = []; syncControls(); refresh('still');
@@ -752,7 +783,7 @@ function setupKeys() {
       if (e.key === '+' || e.key === '=') { zoomMpr(1.25); return; }
       if (e.key === '-') { zoomMpr(0.8); return; }
       const view = { a: 'axial', c: 'coronal', s: 'sagittal' }[e.key];
-      if (view) { state.mpr.plane = view; state.mpr.pan = [0, 0]; state.measurements = []; syncControls(); refresh('still'); }
+      if (view) chooseView(view);
       return;
     }
     if (!state.endo.on) return;
@@ -855,11 +886,14 @@ function setupImage() {
   });
   const release = () => {
     if (!drag) return;
-    const { kind, moved, line } = drag;
+    const { kind, moved, line, start, g } = drag;
     drag = null;
     state.measuring = null;
     img.classList.remove('dragging');
-    if (!moved) return;  // a click, not a drag
+    if (!moved) {  // a click, not a drag: in MPR it places the crosshair
+      if (kind === 'length' && g) { state.cross = mprWorld(g, ...start); drawOverlays(); writeView(viewForUrl()); }
+      return;
+    }
     if (kind === 'light') lookChanged('still');
     else if (kind === 'length') {
       if (line) state.measurements.push(line);
@@ -978,12 +1012,22 @@ function drawOverlays() {
     const g = mprGeometry();
     state.labels = sideLabels(g.plane);
     for (const side of ['left', 'right', 'top', 'bottom']) $('label-' + side).textContent = state.labels[side];
-    $('slice-info').textContent = `${state.mpr.plane} ${g.plane.index + 1}/${g.plane.count}, ` +
-      `${g.plane.position.toFixed(1)} mm (step ${g.plane.step.toFixed(2)} mm)`;
+    const coord = { axial: 'z', coronal: 'y', sagittal: 'x' }[state.mpr.plane];
+    $('slice-info').textContent = `${g.plane.index + 1}/${g.plane.count} · ${coord} ${g.plane.location.toFixed(1)} mm`;
+    $('slice-info').title = `${state.mpr.plane} slice ${g.plane.index + 1} of ${g.plane.count}, ` +
+      `${g.plane.position.toFixed(1)} mm along the normal, ${g.plane.step.toFixed(3)} mm apart`;
     $('wl-info').textContent = `W ${state.window.width.toFixed(0)} L ${state.window.center.toFixed(0)}`;
     const mm = niceLength(0.25 * SIZE * g.pixelMm);
     state.scaleBar = { mm, px: mm / g.pixelMm, pixelMm: g.pixelMm };
     o.lines = state.measurements.concat(state.measuring ? [state.measuring] : []);
+    // The crosshair where its point lies on this slice (within half a step).
+    state.crossAt = null;
+    if (state.cross) {
+      const d = add(state.cross, scale(g.point, -1));
+      if (Math.abs(dot(d, g.plane.normal)) <= g.plane.step / 2 + 1e-6)
+        state.crossAt = [SIZE / 2 + dot(d, g.plane.right) / g.pixelMm, SIZE / 2 - dot(d, g.plane.up) / g.pixelMm];
+    }
+    o.cross = state.crossAt;
   } else if (state.info && state.mode === '3d') {
     const cam = camera();
     const b = cameraBasis(cam);
@@ -1016,7 +1060,7 @@ function viewForUrl() {
     volume: state.volume, source: state.source, mode: state.mode,
     view: state.view, endo: state.endo.on ? state.endo : null,
     tissues: state.tissues, window: state.window, invert: state.invert,
-    mpr: state.mpr, threshold: state.threshold,
+    mpr: state.mpr, threshold: state.threshold, cross: state.cross, slab: state.slab,
   };
 }
 
@@ -1028,6 +1072,8 @@ function applyView(v) {
   if (typeof v.invert === 'boolean') state.invert = v.invert;
   if (v.mpr && v.mpr.slices) Object.assign(state.mpr, v.mpr);
   if (Number.isFinite(v.threshold)) state.threshold = v.threshold;
+  if (Array.isArray(v.cross) && v.cross.length === 3) state.cross = v.cross;
+  if (Number.isFinite(v.slab)) state.slab = v.slab;
   if (v.endo) { Object.assign(state.endo, v.endo); $('endoscopy').checked = state.endo.on; }
   if (v.window) $('wl-preset').value = '';
 }

@@ -43,6 +43,7 @@ try {
 } catch (e) {
   die('playwright-core is not installed: run scripts/setup.sh (npm ci in tests/browser): ' + e.message);
 }
+fs.rmSync(artefacts, { recursive: true, force: true });  // this run's screenshots only
 fs.mkdirSync(artefacts, { recursive: true });
 
 // The service's data folder, in a temporary folder, copied from the real
@@ -726,6 +727,34 @@ try {
           `the probe shows the HU at the pixel's LPS point (${probe}; service: ${truth.value} at voxel ${truth.index})`);
     check(truth.value >= -1024 && truth.value <= 3071, `the probed CT value is in the HU range (${truth.value})`);
 
+    // Linked crosshair: a click places it; the sagittal then shows the slice
+    // through that point (within half its step) with the crosshair on it.
+    const cpx = [S / 2 + 30.5, S / 2 - 10.5];
+    await page.mouse.click(...await pageAt(...cpx));
+    const cross = await page.evaluate(() => window.isocastViewer.cross);
+    const cross0 = s4.plane.point.map((x, i) => x + (cpx[0] - S / 2) * s4.plane.pixel_mm * right4[i] - (cpx[1] - S / 2) * s4.plane.pixel_mm * s4.plane.up[i]);
+    check(cross && near(cross, cross0, 1e-6), `a click puts the crosshair at its LPS point (${cross && cross.map((x) => x.toFixed(1))})`);
+    let v14 = await viewer();
+    await page.keyboard.press('s');
+    await settle(`s.projections >= ${v14.projections + 1} && s.mpr.plane === 'sagittal'`, 'the sagittal through the crosshair');
+    const sag = (await sent()).body;
+    const sagStep = await page.evaluate(() => window.isocastViewer.mprGeometry().plane.step);
+    const off = dot3(sub(cross, sag.plane.point), sag.plane.normal);
+    const crossAt = await page.evaluate(() => window.isocastViewer.crossAt);
+    check(Math.abs(off) <= sagStep / 2 + 1e-6 && crossAt && near(crossAt, imageOf(sag, cross), 1e-6),
+          `the sagittal slice passes ${off.toFixed(3)} mm from the point (step ${sagStep.toFixed(3)} mm), the crosshair at (${crossAt && crossAt.map((x) => x.toFixed(1))})`);
+    const cyan = await page.evaluate((u) => {
+      const c = document.getElementById('overlay');
+      const k = c.width / window.isocastViewer.mprGeometry().size;
+      const d = c.getContext('2d').getImageData(Math.floor(u * k), Math.floor(c.height * 0.3), 1, 1).data;
+      return d[0] < 80 && d[1] > 200 && d[2] > 200;
+    }, crossAt ? crossAt[0] : 0);
+    check(cyan, 'the crosshair is drawn on the overlay');
+    await image('philips-sagittal-crosshair');
+    v14 = await viewer();
+    await page.keyboard.press('a');
+    await settle(`s.projections >= ${v14.projections + 1} && s.mpr.plane === 'axial'`, 'back to the axial through the crosshair');
+
     // 15. Labels of other acquisitions: the sagittal MR (63 slices along x)
     // and the CT head from its NRRD header (axial, 113 slices).
     for (const [folder, item, plane, want3, count] of [
@@ -791,6 +820,24 @@ try {
     const cam2 = (await sent()).body.camera;
     check(JSON.stringify(cam2) === JSON.stringify(cam), 'a reload restores the camera');
     await image('philips-bone-reloaded');
+
+    // A MIP slab: its thickness sent as near/far around the centre, another image.
+    v11 = await viewer();
+    await page.locator('#modes button[data-mode="mip"]').click();
+    await settle(`s.projections >= ${v11.projections + 1} && s.mode === 'mip'`, 'the Philips MIP');
+    const fullMip = await image('philips-mip');
+    v11 = await viewer();
+    await setInput('#slab', 0.1, 'change');
+    await settle(`s.projections >= ${v11.projections + 1}`, 'the MIP slab');
+    const slabBody = (await sent()).body;
+    const extent = await page.evaluate(() => window.isocastViewer.frame.extent);
+    const slabMip = await image('philips-mip-slab');
+    check(slabBody.slab && Math.abs(slabBody.slab.far - slabBody.slab.near - 0.1 * extent) < 1e-6 && pixelsDiffering(slabMip, fullMip) > 1000,
+          `a slab of ${(0.1 * extent).toFixed(1)} mm is sent and changes the MIP (${pixelsDiffering(slabMip, fullMip)} pixels)`);
+    await setInput('#slab', 0, 'change');
+    v11 = await viewer();
+    await page.locator('#modes button[data-mode="3d"]').click();
+    await settle(`s.mode === '3d' && s.stillRenders >= ${v11.still + 1}`, 'back to 3D');
 
     // 18. Help (?), the developer counters behind their toggle.
     check(await page.locator('#help').isHidden() && await page.locator('#metrics-panel').isHidden(),
