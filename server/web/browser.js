@@ -129,6 +129,73 @@ export function setupBrowser(hooks) {
     }
   }
 
+  // The PACS: QIDO-RS studies through GET /v1/studies, a study's series
+  // through GET /v1/studies/{study}/series, opened by WADO-RS.
+  async function searchStudies() {
+    const q = new URLSearchParams();
+    for (const [id, key] of [['pacs-patient', 'PatientID'], ['pacs-date', 'StudyDate']])
+      if ($(id).value.trim()) q.set(key, $(id).value.trim());
+    const table = $('pacs-studies');
+    table.innerHTML = '';
+    try {
+      const answer = await apiJson('/studies' + (q.toString() ? '?' + q : ''));
+      for (const st of answer.studies) {
+        const tr = row(table, 'study', [st.patient_name || '', st.patient_id || '', st.date || '', st.description || '',
+                                        (st.modalities || []).join(' '), `${st.series ?? '?'} series`]);
+        button(tr, 'series', 'series', () => studySeries(st, tr));
+      }
+      if (!answer.studies.length) row(table, 'none', ['no study matches']);
+    } catch (err) {
+      hooks.fail(err);
+    }
+  }
+
+  async function studySeries(st, after) {
+    try {
+      const answer = await apiJson('/studies/' + encodeURIComponent(st.study) + '/series');
+      let at = after;
+      for (const se of answer.series) {
+        const tr = document.createElement('tr');
+        tr.className = 'pacs-series';
+        for (const c of ['', se.number ?? '', se.description || '(none)', se.modality || '', `${se.instances ?? '?'} images`]) {
+          const td = document.createElement('td');
+          td.textContent = String(c);
+          tr.appendChild(td);
+        }
+        at.after(tr);
+        at = tr;
+        const label = `${st.patient_name || st.patient_id || 'PACS'}: ${seriesLabel(se)}`;
+        button(tr, 'open', 'open', () => open({ dicomweb: { study: st.study, series: se.uid } }, label));
+      }
+    } catch (err) {
+      hooks.fail(err);
+    }
+  }
+
+  function row(table, cls, cells) {
+    const tr = document.createElement('tr');
+    tr.className = cls;
+    for (const c of cells) {
+      const td = document.createElement('td');
+      td.textContent = String(c);
+      tr.appendChild(td);
+    }
+    table.appendChild(tr);
+    return tr;
+  }
+
+  function button(tr, cls, text, onClick) {
+    const td = document.createElement('td');
+    const b = document.createElement('button');
+    b.type = 'button';
+    b.className = cls;
+    b.textContent = text;
+    b.addEventListener('click', onClick);
+    td.appendChild(b);
+    tr.appendChild(td);
+  }
+
+  $('pacs-search').addEventListener('click', searchStudies);
   $('open-study').addEventListener('click', () => {
     panel.hidden = !panel.hidden;
     if (!panel.hidden) { drawRecent(); list(state.path); }

@@ -983,7 +983,8 @@ async function pumpDepth() {
   try {
     const d = await apiJson(`${volumePath()}/renders/${id}/depth?x=${x}&y=${y}`);
     $('readout').textContent = d.depth_mm === null ? `depth at (${x}, ${y}): no surface`
-      : `depth at (${x}, ${y}): ${d.depth_mm.toFixed(2)} mm, tissue ${d.tissue + 1}, ` +
+      : `depth at (${x}, ${y}): ${d.depth_mm.toFixed(2)} mm, tissue ${d.tissue + 1}` +
+        (state.tissues[d.tissue] ? ` (iso ${Number(state.tissues[d.tissue].iso.toFixed(1))})` : '') + ', ' +
         `LPS (${d.point.map((v) => v.toFixed(1)).join(', ')})`;
   } catch (err) {
     if (renderUnknown(err)) renderAgain(); else fail(err);

@@ -578,6 +578,43 @@ try {
     check(/path: leads outside the data folder/.test(pathError) && /field: path/.test(pathError) && /403/.test(pathError),
           `a refused folder shows the message and its field (${pathError})`);
     failedRequests.splice(0, failedRequests.length, ...failedRequests.filter((f) => !/series\?path=\.\.%2Foutside: 403/.test(f)));
+    // The PACS part: the service's QIDO-RS answers (faked here: the test
+    // runs no DICOMweb source), the query keys sent, a study's series, and
+    // the WADO-RS load asked for, refused by this service (no --dicomweb)
+    // with its message and field.
+    const qido = [];
+    const qidoUrl = (u) => u.pathname.startsWith('/v1/studies');
+    await page.route(qidoUrl, (route) => {
+      const u = new URL(route.request().url());
+      qido.push(u.pathname + u.search);
+      if (u.pathname === '/v1/studies')
+        return route.fulfill({ status: 200, contentType: 'application/json', body: JSON.stringify({ studies: [
+          { study: '1.2.840.99.1', patient_id: 'P42', patient_name: 'DOE^JANE', date: '20150206', description: 'HEAD',
+            accession: 'A1', modalities: ['CT'], series: 2 }] }) });
+      return route.fulfill({ status: 200, contentType: 'application/json', body: JSON.stringify({ study: '1.2.840.99.1', series: [
+        { uid: '1.2.840.99.1.1', number: 1, modality: 'CT', description: 'SCOUT', instances: 2 },
+        { uid: '1.2.840.99.1.2', number: 201, modality: 'CT', description: 'STEREOTAXIS', instances: 54 }] }) });
+    });
+    await setInput('#pacs-patient', 'P42', 'input');
+    await page.locator('#pacs-search').click();
+    await page.locator('#pacs-studies tr.study .series').click();
+    await page.waitForFunction(() => document.querySelectorAll('#pacs-studies tr.pacs-series').length === 2, null, { timeout: 10000 })
+      .catch(() => { throw new Error(`the PACS series never showed (${JSON.stringify(qido)})`); });
+    const pacsRows = await page.evaluate(() => [...document.querySelectorAll('#pacs-studies tr')].map((tr) => tr.textContent));
+    check(qido[0] === '/v1/studies?PatientID=P42' && qido[1] === '/v1/studies/1.2.840.99.1/series' &&
+          /DOE\^JANE.*P42.*20150206.*HEAD.*CT.*2 series/.test(pacsRows[0]) && /201.*STEREOTAXIS.*54 images/.test(pacsRows[2]),
+          `the PACS studies and a study's series are listed (${JSON.stringify(qido)})`);
+    const wado = lastRequestOf((r) => r.method() === 'POST' && r.url().endsWith('/v1/volumes'));
+    v10 = await viewer();
+    await page.locator('#pacs-studies tr.pacs-series .open').nth(1).click();
+    const wadoBody = (await wado).postDataJSON();
+    await page.waitForFunction((n) => window.isocastViewer.errors.length > n, v10.errors.length, { timeout: 10000 });
+    const wadoError = await page.locator('#error').textContent();
+    check(JSON.stringify(wadoBody) === JSON.stringify({ dicomweb: { study: '1.2.840.99.1', series: '1.2.840.99.1.2' } }) &&
+          /field: dicomweb/.test(wadoError) && /403/.test(wadoError),
+          `opening a PACS series asks for its WADO-RS load; the refusal names its field (${wadoError})`);
+    failedRequests.splice(0, failedRequests.length, ...failedRequests.filter((f) => !/POST .*\/v1\/volumes: 403/.test(f)));
+    await page.unroute(qidoUrl);
     await page.locator('#browser-close').click();
 
     // 11. Window/level in MPR: the series' DICOM default, a preset, a right
