@@ -29,6 +29,27 @@ export function seriesLabel(s) {
           s.modality ? `(${s.modality})` : ''].filter(Boolean).join(' ');
 }
 
+function makeButton(cls, text, onClick) {
+  const b = document.createElement('button');
+  b.type = 'button';
+  b.className = cls;
+  b.textContent = text;
+  b.addEventListener('click', onClick);
+  return b;
+}
+
+// A table row of text cells.
+function textRow(cls, cells) {
+  const tr = document.createElement('tr');
+  tr.className = cls;
+  for (const c of cells) {
+    const td = document.createElement('td');
+    td.textContent = String(c);
+    tr.appendChild(td);
+  }
+  return tr;
+}
+
 const joinPath = (dir, name) => (dir === '.' || dir === '' ? name : dir + '/' + name);
 
 // hooks: open(body, label) -> Promise (adds and shows the volume), fail(err).
@@ -59,14 +80,8 @@ export function setupBrowser(hooks) {
 
   function item(ul, text, cls, onClick) {
     const li = document.createElement('li');
-    const b = document.createElement('button');
-    b.type = 'button';
-    b.className = cls;
-    b.textContent = text;
-    b.addEventListener('click', onClick);
-    li.appendChild(b);
+    li.appendChild(makeButton(cls, text, onClick));
     ul.appendChild(li);
-    return b;
   }
 
   function draw(answer) {
@@ -82,29 +97,15 @@ export function setupBrowser(hooks) {
     }
     const body = $('browser-series');
     for (const s of answer.series) {
-      const tr = document.createElement('tr');
-      tr.className = 'series' + (s.problems.length ? ' problem' : '');
-      const cells = [s.number === null ? '' : s.number, s.description || '(none)', s.modality || '',
-                     s.dims.join('×'), s.files];
-      for (const c of cells) {
-        const td = document.createElement('td');
-        td.textContent = String(c);
-        tr.appendChild(td);
-      }
+      const tr = textRow('series' + (s.problems.length ? ' problem' : ''),
+                         [s.number === null ? '' : s.number, s.description || '(none)', s.modality || '', s.dims.join('×'), s.files]);
       const notes = document.createElement('td');
       notes.className = 'notes';
       notes.textContent = [...s.problems.map((p) => '⚠ ' + p), ...s.warnings].join('\n');
       tr.appendChild(notes);
-      const act = document.createElement('td');
-      const b = document.createElement('button');
-      b.type = 'button';
-      b.className = 'open';
-      b.textContent = 'open';
       const request = { path: state.path };
       if (s.uid) request.series = s.uid;
-      b.addEventListener('click', () => open(request, seriesLabel(s)));
-      act.appendChild(b);
-      tr.appendChild(act);
+      button(tr, 'open', 'open', () => open(request, seriesLabel(s)));
       body.appendChild(tr);
     }
     $('browser-note').textContent = answer.series.length ? `${answer.series.length} series in ${state.path}`
@@ -155,13 +156,8 @@ export function setupBrowser(hooks) {
       const answer = await apiJson('/studies/' + encodeURIComponent(st.study) + '/series');
       let at = after;
       for (const se of answer.series) {
-        const tr = document.createElement('tr');
-        tr.className = 'pacs-series';
-        for (const c of ['', se.number ?? '', se.description || '(none)', se.modality || '', `${se.instances ?? '?'} images`]) {
-          const td = document.createElement('td');
-          td.textContent = String(c);
-          tr.appendChild(td);
-        }
+        const tr = textRow('pacs-series', ['', se.number ?? '', se.description || '(none)', se.modality || '',
+                                           `${se.instances ?? '?'} images`]);
         at.after(tr);
         at = tr;
         const label = `${st.patient_name || st.patient_id || 'PACS'}: ${seriesLabel(se)}`;
@@ -173,25 +169,12 @@ export function setupBrowser(hooks) {
   }
 
   function row(table, cls, cells) {
-    const tr = document.createElement('tr');
-    tr.className = cls;
-    for (const c of cells) {
-      const td = document.createElement('td');
-      td.textContent = String(c);
-      tr.appendChild(td);
-    }
-    table.appendChild(tr);
-    return tr;
+    return table.appendChild(textRow(cls, cells));
   }
 
   function button(tr, cls, text, onClick) {
     const td = document.createElement('td');
-    const b = document.createElement('button');
-    b.type = 'button';
-    b.className = cls;
-    b.textContent = text;
-    b.addEventListener('click', onClick);
-    td.appendChild(b);
+    td.appendChild(makeButton(cls, text, onClick));
     tr.appendChild(td);
   }
 

@@ -819,10 +819,25 @@ function setupImage() {
   let drag = null;
   img.addEventListener('contextmenu', (e) => e.preventDefault());
   img.addEventListener('load', () => drawOverlays());
+  // Touch: one finger drags as the left button, two pinch to zoom (the
+  // distance's ratio), 3D and MPR alike.
+  const touches = new Map();
+  let pinch = null;
+  const spread = () => { const [a, b] = [...touches.values()]; return Math.hypot(a[0] - b[0], a[1] - b[1]); };
   img.addEventListener('pointerdown', (e) => {
     if (!state.info) return;
     img.focus();
     e.preventDefault();
+    if (e.pointerType === 'touch') {
+      touches.set(e.pointerId, [e.clientX, e.clientY]);
+      if (touches.size === 2) {
+        drag = null;  // the first finger's drag becomes the pinch
+        pinch = { d: Math.max(spread(), 1), zoom: state.mode === 'mpr' ? state.mpr.zoom : state.view.zoom, moved: false };
+        img.setPointerCapture(e.pointerId);
+        return;
+      }
+      if (touches.size > 2) return;
+    }
     const grey = state.mode !== '3d';
     let kind = 'rotate';
     if (grey && (e.button === 2 || (e.button === 0 && e.ctrlKey))) kind = 'window';
@@ -839,6 +854,15 @@ function setupImage() {
     img.classList.add('dragging');
   });
   img.addEventListener('pointermove', (e) => {
+    if (touches.has(e.pointerId)) touches.set(e.pointerId, [e.clientX, e.clientY]);
+    if (pinch && touches.size === 2) {
+      const z = pinch.zoom * spread() / pinch.d;
+      if (state.mode === 'mpr') state.mpr.zoom = Math.max(0.25, Math.min(32, z));
+      else state.view.zoom = Math.max(0.2, Math.min(20, z));
+      pinch.moved = true;
+      refresh('interactive');
+      return;
+    }
     if (!drag) { readDepth(e); readValue(e); return; }
     const dx = e.clientX - drag.x, dy = e.clientY - drag.y;
     if (dx === 0 && dy === 0) return;
@@ -884,7 +908,15 @@ function setupImage() {
         refresh('interactive');
     }
   });
-  const release = () => {
+  const release = (e) => {
+    touches.delete(e.pointerId);
+    if (pinch) {
+      if (touches.size < 2) {
+        if (pinch.moved) refresh('still');
+        pinch = null;
+      }
+      return;
+    }
     if (!drag) return;
     const { kind, moved, line, start, g } = drag;
     drag = null;

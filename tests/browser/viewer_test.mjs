@@ -876,6 +876,26 @@ try {
     await page.locator('#modes button[data-mode="3d"]').click();
     await settle(`s.mode === '3d' && s.stillRenders >= ${v11.still + 1}`, 'back to 3D');
 
+    // Touch: a two-finger pinch from 80 to 160 px apart doubles the zoom.
+    const touch = await page.context().newCDPSession(page);
+    await touch.send('Emulation.setTouchEmulationEnabled', { enabled: true, maxTouchPoints: 2 });
+    const tb = await page.locator('#image').boundingBox();
+    const tc = [tb.x + tb.width / 2, tb.y + tb.height / 2];
+    const fingers = (d) => [{ x: tc[0] - d, y: tc[1], id: 1 }, { x: tc[0] + d, y: tc[1], id: 2 }];
+    const h0 = (await sent()).body.camera.height_mm;
+    v11 = await viewer();
+    await touch.send('Input.dispatchTouchEvent', { type: 'touchStart', touchPoints: fingers(40) });
+    for (const d of [50, 60, 70, 80]) {
+      await touch.send('Input.dispatchTouchEvent', { type: 'touchMove', touchPoints: fingers(d) });
+      await page.waitForTimeout(30);
+    }
+    await touch.send('Input.dispatchTouchEvent', { type: 'touchEnd', touchPoints: [] });
+    await settle(`s.stillRenders >= ${v11.still + 1}`, 'the render after the pinch');
+    const h1 = (await sent()).body.camera.height_mm;
+    check(Math.abs(h0 / h1 - 2) < 1e-6, `a pinch to twice the spread halves the view's height (${h0.toFixed(1)} -> ${h1.toFixed(1)} mm)`);
+    await touch.send('Emulation.setTouchEmulationEnabled', { enabled: false });
+    await touch.detach();
+
     // 18. Help (?), the developer counters behind their toggle.
     check(await page.locator('#help').isHidden() && await page.locator('#metrics-panel').isHidden(),
           'help and developer counters start hidden');
