@@ -96,3 +96,26 @@ export function niceLength(maxMm) {
   for (const m of [5, 2, 1]) if (m * p <= maxMm) return m * p;
   return p;
 }
+
+// An oblique plane (the 3D view's cut: o = {normal, up, point}): slices
+// `step` mm apart along the normal across the box (frame: camera.js
+// volumeFrame), slice `index` counted from the box's near side.
+export function obliquePlane(frame, o, step, index) {
+  const normal = normalize(o.normal);
+  const right = normalize(cross(normal, o.up));
+  const up = cross(right, normal);
+  const along = frame.corners.map((c) => dot(add(c, scale(frame.centre, -1)), normal));
+  const lo = Math.min(...along), hi = Math.max(...along);
+  const count = Math.max(1, Math.floor((hi - lo) / step) + 1);
+  const start = Math.round((dot(add(o.point, scale(frame.centre, -1)), normal) - lo) / step);
+  const i = Number.isFinite(index) ? Math.max(0, Math.min(count - 1, Math.round(index))) : Math.max(0, Math.min(count - 1, start));
+  const centre = add(frame.centre, scale(normal, lo + i * step));
+  let rw = 0, uh = 0;
+  for (const c of frame.corners) {
+    const p = add(c, scale(centre, -1));
+    rw = Math.max(rw, Math.abs(dot(p, right)));
+    uh = Math.max(uh, Math.abs(dot(p, up)));
+  }
+  return { axis: -1, index: i, count, normal, up, right, centre, step, position: dot(centre, normal),
+           location: dot(centre, normal), halfWidth: rw, halfHeight: uh, start };
+}

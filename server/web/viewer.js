@@ -21,7 +21,7 @@ import { ApiError, Channel, api, apiJson, check, isAbort } from './api.js';
 import { add, boxRange, cameraBasis, dot, endoscopeCamera, lightDirection, normalize,
          orbitCamera, orientation, scale, volumeFrame } from './camera.js';
 import { recent, setupBrowser } from './browser.js';
-import { niceLength, pixelToWorld, sideLabels, slicePlane } from './mpr.js';
+import { niceLength, obliquePlane, pixelToWorld, sideLabels, slicePlane } from './mpr.js';
 import { drawOverlay } from './overlay.js';
 import { readView, writeView } from './view_url.js';
 
@@ -370,8 +370,14 @@ async function recomposite(quality) {
 // The MPR plane shown: the chosen view's slice along the volume's own index
 // axis, centred on the slice (plus the pan, mm along right and up), pixels
 // fitting the box's larger in-plane side (5 % margin) at zoom 1.
+function planeOf(view, index) {
+  if (view === 'oblique' && state.mpr.oblique)
+    return obliquePlane(state.frame, state.mpr.oblique, state.frame.spacing, index);
+  return slicePlane(state.info, view === 'oblique' ? 'axial' : view, index);
+}
+
 function mprGeometry() {
-  const plane = slicePlane(state.info, state.mpr.plane, state.mpr.slices[state.mpr.plane]);
+  const plane = planeOf(state.mpr.plane, state.mpr.slices[state.mpr.plane]);
   const side = 2 * Math.max(plane.halfWidth, plane.halfHeight, 1e-3);
   const pixelMm = 1.05 * side / SIZE / state.mpr.zoom;
   const point = add(plane.centre, add(scale(plane.right, state.mpr.pan[0]), scale(plane.up, state.mpr.pan[1])));
@@ -647,12 +653,27 @@ function chooseView(view) {
   state.mpr.pan = [0, 0];
   state.measurements = [];
   if (state.cross) {
-    const p0 = slicePlane(state.info, view, 0), p1 = slicePlane(state.info, view, 1);
+    const p0 = planeOf(view, 0), p1 = planeOf(view, 1);
     const along = p1.position - p0.position;
     if (Math.abs(along) > 1e-9) state.mpr.slices[view] = Math.round((dot(state.cross, p0.normal) - p0.position) / along);
   }
   syncControls();
   refresh('still');
+}
+
+// Oblique MPR from the 3D view's cut plane (or, without a cut, the plane
+// through the centre facing the camera): the grey values the cut face
+// shows, looked at as in 3D, with the same up.
+function mprOfCut() {
+  const cam = state.renderedCamera || camera();
+  const b = cameraBasis(cam);
+  const cut = cutPlanes(cam)[0];
+  state.mpr.oblique = { normal: b.forward, up: b.up, point: cut ? cut.point : state.frame.centre.slice() };
+  state.mpr.slices.oblique = obliquePlane(state.frame, state.mpr.oblique, state.frame.spacing, NaN).start;
+  state.mpr.pan = [0, 0];
+  state.mpr.plane = 'oblique';
+  state.measurements = [];
+  setMode('mpr');
 }
 
 function zoomMpr(factor) {
@@ -686,7 +707,8 @@ function setupPanels() {
   $('endoscopy').addEventListener('change', (e) => setEndoscopy(e.target.checked));
   $('fov').addEventListener('input', (e) => { state.endo.fov = Number(e.target.value); syncControls(); if (state.endo.on) interactive(); });
   // Projections.
-  $('plane').addEventListener('change', (e) => chooseView(e.target.value));
+  $('plane').addEventListener('change', (e) => (e.target.value === 'oblique' ? mprOfCut() : chooseView(e.target.value)));
+  $('cut-mpr').addEventListener('click', mprOfCut);
   $('slab').addEventListener('change', (e) => { state.slab = Number(e.target.value); syncControls(); refresh('still'); });
   $('slab').addEventListener('input', (e) => { state.slab = Number(e.target.value); syncControls(); interactive(); });
   $('slice').addEventListener('input', (e) => { moveSlice(Number(e.target.value) - mprGeometry().plane.index, 'interactive'); });
@@ -1045,7 +1067,7 @@ function drawOverlays() {
     const g = mprGeometry();
     state.labels = sideLabels(g.plane);
     for (const side of ['left', 'right', 'top', 'bottom']) $('label-' + side).textContent = state.labels[side];
-    const coord = { axial: 'z', coronal: 'y', sagittal: 'x' }[state.mpr.plane];
+    const coord = { axial: 'z', coronal: 'y', sagittal: 'x', oblique: 'along the normal' }[state.mpr.plane];
     $('slice-info').textContent = `${g.plane.index + 1}/${g.plane.count} · ${coord} ${g.plane.location.toFixed(1)} mm`;
     $('slice-info').title = `${state.mpr.plane} slice ${g.plane.index + 1} of ${g.plane.count}, ` +
       `${g.plane.position.toFixed(1)} mm along the normal, ${g.plane.step.toFixed(3)} mm apart`;

@@ -896,6 +896,32 @@ try {
     await touch.send('Emulation.setTouchEmulationEnabled', { enabled: false });
     await touch.detach();
 
+    // Oblique MPR from the 3D view's cut plane: the plane sent is the cut's
+    // (normal the view direction, within half a slice of the cut's point).
+    v11 = await viewer();
+    await page.locator('#cut-on').check();
+    await settle(`s.composites >= ${v11.composites + 1}`, 'the cut on the Philips CT');
+    v11 = await viewer();
+    await setInput('#cut-offset', 0.2, 'change');
+    await settle(`s.composites >= ${v11.composites + 1}`, 'the cut moved');
+    const cutSent = (await sent()).body.cut_planes[0];
+    v11 = await viewer();
+    await page.locator('#cut-mpr').click();
+    await settle(`s.mode === 'mpr' && s.projections >= ${v11.projections + 1}`, 'the MPR of the cut plane');
+    const obl = (await sent()).body;
+    const spacing = await page.evaluate(() => window.isocastViewer.frame.spacing);
+    const oblImage = await image('philips-oblique-of-cut');
+    const oblLabels = await labels();
+    check(near(obl.plane.normal, cutSent.normal.map((x) => -x), 1e-9) && Math.abs(dot3(sub(obl.plane.point, cutSent.point), obl.plane.normal)) <= spacing / 2 + 1e-9 &&
+          Math.abs(dot3(obl.plane.up, obl.plane.normal)) < 1e-9 && bright(oblImage) > 0.01 * S * S && oblLabels.top && oblLabels.left,
+          `the cut plane's MPR is sent along the view (normal ${obl.plane.normal.map((x) => x.toFixed(2))}, ` +
+          `${dot3(sub(obl.plane.point, cutSent.point), obl.plane.normal).toFixed(3)} mm from the cut, ${bright(oblImage)} pixels bright, labels ${JSON.stringify(oblLabels)})`);
+    v11 = await viewer();
+    await page.locator('#modes button[data-mode="3d"]').click();
+    await settle(`s.mode === '3d' && s.last.kind !== 'projection'`, 'back to 3D after the oblique MPR');
+    await page.locator('#cut-on').uncheck();
+    await settle('true', 'the cut off');
+
     // 18. Help (?), the developer counters behind their toggle.
     check(await page.locator('#help').isHidden() && await page.locator('#metrics-panel').isHidden(),
           'help and developer counters start hidden');
