@@ -936,13 +936,17 @@ try {
     await page.waitForFunction(() => /renders \d+/.test(document.getElementById('metrics').textContent), null, { timeout: 10000 }).catch(() => {});
     check(/renders \d+/.test(await page.locator('#metrics').textContent()), 'the dev toggle shows the counters');
 
-    // 19. Without #size the image fills its place at devicePixelRatio 2.
+    // 19. Without #size the image fills its place at devicePixelRatio 2
+    // (in MPR: a 3D render that large would take seconds, under ASan many).
+    v11 = await viewer();
+    await page.locator('#modes button[data-mode="mpr"]').click();
+    await settle(`s.mode === 'mpr' && s.projections >= ${v11.projections + 1}`, 'the MPR before the resize');
     const cdp = await page.context().newCDPSession(page);
     await cdp.send('Emulation.setDeviceMetricsOverride', { width: 1000, height: 760, deviceScaleFactor: 2, mobile: false });
     const fitted = server.url + '#' + new URLSearchParams(new URL(page.url()).hash.slice(1)).toString().replace(/(^|&)size=\d+/, '');
     await page.goto('about:blank');
     await page.goto(fitted);
-    await settle('s.info && s.stillRenders >= 1', 'the view at devicePixelRatio 2');
+    await settle('s.info && s.projections >= 1', 'the view at devicePixelRatio 2');
     const css = await page.evaluate(() => document.getElementById('image').getBoundingClientRect().width);
     const w19 = (await sent()).body.width;
     const hiDpi = await image('philips-dpr2');
