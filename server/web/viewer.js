@@ -309,7 +309,9 @@ async function imageRequest(kind, path, body, onAnswer) {
 
 function refresh(quality) {
   if (!state.info) return;
-  writeView(viewForUrl());
+  // The URL on still frames only (Chromium throttles history.replaceState
+  // past 100 calls in 10 s; a drag's interactive frames end in a still one).
+  if (quality === 'still') writeView(viewForUrl());
   drawOverlays();
   if (state.mode === '3d') requestRender(quality);
   else requestProjection(quality);
