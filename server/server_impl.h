@@ -220,6 +220,7 @@ struct Server::Impl {
   void post_composite(const httplib::Request&, httplib::Response&);
   void post_shell(const httplib::Request&, httplib::Response&);
   void post_projection(const httplib::Request&, httplib::Response&);
+  void get_value(const httplib::Request&, httplib::Response&);
   void get_metrics(const httplib::Request&, httplib::Response&);
   void get_health(const httplib::Request&, httplib::Response&);
   void web_routes();
