@@ -133,7 +133,7 @@ struct LayerRenderer::Impl {
   Impl(const Grid& g, const Scene& s) : grid(g), scene(s), camera(s.camera, s.width, s.height) {}
 
   void setup(std::vector<std::shared_ptr<const Shell>> prebuilt, bool build);
-  void setup_ranges(std::shared_ptr<const RangeTree> shared);
+  void setup_ranges(std::shared_ptr<const RangeTree> shared, std::vector<std::shared_ptr<const Shell>> cells = {});
 
   Vec3 world_normal(const Vec3& g, const Vec3& dir) const;
   bool next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1, Hit* hit,
@@ -284,7 +284,8 @@ void LayerRenderer::Impl::setup(std::vector<std::shared_ptr<const Shell>> prebui
 // The range tree (given, or built for the scene's filter) and one skip per
 // tissue from it; shells only for the per-cell test of a filter that is
 // not trilinear (the corners give that test for trilinear).
-void LayerRenderer::Impl::setup_ranges(std::shared_ptr<const RangeTree> shared) {
+void LayerRenderer::Impl::setup_ranges(std::shared_ptr<const RangeTree> shared,
+                                       std::vector<std::shared_ptr<const Shell>> cells) {
   filter = make_filter(scene.filter);
   if (!uses_shells(scene)) {
     setup({}, false);
@@ -295,7 +296,9 @@ void LayerRenderer::Impl::setup_ranges(std::shared_ptr<const RangeTree> shared) 
   tree = shared ? std::move(shared) : std::make_shared<const RangeTree>(RangeTree::build(grid, *filter));
   for (const Tissue& t : scene.tissues) ranges.emplace_back(*tree, shell_isos(t));
   const bool trilinear = filter->taps() == 2;  // the Traverser's specialised path
-  setup({}, !trilinear);
+  if (trilinear) cells.clear();
+  const bool build = !trilinear && cells.empty();
+  setup(std::move(cells), build);
 }
 
 LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene) : LayerRenderer(grid, scene, nullptr) {}
@@ -306,10 +309,10 @@ LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene, std::shared_p
   impl_->setup_ranges(std::move(tree));
 }
 
-LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene, std::vector<std::shared_ptr<const Shell>> shells)
-    : impl_(std::make_unique<Impl>(grid, scene)) {
-  validate(grid, scene);
-  const std::size_t want = uses_shells(scene) ? scene.tissues.size() : 0;
+namespace {
+// Prebuilt shells: one per tissue for the iso method, each of the grid's cells.
+void check_prebuilt(const Grid& grid, const Scene& scene, const std::vector<std::shared_ptr<const Shell>>& shells) {
+  const std::size_t want = LayerRenderer::uses_shells(scene) ? scene.tissues.size() : 0;
   if (shells.size() != want)
     throw std::invalid_argument("shells: " + std::to_string(want) + " prebuilt shells expected, got " +
                                 std::to_string(shells.size()));
@@ -317,6 +320,21 @@ LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene, std::vector<s
     if (!s || s->cells_x() != std::max(0, grid.nx - 1) || s->cells_y() != std::max(0, grid.ny - 1) ||
         s->cells_z() != std::max(0, grid.nz - 1))
       throw std::invalid_argument("shells: a prebuilt shell does not fit the grid");
+}
+}  // namespace
+
+LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene, std::shared_ptr<const RangeTree> tree,
+                             std::vector<std::shared_ptr<const Shell>> cell_shells)
+    : impl_(std::make_unique<Impl>(grid, scene)) {
+  validate(grid, scene);
+  check_prebuilt(grid, scene, cell_shells);
+  impl_->setup_ranges(std::move(tree), std::move(cell_shells));
+}
+
+LayerRenderer::LayerRenderer(const Grid& grid, const Scene& scene, std::vector<std::shared_ptr<const Shell>> shells)
+    : impl_(std::make_unique<Impl>(grid, scene)) {
+  validate(grid, scene);
+  check_prebuilt(grid, scene, shells);
   impl_->setup(std::move(shells), false);
 }
 

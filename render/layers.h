@@ -132,6 +132,11 @@ class LayerRenderer {
   // reads no sample before the cast. Null: built here. Throws
   // std::invalid_argument when the tree does not fit the grid or filter.
   LayerRenderer(const Grid& grid, const Scene& scene, std::shared_ptr<const RangeTree> tree);
+  // The same with the per-cell test's shells of a filter that is not
+  // trilinear prebuilt (as the shell constructor below takes them) rather
+  // than built here; none otherwise. Same errors as both.
+  LayerRenderer(const Grid& grid, const Scene& scene, std::shared_ptr<const RangeTree> tree,
+                std::vector<std::shared_ptr<const Shell>> cell_shells);
   // The same with prebuilt shells (e.g. from a cache), one per tissue in
   // scene order, each Shell::build_inclusive(grid, filter of the scene,
   // shell_isos(tissue)); none when the scene's method is "fixed-step".

@@ -49,10 +49,24 @@ std::shared_ptr<const Pipeline::Prepared> Pipeline::prepare(const FilterSpec& sp
 }
 
 std::unique_ptr<LayerRenderer> Pipeline::layers(const Scene& scene, PipelineTimings* timings) {
+  return layers(scene, timings, {});
+}
+
+bool Pipeline::needs_cell_shells(const Scene& scene) {
+  return LayerRenderer::uses_shells(scene) && make_filter(scene.filter)->taps() != 2;
+}
+
+std::unique_ptr<LayerRenderer> Pipeline::layers(const Scene& scene, PipelineTimings* timings,
+                                                const CellShells& cell_shells) {
   double built = 0;
   const auto prepared = prepare(scene.filter, &built);
   const auto t0 = std::chrono::steady_clock::now();
-  auto r = std::make_unique<LayerRenderer>(*grid_, scene, prepared->tree);
+  std::unique_ptr<LayerRenderer> r;
+  // The trilinear filter's per-cell test is its corners: no shell.
+  if (cell_shells && LayerRenderer::uses_shells(scene) && prepared->filter->taps() != 2)
+    r = std::make_unique<LayerRenderer>(*grid_, scene, prepared->tree, cell_shells(*prepared->filter));
+  else
+    r = std::make_unique<LayerRenderer>(*grid_, scene, prepared->tree);
   if (timings) {
     timings->prepare_ms += built;
     timings->layers_setup_ms += ms_since(t0);
@@ -73,6 +87,14 @@ LayerFrame Pipeline::render(const Scene& scene, Image8* image, int threads, Pipe
   arena.execute([&] { prepared->compositor->composite(frame, scene, image, &cs); });
   t.composite_ms += cs.composite_ms;
   return frame;
+}
+
+std::uint64_t Pipeline::memory_bytes() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::uint64_t b = 0;
+  for (const auto& [key, p] : prepared_)
+    if (p->tree) b += static_cast<std::uint64_t>(p->tree->stats().bytes);
+  return b;
 }
 
 }  // namespace isocast

@@ -5,11 +5,12 @@
 // scene: an iso change costs only this) -> compositor (per filter, keeping
 // its stages between frames). `isocast render`, `composite` and `bench` and
 // the tests go through it, so the bench times what users run; the service
-// is to hold one Pipeline per loaded volume and call layers() and
-// compositor() where it assembles filters, fields, shells and compositors
-// by hand today.
+// holds one Pipeline per loaded volume (server/volume_store.h) and renders
+// and re-casts through layers(), its compositors over the prepared field.
 #pragma once
 
+#include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -23,6 +24,7 @@
 #include "render/layers.h"
 #include "render/range_tree.h"
 #include "render/scene.h"
+#include "render/shell.h"
 
 namespace isocast {
 
@@ -60,14 +62,30 @@ class Pipeline {
   // A layer renderer for the scene on its filter's prepared field
   // (LayerRenderer's errors for a bad scene).
   std::unique_ptr<LayerRenderer> layers(const Scene& scene, PipelineTimings* timings = nullptr);
+  // The per-tissue shells of the per-cell test, for a scene that needs
+  // them (needs_cell_shells): one per tissue in scene order, each
+  // Shell::build_inclusive(grid, filter, LayerRenderer::shell_isos(tissue)).
+  using CellShells = std::function<std::vector<std::shared_ptr<const Shell>>(const Filter& filter)>;
+  // The same, with the shells from `cell_shells` (e.g. a cache of them)
+  // instead of built for this renderer; called only when the scene needs
+  // them. The frame is the same byte for byte.
+  std::unique_ptr<LayerRenderer> layers(const Scene& scene, PipelineTimings* timings, const CellShells& cell_shells);
+  // Whether a scene's layers need shells besides the tree: the iso method
+  // with a filter other than trilinear (whose cells the corners bound).
+  // std::invalid_argument for an unknown filter.
+  static bool needs_cell_shells(const Scene& scene);
 
   // Layers, then the image: the whole frame for a scene. threads <= 0:
   // every core. The frame and image are the same for any thread count.
   LayerFrame render(const Scene& scene, Image8* image, int threads = 0, PipelineTimings* timings = nullptr);
 
+  // The bytes of what has been prepared (the range trees' bounds), beside
+  // the grid's samples: what a volume budget counts for the pipeline.
+  std::uint64_t memory_bytes() const;
+
  private:
   std::shared_ptr<const Grid> grid_;
-  std::mutex mutex_;
+  mutable std::mutex mutex_;
   std::map<std::string, std::shared_ptr<const Prepared>> prepared_;  // by filter key
 };
 

@@ -80,22 +80,11 @@ Scene effective_scene(Scene s, const std::string& quality) {
 int png_level(const std::string& quality) { return quality == "interactive" ? 1 : 6; }
 
 
-struct CutFaceField {
-  CutFaceField(const Grid& grid, const Scene& scene) {
-    for (const CutPlane& p : scene.cut_planes)
-      if (p.face != CutFace::None) {
-        filter = make_filter(scene.filter);
-        field = std::make_unique<Field>(grid, *filter);
-        break;
-      }
-  }
-  std::unique_ptr<Filter> filter;
-  std::unique_ptr<Field> field;
-};
-
 // ---------------------------------------------------------------------------
 // Renders: depth layers by LayerRenderer, the image by Compositor (Bosma
-// 2000, ch. 8.4 to 8.7), the frame kept for re-compositing.
+// 2000, ch. 8.4 to 8.7), both through the volume's Pipeline (its prepared
+// filter, field and range tree, built once per volume and filter), the
+// frame kept for re-compositing.
 
 RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& volume, Scene scene,
                                const std::string& quality, const std::string& client, bool* cache_hit) {
@@ -111,6 +100,7 @@ RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& v
   *cache_hit = false;
   const int threads = config.render_threads;
   std::shared_ptr<const Grid> grid = v.grid;
+  std::shared_ptr<Pipeline> pipeline = v.pipeline;
   return run_on_pool<RenderPtr>(req, client, [=, this]() -> RenderPtr {
     auto e = std::make_shared<RenderEntry>();
     e->id = id;
@@ -118,13 +108,11 @@ RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& v
     e->quality = quality;
     e->scene = scene;
     e->grid = grid;
+    e->pipeline = pipeline;
     e->png_level = png_level(quality);
-    std::vector<ShellPtr> shells = shells_for(volume, *grid, scene, &e->shells_built, &e->shell_ms);
-    const LayerRenderer renderer(*grid, scene, std::move(shells));
-    e->frame = renderer.render(threads);
-    e->filter = make_filter(scene.filter);
-    e->field = std::make_unique<Field>(*grid, *e->filter);
-    e->compositor = std::make_unique<Compositor>(e->field.get());
+    e->frame = layers_for(*pipeline, volume, scene, e.get())->render(threads);
+    e->prepared = pipeline->prepare(scene.filter);  // ready: layers_for prepared it
+    e->compositor = std::make_unique<Compositor>(e->prepared->field.get());
     CompositeStats cs;
     const Image8 image = e->compositor->composite(e->frame, scene, &cs);
     e->composite_ms = cs.composite_ms;
@@ -224,6 +212,8 @@ void Server::Impl::get_render(const httplib::Request& req, httplib::Response& re
                     {"render_ms", st.render_ms},
                     {"shell_ms", e->shell_ms},
                     {"shells_built", e->shells_built},
+                    {"prepare_ms", e->prepare_ms},
+                    {"layers_setup_ms", e->layers_setup_ms},
                     {"composite_ms", e->composite_ms},
                     {"encode_ms", e->encode_ms}}}});
 }
@@ -354,13 +344,9 @@ void Server::Impl::post_composite(const httplib::Request& req, httplib::Response
     const int threads = config.render_threads;
     auto [img, cast] = run_on_pool<std::pair<Image8, std::int64_t>>(&req, "", [e, scene, threads, this] {
       LayerFrame frame = e->frame;
-      int built = 0;
-      double build_ms = 0;
-      const LayerRenderer renderer(*e->grid, e->scene, shells_for(e->volume, *e->grid, e->scene, &built, &build_ms));
-      const std::int64_t n = renderer.update(&frame, scene, threads);
+      const std::int64_t n = layers_for(*e->pipeline, e->volume, e->scene, nullptr)->update(&frame, scene, threads);
       metrics.rays += n;
-      const CutFaceField faces(*e->grid, scene);
-      return std::make_pair(Compositor(faces.field.get()).composite(frame, scene), n);
+      return std::make_pair(Compositor(e->prepared->field.get()).composite(frame, scene), n);
     });
     image = std::move(img);
     rays = cast;

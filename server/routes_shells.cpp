@@ -40,17 +40,15 @@ std::string shell_slot(const std::string& volume, const std::string& key) { retu
 
 // The shells of a scene's tissues, from the cache or built (and cached).
 std::vector<ShellPtr> Server::Impl::shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
-                                               int* built, double* build_ms) {
+                                               const Filter& filter, int* built, double* build_ms) {
   std::vector<ShellPtr> out;
   if (!LayerRenderer::uses_shells(scene)) return out;
-  std::unique_ptr<Filter> filter;
   for (const Tissue& t : scene.tissues) {
     const std::vector<float> isos = LayerRenderer::shell_isos(t);
     const std::string key = shell_slot(volume, shell_key(volume, isos, scene.filter));
     ShellPtr shell;
     if (!shell_cache.get(key, &shell)) {
-      if (!filter) filter = make_filter(scene.filter);
-      shell = std::make_shared<const Shell>(Shell::build_inclusive(grid, *filter, isos));
+      shell = std::make_shared<const Shell>(Shell::build_inclusive(grid, filter, isos));
       ++metrics.shells_built;
       ++*built;
       *build_ms += shell->stats().build_ms;
@@ -61,7 +59,27 @@ std::vector<ShellPtr> Server::Impl::shells_for(const std::string& volume, const 
   return out;
 }
 
-// A field for the compositor's cut faces, when a plane draws one.
+// The scene's layers through the volume's pipeline: the prepared filter,
+// field and range tree shared by every render of it; shells only for the
+// per-cell test of a filter that is not trilinear, from the cache.
+std::unique_ptr<LayerRenderer> Server::Impl::layers_for(Pipeline& pipeline, const std::string& volume,
+                                                        const Scene& scene, RenderEntry* stats) {
+  PipelineTimings t;
+  int built = 0;
+  double build_ms = 0;
+  auto renderer = pipeline.layers(scene, &t, [&](const Filter& filter) {
+    return shells_for(volume, pipeline.grid(), scene, filter, &built, &build_ms);
+  });
+  if (stats) {
+    stats->prepare_ms = t.prepare_ms;
+    stats->layers_setup_ms = t.layers_setup_ms;
+    stats->shells_built = built;
+    stats->shell_ms = build_ms;
+  }
+  // A filter prepared for the first time grew the volume's memory.
+  if (t.prepare_ms > 0) volumes.fit_budget(volume);
+  return renderer;
+}
 
 // ---------------------------------------------------------------------------
 // Shells: built (or reused) for (volume, iso-values, filter) as renders
@@ -94,7 +112,7 @@ void Server::Impl::post_shell(const httplib::Request& req, httplib::Response& re
   auto build = [=, this] {
     int built = 0;
     double ms = 0;
-    return shells_for(volume, *grid, s, &built, &ms).at(0);
+    return shells_for(volume, *grid, s, *make_filter(s.filter), &built, &ms).at(0);
   };
   // A cached shell is only looked up; building one runs on the render pool.
   const ShellPtr shell = cached ? build() : run_on_pool<ShellPtr>(&req, "", build);

@@ -24,6 +24,7 @@
 #include "render/field.h"
 #include "render/filter.h"
 #include "render/layers.h"
+#include "render/pipeline.h"
 #include "render/shell.h"
 #include "server/connection.h"
 #include "server/http_guard.h"
@@ -44,6 +45,9 @@ struct RenderEntry {
   std::string id, volume, quality;
   Scene scene;                        // as rendered (interactive: half size)
   std::shared_ptr<const Grid> grid;   // the volume's, shared with the store
+  // The volume's pipeline (render/pipeline.h), shared with the store: its
+  // re-casts go through it, and it outlives an unload of the volume.
+  std::shared_ptr<Pipeline> pipeline;
   LayerFrame frame;                   // the depth layers (render/layers.h)
   std::vector<std::uint8_t> png;      // Compositor over the frame, no changes
   std::string etag;
@@ -51,12 +55,14 @@ struct RenderEntry {
   std::string jpeg_etag;
   int png_level = 6;
   double shell_ms = 0, composite_ms = 0, encode_ms = 0;
-  int shells_built = 0;               // 0 when every shell came from the cache
-  // The render's compositor, over the scene's field (cut faces): its kept
-  // stages make a run of composites of this render (a slider dragged)
-  // cheaper than the first (render/composite.h).
-  std::unique_ptr<Filter> filter;
-  std::unique_ptr<Field> field;
+  // The pipeline's share of this render: preparing the filter (0 when it
+  // was ready) and the scene's layer set-up (the iso change).
+  double prepare_ms = 0, layers_setup_ms = 0;
+  int shells_built = 0;               // 0 when every shell came from the cache (or none was needed)
+  // The scene's prepared filter and field (cut faces), and the render's
+  // compositor over it: its kept stages make a run of composites of this
+  // render (a slider dragged) cheaper than the first (render/composite.h).
+  std::shared_ptr<const Pipeline::Prepared> prepared;
   std::unique_ptr<Compositor> compositor;
 
   std::int64_t bytes() const {
@@ -182,8 +188,14 @@ struct Server::Impl {
     return HttpError(503, "volume: " + std::to_string(config.max_volumes) +
                               " volumes (max_volumes) are loading at once; retry later", "volume");
   }
+  // The shells of a scene's tissues for `filter` (the scene's), from the
+  // shell cache or built and cached.
   std::vector<ShellPtr> shells_for(const std::string& volume, const Grid& grid, const Scene& scene,
-                                   int* built, double* build_ms);
+                                   const Filter& filter, int* built, double* build_ms);
+  // The layer renderer of a scene through the volume's pipeline, its cell
+  // shells (a filter other than trilinear) from the shell cache.
+  std::unique_ptr<LayerRenderer> layers_for(Pipeline& pipeline, const std::string& volume, const Scene& scene,
+                                            RenderEntry* stats);
   RenderPtr render(const httplib::Request* req, const std::string& volume, Scene scene,
                    const std::string& quality, const std::string& client, bool* cache_hit);
   RenderPtr stored(const std::string& id);

@@ -129,6 +129,7 @@ class VolumeStore::JobProgress : public Progress {
       e.running_since.reset();
       if (error.empty()) {
         e.snap.bytes = grid_bytes(*grid);
+        e.snap.pipeline = std::make_shared<Pipeline>(grid);
         e.snap.grid = std::move(grid);
         e.snap.info = std::move(info);
         e.snap.state = LoadState::Ready;
@@ -569,6 +570,7 @@ bool VolumeStore::make_gone_locked(Entry* e, const std::string& reason) {
   e->snap.stage = "gone";
   e->snap.progress = 0;
   e->snap.grid.reset();
+  e->snap.pipeline.reset();
   e->snap.info.reset();
   e->snap.bytes = 0;
   drop_job_locked(e);
@@ -613,10 +615,21 @@ std::string VolumeStore::check(const std::string& id, bool rehash) {
   return error;
 }
 
+namespace {
+// A ready volume's bytes now: its samples and its pipeline's structures.
+void refresh_bytes(VolumeSnapshot* s) {
+  if (s->state == LoadState::Ready && s->grid)
+    s->bytes = grid_bytes(*s->grid) + (s->pipeline ? s->pipeline->memory_bytes() : 0);
+}
+}  // namespace
+
 std::vector<VolumeSnapshot> VolumeStore::list() const {
   std::lock_guard lock(mutex_);
   std::vector<VolumeSnapshot> out;
-  for (const std::string& id : order_) out.push_back(entries_.at(id)->snap);
+  for (const std::string& id : order_) {
+    refresh_bytes(&entries_.at(id)->snap);
+    out.push_back(entries_.at(id)->snap);
+  }
   return out;
 }
 
@@ -625,6 +638,7 @@ bool VolumeStore::find(const std::string& id, VolumeSnapshot* out) const {
   auto it = entries_.find(id);
   if (it == entries_.end()) return false;
   it->second->last_used = Clock::now();
+  refresh_bytes(&it->second->snap);
   *out = it->second->snap;
   return true;
 }
@@ -681,6 +695,7 @@ bool VolumeStore::make_room_locked(std::vector<std::string>* unloaded) {
 // again (renders in flight keep their own reference to the grid).
 void VolumeStore::unload_locked(Entry* e, std::vector<std::string>* unloaded) {
   e->snap.grid.reset();
+  e->snap.pipeline.reset();
   e->snap.info.reset();
   e->snap.bytes = 0;
   reset_locked(e);
@@ -693,7 +708,10 @@ void VolumeStore::fit_budget_locked(const Entry* keep, std::vector<std::string>*
   if (options_.budget_bytes == 0) return;
   std::uint64_t total = 0;
   for (const auto& [key, e] : entries_)
-    if (e->snap.state == LoadState::Ready) total += e->snap.bytes;
+    if (e->snap.state == LoadState::Ready) {
+      refresh_bytes(&e->snap);
+      total += e->snap.bytes;
+    }
   while (total > options_.budget_bytes) {
     Entry* lru = nullptr;
     for (const auto& [key, e] : entries_)
@@ -703,6 +721,20 @@ void VolumeStore::fit_budget_locked(const Entry* keep, std::vector<std::string>*
     total -= lru->snap.bytes;
     unload_locked(lru, unloaded);
   }
+}
+
+void VolumeStore::fit_budget(const std::string& id) {
+  std::vector<std::string> unloaded;
+  std::function<void(const std::string&)> notify;
+  {
+    std::lock_guard lock(mutex_);
+    const auto it = entries_.find(id);
+    if (it == entries_.end() || it->second->snap.state != LoadState::Ready) return;
+    fit_budget_locked(it->second.get(), &unloaded);
+    notify = on_gone_;
+  }
+  if (notify)
+    for (const std::string& u : unloaded) notify(u);
 }
 
 bool VolumeStore::wait_loaded(const std::string& id, double seconds) {

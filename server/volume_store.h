@@ -28,6 +28,7 @@
 #include "io/progress.h"
 #include "io/volume.h"
 #include "render/grid.h"
+#include "render/pipeline.h"
 
 namespace isocast::server {
 
@@ -62,8 +63,14 @@ struct VolumeSnapshot {
   double progress = 0;
   std::string stage, error;          // error: also why a Gone volume went
   std::shared_ptr<const Grid> grid;  // set when Ready
+  // Set when Ready: the one pipeline (render/pipeline.h) of its grid, whose
+  // prepared fields and range trees every render of the volume shares. A
+  // render holds it (shared ownership): unloading does not free it under one.
+  std::shared_ptr<Pipeline> pipeline;
   std::shared_ptr<const VolumeInfo> info;
-  std::uint64_t bytes = 0;           // memory of its samples while Ready (grid_bytes)
+  // Memory while Ready: its samples (grid_bytes) and what its pipeline has
+  // prepared (Pipeline::memory_bytes), as of the snapshot.
+  std::uint64_t bytes = 0;
   // While Loading, for stages that report bytes: read so far, of, and the rate.
   std::uint64_t bytes_read = 0, bytes_total = 0;
   double bytes_per_second = 0;
@@ -153,6 +160,10 @@ class VolumeStore {
   bool request_load(const std::string& id);
   // Waits until the volume is Ready or Failed, at most `seconds`.
   bool wait_loaded(const std::string& id, double seconds);
+  // Applies the byte budget again after `id`'s pipeline prepared more
+  // (its bytes grew): the least recently used other ready volumes are
+  // unloaded until the rest fit, as when a load finishes.
+  void fit_budget(const std::string& id);
 
  private:
   struct Entry;
