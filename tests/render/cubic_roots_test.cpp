@@ -8,7 +8,6 @@
 #include <random>
 
 #include "render/filter.h"
-#include "render/renderer.h"
 #include "render/shell.h"
 #include "render/traverse.h"
 #include "tests/render/helpers.h"

@@ -6,7 +6,7 @@
 #include <cmath>
 #include <functional>
 
-#include "render/renderer.h"
+#include "render/camera.h"
 #include "render/traverse.h"
 #include "tests/render/helpers.h"
 
@@ -23,10 +23,9 @@ bool first_hit(const Grid& g, const Ray& ray, float iso, Hit* hit, bool with_she
 }
 
 // Renders the scene and returns the frame (checks no NaN anywhere).
-Frame render_checked(const Grid& g, const Scene& scene, int threads = 2) {
-  const Renderer r(g, scene);
-  Frame f = r.render(threads);
-  for (const TissueBuffers& t : f.tissues) {
+LayerFrame render_checked(const Grid& g, const Scene& scene, int threads = 2) {
+  LayerFrame f = test::first_hits(g, scene, threads);
+  for (const LayerBuffers& t : f.tissues) {
     for (float d : t.depth) EXPECT_FALSE(std::isnan(d));
     for (float n : t.normal) EXPECT_TRUE(std::isfinite(n));
     for (std::size_t p = 0; p < t.depth.size(); ++p) {
@@ -51,7 +50,7 @@ Scene ortho_scene(const Vec3& look_at, const Vec3& dir, double height_mm, float 
   return s;
 }
 
-int hit_count(const Frame& f, int tissue = 0) {
+int hit_count(const LayerFrame& f, int tissue = 0) {
   int n = 0;
   for (float d : f.tissues[tissue].depth) n += std::isfinite(d);
   return n;
@@ -72,12 +71,13 @@ TEST(Extremes, IsoEqualToSampleValues) {
   const Ray oblique{{-3, 0.2, 0.4}, normalize(Vec3{1, 0.3, 0.2})};
   ASSERT_TRUE(first_hit(g, oblique, 5.f, &hit));
   EXPECT_NEAR(hit.index.x, 2.0, 1e-12);
-  // Through the renderer (with its shells): every ray hits the plane i = 2.
-  const Frame f = render_checked(g, ortho_scene({2, 1.5, 1.5}, {1, 0.1, 0.05}, 2.5, 5.f));
+  // Through the pipeline (with its range tree): every ray hits the plane i = 2.
+  const Scene plane = ortho_scene({2, 1.5, 1.5}, {1, 0.1, 0.05}, 2.5, 5.f);
+  const LayerFrame f = render_checked(g, plane);
   EXPECT_EQ(hit_count(f), 32 * 32);
-  const Renderer r(g, ortho_scene({2, 1.5, 1.5}, {1, 0.1, 0.05}, 2.5, 5.f));
+  const Camera cam(plane.camera, plane.width, plane.height);
   for (int p = 0; p < 32 * 32; ++p) {
-    const Ray ray = r.camera().ray(p % 32, p / 32);
+    const Ray ray = cam.ray(p % 32, p / 32);
     EXPECT_NEAR(ray.origin.x + f.tissues[0].depth[p] * ray.dir.x, 2.0, 1e-5);
   }
   // Integer samples and an integer iso: F = i + j, iso 3 through samples.
@@ -104,7 +104,7 @@ TEST(Extremes, IsoAtDataMinimumAndMaximum) {
   const Grid g = test::grid_of(9, 8, 7, [](int i, int j, int k) { return std::sin(i + 2.0 * j) * 100 + k * 7; });
   for (float iso : {g.min_value(), g.max_value()})
     for (const Vec3& dir : {Vec3{0, 0, 1}, Vec3{1, -0.4, 0.3}}) {
-      const Frame f = render_checked(g, ortho_scene({4, 3.5, 3}, dir, 14, iso));
+      const LayerFrame f = render_checked(g, ortho_scene({4, 3.5, 3}, dir, 14, iso));
       EXPECT_EQ(hit_count(f), 0) << iso;
     }
 }
@@ -117,7 +117,7 @@ TEST(Extremes, FlatRegionEqualToIso) {
   Hit hit;
   ASSERT_TRUE(first_hit(g, {{-1, 1.5, 1.5}, {1, 0, 0}}, 5.f, &hit));
   EXPECT_DOUBLE_EQ(hit.index.x, 3.0);
-  const Frame f = render_checked(g, ortho_scene({4, 1.5, 1.5}, {1, 0.05, 0.1}, 2.5, 5.f));
+  const LayerFrame f = render_checked(g, ortho_scene({4, 1.5, 1.5}, {1, 0.05, 0.1}, 2.5, 5.f));
   EXPECT_EQ(hit_count(f), 32 * 32);
   // Below, a slab equal to iso, below again: F only touches iso.
   static const double bump[9] = {0, 0, 0, 5, 5, 5, 0, 0, 0};
@@ -184,7 +184,7 @@ TEST(Extremes, OneByOneByN) {
   EXPECT_FALSE(first_hit(g, {{-1, 0, 3}, {1, 0, 0}}, 7.f, &hit));  // crosses the line at one point
   // A 1x1 orthographic view centred on the line, and a wider one.
   Scene s = ortho_scene({0, 0, 4}, {0, 0, 1}, 1, 7.f, 1, 1);
-  const Frame f = render_checked(g, s);
+  const LayerFrame f = render_checked(g, s);
   EXPECT_FLOAT_EQ(f.tissues[0].depth[0], 46 + 3.5f);  // camera at k = -46
   EXPECT_EQ(hit_count(render_checked(g, ortho_scene({0, 0, 4}, {1, 1, 0.2}, 10, 7.f))), 0);
   // 1xNx1 and Nx1x1 the same way.
@@ -199,12 +199,12 @@ TEST(Extremes, ZeroGradientAtAHit) {
   const Grid g = test::grid_of(7, 3, 3, [](int i, int, int) { return i % 2 ? 10 : 0; });
   Scene s = ortho_scene({2.5, 1, 1}, {1, 0, 0}, 0.5, 5.f, 4, 4);
   s.camera.position = {2.2, 1, 1};  // inside, past the first two crossings
-  const Renderer r(g, s);
-  const Frame f = render_checked(g, s);
+  const Camera cam(s.camera, s.width, s.height);
+  const LayerFrame f = render_checked(g, s);
   ASSERT_EQ(hit_count(f), 16);
   for (int p = 0; p < 16; ++p) {
     EXPECT_NEAR(f.tissues[0].depth[p], 0.3, 1e-6);
-    const Vec3 dir = r.camera().ray(p % 4, p / 4).dir;
+    const Vec3 dir = cam.ray(p % 4, p / 4).dir;
     EXPECT_EQ(f.tissues[0].normal[3 * p], static_cast<float>(-dir.x));
     EXPECT_EQ(f.tissues[0].normal[3 * p + 1], static_cast<float>(-dir.y));
     EXPECT_EQ(f.tissues[0].normal[3 * p + 2], static_cast<float>(-dir.z));

@@ -12,6 +12,7 @@
 
 #include "render/camera.h"
 #include "render/grid.h"
+#include "render/pipeline.h"
 #include "render/scene.h"
 
 namespace isocast::test {
@@ -24,6 +25,14 @@ inline Tissue tissue(float iso, const std::string& name, std::array<double, 3> c
   t.name = name;
   t.color = color;
   return t;
+}
+
+// The scene's frame through the pipeline façade (render/pipeline.h), as
+// `isocast render` and the service make it: with one layer (the default),
+// each tissue's first hit per pixel, depth at [p] and normal at [3 p].
+inline LayerFrame first_hits(const Grid& g, const Scene& s, int threads = 2) {
+  Pipeline pipeline(std::make_shared<const Grid>(g));
+  return pipeline.layers(s)->render(threads);
 }
 
 // Samples v(i, j, k) = f(i, j, k) on an nx x ny x nz grid.

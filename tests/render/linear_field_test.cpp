@@ -1,7 +1,7 @@
 // A field linear in index space is reproduced exactly by trilinear
 // interpolation, so every depth must equal the analytic plane intersection
 // (within 1e-5 mm) for any camera and any affine (oblique, anisotropic,
-// sheared as a gantry tilt), in the first-hit and the layered renderer,
+// sheared as a gantry tilt), through the pipeline façade and a layer renderer on its own,
 // and every normal the world gradient A^-T g computed here.
 #include <gtest/gtest.h>
 
@@ -9,7 +9,7 @@
 #include <numbers>
 
 #include "render/layers.h"
-#include "render/renderer.h"
+#include "render/camera.h"
 #include "render/traverse.h"
 #include "tests/render/helpers.h"
 
@@ -74,8 +74,8 @@ Vec3 plane_normal_by_inverse_transpose(const Mat4& to_world, const Vec3& g, cons
   return out;
 }
 
-// Renders every pixel through the Traverser, the first-hit Renderer and
-// the LayerRenderer (the CLI's and the service's) and compares each with
+// Renders every pixel through the Traverser, the pipeline façade (the
+// CLI's and the service's) and a LayerRenderer on its own and compares each with
 // the analytic depth and normal; returns the number of hits checked.
 int check_view(const Grid& g, const CameraSpec& cam, int w, int h, double iso) {
   Scene scene;
@@ -84,15 +84,15 @@ int check_view(const Grid& g, const CameraSpec& cam, int w, int h, double iso) {
   scene.camera = cam;
   scene.tissues = {test::tissue(static_cast<float>(iso), "plane")};
   scene.traversal.accuracy.epsilon_mm = 1e-6;
-  const Renderer renderer(g, scene);
-  const Frame frame = renderer.render(2);
+  const Camera camera(scene.camera, scene.width, scene.height);
+  const LayerFrame frame = test::first_hits(g, scene, 2);
   const LayerFrame layered = LayerRenderer(g, scene).render(2);
   const Traverser trav(g, scene.traversal);
   const double iso_f = static_cast<float>(iso);
   int hits = 0;
   for (int py = 0; py < h; ++py)
     for (int px = 0; px < w; ++px) {
-      const Ray ray = renderer.camera().ray(px, py);
+      const Ray ray = camera.ray(px, py);
       const auto want = analytic(g, ray, iso_f);
       if (!want) continue;
       Hit hit;

@@ -1,11 +1,15 @@
-// The renderer as a whole: thread-count invariance, counters, the
-// fixed-step peer, surface normals, multiple tissues.
+// First hits through the pipeline façade (render/pipeline.h), what
+// `isocast render` and the service run (formerly Renderer's tests):
+// thread-count invariance, counters, the fixed-step peer, surface normals,
+// multiple tissues, bad scenes.
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstring>
+#include <memory>
 
-#include "render/renderer.h"
+#include "render/camera.h"
+#include "render/pipeline.h"
 #include "render/shading.h"
 #include "render/shell.h"
 #include "tests/render/helpers.h"
@@ -38,20 +42,22 @@ bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
   return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
 }
 
-TEST(Renderer, BitIdenticalForAnyThreadCount) {
+TEST(FirstHits, BitIdenticalForAnyThreadCount) {
   Mat4 m = Mat4::identity();
   m(0, 0) = 0.9;
   m(2, 2) = 1.7;
   m(1, 2) = 0.3;  // sheared
-  const Grid g = blobs(40, m);
+  // One pipeline, one layer renderer per scene, rendered with 1 to 8 threads.
+  const auto g = std::make_shared<const Grid>(blobs(40, m));
+  Pipeline pipeline(g);
   for (const char* gradient : {"central", "intermediate", "congruent", "surface"}) {
-    Scene s = blob_scene(g, 67, 45);  // tiles do not divide the image
+    Scene s = blob_scene(*g, 67, 45);  // tiles do not divide the image
     s.gradient = gradient;
-    const Renderer r(g, s);
-    const Frame one = r.render(1);
+    const auto r = pipeline.layers(s);
+    const LayerFrame one = r->render(1);
     ASSERT_GT(one.stats.hits, 1000);
     for (int threads : {2, 3, 8}) {
-      const Frame f = r.render(threads);
+      const LayerFrame f = r->render(threads);
       for (std::size_t t = 0; t < f.tissues.size(); ++t) {
         EXPECT_TRUE(same_bits(one.tissues[t].depth, f.tissues[t].depth)) << gradient << threads;
         EXPECT_TRUE(same_bits(one.tissues[t].normal, f.tissues[t].normal)) << gradient << threads;
@@ -74,7 +80,7 @@ std::int64_t cells_crossed(const Grid& g, const Ray& ray, double t_stop) {
   return static_cast<std::int64_t>(br.size()) - 1;
 }
 
-TEST(Renderer, CountersAreConsistent) {
+TEST(FirstHits, CountersAreConsistent) {
   const Grid g = blobs(40);
   const auto filter = make_filter(FilterSpec{});
   const Shell shell = Shell::build(g, *filter, {50});
@@ -115,31 +121,31 @@ TEST(Renderer, CountersAreConsistent) {
   // The frame's stats are the sums.
   Scene one = s;
   one.tissues.resize(1);
-  const Frame f = Renderer(g, one).render(2);
+  const LayerFrame f = test::first_hits(g, one);
   EXPECT_EQ(f.stats.rays, 48 * 48);
   std::int64_t hits = 0;
   for (float d : f.tissues[0].depth) hits += std::isfinite(d);
   EXPECT_EQ(f.stats.hits, hits);
 }
 
-TEST(Renderer, FixedStepErrorBoundedByItsStep) {
+TEST(FirstHits, FixedStepErrorBoundedByItsStep) {
   const Grid g = blobs(32);
   Scene s = blob_scene(g, 40, 40);
   s.tissues.resize(1);
   s.traversal.accuracy.epsilon_mm = 1e-7;
-  const Renderer iso(g, s);
-  const Frame exact = iso.render(2);
+  const LayerFrame exact = test::first_hits(g, s);
+  const Camera cam(s.camera, s.width, s.height);
   for (double step : {0.1, 0.5, 1.0}) {
     Scene fs = s;
     fs.traversal.method = Method::FixedStep;
     fs.traversal.step_voxels = step;
-    const Frame f = Renderer(g, fs).render(2);
+    const LayerFrame f = test::first_hits(g, fs);
     int both = 0;
     for (int p = 0; p < 40 * 40; ++p) {
       const float a = exact.tissues[0].depth[p], b = f.tissues[0].depth[p];
       if (!std::isfinite(a) || !std::isfinite(b)) continue;
       // The step in mm along this ray: step voxels of index-space length.
-      const Ray ray = iso.camera().ray(p % 40, p / 40);
+      const Ray ray = cam.ray(p % 40, p / 40);
       const double step_mm = step / length(g.to_index.transform_vector(ray.dir));
       EXPECT_LE(std::abs(a - b), step_mm) << p;
       ++both;
@@ -150,7 +156,7 @@ TEST(Renderer, FixedStepErrorBoundedByItsStep) {
   }
 }
 
-TEST(Renderer, SurfaceGradientOfAPlane) {
+TEST(FirstHits, SurfaceGradientOfAPlane) {
   // F linear: the surface normal from neighbouring depths is the plane's.
   const Vec3 grad{0.5, -0.25, 0.75};
   const Grid g = test::grid_of(12, 12, 12, [&](int i, int j, int k) { return dot(grad, Vec3(i, j, k)); });
@@ -158,8 +164,8 @@ TEST(Renderer, SurfaceGradientOfAPlane) {
   s.width = s.height = 24;
   s.gradient = "surface";
   s.camera.position = s.camera.position + Vec3{4, 0, 3};
-  const Renderer r(g, s);
-  const Frame f = r.render(2);
+  const Camera cam(s.camera, s.width, s.height);
+  const LayerFrame f = test::first_hits(g, s);
   const Vec3 n = normalize(grad);
   int checked = 0;
   for (int p = 0; p < 24 * 24; ++p) {
@@ -170,7 +176,7 @@ TEST(Renderer, SurfaceGradientOfAPlane) {
     };
     const int x = p % 24, y = p / 24;
     if (!(hits(x - 1, y) || hits(x + 1, y)) || !(hits(x, y - 1) || hits(x, y + 1))) continue;
-    const Vec3 dir = r.camera().ray(p % 24, p / 24).dir;
+    const Vec3 dir = cam.ray(p % 24, p / 24).dir;
     const Vec3 want = dot(n, dir) > 0 ? -n : n;
     const float* got = &f.tissues[0].normal[3 * p];
     EXPECT_NEAR(got[0], want.x, 1e-3);
@@ -181,14 +187,13 @@ TEST(Renderer, SurfaceGradientOfAPlane) {
   EXPECT_GT(checked, 200);
 }
 
-TEST(Renderer, NearestTissueIsShaded) {
+TEST(FirstHits, NearestTissueIsShaded) {
   const Grid g = blobs(32);
   Scene s = blob_scene(g, 32, 32);
   s.tissues[0].color = {1, 0, 0};
   s.tissues[1].color = {0, 0, 1};
-  const Renderer r(g, s);
-  const Frame f = r.render(2);
-  const Image8 img = shade(f, r);
+  const LayerFrame f = test::first_hits(g, s);
+  const Image8 img = shade(f, s);
   ASSERT_EQ(img.pixels.size(), 32u * 32 * 3);
   int red = 0, blue = 0;
   for (int p = 0; p < 32 * 32; ++p) {
@@ -208,23 +213,30 @@ TEST(Renderer, NearestTissueIsShaded) {
   EXPECT_EQ(red, 0);
 }
 
-TEST(Renderer, RejectsBadScenes) {
-  const Grid g = blobs(16);
-  Scene s = default_scene(g, 50);
+TEST(FirstHits, RejectsBadScenes) {
+  const auto g = std::make_shared<const Grid>(blobs(16));
+  Pipeline pipeline(g);
+  Scene s = default_scene(*g, 50);
   s.tissues.clear();
-  EXPECT_THROW(Renderer(g, s), std::invalid_argument);
-  s = default_scene(g, 50);
+  EXPECT_THROW(pipeline.layers(s), std::invalid_argument);
+  s = default_scene(*g, 50);
   s.traversal.exact = true;
   s.filter.name = "catmull-rom";
-  EXPECT_THROW(Renderer(g, s), std::invalid_argument);
-  s = default_scene(g, 50);
+  EXPECT_THROW(pipeline.layers(s), std::invalid_argument);
+  s = default_scene(*g, 50);
   s.gradient = "sobel";
-  EXPECT_THROW(Renderer(g, s), std::invalid_argument);
-  s = default_scene(g, std::nanf(""));
-  EXPECT_THROW(Renderer(g, s), std::invalid_argument);
+  EXPECT_THROW(pipeline.layers(s), std::invalid_argument);
+  s = default_scene(*g, std::nanf(""));
+  EXPECT_THROW(pipeline.layers(s), std::invalid_argument);
+  // The shading of a frame refuses another scene's.
+  const Scene good = default_scene(*g, 50);
+  const LayerFrame f = pipeline.layers(good)->render(1);
+  Scene other = good;
+  other.width += 1;
+  EXPECT_THROW(shade(f, other), std::invalid_argument);
 }
 
-TEST(Renderer, WiderFilterFindsTheSurface) {
+TEST(FirstHits, WiderFilterFindsTheSurface) {
   // Catmull-Rom reproduces lines: the plane is found exactly too.
   const Vec3 grad{0.5, -0.25, 0.75};
   const Grid g = test::grid_of(10, 10, 10, [&](int i, int j, int k) { return dot(grad, Vec3(i, j, k)); });
@@ -233,13 +245,13 @@ TEST(Renderer, WiderFilterFindsTheSurface) {
   s.filter.name = "catmull-rom";
   s.traversal.accuracy.epsilon_mm = 1e-7;
   s.camera.position = s.camera.position + Vec3{3, 0, 2};
-  const Renderer r(g, s);
-  const Frame f = r.render(2);
+  const Camera cam(s.camera, s.width, s.height);
+  const LayerFrame f = test::first_hits(g, s);
   int checked = 0;
   for (int p = 0; p < 16 * 16; ++p) {
     const float d = f.tissues[0].depth[p];
     if (!std::isfinite(d)) continue;
-    const Ray ray = r.camera().ray(p % 16, p / 16);
+    const Ray ray = cam.ray(p % 16, p / 16);
     const double t = (5.3f - dot(grad, ray.origin)) / dot(grad, ray.dir);
     // Clamp to edge breaks line reproduction within a sample of the edge.
     const Vec3 q = ray.origin + t * ray.dir;
