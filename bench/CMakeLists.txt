@@ -5,3 +5,11 @@ foreach(_src ${_bench_sources})
   add_executable(${_name} ${_src})
   target_link_libraries(${_name} PRIVATE isocast_render isocast_samples isocast_io benchmark::benchmark)
 endforeach()
+
+# The extract-then-render peer (bench/peers/, run by bench/peers.sh): only
+# with -DISOCAST_PEERS=ON (scripts/setup.sh --peers) and VTK 9 and Embree 3
+# found. Never in CI.
+option(ISOCAST_PEERS "Build bench/peers (VTK flying edges + Embree)" OFF)
+if(ISOCAST_PEERS)
+  add_subdirectory(peers)
+endif()

@@ -12,13 +12,9 @@ base=${1:?base isocast binary}
 new=${2:?new isocast binary}
 repeat=${3:-5}
 threads=${4:-2}
-real=${ISOCAST_REAL_DATA:-../shared/data/real}
-tmp=$(mktemp -d)
-trap 'rm -rf "$tmp"' EXIT
-# The CT head is raw big-endian slices: a detached NRRD header names them.
-printf 'NRRD0004\ntype: uint16\ndimension: 3\nsizes: 256 256 113\nspacings: 1 1 2\nendian: big\nencoding: raw\ndata file: %s/cthead-unc/CThead/CThead.%%d 1 113 1\n' \
-  "$(cd "$real" && pwd)" > "$tmp/cthead.nhdr"
-"$new" phantom sphere --slices 113 --format nifti --out "$tmp/sphere" >/dev/null
+# The CT head (raw slices, read in place) and the sphere phantom in $tmp.
+source "$(dirname "$0")/inputs.sh"
+bench_inputs "$new"
 scenes=(
   "head-phantom||400"
   "ct-head|$tmp/cthead.nhdr|1500"

@@ -4,6 +4,8 @@
 #   scripts/setup.sh            install + release build in build/
 #   scripts/setup.sh --asan     also configure + build build-asan/ (ASan+UBSan)
 #   scripts/setup.sh --deps     install packages only
+#   scripts/setup.sh --peers    also the benchmark peers (VTK 9, Embree 3) and
+#                               bench/peers (never needed by CI; docs/bench/README.md)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -17,12 +19,17 @@ PACKAGES=(
   clang libclang-rt-14-dev ccache
   haproxy curl
 )
+# The extract-then-render peer of bench/peers.sh (--peers only): about 91 MB
+# of archives, 123 packages, 482 MB on disk (docs/bench/README.md).
+PEER_PACKAGES=(libembree-dev libvtk9-dev)
 
 want_asan=0
 deps_only=0
+want_peers=0
 for a in "$@"; do
   case "$a" in
     --asan) want_asan=1 ;;
+    --peers) want_peers=1 ;;
     --deps) deps_only=1 ;;
     *) echo "setup.sh: unknown option $a" >&2; exit 2 ;;
   esac
@@ -45,6 +52,18 @@ if [ "${#missing[@]}" -gt 0 ]; then
 else
   echo "setup: all packages present" >&2
 fi
+if [ "$want_peers" -eq 1 ]; then
+  peers_missing=()
+  for p in "${PEER_PACKAGES[@]}"; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || peers_missing+=("$p")
+  done
+  if [ "${#peers_missing[@]}" -gt 0 ]; then
+    echo "setup: installing the peers ${peers_missing[*]}" >&2
+    [ "$(id -u)" -ne 0 ] && PSUDO="sudo" || PSUDO=""
+    # Without VTK's recommends (Qt designer plugins, more MPI tooling): the peer needs none.
+    DEBIAN_FRONTEND=noninteractive $PSUDO apt-get install -y -qq --no-install-recommends "${peers_missing[@]}" >/dev/null
+  fi
+fi
 # The browser test's npm packages (playwright-core), from the committed lock file.
 if [ -f tests/browser/package-lock.json ]; then
   if ! command -v npm >/dev/null; then
@@ -58,7 +77,9 @@ fi
 JOBS=$(nproc)
 # ccache makes rebuilds (and the TSan and fuzz builds of the same sources) cheap.
 LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
-cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "${LAUNCHER[@]}" >/dev/null
+PEERS=()
+[ "$want_peers" -eq 1 ] && PEERS=(-DISOCAST_PEERS=ON)
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "${LAUNCHER[@]}" "${PEERS[@]}" >/dev/null
 cmake --build build -j "$JOBS"
 if [ "$want_asan" -eq 1 ]; then
   cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DISOCAST_SANITIZE=ON "${LAUNCHER[@]}" >/dev/null
