@@ -3,7 +3,7 @@
 // byte, for the trilinear filter (range tree only) and a wider one (cell
 // shells from the shell cache); an iso change on the same volume and filter
 // prepares nothing; and what the pipeline prepared counts in the volume's
-// memory_bytes.
+// memory_bytes and the volume budget.
 #include <gtest/gtest.h>
 #include <httplib.h>
 
@@ -19,6 +19,7 @@
 #include "render/range_tree.h"
 #include "render/scene_json.h"
 #include "samples/phantoms.h"
+#include "server/config.h"
 #include "server/volume_store.h"
 #include "tests/server/running.h"
 
@@ -114,6 +115,38 @@ TEST(PipelineService, FramesEqualThePipelinesByteForByte) {
   const json v = json::parse(run.client->Get("/v1/volumes/cone")->body);
   EXPECT_EQ(v["memory_bytes"].get<std::uint64_t>(), grid_bytes(*facade.grid) + trees) << v.dump();
   EXPECT_EQ(run.metrics()["volumes"]["bytes_by_id"]["cone"].get<std::uint64_t>(), grid_bytes(*facade.grid) + trees);
+}
+
+// The budget counts the pipeline: two phantoms fill volume_cache_mb to the
+// byte; the first render of one prepares its range tree, which puts the
+// ready volumes past the budget, so the other (least recently used) is
+// unloaded and the rendered one keeps its samples and tree.
+TEST(PipelineService, APreparedTreeCountsInTheBudget) {
+  const std::uint64_t cone = grid_bytes(Grid::from_volume(make_phantom("cone")));
+  const std::uint64_t voxel = grid_bytes(Grid::from_volume(make_phantom("voxel")));
+  ServerConfig c = test_config();
+  c.volume_cache_bytes = static_cast<std::int64_t>(cone + voxel);
+  Running run(c);
+  ASSERT_EQ(run.wait_ready("voxel")["status"], "ready");
+  ASSERT_EQ(run.wait_ready("cone")["status"], "ready");
+  json m = run.metrics();
+  EXPECT_EQ(m["volumes"]["bytes"].get<std::uint64_t>(), cone + voxel) << m.dump();
+  auto r = run.post("/v1/renders", {{"volume", "cone"}, {"width", 16}, {"height", 16}});
+  ASSERT_EQ(r->status, 200) << r->body;
+  const Grid g = Grid::from_volume(make_phantom("cone"));
+  const std::uint64_t tree = static_cast<std::uint64_t>(RangeTree::build(g, *make_filter(FilterSpec{})).stats().bytes);
+  m = run.metrics();
+  EXPECT_EQ(m["volumes"]["bytes"].get<std::uint64_t>(), cone + tree) << m.dump();
+  EXPECT_FALSE(m["volumes"]["bytes_by_id"].contains("voxel")) << m.dump();
+  EXPECT_EQ(json::parse(run.client->Get("/v1/volumes/cone")->body)["memory_bytes"].get<std::uint64_t>(), cone + tree);
+  // The list does not load it again (GET /v1/volumes/voxel would).
+  int listed = 0;
+  for (const json& v : json::parse(run.client->Get("/v1/volumes")->body))
+    if (v["id"] == "voxel") {
+      EXPECT_EQ(v["status"], "unloaded") << v.dump();
+      ++listed;
+    }
+  EXPECT_EQ(listed, 1);
 }
 
 }  // namespace
