@@ -52,10 +52,6 @@ std::unique_ptr<LayerRenderer> Pipeline::layers(const Scene& scene, PipelineTimi
   return layers(scene, timings, {});
 }
 
-bool Pipeline::needs_cell_shells(const Scene& scene) {
-  return LayerRenderer::uses_shells(scene) && make_filter(scene.filter)->taps() != 2;
-}
-
 std::unique_ptr<LayerRenderer> Pipeline::layers(const Scene& scene, PipelineTimings* timings,
                                                 const CellShells& cell_shells) {
   double built = 0;

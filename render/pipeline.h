@@ -62,18 +62,15 @@ class Pipeline {
   // A layer renderer for the scene on its filter's prepared field
   // (LayerRenderer's errors for a bad scene).
   std::unique_ptr<LayerRenderer> layers(const Scene& scene, PipelineTimings* timings = nullptr);
-  // The per-tissue shells of the per-cell test, for a scene that needs
-  // them (needs_cell_shells): one per tissue in scene order, each
-  // Shell::build_inclusive(grid, filter, LayerRenderer::shell_isos(tissue)).
+  // The per-tissue shells of the per-cell test: one per tissue in scene
+  // order, each Shell::build_inclusive(grid, filter, LayerRenderer::shell_isos(tissue)).
   using CellShells = std::function<std::vector<std::shared_ptr<const Shell>>(const Filter& filter)>;
   // The same, with the shells from `cell_shells` (e.g. a cache of them)
   // instead of built for this renderer; called only when the scene needs
-  // them. The frame is the same byte for byte.
+  // shells besides the tree: the iso method with a filter other than
+  // trilinear (whose cells the corners bound). The frame is the same byte
+  // for byte.
   std::unique_ptr<LayerRenderer> layers(const Scene& scene, PipelineTimings* timings, const CellShells& cell_shells);
-  // Whether a scene's layers need shells besides the tree: the iso method
-  // with a filter other than trilinear (whose cells the corners bound).
-  // std::invalid_argument for an unknown filter.
-  static bool needs_cell_shells(const Scene& scene);
 
   // Layers, then the image: the whole frame for a scene. threads <= 0:
   // every core. The frame and image are the same for any thread count.
