@@ -17,6 +17,7 @@
 #include <sstream>
 
 #include "io/dicom_file.h"
+#include "io/dicom_instances.h"
 #include "io/dicom_tags.h"
 #include "io/error.h"
 #include "io/file_access.h"
@@ -62,6 +63,7 @@ struct Scan {
   std::vector<FileInfo> files;  // DICOM images, in path order
   std::size_t scanned = 0;      // every file looked at
   std::vector<std::string> skipped;  // folder entries left out (outside the root, FIFOs, ...)
+  dicom::InstanceNotes instances;    // repeated SOPInstanceUIDs, by series
 };
 
 // A series laid out in space: frames[t][k] is slice k of time point t.
@@ -160,6 +162,7 @@ Scan scan_path(const fs::path& path, const LoadOptions& options) {
   scan.scanned = paths.size();
   for (auto& h : headers)
     if (h) scan.files.push_back(std::move(*h));
+  scan.instances = dicom::merge_instances(scan.files);
   if (!folder && scan.files.empty()) throw IoError(path.string(), "not a DICOM image file");
   return scan;
 }
@@ -209,6 +212,13 @@ std::string difference(const GroupKey& a, const GroupKey& b) {
   return s;
 }
 
+const std::vector<std::string>& notes_of(const std::map<std::string, std::vector<std::string>>& notes,
+                                         const std::string& uid) {
+  static const std::vector<std::string> none;
+  const auto it = notes.find(uid);
+  return it == notes.end() ? none : it->second;
+}
+
 // Groups frames by SeriesInstanceUID, splits each series on GroupKey, and
 // names the parts: the largest keeps the UID, the others get uid#2, uid#3.
 std::vector<Part> build_parts(const Scan& scan) {
@@ -253,6 +263,8 @@ std::vector<Part> build_parts(const Scan& scan) {
       parts.push_back(std::move(p));
     }
     for (std::size_t i = first; i < parts.size(); ++i) {
+      for (const auto& w : notes_of(scan.instances.warnings, uid)) parts[i].warnings.push_back(w);
+      for (const auto& p : notes_of(scan.instances.problems, uid)) parts[i].problems.push_back(p);
       for (const auto& b : broken[uid]) parts[i].problems.push_back("broken file " + b);
       parts[i].broken_files = static_cast<std::int64_t>(broken[uid].size());
     }

@@ -174,6 +174,7 @@ std::string last_element(DcmFileFormat& ff) {
 void read_identity(DcmFileFormat& ff, FileInfo& f) {
   DcmDataset* ds = ff.getDataset();
   f.sop_class_uid = get_string(ds, Tag::SOPClassUID);
+  f.sop_instance_uid = get_string(ds, Tag::SOPInstanceUID);
   f.series_uid = get_string(ds, Tag::SeriesInstanceUID);
   f.modality = get_string(ds, Tag::Modality);
   f.description = get_string(ds, Tag::SeriesDescription);

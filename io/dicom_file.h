@@ -38,6 +38,7 @@ struct FileInfo {
   FileIdentity identity;            // of the file whose header was read
   std::string problem;  // non-empty: the file is broken (names the file's tag)
   std::string sop_class_uid;
+  std::string sop_instance_uid;  // SOPInstanceUID: two files with one are one instance
   std::string series_uid;
   std::string modality;
   std::string description;

@@ -178,6 +178,54 @@ TEST_F(DicomBadInput, DuplicatePositionNamesBothFiles) {
   EXPECT_TRUE(has(e, name(files_[30])) && has(e, "copy_of_30.dcm")) << e;
 }
 
+// The series exported twice into one folder (once more byte for byte,
+// one file re-saved with an extra element, so compared by its values): one
+// instance per SOPInstanceUID, not a 2-point time series.
+TEST_F(DicomBadInput, SeriesCopiedTwiceIsOneSeries) {
+  fs::create_directories(dir_ / "again");
+  for (const auto& f : files_) fs::copy_file(f, dir_ / "again" / f.filename());
+  testing::edit_dicom(dir_ / "again" / files_[7].filename(),
+                      [](DcmDataset& d) { d.putAndInsertString(DCM_ImageComments, "re-exported"); });
+  ASSERT_NE(fs::file_size(dir_ / "again" / files_[7].filename()), fs::file_size(files_[7]));
+  const Volume v = load_dicom(dir_, {});
+  const Volume o = original();
+  EXPECT_EQ(v.dims, o.dims);
+  EXPECT_EQ(v.samples, o.samples);
+  EXPECT_EQ(v.affine, o.affine);
+  ASSERT_FALSE(v.warnings.empty());
+  EXPECT_TRUE(has(v.warnings[0], "59 file(s) repeat instances already read")) << v.warnings[0];
+  const auto listed = describe_dicom(dir_, {});
+  ASSERT_EQ(listed.size(), 1u);
+  EXPECT_EQ(listed[0].files, 59);
+  EXPECT_TRUE(listed[0].problems.empty());
+}
+
+// One SOPInstanceUID on two files whose pixels differ (in one sample) is a
+// problem naming both files, not a silent choice of one.
+TEST_F(DicomBadInput, OneSopInstanceUidWithOtherPixelsIsAProblem) {
+  fs::copy_file(files_[12], dir_ / "zz_other.dcm");
+  testing::edit_dicom(dir_ / "zz_other.dcm", [](DcmDataset& d) {
+    const Uint16* px = nullptr;
+    ASSERT_TRUE(d.findAndGetUint16Array(DCM_PixelData, px).good());
+    std::vector<Uint16> changed(px, px + 198 * 202);
+    changed[5000] ^= 1;
+    ASSERT_TRUE(d.putAndInsertUint16Array(DCM_PixelData, changed.data(), changed.size()).good());
+  });
+  const std::string e = load_error();
+  EXPECT_TRUE(has(e, "SOPInstanceUID (0008,0018)") && has(e, "differ in pixel data")) << e;
+  EXPECT_TRUE(has(e, name(files_[12])) && has(e, "zz_other.dcm")) << e;
+  // The same file moved by 1 mm differs in its position.
+  testing::edit_dicom(dir_ / "zz_other.dcm", [&](DcmDataset& d) {
+    DcmFileFormat ff;
+    ASSERT_TRUE(ff.loadFile(files_[12].c_str()).good());
+    const Uint16* px = nullptr;
+    ASSERT_TRUE(ff.getDataset()->findAndGetUint16Array(DCM_PixelData, px).good());
+    d.putAndInsertUint16Array(DCM_PixelData, px, 198 * 202);
+    d.putAndInsertString(DCM_ImagePositionPatient, "0\\0\\1");
+  });
+  EXPECT_TRUE(has(load_error(), "differ in ImagePositionPatient (0020,0032)"));
+}
+
 TEST_F(DicomBadInput, MissingSliceRefusedThenLoadedOnRequest) {
   fs::remove(files_[29]);
   const std::string e = load_error();
