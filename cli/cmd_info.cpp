@@ -76,7 +76,8 @@ void run_info(const InfoOptions& opt) {
   if (opt.json) {
     nlohmann::json out = {{"series", nlohmann::json::array()}};
     for (const auto& s : series) out["series"].push_back(series_json(s.info, s.number));
-    std::cout << out.dump(2) << "\n";
+    // Paths in warnings may hold bytes that are not UTF-8 (descriptions are, io/dicom_text.h).
+    std::cout << out.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) << "\n";
     return;
   }
   std::cout << opt.path << ": " << series.size() << " series\n";

@@ -25,6 +25,7 @@
 #include <mutex>
 
 #include "io/dicom_tags.h"
+#include "io/dicom_text.h"
 #include "io/error.h"
 #include "io/file_access.h"
 #include "io/load_samples.h"
@@ -177,7 +178,9 @@ void read_identity(DcmFileFormat& ff, FileInfo& f) {
   f.sop_instance_uid = get_string(ds, Tag::SOPInstanceUID);
   f.series_uid = get_string(ds, Tag::SeriesInstanceUID);
   f.modality = get_string(ds, Tag::Modality);
-  f.description = get_string(ds, Tag::SeriesDescription);
+  std::string note;
+  f.description = text_to_utf8(get_string(ds, Tag::SeriesDescription), get_string(ds, Tag::SpecificCharacterSet), &note);
+  if (!note.empty()) f.notes.push_back(describe_tag(Tag::SeriesDescription) + ": " + note);
   f.image_type = get_string(ds, Tag::ImageType);
   f.photometric = get_string(ds, Tag::PhotometricInterpretation);
   f.transfer_syntax = get_string(ff.getMetaInfo(), Tag::TransferSyntaxUID);

@@ -13,6 +13,7 @@ namespace isocast::dicom {
 enum class Tag : std::uint8_t {
   MediaStorageSOPClassUID,
   TransferSyntaxUID,
+  SpecificCharacterSet,
   ImageType,
   SOPClassUID,
   SOPInstanceUID,
@@ -68,6 +69,7 @@ struct TagSpec {
 inline constexpr std::array<TagSpec, static_cast<std::size_t>(Tag::Count_)> kTags{{
     {Tag::MediaStorageSOPClassUID, 0x0002, 0x0002, "MediaStorageSOPClassUID"},
     {Tag::TransferSyntaxUID, 0x0002, 0x0010, "TransferSyntaxUID"},
+    {Tag::SpecificCharacterSet, 0x0008, 0x0005, "SpecificCharacterSet"},
     {Tag::ImageType, 0x0008, 0x0008, "ImageType"},
     {Tag::SOPClassUID, 0x0008, 0x0016, "SOPClassUID"},
     {Tag::SOPInstanceUID, 0x0008, 0x0018, "SOPInstanceUID"},

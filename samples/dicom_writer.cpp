@@ -171,6 +171,7 @@ void put(DcmDataset& ds, const DcmTagKey& tag, const std::string& value, const s
 // Patient, general study, general series, frame of reference, equipment.
 void put_series_modules(DcmDataset& ds, const SeriesAttributes& a, const DicomWriteOptions& o,
                         const std::string& f) {
+  if (!o.specific_character_set.empty()) put(ds, DCM_SpecificCharacterSet, o.specific_character_set, f);
   put(ds, DCM_PatientName, "Phantom^Isocast", f);
   put(ds, DCM_PatientID, "ISOCAST-PHANTOM", f);
   put(ds, DCM_PatientBirthDate, "", f);
@@ -184,7 +185,7 @@ void put_series_modules(DcmDataset& ds, const SeriesAttributes& a, const DicomWr
   put(ds, DCM_StudyDescription, "isocast phantom", f);
   put(ds, DCM_Modality, "CT", f);
   put(ds, DCM_SeriesInstanceUID, a.series_uid, f);
-  put(ds, DCM_SeriesNumber, "1", f);
+  put(ds, DCM_SeriesNumber, std::to_string(o.series_number), f);
   put(ds, DCM_SeriesDate, a.date, f);
   put(ds, DCM_SeriesTime, a.time, f);
   put(ds, DCM_SeriesDescription, o.series_description, f);

@@ -39,6 +39,10 @@ struct DicomWriteOptions {
   std::string series_uid;        // empty: a fresh UID
   std::string study_uid;         // empty: a fresh UID
   std::string series_description = "isocast phantom";
+  // SpecificCharacterSet (0008,0005), written when not empty:
+  // series_description's bytes are taken as they are, in that set.
+  std::string specific_character_set;
+  long series_number = 1;         // SeriesNumber (0020,0011)
   std::string file_prefix = "IM";  // files are PREFIX_0001.dcm ...
   bool shuffle_names = false;    // file names not in slice order (a fixed permutation)
   bool reverse_instance_numbers = false;  // InstanceNumber n - k instead of k + 1

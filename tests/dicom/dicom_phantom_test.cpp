@@ -156,5 +156,39 @@ TEST(DicomPhantom, AgreesWithDcm2niix) {
   }
 }
 
+// SeriesDescription bytes in their SpecificCharacterSet read as UTF-8;
+// bytes not valid in it (or with none declared) are read as Latin-1 with a
+// warning, so the description is always valid UTF-8.
+TEST(DicomPhantom, DescriptionsAreReadInTheirCharacterSet) {
+  const std::string latin1 = "Sch\xe4" "del nativ", utf8 = "Sch\xc3\xa4" "del nativ";
+  struct Case {
+    const char* charset;
+    std::string raw, expected;
+    bool warned;
+  };
+  const Case cases[] = {
+      {"ISO_IR 100", latin1, utf8, false},
+      {"ISO_IR 192", "T\xc3\xaate \xe2\x88\x86 \xe9\xa0\xad\xe9\x83\xa8", "T\xc3\xaate \xe2\x88\x86 \xe9\xa0\xad\xe9\x83\xa8", false},
+      {"GB18030", "\xd0\xd8\xb2\xbf \xc6\xbd\xc9\xa8", "\xe8\x83\xb8\xe9\x83\xa8 \xe5\xb9\xb3\xe6\x89\xab", false},  // "胸部 平扫"
+      {"", latin1, utf8, true},            // none declared
+      {"ISO_IR 192", latin1, utf8, true},  // not UTF-8 after all
+  };
+  int n = 0;
+  for (const Case& c : cases) {
+    const auto dir = testing::scratch_dir("dicom_charset" + std::to_string(n++));
+    DicomWriteOptions o;
+    o.specific_character_set = c.charset;
+    o.series_description = c.raw;
+    write_dicom_series(Volume::from_int16({4, 3, 2}, std::vector<std::int16_t>(24, 7)), dir, o);
+    const auto listed = describe_dicom(dir, {});
+    ASSERT_EQ(listed.size(), 1u);
+    EXPECT_EQ(listed[0].description, c.expected) << c.charset;
+    bool warned = false;
+    for (const auto& w : listed[0].warnings) warned |= w.find("SeriesDescription (0008,103E)") != std::string::npos;
+    EXPECT_EQ(warned, c.warned) << c.charset;
+    EXPECT_EQ(load_dicom(dir, {}).series_description, c.expected) << c.charset;
+  }
+}
+
 }  // namespace
 }  // namespace isocast

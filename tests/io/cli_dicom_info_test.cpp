@@ -1,0 +1,46 @@
+// `isocast info` on DICOM folders, run as the isocast executable: text in
+// other character sets, folders without a loadable series.
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "samples/dicom_writer.h"
+#include "tests/common/testing.h"
+
+namespace isocast {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string exe() { return testing::isocast_exe().string(); }
+
+Volume small(std::int64_t slices = 2) {
+  return Volume::from_int16({4, 3, slices}, std::vector<std::int16_t>(static_cast<std::size_t>(12 * slices), 7));
+}
+
+// A GB18030 description, and a problem naming files whose names are not
+// UTF-8 (a slice removed from the middle): JSON that parses.
+TEST(CliDicomInfo, JsonOfOtherCharacterSetsParses) {
+  const auto dir = testing::scratch_dir("cli_info_gb18030");
+  DicomWriteOptions o;
+  o.specific_character_set = "GB18030";
+  o.series_description = "\xd0\xd8\xb2\xbf";  // "胸部"
+  o.file_prefix = "IM\xe9";                   // Latin-1 in the file name
+  const auto files = write_dicom_series(small(4), dir, o);
+  std::string out;
+  ASSERT_EQ(testing::run(exe() + " info --json '" + dir.string() + "' 2>/dev/null", &out), 0) << out;
+  auto j = nlohmann::json::parse(out);
+  ASSERT_EQ(j["series"].size(), 1u);
+  EXPECT_EQ(j["series"][0]["description"], "\xe8\x83\xb8\xe9\x83\xa8");
+  fs::remove(files[1]);
+  testing::run(exe() + " info --json '" + dir.string() + "' 2>/dev/null", &out);
+  j = nlohmann::json::parse(out);
+  ASSERT_EQ(j["series"].size(), 1u);
+  const std::string problem = j["series"][0]["problems"].at(0);
+  EXPECT_NE(problem.find("slice spacing"), std::string::npos) << problem;
+  EXPECT_NE(problem.find("IM\xef\xbf\xbd_0003.dcm"), std::string::npos) << problem;  // U+FFFD for the byte
+}
+
+}  // namespace
+}  // namespace isocast
