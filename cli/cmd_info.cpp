@@ -1,5 +1,6 @@
 // `isocast info PATH`: what a NIfTI / NRRD file or a DICOM folder holds, by
 // SeriesNumber (server/series_list.h, as GET /v1/series lists it).
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
@@ -72,16 +73,25 @@ void run_info(const InfoOptions& opt) {
   if (!opt.series.empty()) load.series_uid = opt.series;
   load.allow_nonuniform = opt.allow_nonuniform;
   load.volume_index = opt.volume_index;
-  const auto series = list_series(opt.path, load);
+  std::vector<std::string> unreadable;  // "path: problem"
+  const auto series = list_series(opt.path, load, &unreadable);
   if (opt.json) {
-    nlohmann::json out = {{"series", nlohmann::json::array()}};
+    nlohmann::json out = {{"series", nlohmann::json::array()}, {"unreadable", unreadable}};
     for (const auto& s : series) out["series"].push_back(series_json(s.info, s.number));
     // Paths in warnings may hold bytes that are not UTF-8 (descriptions are, io/dicom_text.h).
     std::cout << out.dump(2, ' ', false, nlohmann::json::error_handler_t::replace) << "\n";
-    return;
+  } else {
+    std::cout << opt.path << ": " << series.size() << " series\n";
+    for (std::size_t n = 0; n < series.size(); ++n) print_text(series[n].info, series[n].number, n, series.size());
+    for (const auto& u : unreadable) std::cout << "unreadable file: " << u << "\n";
   }
-  std::cout << opt.path << ": " << series.size() << " series\n";
-  for (std::size_t n = 0; n < series.size(); ++n) print_text(series[n].info, series[n].number, n, series.size());
+  // Nothing convert, render or serve would load: a failure, after the listing.
+  const auto loadable = std::count_if(series.begin(), series.end(), [](const auto& s) { return s.info.problems.empty(); });
+  if (loadable == 0) {
+    std::cerr << "isocast: error: " << opt.path << ": no loadable series (" << series.size()
+              << " with problems, " << unreadable.size() << " unreadable file(s))\n";
+    exit_code() = 1;
+  }
 }
 
 void add_info_command(CLI::App& app) {

@@ -18,6 +18,7 @@
 
 #include "io/dicom_file.h"
 #include "io/dicom_instances.h"
+#include "io/dicom_resample.h"
 #include "io/dicom_tags.h"
 #include "io/error.h"
 #include "io/file_access.h"
@@ -70,6 +71,7 @@ struct Scan {
 struct Plan {
   SeriesInfo info;
   std::vector<FrameRef> slices;  // the chosen time point, ordered by k
+  std::vector<dicom::Blend> resampled;  // allow_nonuniform: the volume's slices from `slices`; empty: slices as they are
   std::string series_uid;
   std::optional<Window> window;
   bool invert_display = false;
@@ -221,7 +223,9 @@ const std::vector<std::string>& notes_of(const std::map<std::string, std::vector
 
 // Groups frames by SeriesInstanceUID, splits each series on GroupKey, and
 // names the parts: the largest keeps the UID, the others get uid#2, uid#3.
-std::vector<Part> build_parts(const Scan& scan) {
+// Files too broken to name their series are a problem of every series
+// (one of them may be a slice of it) and, with `unreadable`, listed there.
+std::vector<Part> build_parts(const Scan& scan, std::vector<std::string>* unreadable = nullptr) {
   std::map<std::string, std::map<GroupKey, std::vector<FrameRef>>> by_uid;
   std::map<std::string, std::vector<std::string>> broken;  // uid -> problems
   std::vector<std::string> orphans;                        // broken, no uid
@@ -271,12 +275,7 @@ std::vector<Part> build_parts(const Scan& scan) {
   }
   for (auto& p : parts)
     for (const auto& o : orphans) p.problems.push_back("unreadable DICOM file (series unknown) " + o);
-  if (parts.empty() && !orphans.empty()) {
-    Part p;
-    p.problems = orphans;
-    p.broken_files = static_cast<std::int64_t>(orphans.size());
-    parts.push_back(std::move(p));
-  }
+  if (unreadable) *unreadable = std::move(orphans);
   return parts;
 }
 
@@ -353,8 +352,10 @@ std::string check_repetition(const std::vector<std::vector<FrameRef>>& groups, s
 }
 
 // Describes how far the slices are from a uniform stack; empty when they
-// are within tolerance.
-std::string check_uniform(const std::vector<FrameRef>& slices, const Vec3& step, const Vec3& normal) {
+// are within tolerance. *worst_out: the largest distance (mm) of a slice
+// from the uniform stack of as many slices through the first and last.
+std::string check_uniform(const std::vector<FrameRef>& slices, const Vec3& step, const Vec3& normal,
+                          double* worst_out) {
   const Vec3 origin = *slices.front().info().position;
   const double tolerance = std::max(kUniformAbsolute, kUniformRelative * length(step));
   double worst = 0;
@@ -363,6 +364,7 @@ std::string check_uniform(const std::vector<FrameRef>& slices, const Vec3& step,
     const double dev = length(*slices[k].info().position - (origin + step * static_cast<double>(k)));
     if (dev > worst) worst = dev, worst_k = k;
   }
+  *worst_out = worst;
   if (worst <= tolerance) return {};
   std::vector<double> gaps;
   for (std::size_t k = 0; k + 1 < slices.size(); ++k)
@@ -380,6 +382,27 @@ std::string check_uniform(const std::vector<FrameRef>& slices, const Vec3& step,
   return "non-uniform slice spacing: steps along the normal range from " + fmt(*lo, 3) + " to " + fmt(*hi, 3) +
          " mm; slice " + std::to_string(worst_k) + " (" + name_of(slices[worst_k]) + ") lies " + fmt(worst, 3) +
          " mm from a uniform stack (tolerance " + fmt(tolerance, 3) + " mm)";
+}
+
+// allow_nonuniform: the grid and weights of dicom/resample.h for the
+// slices' depths along the normal.
+void resample_uniformly(Plan& plan, const Vec3& normal) {
+  std::vector<double> depths;
+  for (const auto& f : plan.slices) depths.push_back(dot(*f.info().position, normal));
+  plan.resampled = dicom::uniform_blends(depths);
+}
+
+// Resampling along the normal keeps each slice's in-plane offset from the
+// line through the first and last slice: named when above 0.01 mm.
+std::string off_line_note(const std::vector<FrameRef>& slices, const Vec3& span) {
+  const Vec3 origin = *slices.front().info().position, u = normalize(span);
+  double off = 0;
+  for (const auto& f : slices) {
+    const Vec3 d = *f.info().position - origin;
+    off = std::max(off, length(d - u * dot(d, u)));
+  }
+  if (off <= kUniformAbsolute) return {};
+  return "; slices lie up to " + fmt(off, 3) + " mm off the line through the first and last slice (not corrected)";
 }
 
 // Orders a part with full geometry and builds its affine (CONVENTIONS.md).
@@ -415,14 +438,22 @@ void lay_out_in_space(const Part& part, const LoadOptions& options, Plan& plan) 
   const std::size_t n = plan.slices.size();
   // Column 2: (IPP[last] - IPP[first]) / (n - 1), so a tilt is a shear.
   const Vec3 origin = *plan.slices.front().info().position;
-  const Vec3 step = n > 1 ? (*plan.slices.back().info().position - origin) / static_cast<double>(n - 1)
-                          : normal * single_slice_step(first.info());
+  Vec3 step = n > 1 ? (*plan.slices.back().info().position - origin) / static_cast<double>(n - 1)
+                    : normal * single_slice_step(first.info());
   if (n > 1) {
-    if (auto irregular = check_uniform(plan.slices, step, normal); !irregular.empty()) {
-      if (options.allow_nonuniform)
-        s.warnings.push_back(irregular + "; loaded anyway (allow_nonuniform) with the mean step " + fmt(length(step), 4) + " mm");
-      else
-        s.problems.push_back(irregular + "; refused (allow_nonuniform loads it anyway)");
+    double worst = 0;
+    if (auto irregular = check_uniform(plan.slices, step, normal, &worst); !irregular.empty()) {
+      if (options.allow_nonuniform) {
+        resample_uniformly(plan, normal);
+        const Vec3 span = *plan.slices.back().info().position - origin;
+        step = span / static_cast<double>(plan.resampled.size() - 1);
+        s.warnings.push_back(irregular + "; resampled (allow_nonuniform) onto " + std::to_string(plan.resampled.size()) +
+                             " slices " + fmt(length(step), 4) + " mm apart, linearly along the slice normal; the " +
+                             "largest displacement of a slice from a uniform stack was " + fmt(worst, 3) + " mm" +
+                             off_line_note(plan.slices, span));
+      } else {
+        s.problems.push_back(irregular + "; refused (allow_nonuniform resamples it onto a uniform grid)");
+      }
     }
     const double cosine = std::clamp(std::abs(dot(normalize(step), normal)), 0.0, 1.0);
     const double tilt = std::acos(cosine) * 180.0 / M_PI;
@@ -498,6 +529,9 @@ Plan analyse(const Part& part, const LoadOptions& options) {
   const FileInfo& f0 = *part.frames.front().file;
   s.modality = f0.modality;
   s.description = f0.description;
+  // Parts are split on SeriesNumber (GroupKey), so every frame has f0's.
+  if (f0.has_series_number) s.series_number = f0.series_number;
+  if (!f0.study_uid.empty()) s.study_uid = f0.study_uid;
   check_files(part, s);
   const bool located = std::all_of(part.frames.begin(), part.frames.end(), [](const FrameRef& f) {
     return f.info().position && f.info().orientation;
@@ -505,7 +539,8 @@ Plan analyse(const Part& part, const LoadOptions& options) {
   if (located) lay_out_in_space(part, options, plan);
   else lay_out_by_instance(part, plan);
   for (const auto& note : f0.notes) s.warnings.push_back(note);
-  s.dims = {f0.columns, f0.rows, static_cast<std::int64_t>(plan.slices.size())};
+  s.dims = {f0.columns, f0.rows,
+            static_cast<std::int64_t>(plan.resampled.empty() ? plan.slices.size() : plan.resampled.size())};
   s.spacing = {length(s.affine.column(0)), length(s.affine.column(1)), length(s.affine.column(2))};
   // A zero spacing (a PixelSpacing of 0, or unreadable as a number) or a
   // degenerate plane makes the voxel-to-patient affine singular: no volume.
@@ -520,8 +555,10 @@ Plan analyse(const Part& part, const LoadOptions& options) {
                          num(s.spacing[2]) + " mm: the voxel-to-patient affine is singular");
   }
   s.type = expected_type(part.frames);
+  if (std::any_of(plan.resampled.begin(), plan.resampled.end(), [](const dicom::Blend& b) { return b.w != 0 && b.w != 1; }))
+    s.type = SampleType::Float32;  // interpolated
   if (!plan.slices.empty()) plan.window = plan.slices.front().info().window;
-  plan.invert_display = f0.photometric == "MONOCHROME1";
+  plan.invert_display = s.invert_display = f0.photometric == "MONOCHROME1";
   return plan;
 }
 
@@ -618,8 +655,12 @@ Volume decode(const Plan& plan, const LoadOptions& options) {
   const auto jobs = jobs_for(plan.slices);
   Volume v;
   v.dims = s.dims;
-  std::vector<std::int16_t> i16(static_cast<std::size_t>(slice * s.dims[2]));
-  if (decode_into(jobs, slice, i16, options.progress)) {
+  std::vector<std::int16_t> i16(static_cast<std::size_t>(plan.resampled.empty() ? slice * s.dims[2] : 0));
+  if (!plan.resampled.empty()) {
+    std::vector<float> read(static_cast<std::size_t>(slice) * plan.slices.size());
+    decode_into(jobs, slice, read, options.progress);
+    v = Volume::from_float_compact(s.dims, dicom::blend_slices(read, static_cast<std::size_t>(slice), plan.resampled));
+  } else if (decode_into(jobs, slice, i16, options.progress)) {
     v.samples = std::move(i16);
   } else {
     i16 = {};
@@ -631,6 +672,8 @@ Volume decode(const Plan& plan, const LoadOptions& options) {
   v.modality = s.modality;
   v.series_description = s.description;
   v.series_uid = plan.series_uid;
+  v.study_uid = s.study_uid;
+  v.series_number = s.series_number;
   v.window = plan.window;
   v.invert_display = plan.invert_display;
   v.warnings = s.warnings;
@@ -647,9 +690,10 @@ std::string join(const std::vector<std::string>& items, const std::string& sep) 
 
 }  // namespace
 
-std::vector<SeriesInfo> describe_dicom(const std::filesystem::path& path, const LoadOptions& options) {
+std::vector<SeriesInfo> describe_dicom(const std::filesystem::path& path, const LoadOptions& options,
+                                       std::vector<std::string>* unreadable) {
   const Scan scan = scan_path(path, options);
-  const auto parts = build_parts(scan);
+  const auto parts = build_parts(scan, unreadable);
   std::vector<SeriesInfo> out;
   for (const auto& p : parts) {
     out.push_back(analyse(p, options).info);
@@ -660,9 +704,11 @@ std::vector<SeriesInfo> describe_dicom(const std::filesystem::path& path, const 
 
 Volume load_dicom(const std::filesystem::path& path, const LoadOptions& options) {
   const Scan scan = scan_path(path, options);
-  const auto parts = build_parts(scan);
+  std::vector<std::string> unreadable;
+  const auto parts = build_parts(scan, &unreadable);
   if (parts.empty())
     throw IoError(path.string(), "no DICOM images found (" + std::to_string(scan.scanned) + " files scanned" +
+                                     (unreadable.empty() ? "" : "; unreadable: " + join(unreadable, "; ")) +
                                      (scan.skipped.empty() ? "" : "; " + skipped_note(scan)) + ")");
   const Part& part = choose(parts, options, path);
   Plan plan = analyse(part, options);

@@ -40,8 +40,12 @@ namespace isocast {
 
 // path: a folder (scanned recursively) or a single DICOM file. Lists every
 // series found with its warnings and problems; throws IoError only when the
-// path cannot be scanned (or a single file is not a DICOM image).
-std::vector<SeriesInfo> describe_dicom(const std::filesystem::path& path, const LoadOptions& options);
+// path cannot be scanned (or a single file is not a DICOM image). DICOM
+// files too broken to tell their series ("path: problem") are a problem of
+// every series listed and, with `unreadable`, also listed there: a folder
+// of such files alone has no series.
+std::vector<SeriesInfo> describe_dicom(const std::filesystem::path& path, const LoadOptions& options,
+                                       std::vector<std::string>* unreadable = nullptr);
 
 // Loads options.series_uid, or the only series; throws IoError naming the
 // file and tag (or the series' problems) and never returns a partial Volume.

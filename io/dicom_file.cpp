@@ -177,6 +177,7 @@ void read_identity(DcmFileFormat& ff, FileInfo& f) {
   f.sop_class_uid = get_string(ds, Tag::SOPClassUID);
   f.sop_instance_uid = get_string(ds, Tag::SOPInstanceUID);
   f.series_uid = get_string(ds, Tag::SeriesInstanceUID);
+  f.study_uid = get_string(ds, Tag::StudyInstanceUID);
   f.modality = get_string(ds, Tag::Modality);
   std::string note;
   f.description = text_to_utf8(get_string(ds, Tag::SeriesDescription), get_string(ds, Tag::SpecificCharacterSet), &note);
@@ -186,7 +187,10 @@ void read_identity(DcmFileFormat& ff, FileInfo& f) {
   f.transfer_syntax = get_string(ff.getMetaInfo(), Tag::TransferSyntaxUID);
   if (f.transfer_syntax.empty()) f.transfer_syntax = DcmXfer(ds->getOriginalXfer()).getXferID();
   std::string ignored;
-  if (auto v = get_number(ds, Tag::SeriesNumber, ignored)) f.series_number = static_cast<long>(*v);
+  if (auto v = get_number(ds, Tag::SeriesNumber, ignored)) {
+    f.series_number = static_cast<long>(*v);
+    f.has_series_number = true;
+  }
   if (auto v = get_number(ds, Tag::InstanceNumber, ignored)) {
     f.instance_number = static_cast<long>(*v);
     f.has_instance_number = true;

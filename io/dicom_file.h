@@ -40,12 +40,14 @@ struct FileInfo {
   std::string sop_class_uid;
   std::string sop_instance_uid;  // SOPInstanceUID: two files with one are one instance
   std::string series_uid;
+  std::string study_uid;  // StudyInstanceUID
   std::string modality;
   std::string description;
   std::string transfer_syntax;
   std::string photometric;
   std::string image_type;
   long series_number = 0;
+  bool has_series_number = false;
   long instance_number = 0;
   bool has_instance_number = false;
   std::uint16_t rows = 0, columns = 0;

@@ -32,6 +32,7 @@ SeriesInfo summarise(const Volume& v, std::optional<std::string> uid) {
   s.affine = v.affine;
   s.modality = v.modality;
   s.description = v.series_description;
+  s.invert_display = v.invert_display;
   s.type = v.type();
   s.warnings = v.warnings;
   return s;
@@ -81,11 +82,12 @@ Volume load_volume(const std::filesystem::path& path, const LoadOptions& options
   throw IoError(path.string(), "not a NIfTI, NRRD or DICOM file, nor a folder");
 }
 
-std::vector<SeriesInfo> describe(const std::filesystem::path& path, const LoadOptions& options) {
+std::vector<SeriesInfo> describe(const std::filesystem::path& path, const LoadOptions& options,
+                                 std::vector<std::string>* unreadable) {
   switch (format_of(path, options)) {
     case Format::Nifti: return {summarise(load_nifti(path, options), std::nullopt)};
     case Format::Nrrd: return {summarise(load_nrrd(path, options), std::nullopt)};
-    case Format::Dicom: return describe_dicom(path, options);
+    case Format::Dicom: return describe_dicom(path, options, unreadable);
     case Format::Unknown: break;
   }
   throw IoError(path.string(), "not a NIfTI, NRRD or DICOM file, nor a folder");

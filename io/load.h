@@ -20,9 +20,11 @@ Format detect_format(const std::filesystem::path& path);
 Volume load_volume(const std::filesystem::path& path, const LoadOptions& options = {});
 
 // Describes every series/file found at path; throws IoError only when the
-// path cannot be scanned at all.
+// path cannot be scanned at all. `unreadable` (may be null) gets the DICOM
+// files that cannot be read far enough to tell their series (describe_dicom).
 std::vector<SeriesInfo> describe(const std::filesystem::path& path,
-                                 const LoadOptions& options = {});
+                                 const LoadOptions& options = {},
+                                 std::vector<std::string>* unreadable = nullptr);
 
 // Writes a volume as NIfTI (.nii / .nii.gz) or NRRD (.nrrd), by extension.
 void save_volume(const Volume& volume, const std::filesystem::path& path);

@@ -43,6 +43,9 @@ void note_read(const LoadOptions& options, const std::filesystem::path& path);
 // One series (DICOM) or one file (NIfTI/NRRD), as `isocast info` lists it.
 struct SeriesInfo {
   std::optional<std::string> uid;  // null for NIfTI / NRRD
+  std::optional<long> series_number;     // DICOM SeriesNumber (0020,0011), when present
+  std::optional<std::string> study_uid;  // DICOM StudyInstanceUID (0020,000D), when present
+  bool invert_display = false;           // MONOCHROME1: values kept, display inverted
   std::array<std::int64_t, 3> dims{0, 0, 0};
   Vec3 spacing;
   Mat4 affine = Mat4::identity();

@@ -31,6 +31,8 @@ struct Volume {
   std::string modality;             // "CT", "MR", ... or "" when unknown
   std::string series_description;
   std::optional<std::string> series_uid;  // DICOM SeriesInstanceUID, if any
+  std::optional<std::string> study_uid;   // DICOM StudyInstanceUID, if any
+  std::optional<long> series_number;      // DICOM SeriesNumber, if any
   std::optional<Window> window;           // default display window
   bool invert_display = false;            // MONOCHROME1: values kept, display inverted
   std::vector<std::string> warnings;      // raised while loading

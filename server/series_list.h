@@ -1,11 +1,7 @@
 // The series a file or folder holds, as `isocast info --json` and
-// GET /v1/series list them: io's describe() plus each DICOM series'
-// SeriesNumber (0020,0011), ordered by it, and the choice of a series by
-// UID or by number.
-//
-// io/load.h SeriesInfo has no SeriesNumber yet, so it is read here from the
-// headers (io/dicom_file.h read_header, pixel data left on disk): a second
-// header pass. Once SeriesInfo carries it, number_series() only sorts.
+// GET /v1/series list them: io's describe() ordered by each DICOM series'
+// SeriesNumber (0020,0011, SeriesInfo::series_number), and the choice of a
+// series by UID or by number.
 #pragma once
 
 #include <filesystem>
@@ -20,18 +16,19 @@ namespace isocast {
 
 struct NumberedSeries {
   SeriesInfo info;
-  // The SeriesNumber shared by every instance of the series' UID; null
-  // when not DICOM, or when instances of the UID disagree (a UID split into
-  // "UID#2" parts by SeriesNumber: which part has which is io's to say).
+  // info.series_number: the SeriesNumber of the series' instances (io
+  // splits a UID whose instances disagree into "UID#2" parts, each with
+  // its own); null when not DICOM or absent.
   std::optional<long> number;
 };
 
 // describe(path, options) with SeriesNumbers, ordered by number (series
 // without one last, in describe's order). Headers are read under
-// options.root when set.
-std::vector<NumberedSeries> list_series(const std::filesystem::path& path, const LoadOptions& options);
+// options.root when set; `unreadable` as describe()'s.
+std::vector<NumberedSeries> list_series(const std::filesystem::path& path, const LoadOptions& options,
+                                        std::vector<std::string>* unreadable = nullptr);
 
-// The entry of one series: uid, number, dims, spacing, affine, modality,
+// The entry of one series: uid, number, study_uid, monochrome1, dims, spacing, affine, modality,
 // description, type, files, confidence, warnings, problems.
 nlohmann::json series_json(const SeriesInfo& s, std::optional<long> number);
 

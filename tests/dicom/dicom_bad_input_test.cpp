@@ -234,9 +234,17 @@ TEST_F(DicomBadInput, MissingSliceRefusedThenLoadedOnRequest) {
   LoadOptions o;
   o.allow_nonuniform = true;
   const Volume v = load_dicom(dir_, o);
-  EXPECT_EQ(v.dims[2], 58);
+  // Resampled onto the original grid: slice 29 the mean of its neighbours.
+  const Volume w = original();
+  ASSERT_EQ(v.dims, w.dims);
+  EXPECT_LE(v.affine.max_abs_diff(w.affine), 1e-9);
+  for (std::int64_t k = 0; k < 59; ++k)
+    for (std::int64_t i = 0; i < 198; i += 5) {
+      const float want = k == 29 ? 0.5f * (w.value(i, 101, 28) + w.value(i, 101, 30)) : w.value(i, 101, k);
+      ASSERT_EQ(v.value(i, 101, k), want) << i << " " << k;
+    }
   ASSERT_FALSE(v.warnings.empty());
-  EXPECT_TRUE(has(v.warnings[0], "missing slice"));
+  EXPECT_TRUE(has(v.warnings[0], "missing slice") && has(v.warnings[0], "onto 59 slices")) << v.warnings[0];
 }
 
 TEST_F(DicomBadInput, OrientationNotOrthonormal) {
@@ -309,6 +317,7 @@ TEST_F(DicomBadInput, Monochrome1KeepsValuesAndInvertsDisplay) {
     testing::edit_dicom(f, [](DcmDataset& d) { d.putAndInsertString(DCM_PhotometricInterpretation, "MONOCHROME1"); });
   const Volume v = load_dicom(dir_, {});
   EXPECT_TRUE(v.invert_display);
+  EXPECT_TRUE(describe_dicom(dir_, {}).at(0).invert_display);
   EXPECT_EQ(v.samples, original().samples);
   EXPECT_FALSE(original().invert_display);
 }

@@ -2,6 +2,8 @@
 // axial, oblique and gantry-tilted series, shuffled file names, reversed
 // InstanceNumbers and rescaled samples load to exactly the written samples
 // and affine; dcm2niix, run on the same files, agrees where it applies.
+#include <dcmtk/config/osconfig.h>
+#include <dcmtk/dcmdata/dctk.h>
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -11,6 +13,7 @@
 #include "samples/dicom_writer.h"
 #include "samples/phantoms.h"
 #include "tests/common/testing.h"
+#include "tests/dicom/dicom_edit.h"
 #include "tests/dicom/reference_nifti.h"
 
 namespace isocast {
@@ -188,6 +191,85 @@ TEST(DicomPhantom, DescriptionsAreReadInTheirCharacterSet) {
     EXPECT_EQ(warned, c.warned) << c.charset;
     EXPECT_EQ(load_dicom(dir, {}).series_description, c.expected) << c.charset;
   }
+}
+
+// describe_dicom names each series' SeriesNumber and StudyInstanceUID (no
+// second header pass needed to list series by number), and so does the
+// loaded Volume.
+TEST(DicomPhantom, SeriesNumberAndStudyUidAreDescribed) {
+  const auto dir = testing::scratch_dir("dicom_numbers");
+  const std::string study = "1.2.826.0.1.3680043.2.1143.4242";
+  for (long number : {7L, 3L}) {
+    DicomWriteOptions o;
+    o.series_number = number;
+    o.study_uid = study;
+    o.series_uid = "1.2.826.0.1.3680043.2.1143.4242." + std::to_string(number);
+    o.file_prefix = "S" + std::to_string(number);
+    write_dicom_series(pattern(axial()), dir, o);
+  }
+  const auto listed = describe_dicom(dir, {});
+  ASSERT_EQ(listed.size(), 2u);
+  for (const SeriesInfo& s : listed) {
+    const long number = std::stol(s.uid->substr(s.uid->rfind('.') + 1));
+    EXPECT_EQ(s.series_number, std::optional<long>(number));
+    EXPECT_EQ(s.study_uid, std::optional<std::string>(study));
+    EXPECT_FALSE(s.invert_display);
+  }
+  LoadOptions o;
+  o.series_uid = "1.2.826.0.1.3680043.2.1143.4242.3";
+  const Volume v = load_dicom(dir, o);
+  EXPECT_EQ(v.series_number, std::optional<long>(3));
+  EXPECT_EQ(v.study_uid, std::optional<std::string>(study));
+}
+
+// One irregular gap (slices 6 to 15 moved 0.7 mm further along z): refused
+// by default; allow_nonuniform resamples onto a uniform grid through the
+// first and last slice, at about the median step, each sample the linear
+// interpolation along z of the two slices around it.
+TEST(DicomPhantom, NonUniformSlicesAreResampledLinearlyOntoAUniformGrid) {
+  const Volume written = pattern(axial());  // z = -12 + 1.5 k, 16 slices
+  const auto dir = testing::scratch_dir("dicom_gap");
+  const auto files = write_dicom_series(written, dir);
+  std::vector<double> z;
+  for (std::int64_t k = 0; k < 16; ++k) z.push_back(-12 + 1.5 * static_cast<double>(k) + (k >= 6 ? 0.7 : 0.0));
+  for (std::size_t k = 6; k < 16; ++k)
+    testing::edit_dicom(files[k], [&](DcmDataset& d) {
+      d.putAndInsertString(DCM_ImagePositionPatient, ("-10\\-8\\" + format_decimal_string(z[k])).c_str());
+    });
+  EXPECT_THROW(load_dicom(dir, {}), IoError);
+  LoadOptions o;
+  o.allow_nonuniform = true;
+  const Volume v = load_dicom(dir, o);
+  // span 23.2 mm, median step 1.5: round(23.2 / 1.5) + 1 = 16 slices 23.2 / 15 apart.
+  const std::int64_t m = 16;
+  ASSERT_EQ(v.dims, (std::array<std::int64_t, 3>{24, 20, m}));
+  const double step = (z.back() - z.front()) / static_cast<double>(m - 1);
+  EXPECT_LE(v.affine.max_abs_diff(Mat4::from_columns({0.8, 0, 0}, {0, 0.8, 0}, {0, 0, step}, {-10, -8, -12})), 1e-9);
+  for (std::int64_t j = 0; j < m; ++j) {
+    const double t = z.front() + step * static_cast<double>(j);
+    std::size_t k = 0;
+    while (k + 2 < z.size() && z[k + 1] < t) ++k;
+    const double w = std::clamp((t - z[k]) / (z[k + 1] - z[k]), 0.0, 1.0);
+    for (std::int64_t y = 0; y < 20; ++y)
+      for (std::int64_t x = 0; x < 24; ++x) {
+        const double want = (1 - w) * written.value(x, y, static_cast<std::int64_t>(k)) +
+                            w * written.value(x, y, static_cast<std::int64_t>(k + 1));
+        ASSERT_NEAR(v.value(x, y, j), want, 1e-3) << x << " " << y << " " << j;
+      }
+  }
+  // The warning names the largest displacement from the uniform stack of 16
+  // slices through the first and last: slice 6, by 0.7 - 6 * 0.7 / 15 mm.
+  double worst = 0;
+  for (std::size_t k = 0; k < z.size(); ++k) worst = std::max(worst, std::abs(z[k] - (z.front() + step * static_cast<double>(k))));
+  char text[32];
+  std::snprintf(text, sizeof text, "was %.3f mm", worst);
+  EXPECT_NEAR(worst, 0.7 * 9 / 15, 1e-9);
+  EXPECT_TRUE(has_warning(v, "resampled (allow_nonuniform) onto 16 slices")) << v.warnings[0];
+  EXPECT_TRUE(has_warning(v, text)) << v.warnings[0] << " / " << text;
+  const auto listed = describe_dicom(dir, o);
+  ASSERT_EQ(listed.size(), 1u);
+  EXPECT_EQ(listed[0].dims, v.dims);
+  EXPECT_EQ(listed[0].type, SampleType::Float32);
 }
 
 }  // namespace

@@ -63,7 +63,9 @@ TEST(DicomReal, GeTiltedNonUniformLoadsWithOptIn) {
   LoadOptions o;
   o.allow_nonuniform = true;
   const Volume v = load_dicom(real_data("dcm_qa_ct/In/GE"), o);
-  EXPECT_EQ(v.dims, (std::array<std::int64_t, 3>{512, 512, 28}));
+  // 28 slices 1.08 to 7.0 mm apart, resampled onto round(span / median step) + 1.
+  EXPECT_EQ(v.dims, (std::array<std::int64_t, 3>{512, 512, 37}));
+  EXPECT_TRUE(contains(v.warnings, "resampled (allow_nonuniform) onto 37 slices"));
   EXPECT_EQ(v.modality, "CT");
   EXPECT_TRUE(contains(v.warnings, "non-uniform slice spacing"));
   EXPECT_TRUE(contains(v.warnings, "gantry tilt"));

@@ -143,17 +143,19 @@ class HostileDicom : public ::testing::Test {
     EXPECT_TRUE(has(what, file_.string())) << what;
     return what;
   }
-  // The first problem describe_dicom lists for the file (which names it).
+  // The first problem describe_dicom lists for the file (which names it):
+  // of its series, or, when it cannot tell its series, as an unreadable file.
   std::string described_problem() {
     testing::alloc_meter::reset();
-    const auto listed = describe_dicom(file_, {});
+    std::vector<std::string> unreadable;
+    const auto listed = describe_dicom(file_, {}, &unreadable);
     EXPECT_LT(testing::alloc_meter::peak_bytes(), kHeapBound);
-    if (listed.size() != 1 || listed[0].problems.empty()) {
-      ADD_FAILURE() << "no problem listed";
-      return {};
-    }
-    EXPECT_TRUE(has(listed[0].problems[0], file_.filename().string())) << listed[0].problems[0];
-    return listed[0].problems[0];
+    std::string problem;
+    if (listed.size() == 1 && !listed[0].problems.empty() && unreadable.empty()) problem = listed[0].problems[0];
+    else if (listed.empty() && unreadable.size() == 1) problem = unreadable[0];
+    else ADD_FAILURE() << "no problem listed";
+    EXPECT_TRUE(has(problem, file_.filename().string())) << problem;
+    return problem;
   }
   // Re-encodes the base file in `xfer` with DCMTK's encoders.
   void encode_base(E_TransferSyntax xfer, const DcmRepresentationParameter* param = nullptr) {

@@ -15,6 +15,9 @@ namespace fs = std::filesystem;
 
 std::string exe() { return testing::isocast_exe().string(); }
 
+// `isocast ARGS` with stdout only (testing::run adds stderr to the output).
+std::string quiet(const std::string& args) { return "(" + exe() + " " + args + " 2>/dev/null)"; }
+
 Volume small(std::int64_t slices = 2) {
   return Volume::from_int16({4, 3, slices}, std::vector<std::int16_t>(static_cast<std::size_t>(12 * slices), 7));
 }
@@ -29,17 +32,42 @@ TEST(CliDicomInfo, JsonOfOtherCharacterSetsParses) {
   o.file_prefix = "IM\xe9";                   // Latin-1 in the file name
   const auto files = write_dicom_series(small(4), dir, o);
   std::string out;
-  ASSERT_EQ(testing::run(exe() + " info --json '" + dir.string() + "' 2>/dev/null", &out), 0) << out;
+  ASSERT_EQ(testing::run(quiet("info --json '" + dir.string() + "'"), &out), 0) << out;
   auto j = nlohmann::json::parse(out);
   ASSERT_EQ(j["series"].size(), 1u);
   EXPECT_EQ(j["series"][0]["description"], "\xe8\x83\xb8\xe9\x83\xa8");
   fs::remove(files[1]);
-  testing::run(exe() + " info --json '" + dir.string() + "' 2>/dev/null", &out);
+  // The only series has a problem: nothing loadable, a failure after the listing.
+  EXPECT_EQ(testing::run(quiet("info --json '" + dir.string() + "'"), &out), 1);
   j = nlohmann::json::parse(out);
   ASSERT_EQ(j["series"].size(), 1u);
   const std::string problem = j["series"][0]["problems"].at(0);
   EXPECT_NE(problem.find("slice spacing"), std::string::npos) << problem;
   EXPECT_NE(problem.find("IM\xef\xbf\xbd_0003.dcm"), std::string::npos) << problem;  // U+FFFD for the byte
+}
+
+// Files that cannot be read as DICOM are listed as unreadable files, not
+// as a series of 0 x 0 x 0; with nothing loadable, info exits 1.
+TEST(CliDicomInfo, UnreadableFilesAreListedAndNothingLoadableFails) {
+  const auto dir = testing::scratch_dir("cli_info_unreadable");
+  const auto files = write_dicom_series(small(), dir);
+  for (const auto& f : files) fs::resize_file(f, 200);  // inside the file meta information
+  std::string out;
+  ASSERT_EQ(testing::run(quiet("info --json '" + dir.string() + "'"), &out), 1) << out;
+  const auto j = nlohmann::json::parse(out);
+  EXPECT_TRUE(j["series"].empty()) << out;
+  ASSERT_EQ(j["unreadable"].size(), 2u) << out;
+  for (std::size_t n = 0; n < 2; ++n) {
+    const std::string u = j["unreadable"][n];
+    EXPECT_EQ(u.rfind(files[n].string() + ": cannot be read as DICOM", 0), 0u) << u;
+  }
+  ASSERT_EQ(testing::run(exe() + " info '" + dir.string() + "'", &out), 1) << out;
+  EXPECT_NE(out.find(": 0 series"), std::string::npos) << out;
+  EXPECT_NE(out.find("unreadable file: " + files[0].string()), std::string::npos) << out;
+  EXPECT_EQ(out.find("confidence"), std::string::npos) << out;
+  EXPECT_NE(out.find("no loadable series (0 with problems, 2 unreadable file(s))"), std::string::npos) << out;
+  // An empty folder has nothing loadable either.
+  EXPECT_EQ(testing::run(exe() + " info '" + testing::scratch_dir("cli_info_empty").string() + "'", &out), 1) << out;
 }
 
 }  // namespace

@@ -28,7 +28,8 @@ TEST(CliInfo, JsonDescribesANiftiFile) {
   std::string out;
   ASSERT_EQ(run_stdout("info --json " + (dir / "v.nii.gz").string(), &out), 0) << out;
   const auto j = nlohmann::json::parse(out);
-  ASSERT_EQ(j.size(), 1u);
+  ASSERT_EQ(j.size(), 2u);
+  EXPECT_TRUE(j["unreadable"].empty());
   ASSERT_EQ(j["series"].size(), 1u);
   const auto& s = j["series"][0];
   EXPECT_TRUE(s["uid"].is_null());

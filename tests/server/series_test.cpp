@@ -207,7 +207,7 @@ TEST_F(SeriesTest, VolumeIndexAndAllowNonuniformAreEachTheirOwnVolume) {
   EXPECT_NE(loose["id"], strict["id"]);
   const json lv = run->wait_ready(loose["id"]);
   ASSERT_EQ(lv["status"], "ready") << lv;
-  EXPECT_EQ(lv["dims"], json({512, 512, 28}));
+  EXPECT_EQ(lv["dims"], json({512, 512, 37}));  // resampled onto a uniform grid (io/dicom_resample.h)
 }
 
 // The volume's JSON says MONOCHROME1 (a copy of the Philips CT relabelled
