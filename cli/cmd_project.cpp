@@ -44,6 +44,7 @@ void run_project(const ProjectOptions& opt) {
   const std::string spec_text = read_text(opt.spec, "projection spec");
   Volume volume = load_input(opt.input, opt.choice);
   const std::optional<Window> volume_window = volume.window;
+  const bool monochrome1 = volume.invert_display;
   const Grid grid = Grid::from_volume(volume);
   volume = Volume{};
   // Spec (errors name the spec file and the field), then the projection.
@@ -55,7 +56,11 @@ void run_project(const ProjectOptions& opt) {
   }
   const ProjectionResult result = project(grid, spec, opt.threads);
   const Window window = spec.window ? *spec.window : default_window(grid, volume_window);
-  if (!opt.out.empty()) write_png(to_grey(result, window), opt.out);
+  if (!opt.out.empty()) {
+    Image8 grey = to_grey(result, window);
+    if (monochrome1) invert_grey(grey);  // the values (--values) stay as stored
+    write_png(grey, opt.out);
+  }
   if (!opt.values.empty()) write_depth_exr(result.values, result.width, result.height, opt.values);
   if (!opt.stats) return;
   const ProjectionStats& st = result.stats;

@@ -13,6 +13,10 @@ struct Image8 {
   std::vector<std::uint8_t> pixels;         // width * height * channels
 };
 
+// MONOCHROME1 (Volume::invert_display): grey g shown as 255 - g, the
+// minimum sample white (DICOM PS3.3 C.7.6.3.1.2). Every channel of every pixel.
+void invert_grey(Image8& image);
+
 // zlib level 1 (fast, interactive) to 9; 6 is the usual default.
 std::vector<std::uint8_t> encode_png(const Image8& image, int compression = 6);
 void write_png(const Image8& image, const std::filesystem::path& path, int compression = 6);

@@ -231,9 +231,9 @@ void put_image_modules(DcmDataset& ds, const Volume& v, const SeriesGeometry& g,
 }
 
 // Image pixel module: signed 16-bit monochrome, rows j, columns i.
-void put_pixels(DcmDataset& ds, const Volume& v, const Rescale& r, std::int64_t k,
+void put_pixels(DcmDataset& ds, const Volume& v, const Rescale& r, std::int64_t k, bool monochrome1,
                 const std::string& f) {
-  put(ds, DCM_PhotometricInterpretation, "MONOCHROME2", f);
+  put(ds, DCM_PhotometricInterpretation, monochrome1 ? "MONOCHROME1" : "MONOCHROME2", f);
   bool ok = ds.putAndInsertUint16(DCM_SamplesPerPixel, 1).good() &&
             ds.putAndInsertUint16(DCM_Rows, static_cast<Uint16>(v.dims[1])).good() &&
             ds.putAndInsertUint16(DCM_Columns, static_cast<Uint16>(v.dims[0])).good() &&
@@ -303,7 +303,7 @@ std::vector<std::filesystem::path> write_dicom_series(const Volume& volume,
     put_series_modules(ds, attributes, options, f);
     const std::int64_t instance = options.reverse_instance_numbers ? n - k : k + 1;
     put_image_modules(ds, volume, geometry, attributes, rescale, k, instance, f);
-    put_pixels(ds, volume, rescale, k, f);
+    put_pixels(ds, volume, rescale, k, options.monochrome1, f);
     const OFCondition c = format.saveFile(f.c_str(), EXS_LittleEndianExplicit);
     if (c.bad()) throw IoError(f, std::string("cannot write the DICOM file: ") + c.text());
     files.push_back(file);

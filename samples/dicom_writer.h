@@ -43,6 +43,7 @@ struct DicomWriteOptions {
   // series_description's bytes are taken as they are, in that set.
   std::string specific_character_set;
   long series_number = 1;         // SeriesNumber (0020,0011)
+  bool monochrome1 = false;       // PhotometricInterpretation MONOCHROME1 (same values, display inverted)
   std::string file_prefix = "IM";  // files are PREFIX_0001.dcm ...
   bool shuffle_names = false;    // file names not in slice order (a fixed permutation)
   bool reverse_instance_numbers = false;  // InstanceNumber n - k instead of k + 1

@@ -66,6 +66,7 @@ void Server::Impl::post_projection(const httplib::Request& req, httplib::Respons
   if (!hit) {
     std::shared_ptr<const Grid> grid = v.grid;
     const int threads = config.render_threads;
+    const bool monochrome1 = v.info->invert_display;
     e = run_on_pool<RenderPtr>(&req, "", [=, this]() -> RenderPtr {
       auto entry = std::make_shared<RenderEntry>();
       entry->projection = true;
@@ -74,7 +75,9 @@ void Server::Impl::post_projection(const httplib::Request& req, httplib::Respons
       entry->quality = quality;
       const ProjectionResult r = project(*grid, spec, threads);
       entry->composite_ms = r.stats.ms;
-      entry->png = encode_png(to_grey(r, *spec.window), png_level(quality));
+      Image8 grey = to_grey(r, *spec.window);
+      if (monochrome1) invert_grey(grey);
+      entry->png = encode_png(grey, png_level(quality));
       entry->etag = quote_etag(fnv1a(entry->png.data(), entry->png.size()));
       metrics.rays += r.stats.rays;
       ++metrics.projections;

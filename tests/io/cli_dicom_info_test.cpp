@@ -1,10 +1,13 @@
-// `isocast info` on DICOM folders, run as the isocast executable: text in
-// other character sets, folders without a loadable series.
+// `isocast info` and `project` on DICOM folders, run as the isocast
+// executable: text in other character sets, folders without a loadable
+// series, MONOCHROME1 grey output.
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <set>
 #include <nlohmann/json.hpp>
 
+#include "io/image_io.h"
 #include "samples/dicom_writer.h"
 #include "tests/common/testing.h"
 
@@ -68,6 +71,36 @@ TEST(CliDicomInfo, UnreadableFilesAreListedAndNothingLoadableFails) {
   EXPECT_NE(out.find("no loadable series (0 with problems, 2 unreadable file(s))"), std::string::npos) << out;
   // An empty folder has nothing loadable either.
   EXPECT_EQ(testing::run(exe() + " info '" + testing::scratch_dir("cli_info_empty").string() + "'", &out), 1) << out;
+}
+
+// MONOCHROME1: the same samples project to the inverted grey (255 - g).
+TEST(CliDicomProject, Monochrome1IsInvertedInGreyOutput) {
+  const auto dir = testing::scratch_dir("cli_project_mono");
+  std::vector<std::int16_t> v(24 * 20 * 6);
+  for (std::size_t p = 0; p < v.size(); ++p) v[p] = static_cast<std::int16_t>((p * 37) % 2000 - 1000);
+  const Volume volume = Volume::from_int16({24, 20, 6}, v, Mat4::from_columns({0.8, 0, 0}, {0, 0.8, 0}, {0, 0, 2}, {0, 0, 0}));
+  std::ofstream(dir / "spec.json") << R"({"mode": "mpr", "width": 24, "height": 20,
+      "plane": {"orientation": "axial", "pixel_mm": 0.8}, "window": {"center": 0, "width": 2000}})";
+  Image8 grey[2];
+  for (int mono1 = 0; mono1 < 2; ++mono1) {
+    DicomWriteOptions o;
+    o.monochrome1 = mono1 == 1;
+    const auto series = dir / ("m" + std::to_string(mono1 + 1));
+    write_dicom_series(volume, series, o);
+    const auto png = dir / ("m" + std::to_string(mono1 + 1) + ".png");
+    std::string out;
+    ASSERT_EQ(testing::run(exe() + " project --input '" + series.string() + "' --spec '" + (dir / "spec.json").string() +
+                               "' --out '" + png.string() + "'", &out), 0) << out;
+    grey[mono1] = read_png(png);
+  }
+  ASSERT_EQ(grey[0].pixels.size(), grey[1].pixels.size());
+  ASSERT_EQ(grey[0].pixels.size(), 24u * 20u * static_cast<std::size_t>(grey[0].channels));
+  std::set<int> levels;
+  for (std::size_t p = 0; p < grey[0].pixels.size(); ++p) {
+    ASSERT_EQ(grey[1].pixels[p], 255 - grey[0].pixels[p]) << p;
+    levels.insert(grey[0].pixels[p]);
+  }
+  EXPECT_GT(levels.size(), 50u);
 }
 
 }  // namespace
