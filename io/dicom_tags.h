@@ -13,6 +13,7 @@ namespace isocast::dicom {
 enum class Tag : std::uint8_t {
   MediaStorageSOPClassUID,
   TransferSyntaxUID,
+  SpecificCharacterSet,
   ImageType,
   SOPClassUID,
   SOPInstanceUID,
@@ -24,6 +25,7 @@ enum class Tag : std::uint8_t {
   GantryDetectorTilt,
   MRImageFrameTypeSequence,
   CTImageFrameTypeSequence,
+  StudyInstanceUID,
   SeriesInstanceUID,
   SeriesNumber,
   AcquisitionNumber,
@@ -68,6 +70,7 @@ struct TagSpec {
 inline constexpr std::array<TagSpec, static_cast<std::size_t>(Tag::Count_)> kTags{{
     {Tag::MediaStorageSOPClassUID, 0x0002, 0x0002, "MediaStorageSOPClassUID"},
     {Tag::TransferSyntaxUID, 0x0002, 0x0010, "TransferSyntaxUID"},
+    {Tag::SpecificCharacterSet, 0x0008, 0x0005, "SpecificCharacterSet"},
     {Tag::ImageType, 0x0008, 0x0008, "ImageType"},
     {Tag::SOPClassUID, 0x0008, 0x0016, "SOPClassUID"},
     {Tag::SOPInstanceUID, 0x0008, 0x0018, "SOPInstanceUID"},
@@ -79,6 +82,7 @@ inline constexpr std::array<TagSpec, static_cast<std::size_t>(Tag::Count_)> kTag
     {Tag::GantryDetectorTilt, 0x0018, 0x1120, "GantryDetectorTilt"},
     {Tag::MRImageFrameTypeSequence, 0x0018, 0x9226, "MRImageFrameTypeSequence"},
     {Tag::CTImageFrameTypeSequence, 0x0018, 0x9329, "CTImageFrameTypeSequence"},
+    {Tag::StudyInstanceUID, 0x0020, 0x000D, "StudyInstanceUID"},
     {Tag::SeriesInstanceUID, 0x0020, 0x000E, "SeriesInstanceUID"},
     {Tag::SeriesNumber, 0x0020, 0x0011, "SeriesNumber"},
     {Tag::AcquisitionNumber, 0x0020, 0x0012, "AcquisitionNumber"},

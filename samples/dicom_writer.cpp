@@ -171,6 +171,7 @@ void put(DcmDataset& ds, const DcmTagKey& tag, const std::string& value, const s
 // Patient, general study, general series, frame of reference, equipment.
 void put_series_modules(DcmDataset& ds, const SeriesAttributes& a, const DicomWriteOptions& o,
                         const std::string& f) {
+  if (!o.specific_character_set.empty()) put(ds, DCM_SpecificCharacterSet, o.specific_character_set, f);
   put(ds, DCM_PatientName, "Phantom^Isocast", f);
   put(ds, DCM_PatientID, "ISOCAST-PHANTOM", f);
   put(ds, DCM_PatientBirthDate, "", f);
@@ -184,7 +185,7 @@ void put_series_modules(DcmDataset& ds, const SeriesAttributes& a, const DicomWr
   put(ds, DCM_StudyDescription, "isocast phantom", f);
   put(ds, DCM_Modality, "CT", f);
   put(ds, DCM_SeriesInstanceUID, a.series_uid, f);
-  put(ds, DCM_SeriesNumber, "1", f);
+  put(ds, DCM_SeriesNumber, std::to_string(o.series_number), f);
   put(ds, DCM_SeriesDate, a.date, f);
   put(ds, DCM_SeriesTime, a.time, f);
   put(ds, DCM_SeriesDescription, o.series_description, f);
@@ -230,9 +231,9 @@ void put_image_modules(DcmDataset& ds, const Volume& v, const SeriesGeometry& g,
 }
 
 // Image pixel module: signed 16-bit monochrome, rows j, columns i.
-void put_pixels(DcmDataset& ds, const Volume& v, const Rescale& r, std::int64_t k,
+void put_pixels(DcmDataset& ds, const Volume& v, const Rescale& r, std::int64_t k, bool monochrome1,
                 const std::string& f) {
-  put(ds, DCM_PhotometricInterpretation, "MONOCHROME2", f);
+  put(ds, DCM_PhotometricInterpretation, monochrome1 ? "MONOCHROME1" : "MONOCHROME2", f);
   bool ok = ds.putAndInsertUint16(DCM_SamplesPerPixel, 1).good() &&
             ds.putAndInsertUint16(DCM_Rows, static_cast<Uint16>(v.dims[1])).good() &&
             ds.putAndInsertUint16(DCM_Columns, static_cast<Uint16>(v.dims[0])).good() &&
@@ -302,7 +303,7 @@ std::vector<std::filesystem::path> write_dicom_series(const Volume& volume,
     put_series_modules(ds, attributes, options, f);
     const std::int64_t instance = options.reverse_instance_numbers ? n - k : k + 1;
     put_image_modules(ds, volume, geometry, attributes, rescale, k, instance, f);
-    put_pixels(ds, volume, rescale, k, f);
+    put_pixels(ds, volume, rescale, k, options.monochrome1, f);
     const OFCondition c = format.saveFile(f.c_str(), EXS_LittleEndianExplicit);
     if (c.bad()) throw IoError(f, std::string("cannot write the DICOM file: ") + c.text());
     files.push_back(file);
