@@ -62,7 +62,57 @@ double intermediate_component(const Grid& g, const Filter& filter, int axis, con
   return r;
 }
 
+// sane_coordinate of field.cpp (axis_taps): NaN to the low end, far-out
+// coordinates to a few samples past the edge.
+double sane(double x, int size) {
+  const double lo = -8.0, hi = size + 8.0;
+  if (!(x > lo)) return lo;
+  if (!(x < hi)) return hi;
+  return x;
+}
+
 }  // namespace
+
+// central() with the linear filter's taps written out: the same weights
+// (1 - |d| at d = f and f - 1, as Filter::weights evaluates the linear
+// piece), the same indices and the same order of operations, without the
+// virtual filter calls and the general tap loops.
+Vec3 central_gradient_trilinear(const Grid& g, const Vec3& p) {
+  if (g.v.empty()) throw std::invalid_argument("volume_gradient: empty grid");
+  const int size[3] = {g.nx, g.ny, g.nz};
+  int idx[3][2];
+  double w[3][2];
+  for (int a = 0; a < 3; ++a) {
+    const double x = sane(p[a], size[a]);
+    const double fl = std::floor(x);
+    const double f = x - fl;
+    const int base = static_cast<int>(fl);
+    w[a][0] = 1.0 - std::abs(f);
+    w[a][1] = 1.0 - std::abs(f - 1.0);
+    // The linear piece is 1 - u for u < 1, else 0 (the same value at u = 1).
+    if (!(std::abs(f) < 1)) w[a][0] = 0.0;
+    if (!(std::abs(f - 1.0) < 1)) w[a][1] = 0.0;
+    idx[a][0] = clamp_index(base, size[a]);
+    idx[a][1] = clamp_index(base + 1, size[a]);
+  }
+  auto at = [&](int i, int j, int k) { return g.v[static_cast<std::size_t>(g.index(i, j, k))]; };
+  Vec3 r;
+  for (int c = 0; c < 2; ++c)
+    for (int b = 0; b < 2; ++b)
+      for (int a = 0; a < 2; ++a) {
+        const double wt = w[0][a] * w[1][b] * w[2][c];
+        const int i = idx[0][a], j = idx[1][b], k = idx[2][c];
+        const int i0 = clamp_index(i - 1, g.nx), i1 = clamp_index(i + 1, g.nx);
+        const int j0 = clamp_index(j - 1, g.ny), j1 = clamp_index(j + 1, g.ny);
+        const int k0 = clamp_index(k - 1, g.nz), k1 = clamp_index(k + 1, g.nz);
+        // (D[n+1] - D[n-1]) / 2 in float then double, as central_at.
+        const double gx = 0.5 * (at(i1, j, k) - at(i0, j, k));
+        const double gy = 0.5 * (at(i, j1, k) - at(i, j0, k));
+        const double gz = 0.5 * (at(i, j, k1) - at(i, j, k0));
+        r += Vec3{gx, gy, gz} * wt;
+      }
+  return r;
+}
 
 GradientKind parse_gradient(const std::string& name) {
   if (name == "central") return GradientKind::Central;

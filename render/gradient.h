@@ -29,6 +29,11 @@ const char* to_string(GradientKind kind);
 // staggered grid of Intermediate repeats its own edge difference.
 Vec3 volume_gradient(const Grid& grid, const Filter& filter, GradientKind kind, const Vec3& p);
 
+// volume_gradient(grid, trilinear filter, Central, p), bit for bit, with
+// the linear filter's two taps per axis written out (no virtual filter
+// call): the layer renderer's gradient at every hit.
+Vec3 central_gradient_trilinear(const Grid& grid, const Vec3& p);
+
 // The unit world normal for an index-space gradient g: normals transform
 // with the inverse transpose, n = M^-T g, turned to face against the ray
 // direction dir; -dir when g is zero or not finite (never NaN).

@@ -128,6 +128,7 @@ struct LayerRenderer::Impl {
   std::vector<RangeSkip> ranges;
   std::unique_ptr<Traverser> traverser;
   GradientKind gradient = GradientKind::Central;
+  bool linear_central = false;  // central gradient, trilinear filter: the written-out taps
   double advance_mm = 1e-3;  // t0 of the next crossing: just past the last
 
   Impl(const Grid& g, const Scene& s) : grid(g), scene(s), camera(s.camera, s.width, s.height) {}
@@ -207,7 +208,9 @@ void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t t
     t = hit.t + advance_mm;
     if (gradient == GradientKind::Surface) continue;  // from depth, afterwards
     // Normal from the volume gradient, only at the hit.
-    const Vec3 n = world_normal(volume_gradient(grid, *filter, gradient, hit.index), ray.dir);
+    const Vec3 g = linear_central ? central_gradient_trilinear(grid, hit.index)
+                                  : volume_gradient(grid, *filter, gradient, hit.index);
+    const Vec3 n = world_normal(g, ray.dir);
     b.normal[3 * at] = static_cast<float>(n.x);
     b.normal[3 * at + 1] = static_cast<float>(n.y);
     b.normal[3 * at + 2] = static_cast<float>(n.z);
@@ -261,6 +264,7 @@ void LayerRenderer::Impl::surface_normals(LayerFrame* frame, std::size_t pix, st
 void LayerRenderer::Impl::setup(std::vector<std::shared_ptr<const Shell>> prebuilt, bool build) {
   filter = make_filter(scene.filter);
   gradient = parse_gradient(scene.gradient);
+  linear_central = gradient == GradientKind::Central && filter->name() == "trilinear";
   field = std::make_unique<Field>(grid, *filter);
   traverser = std::make_unique<Traverser>(grid, scene.traversal, field.get());
   // One shell per tissue (ch. 8.1, 8.3) for its iso-value(s).

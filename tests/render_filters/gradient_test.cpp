@@ -2,7 +2,10 @@
 // have integer coefficients so float samples hold them exactly.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <random>
 #include <stdexcept>
 
@@ -137,6 +140,44 @@ TEST(Gradient, IntermediateClampsItsStaggeredGrid) {
   // One sample along an axis: no difference, zero gradient.
   const Grid flat = Grid::make(1, 1, 1, {2.f});
   for (GradientKind kind : kVolumeKinds) EXPECT_EQ(volume_gradient(flat, *tri, kind, {0, 0, 0}), Vec3{});
+}
+
+// The layer renderer's written-out trilinear central gradient equals the
+// general one bit for bit: random samples (with NaN), points inside, on
+// sample planes, at the edges, past them, far out and non-finite.
+TEST(Gradient, TrilinearCentralFastPathIsBitIdentical) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> value(-1000, 1000);
+  for (const auto& dims : {std::array<int, 3>{7, 5, 6}, std::array<int, 3>{2, 2, 2}, std::array<int, 3>{1, 4, 3}}) {
+    std::vector<float> v(static_cast<std::size_t>(dims[0]) * dims[1] * dims[2]);
+    for (float& x : v) x = value(rng);
+    v[v.size() / 2] = std::nanf("");
+    const Grid g = Grid::make(dims[0], dims[1], dims[2], std::move(v));
+    const auto linear = make_filter("trilinear");
+    std::uniform_real_distribution<double> coord(-1.5, 8.5);
+    std::vector<Vec3> points;
+    for (int s = 0; s < 2000; ++s) points.push_back({coord(rng), coord(rng), coord(rng)});
+    for (int s = 0; s < 200; ++s)  // on sample planes and cell faces
+      points.push_back({std::floor(coord(rng)), coord(rng), std::floor(coord(rng))});
+    const double inf = std::numeric_limits<double>::infinity();
+    points.push_back({0, 0, 0});
+    points.push_back({dims[0] - 1.0, dims[1] - 1.0, dims[2] - 1.0});
+    points.push_back({std::nextafter(1.0, 0.0), 1e-300, -0.0});
+    points.push_back({1e9, -1e9, 3});
+    points.push_back({inf, -inf, std::nan("")});
+    int same = 0;
+    for (const Vec3& p : points) {
+      Vec3 a = volume_gradient(g, *linear, GradientKind::Central, p);
+      Vec3 b = central_gradient_trilinear(g, p);
+      for (int c = 0; c < 3; ++c) {
+        ASSERT_EQ(std::memcmp(&a[c], &b[c], sizeof(double)), 0)
+            << "at " << p.x << " " << p.y << " " << p.z << " component " << c << ": " << a[c] << " vs " << b[c];
+        ++same;
+      }
+    }
+    EXPECT_EQ(same, 3 * static_cast<int>(points.size()));
+  }
+  EXPECT_THROW(central_gradient_trilinear(Grid{}, {0, 0, 0}), std::invalid_argument);
 }
 
 TEST(Gradient, ParseAndSurface) {
