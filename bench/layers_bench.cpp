@@ -9,7 +9,9 @@
 
 #include <tbb/task_arena.h>
 
+#include <cmath>
 #include <cstdlib>
+#include <ctime>
 #include <memory>
 #include <string>
 
@@ -45,10 +47,37 @@ const Setup& setup() {
   return s;
 }
 
+// CPU time of the whole process (every worker thread), per iteration, as
+// the counter "process_cpu_ms": with 2 threads the "CPU" column counts the
+// calling thread only.
+double process_cpu_ms() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+template <class F>
+void timed(benchmark::State& state, F&& frame) {
+  const double c0 = process_cpu_ms();
+  for (auto _ : state) frame();
+  state.counters["process_cpu_ms"] = (process_cpu_ms() - c0) / static_cast<double>(state.iterations());
+}
+
 void BM_FrameTree(benchmark::State& state) {
   const Setup& s = setup();
   const LayerRenderer r(s.grid, s.scene, s.tree);
-  for (auto _ : state) benchmark::DoNotOptimize(r.render(static_cast<int>(state.range(0))));
+  timed(state, [&] { benchmark::DoNotOptimize(r.render(static_cast<int>(state.range(0)))); });
+}
+// The same volume and iso seen obliquely (30 degrees azimuth, 20
+// elevation, orthographic, as docs/bench's tables): rays along no grid axis.
+void BM_FrameTreeOblique(benchmark::State& state) {
+  const Setup& s = setup();
+  Scene scene = s.scene;
+  const double az = 30 * M_PI / 180, el = 20 * M_PI / 180;
+  const Vec3 centre = scene.camera.look_at;
+  const double dist = length(scene.camera.position - centre);
+  scene.camera.position = centre + Vec3{-std::sin(az) * std::cos(el), -std::cos(az) * std::cos(el), std::sin(el)} * dist;
+  const LayerRenderer r(s.grid, scene, s.tree);
+  timed(state, [&] { benchmark::DoNotOptimize(r.render(static_cast<int>(state.range(0)))); });
 }
 void BM_FrameShells(benchmark::State& state) {
   const Setup& s = setup();
@@ -76,6 +105,7 @@ void BM_TreeBuild(benchmark::State& state) {
 }
 
 BENCHMARK(BM_FrameTree)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_FrameTreeOblique)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_FrameShells)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_IsoChangeTree)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_IsoChangeShells)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -42,6 +42,21 @@ void validate(const Grid& grid, const Scene& scene) {
   }
 }
 
+// Runs f with `threads` workers. As many as the caller's arena offers (or
+// threads <= 0): in that arena, whose workers are already there; a fresh
+// task_arena per frame has to gather its workers first, and on a busy
+// machine a frame could end before they joined (measured: the second
+// thread did 0 to 40 % of a frame's work at load 8 to 11).
+template <class F>
+void in_arena(int threads, F&& f) {
+  if (threads <= 0 || threads == tbb::this_task_arena::max_concurrency()) {
+    f();
+    return;
+  }
+  tbb::task_arena arena(threads);
+  arena.execute(f);
+}
+
 std::uint64_t next_generation() {
   static std::atomic<std::uint64_t> last{0};
   return ++last;
@@ -350,18 +365,27 @@ LayerFrame LayerRenderer::render(int threads) const {
     b.known_lo.assign(pixels, 0.f);
     b.known_hi.assign(pixels, kNoHit);
   }
-  // Every (pixel, tissue) pair i = p * tissues + t, clipped to the
-  // scene's planes, in chunks of 256 pairs (no list of pairs: it would be
-  // megabytes of fresh pages per frame).
+  // Every (pixel, tissue) pair, clipped to the scene's planes, in tiles of
+  // kTile x kTile pixels (no list of pairs: it would be megabytes of fresh
+  // pages per frame), one task each: neighbouring rays cross the same
+  // bricks, so a tile's rays share the cache lines and the traversal's
+  // brick masks, and the tiles balance the threads (each pair writes only
+  // its own pixel; counts are summed per tile, so any order gives the same
+  // frame).
+  constexpr int kTile = 16;
   const std::size_t tissues = frame.tissues.size(), pairs = pixels * tissues;
-  tbb::task_arena arena(threads > 0 ? threads : tbb::task_arena::automatic);
-  std::vector<std::int64_t> hits(pairs / 256 + 1, 0);
+  const int tiles_x = (frame.width + kTile - 1) / kTile, tiles_y = (frame.height + kTile - 1) / kTile;
+  std::vector<std::int64_t> hits(static_cast<std::size_t>(tiles_x) * tiles_y, 0);
   std::vector<RayCounters> counters(hits.size());
-  arena.execute([&] {
-    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size()), [&](const tbb::blocked_range<std::size_t>& r) {
-      for (std::size_t c = r.begin(); c < r.end(); ++c)
-        for (std::size_t i = c * 256; i < std::min(pairs, (c + 1) * 256); ++i)
-          m.cast(&frame, i / tissues, i % tissues, m.scene.cut_planes, &counters[c], &hits[c]);
+  in_arena(threads, [&] {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
+      for (std::size_t c = r.begin(); c < r.end(); ++c) {
+        const int x0 = static_cast<int>(c % tiles_x) * kTile, y0 = static_cast<int>(c / tiles_x) * kTile;
+        for (int y = y0; y < std::min(y0 + kTile, frame.height); ++y)
+          for (int x = x0; x < std::min(x0 + kTile, frame.width); ++x)
+            for (std::size_t t = 0; t < tissues; ++t)
+              m.cast(&frame, static_cast<std::size_t>(y) * frame.width + x, t, m.scene.cut_planes, &counters[c], &hits[c]);
+      }
     });
     if (m.gradient == GradientKind::Surface)
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels), [&](const tbb::blocked_range<std::size_t>& r) {

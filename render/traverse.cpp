@@ -166,7 +166,8 @@ class FieldSampler {
 // function of the samples and the iso-values, so the output does not
 // depend on which thread filled a slot. 64 kB per thread.
 struct MaskCache {
-  static constexpr std::size_t kSlots = 4096;
+  static constexpr int kBits = 12;
+  static constexpr std::size_t kSlots = std::size_t{1} << kBits;
   std::uint64_t key[kSlots] = {};  // 0: empty (RangeSkip ids start at 1)
   std::uint64_t mask[kSlots] = {};
 };
@@ -237,7 +238,9 @@ class Walk {
     const std::size_t brick = range_->brick_index(i, j, k);
     const std::uint64_t key = (static_cast<std::uint64_t>(range_->id()) << 32) | static_cast<std::uint32_t>(brick);
     MaskCache& cache = *cache_;
-    const std::size_t slot = (brick ^ (static_cast<std::size_t>(range_->id()) * 0x9E3779B1u)) & (MaskCache::kSlots - 1);
+    // Fibonacci hashing: bricks one slab apart (the same low index bits)
+    // get different slots.
+    const std::size_t slot = static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> (64 - MaskCache::kBits));
     if (cache.key[slot] == key) return cache.mask[slot];
     const int at[3] = {i * RangeTree::kBrick, j * RangeTree::kBrick, k * RangeTree::kBrick};
     const std::uint64_t mask = sampler_.kept_cells(at, n_, *range_);
