@@ -239,6 +239,58 @@ TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
       }
 }
 
+// The traversal's per-brick shortcuts: each brick's precomputed skip
+// level is the level the climb over occupied() reaches, and the 64-bit
+// cell masks (from a per-thread cache keyed by the RangeSkip) keep the
+// cells the shell keeps: with two skips for different iso-values used ray
+// by ray in turn, every hit and every counter equals the shell path's, bit
+// for bit (edge bricks of a grid not a multiple of 4, NaN samples).
+TEST(RangeTree, SkipLevelsAndBrickMasksEqualTheClimbAndTheShell) {
+  Grid g = noise(23, 14, 18, 31);
+  for (std::size_t i = 5; i < g.v.size(); i += 97) g.v[i] = std::nanf("");
+  const Grid grids[] = {std::move(g), sparse_noise(30, 5)};
+  for (const Grid& grid : grids) {
+    const auto filter = make_filter("trilinear");
+    const RangeTree tree = RangeTree::build(grid, *filter);
+    const std::vector<std::vector<float>> iso_sets = {{0.3f}, {-0.2f, 0.5f}};
+    std::vector<RangeSkip> skips;
+    std::vector<Shell> shells;
+    for (const auto& isos : iso_sets) {
+      skips.emplace_back(tree, isos);
+      shells.push_back(Shell::build_inclusive(grid, *filter, isos));
+    }
+    for (const RangeSkip& skip : skips)
+      for (int k = 0; k < tree.nodes(0, 2); ++k)
+        for (int j = 0; j < tree.nodes(0, 1); ++j)
+          for (int i = 0; i < tree.nodes(0, 0); ++i) {
+            int want = RangeSkip::kKept;
+            if (!skip.occupied(0, i, j, k)) {
+              want = 0;
+              while (want + 1 < tree.levels() && !skip.occupied(want + 1, i >> (want + 1), j >> (want + 1), k >> (want + 1)))
+                ++want;
+            }
+            ASSERT_EQ(skip.skip_level(i, j, k), want) << "brick " << i << " " << j << " " << k;
+          }
+    const Traverser tr(grid, TraversalOptions{});
+    int hits = 0;
+    for (const Ray& ray : rays_through(grid, 800, 3))
+      for (std::size_t s = 0; s < skips.size(); ++s)
+        for (float iso : iso_sets[s]) {
+          Hit a, b;
+          RayCounters ca, cb;
+          const bool ha = tr.first_hit(ray, iso, skips[s], nullptr, &a, &ca);
+          const bool hb = tr.first_hit(ray, iso, skips[s], &shells[s], &b, &cb);
+          ASSERT_EQ(ha, hb);
+          EXPECT_EQ(ca.cells_visited, cb.cells_visited);
+          EXPECT_EQ(ca.samples, cb.samples);
+          if (!ha) continue;
+          ++hits;
+          EXPECT_EQ(std::memcmp(&a.t, &b.t, sizeof(double)), 0) << a.t << " vs " << b.t;
+        }
+    EXPECT_GT(hits, 200);
+  }
+}
+
 bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
   return a.size() == b.size() && std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0;
 }
