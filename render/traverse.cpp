@@ -1,9 +1,7 @@
 #include "render/traverse.h"
 
 #include <algorithm>
-#include <atomic>
 #include <cmath>
-#include <memory>
 #include <stdexcept>
 #include <type_traits>
 
@@ -91,48 +89,18 @@ class TrilinearSampler {
   // The range of the cell's eight corners (NaN corners ignored, as the
   // shell's thresholds ignore them): the shell's trilinear cell bound.
   static constexpr bool kHasBounds = true;
-  // The shell's test of the 4^3 cells from (c[0], c[1], c[2]) at once:
-  // bit x + 4 y + 16 z set when the range of cell c + (x, y, z)'s corners
-  // may hold a crossing. Separable: the corner range along i, then j, then
-  // k over the brick's 5^3 samples (indices past the grid clamped; those
-  // cells do not exist and their bits are never read). min and max are
-  // exact, so each cell's range is the one its eight corners give.
-  std::uint64_t kept_cells(const int c[3], const int n[3], const RangeSkip& range) const {
-    constexpr int S = RangeTree::kBrick + 1;
-    constexpr float kInfF = std::numeric_limits<float>::infinity();
-    int ix[S];
-    for (int x = 0; x < S; ++x) ix[x] = std::min(c[0] + x, n[0] - 1);
-    float xl[S][S][S - 1], xh[S][S][S - 1];  // [z][y][cell x]
-    for (int z = 0; z < S; ++z)
-      for (int y = 0; y < S; ++y) {
-        const float* row = grid_.v.data() + grid_.index(0, std::min(c[1] + y, n[1] - 1), std::min(c[2] + z, n[2] - 1));
-        float v[S], l[S], h[S];
-        for (int x = 0; x < S; ++x) v[x] = row[ix[x]];
-        // NaN samples ignored, as the corner loop ignored them.
-        for (int x = 0; x < S; ++x) {
-          l[x] = v[x] < kInfF ? v[x] : kInfF;
-          h[x] = v[x] > -kInfF ? v[x] : -kInfF;
-        }
-        for (int x = 0; x + 1 < S; ++x) {
-          xl[z][y][x] = l[x + 1] < l[x] ? l[x + 1] : l[x];
-          xh[z][y][x] = h[x + 1] > h[x] ? h[x + 1] : h[x];
-        }
-      }
-    float yl[S][S - 1][S - 1], yh[S][S - 1][S - 1];
-    for (int z = 0; z < S; ++z)
-      for (int y = 0; y + 1 < S; ++y)
-        for (int x = 0; x + 1 < S; ++x) {
-          yl[z][y][x] = std::min(xl[z][y][x], xl[z][y + 1][x]);
-          yh[z][y][x] = std::max(xh[z][y][x], xh[z][y + 1][x]);
-        }
-    std::uint64_t mask = 0;
-    for (int z = 0; z + 1 < S; ++z)
-      for (int y = 0; y + 1 < S; ++y)
-        for (int x = 0; x + 1 < S; ++x) {
-          const float lo = std::min(yl[z][y][x], yl[z + 1][y][x]), hi = std::max(yh[z][y][x], yh[z + 1][y][x]);
-          if (range.crosses(lo, hi)) mask |= std::uint64_t{1} << (x + (S - 1) * (y + (S - 1) * z));
-        }
-    return mask;
+  void bounds(const int c[3], float* lo, float* hi) const {
+    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
+    const std::int64_t o[8] = {0, off_[0], off_[1], off_[0] + off_[1], off_[2], off_[0] + off_[2],
+                               off_[1] + off_[2], off_[0] + off_[1] + off_[2]};
+    float l = std::numeric_limits<float>::infinity(), h = -l;
+    for (std::int64_t d : o) {
+      const float x = v[d];
+      l = x < l ? x : l;
+      h = x > h ? x : h;
+    }
+    *lo = l;
+    *hi = h;
   }
 
  private:
@@ -154,28 +122,12 @@ class FieldSampler {
     return field_.value({cell.c[0] + f[0], cell.c[1] + f[1], cell.c[2] + f[2]}) - iso_;
   }
   static constexpr bool kHasBounds = false;
-  std::uint64_t kept_cells(const int*, const int*, const RangeSkip&) const { return ~std::uint64_t{0}; }
+  void bounds(const int*, float*, float*) const {}
 
  private:
   const Field& field_;
   double iso_;
 };
-
-// Brick cell masks (TrilinearSampler::kept_cells) of recent bricks, per
-// thread, direct-mapped, keyed by the RangeSkip's id and the brick: a pure
-// function of the samples and the iso-values, so the output does not
-// depend on which thread filled a slot. 64 kB per thread.
-struct MaskCache {
-  static constexpr int kBits = 12;
-  static constexpr std::size_t kSlots = std::size_t{1} << kBits;
-  std::uint64_t key[kSlots] = {};  // 0: empty (RangeSkip ids start at 1)
-  std::uint64_t mask[kSlots] = {};
-};
-MaskCache& mask_cache() {
-  static thread_local std::unique_ptr<MaskCache> cache;
-  if (!cache) cache = std::make_unique<MaskCache>();
-  return *cache;
-}
 
 // Everything one traversal needs, set up once per ray.
 template <class Sampler>
@@ -203,7 +155,6 @@ class Walk {
     range_ = &range;
     if (cells && fits(*cells)) shell_ = cells;
     corner_test_ = !shell_ && Sampler::kHasBounds;
-    if (corner_test_) cache_ = &mask_cache();
   }
 
   bool run(const IndexRay& r, double t0, double t1, Hit* hit);
@@ -224,29 +175,12 @@ class Walk {
     if (shell_) return shell_->contains(c[0], c[1], c[2]);
     if constexpr (Sampler::kHasBounds) {
       if (corner_test_) {
-        constexpr int B = RangeTree::kBrick;
-        const std::uint64_t mask = brick_mask(c[0] / B, c[1] / B, c[2] / B);
-        return (mask >> ((c[0] % B) + B * ((c[1] % B) + B * (c[2] % B)))) & 1;
+        float lo, hi;
+        sampler_.bounds(c, &lo, &hi);
+        return range_->crosses(lo, hi);
       }
     }
     return true;
-  }
-  // The kept cells of brick (i, j, k), bit x + 4 y + 16 z for its cell
-  // (x, y, z): the corner test of every cell at once, from a per-thread
-  // cache (neighbouring rays cross the same bricks).
-  std::uint64_t brick_mask(int i, int j, int k) const {
-    const std::size_t brick = range_->brick_index(i, j, k);
-    const std::uint64_t key = (static_cast<std::uint64_t>(range_->id()) << 32) | static_cast<std::uint32_t>(brick);
-    MaskCache& cache = *cache_;
-    // Fibonacci hashing: bricks one slab apart (the same low index bits)
-    // get different slots.
-    const std::size_t slot = static_cast<std::size_t>((key * 0x9E3779B97F4A7C15ull) >> (64 - MaskCache::kBits));
-    if (cache.key[slot] == key) return cache.mask[slot];
-    const int at[3] = {i * RangeTree::kBrick, j * RangeTree::kBrick, k * RangeTree::kBrick};
-    const std::uint64_t mask = sampler_.kept_cells(at, n_, *range_);
-    cache.key[slot] = key;
-    cache.mask[slot] = mask;
-    return mask;
   }
   bool skipping() const { return skip_ || range_; }
   // Local coordinate on one axis at t, clamped into the cell.
@@ -317,7 +251,6 @@ class Walk {
   const ShellSkip* skip_ = nullptr;
   const RangeSkip* range_ = nullptr;
   bool corner_test_ = false;
-  MaskCache* cache_ = nullptr;
   const Sampler& sampler_;
   RayCounters* counters_;
   int n_[3], cells_[3];
@@ -726,9 +659,6 @@ bool Traverser::first_hit(const Ray& ray, float iso, const Shell* shell, Hit* hi
 }
 
 RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos) : tree_(&tree) {
-  static std::atomic<std::uint32_t> last_id{0};
-  id_ = ++last_id;
-  if (id_ == 0) id_ = ++last_id;  // 0 marks an empty cache slot
   for (float q : isos) {
     if (!std::isfinite(q)) throw std::invalid_argument("range skip: iso-value must be finite");
     keys_.push_back(std::nextafter(q, -std::numeric_limits<float>::infinity()));

@@ -138,16 +138,12 @@ class RangeSkip {
     return static_cast<std::size_t>(i) + bx_ * (static_cast<std::size_t>(j) + by_ * static_cast<std::size_t>(k));
   }
   std::uint8_t skip_level_at(std::size_t brick) const { return skip_level_[brick]; }
-  // A process-wide id of this skip's content (copies share it): keys the
-  // traversal's per-thread cache of brick cell masks (traverse.cpp).
-  std::uint32_t id() const { return id_; }
 
  private:
   const RangeTree* tree_;
   std::vector<float> keys_;
   std::vector<std::uint8_t> skip_level_;
   std::size_t bx_ = 0, by_ = 0;
-  std::uint32_t id_ = 0;
   std::vector<std::vector<std::uint8_t>> occ_;
   struct LevelIndex {
     std::size_t offset = 0, nx = 0, ny = 0;

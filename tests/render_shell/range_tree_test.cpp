@@ -239,13 +239,13 @@ TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
       }
 }
 
-// The traversal's per-brick shortcuts: each brick's precomputed skip
-// level is the level the climb over occupied() reaches, and the 64-bit
-// cell masks (from a per-thread cache keyed by the RangeSkip) keep the
-// cells the shell keeps: with two skips for different iso-values used ray
-// by ray in turn, every hit and every counter equals the shell path's, bit
-// for bit (edge bricks of a grid not a multiple of 4, NaN samples).
-TEST(RangeTree, SkipLevelsAndBrickMasksEqualTheClimbAndTheShell) {
+// The traversal's per-brick shortcut: each brick's precomputed skip level
+// is the level the climb over occupied() reaches; and the per-cell corner
+// test keeps the cells the shell keeps: with two skips for different
+// iso-values used ray by ray in turn, every hit and every counter equals
+// the shell path's, bit for bit (edge bricks of a grid not a multiple of
+// 4, NaN samples).
+TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
   Grid g = noise(23, 14, 18, 31);
   for (std::size_t i = 5; i < g.v.size(); i += 97) g.v[i] = std::nanf("");
   const Grid grids[] = {std::move(g), sparse_noise(30, 5)};
