@@ -205,7 +205,7 @@ class Walk {
   bool macro_empty(const int c[3]) const {
     if (range_) {
       constexpr int B = RangeTree::kBrick;
-      return !range_->occupied(0, c[0] / B, c[1] / B, c[2] / B);
+      return range_->skip_level(c[0] / B, c[1] / B, c[2] / B) != RangeSkip::kKept;
     }
     constexpr int K = Shell::kMacro;
     return !shell_->macro_occupied(c[0] / K, c[1] / K, c[2] / K);
@@ -375,12 +375,10 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
 template <class Sampler>
 bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in) {
   constexpr int K = RangeTree::kBrick;
-  const int levels = range_->tree().levels();
   for (;;) {
     const int m[3] = {c[0] / K, c[1] / K, c[2] / K};
-    if (range_->occupied(0, m[0], m[1], m[2])) return true;
-    int l = 0;
-    while (l + 1 < levels && !range_->occupied(l + 1, m[0] >> (l + 1), m[1] >> (l + 1), m[2] >> (l + 1))) ++l;
+    const int l = range_->skip_level(m[0], m[1], m[2]);
+    if (l == RangeSkip::kKept) return true;
     int lo[3], hi[3];  // the node's cells [lo, hi)
     for (int ax = 0; ax < 3; ++ax) {
       lo[ax] = ((m[ax] >> l) << l) * K;
@@ -690,6 +688,36 @@ RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos) : tr
                       static_cast<std::size_t>(tree.nodes(l, 1))});
     flat_.insert(flat_.end(), occ_[l].begin(), occ_[l].end());
   }
+  // Per brick, the level of the largest empty node around it (top down:
+  // a node's is its own level when its parent is kept, else its parent's).
+  {
+    std::vector<std::uint8_t> above;  // the level above's, per node
+    for (int l = tree.levels() - 1; l >= 0; --l) {
+      const int nx = tree.nodes(l, 0), ny = tree.nodes(l, 1), nz = tree.nodes(l, 2);
+      const int px = l + 1 < tree.levels() ? tree.nodes(l + 1, 0) : 0;
+      const int py = l + 1 < tree.levels() ? tree.nodes(l + 1, 1) : 0;
+      std::vector<std::uint8_t> here(occ_[l].size());
+      for (int k = 0; k < nz; ++k)
+        for (int j = 0; j < ny; ++j)
+          for (int i = 0; i < nx; ++i) {
+            const std::size_t at = static_cast<std::size_t>(tree.at(l, i, j, k));
+            std::uint8_t e = kKept;
+            if (!occ_[l][at]) {
+              e = static_cast<std::uint8_t>(l);
+              if (l + 1 < tree.levels()) {
+                const std::uint8_t up =
+                    above[i / 2 + static_cast<std::size_t>(px) * (j / 2 + static_cast<std::size_t>(py) * (k / 2))];
+                if (up != kKept) e = up;
+              }
+            }
+            here[at] = e;
+          }
+      above = std::move(here);
+    }
+    skip_level_ = std::move(above);
+  }
+  bx_ = static_cast<std::size_t>(tree.nodes(0, 0));
+  by_ = static_cast<std::size_t>(tree.nodes(0, 1));
   // The box of the kept bricks, in index coordinates.
   const int bx = tree.nodes(0, 0), by = tree.nodes(0, 1), bz = tree.nodes(0, 2);
   int lo[3] = {bx, by, bz}, hi[3] = {-1, -1, -1};
