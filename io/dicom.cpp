@@ -98,9 +98,12 @@ class SharedProgress {
     const std::uint64_t b = done_bytes_ += bytes;
     if (!p_ || total_ == 0) return;
     std::lock_guard lock(mutex_);
-    reported_ = std::max(reported_, b);  // steps may take the lock out of order
+    // Steps may take the lock out of order: report the most done so far,
+    // so the progress never goes back.
+    reported_ = std::max(reported_, b);
+    reported_steps_ = std::max(reported_steps_, n);
     if (total_bytes_ > 0) p_->update_bytes(reported_, total_bytes_, stage_);
-    else p_->update(static_cast<double>(n) / static_cast<double>(total_), stage_);
+    else p_->update(static_cast<double>(reported_steps_) / static_cast<double>(total_), stage_);
   }
 
  private:
@@ -110,7 +113,8 @@ class SharedProgress {
   std::atomic<std::size_t> done_{0};
   std::uint64_t total_bytes_ = 0;
   std::atomic<std::uint64_t> done_bytes_{0};
-  std::uint64_t reported_ = 0;  // under mutex_
+  std::uint64_t reported_ = 0;       // under mutex_
+  std::size_t reported_steps_ = 0;   // under mutex_
   std::mutex mutex_;
 };
 
