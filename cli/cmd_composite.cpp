@@ -45,14 +45,12 @@ struct CompositeOptions {
 double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::duration<double, std::milli>(b - a).count(); }
 
 // The head phantom when no input is given (as `isocast render`).
-Grid load_grid(const std::string& input, const std::string& series, SourceIdentity* identity = nullptr) {
-  return Grid::from_volume(load_input(input, series, identity));
-}
 
 // Mode 1: render the layers and keep them.
 void run_keep(const CompositeOptions& opt) {
   SourceIdentity identity;
-  Pipeline pipeline(std::make_shared<const Grid>(load_grid(opt.input, opt.series, &identity)));
+  const Volume volume = load_input(opt.input, opt.series, &identity);
+  Pipeline pipeline(std::make_shared<const Grid>(Grid::from_volume(volume)));
   const Grid& grid = pipeline.grid();
   Scene base = default_scene(grid, default_iso(grid));
   Scene scene = base;
@@ -64,6 +62,7 @@ void run_keep(const CompositeOptions& opt) {
       throw IoError(opt.scene, e.what());
     }
   }
+  resolve_grey(&scene, volume.invert_display);  // MONOCHROME1: MPR faces inverted; kept resolved
   const LayerFrame frame = pipeline.layers(scene)->render(opt.threads);
   write_kept(opt.keep, scene, frame, opt.input, opt.series, identity);
   if (opt.stats)
@@ -104,7 +103,7 @@ void run_recomposite(const CompositeOptions& opt) {
   std::int64_t rays_cast = 0;
   const auto t0 = Clock::now();
   if (need_volume) {
-    pipeline = std::make_unique<Pipeline>(std::make_shared<const Grid>(load_grid(kept.input, kept.series)));
+    pipeline = std::make_unique<Pipeline>(std::make_shared<const Grid>(Grid::from_volume(load_input(kept.input, kept.series))));
     prepared = pipeline->prepare(stored.filter);
   }
   const auto t1 = Clock::now();

@@ -103,13 +103,15 @@ void run_render(const RenderOptions& opt) {
   Volume volume = load_input(opt.input, opt.choice, opt.keep.empty() ? nullptr : &identity);
   const auto grid_ptr = std::make_shared<const Grid>(Grid::from_volume(volume));
   const Grid& grid = *grid_ptr;
+  const bool monochrome1 = volume.invert_display;
   volume = Volume{};
   const auto t1 = Clock::now();
   // The pipeline: the scene's filter prepared once (field, range tree,
   // compositor), then per frame what an iso change costs: the layer
   // renderer for the scene (the skips from the tree), the cast and the
   // composite. With --repeat N each repetition is such an iso change.
-  const Scene scene = make_scene(opt, grid);
+  Scene scene = make_scene(opt, grid);
+  resolve_grey(&scene, monochrome1);  // MONOCHROME1: MPR faces inverted
   Pipeline pipeline(grid_ptr);
   double prepare_ms = 0;
   {

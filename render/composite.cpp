@@ -508,6 +508,8 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
     tables.plane_colour.push_back(ColourTable::for_plane(p));
     double lo = p.window_lo, hi = p.window_hi;
     if (!p.has_window && field_) cache_->data_range(field_->grid(), &lo, &hi);
+    // Inverted: g = (hi - value) / (hi - lo), the window read from its top.
+    if (p.invert.value_or(false)) std::swap(lo, hi);
     tables.window_lo.push_back(lo);
     tables.window_scale.push_back(1 / (hi - lo));
   }

@@ -23,6 +23,11 @@ bool same_cuts(const std::vector<CutPlane>& a, const std::vector<CutPlane>& b) {
   return true;
 }
 
+void resolve_grey(Scene* scene, bool monochrome1) {
+  for (CutPlane& p : scene->cut_planes)
+    if (!p.invert) p.invert = monochrome1;
+}
+
 Scene default_scene(const Grid& grid, float iso) {
   // The grid box's world bounding box (any affine: all eight corners).
   constexpr double kInf = std::numeric_limits<double>::infinity();

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <array>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -50,7 +51,10 @@ struct Light {
 // it passes through a tissue's interior the cut face is drawn: "mpr" maps
 // the field on the plane through window [lo, hi] and the plane's colour
 // (color, or HLS hue/saturation), "flat" flat-shades it in the tissue's
-// colour, "none" leaves it open.
+// colour, "none" leaves it open. `invert` reverses the MPR grey (the high
+// end of the window dark): a MONOCHROME1 series (DICOM PS3.3 C.7.6.3.1.2)
+// shows its low values bright. Unset, it follows the volume
+// (resolve_grey): the service and the CLI set it from the series.
 enum class CutFace { Mpr, Flat, None };
 struct CutPlane {
   Vec3 point;
@@ -58,6 +62,7 @@ struct CutPlane {
   CutFace face = CutFace::Mpr;
   bool has_window = false;  // default window: the grid's data range
   double window_lo = 0, window_hi = 1;
+  std::optional<bool> invert{};  // unset: not inverted, until resolve_grey
   std::array<double, 3> color{1, 1, 1};
   bool use_hls = false;
   double hue = 0, saturation = 0;
@@ -84,6 +89,10 @@ struct Scene {
   int layers = 1;  // depth layers kept per tissue, [1, kMaxLayers]
   static constexpr int kMaxLayers = 8;
 };
+
+// Every cut plane whose `invert` is unset takes the volume's: true for a
+// MONOCHROME1 series, so its MPR faces show as the modality meant them.
+void resolve_grey(Scene* scene, bool monochrome1);
 
 // The default scene for a grid: an anterior view (the camera in front of
 // the patient, at -P, looking along +P in LPS, superior up, so the

@@ -218,7 +218,7 @@ Light parse_light(const json& j, const std::string& path) {
   return l;
 }
 
-// "cut_planes": [{"point", "normal", "face", "window", "color" | "hls"}].
+// "cut_planes": [{"point", "normal", "face", "window", "invert", "color" | "hls"}].
 std::vector<CutPlane> parse_cut_planes(const json& j, const std::string& path) {
   if (!j.is_array()) fail(path, "must be an array");
   if (j.size() > 16) fail(path, "at most 16 cut planes");
@@ -226,7 +226,7 @@ std::vector<CutPlane> parse_cut_planes(const json& j, const std::string& path) {
   for (std::size_t i = 0; i < j.size(); ++i) {
     const std::string p = path + "[" + std::to_string(i) + "]";
     const json& c = j[i];
-    only_keys(c, p, {"point", "normal", "face", "window", "color", "hls"});
+    only_keys(c, p, {"point", "normal", "face", "window", "invert", "color", "hls"});
     CutPlane cp;
     if (!c.contains("point")) fail(p + ".point", "required");
     if (!c.contains("normal")) fail(p + ".normal", "required");
@@ -246,6 +246,10 @@ std::vector<CutPlane> parse_cut_planes(const json& j, const std::string& path) {
       cp.window_hi = number(w[1], p + ".window[1]");
       if (!(cp.window_hi > cp.window_lo)) fail(p + ".window", "hi must be greater than lo");
       cp.has_window = true;
+    }
+    if (c.contains("invert")) {
+      if (!c["invert"].is_boolean()) fail(p + ".invert", "must be true or false");
+      cp.invert = c["invert"].get<bool>();
     }
     if (c.contains("color") && c.contains("hls")) fail(p, "give at most one of \"color\" and \"hls\"");
     if (c.contains("color")) {
@@ -275,6 +279,7 @@ json cut_planes_json(const std::vector<CutPlane>& planes) {
     json cj{{"point", vec_json(c.point)}, {"normal", vec_json(c.normal)},
             {"face", c.face == CutFace::Mpr ? "mpr" : (c.face == CutFace::Flat ? "flat" : "none")}};
     if (c.has_window) cj["window"] = json::array({c.window_lo, c.window_hi});
+    if (c.invert) cj["invert"] = *c.invert;
     if (c.use_hls) cj["hls"] = json{{"hue", c.hue}, {"saturation", c.saturation}};
     else cj["color"] = json::array({c.color[0], c.color[1], c.color[2]});
     a.push_back(cj);

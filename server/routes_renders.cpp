@@ -52,6 +52,7 @@ RenderRequest parse_render_request(const json& body, const VolumeSnapshot& v, co
   for (const char* k : {"volume", "quality", "client", "session", "viewport"}) scene.erase(k);
   // The default iso-value was found once, at load time (it scans the samples).
   r.scene = parse_scene(scene.dump(), default_scene(*v.grid, v.info->default_iso));
+  resolve_grey(&r.scene, v.info->invert_display);
   if (r.scene.width > config.max_image)
     throw HttpError(400, "width: at most " + std::to_string(config.max_image), "width");
   if (r.scene.height > config.max_image)
@@ -101,9 +102,11 @@ RenderPtr Server::Impl::render(const httplib::Request* req, const std::string& v
   const int threads = config.render_threads;
   std::shared_ptr<const Grid> grid = v.grid;
   std::shared_ptr<Pipeline> pipeline = v.pipeline;
+  const bool monochrome1 = v.info->invert_display;
   return run_on_pool<RenderPtr>(req, client, [=, this]() -> RenderPtr {
     auto e = std::make_shared<RenderEntry>();
     e->id = id;
+    e->monochrome1 = monochrome1;
     e->volume = volume;
     e->quality = quality;
     e->scene = scene;
@@ -330,7 +333,8 @@ void Server::Impl::post_composite(const httplib::Request& req, httplib::Response
     if (quality != "interactive" && quality != "still")
       throw HttpError(400, "quality: must be \"interactive\" or \"still\"", "quality");
   }
-  const Scene scene = changed_scene(e->scene, body);
+  Scene scene = changed_scene(e->scene, body);
+  resolve_grey(&scene, e->monochrome1);
   const FrameFormat format = accepted_format(req, quality);
   const auto t0 = Clock::now();
   std::int64_t rays = 0;

@@ -59,6 +59,8 @@ void Server::Impl::get_volume(const httplib::Request& req, httplib::Response& re
     j["affine"] = mat_json(info.affine);
     j["modality"] = info.modality;
     j["series_uid"] = info.series_uid ? json(*info.series_uid) : json(nullptr);
+    j["study_uid"] = info.study_uid ? json(*info.study_uid) : json(nullptr);
+    j["series_number"] = info.series_number ? json(*info.series_number) : json(nullptr);
     j["monochrome1"] = info.invert_display;
     j["description"] = info.description;
     j["sample_type"] = info.sample_type;

@@ -46,6 +46,7 @@ struct RenderEntry {
   bool projection = false;            // a /v1/projections image: png only
   std::string id, volume, quality;
   Scene scene;                        // as rendered (interactive: half size)
+  bool monochrome1 = false;           // the volume's: new cut planes' MPR grey inverted
   std::shared_ptr<const Grid> grid;   // the volume's, shared with the store
   // The volume's pipeline (render/pipeline.h), shared with the store: its
   // re-casts go through it, and it outlives an unload of the volume.

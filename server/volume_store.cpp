@@ -205,6 +205,8 @@ VolumeInfo describe_volume(const Volume& v, const Grid& grid) {
   info.histogram = histogram(grid, 128);
   info.default_iso = default_iso(grid);
   info.series_uid = v.series_uid;
+  info.study_uid = v.study_uid;
+  info.series_number = v.series_number;
   info.invert_display = v.invert_display;
   if (v.window) {
     info.has_window = true;

@@ -54,6 +54,8 @@ struct VolumeInfo {
   bool has_window = false;
   double window_center = 0, window_width = 1;
   std::optional<std::string> series_uid;  // DICOM SeriesInstanceUID
+  std::optional<std::string> study_uid;   // DICOM StudyInstanceUID
+  std::optional<long> series_number;      // DICOM SeriesNumber
   bool invert_display = false;            // MONOCHROME1: display inverted
 };
 

@@ -109,6 +109,35 @@ TEST(SceneJson, StrictErrorsNameTheField) {
   }
 }
 
+// A cut plane's "invert": kept unset when absent (so resolve_grey can give
+// it the volume's), written back only when set; resolve_grey fills in the
+// unset ones and leaves a chosen value alone.
+TEST(SceneJson, CutPlaneInvertRoundTripsAndResolves) {
+  Scene s = parse_scene(R"({"tissues": [{"iso": 1}], "cut_planes": [
+      {"point": [0, 0, 0], "normal": [0, 0, 1]},
+      {"point": [0, 0, 1], "normal": [0, 0, 1], "invert": false},
+      {"point": [0, 0, 2], "normal": [0, 0, 1], "invert": true}]})");
+  ASSERT_EQ(s.cut_planes.size(), 3u);
+  EXPECT_FALSE(s.cut_planes[0].invert.has_value());
+  EXPECT_EQ(s.cut_planes[1].invert, std::optional<bool>(false));
+  EXPECT_EQ(s.cut_planes[2].invert, std::optional<bool>(true));
+  const std::string text = scene_to_json(s);
+  const Scene back = parse_scene(text);
+  for (std::size_t i = 0; i < 3; ++i) EXPECT_EQ(back.cut_planes[i].invert, s.cut_planes[i].invert) << i;
+  EXPECT_EQ(scene_to_json(back), text);
+  Scene mono1 = s, mono2 = s;
+  resolve_grey(&mono1, true);
+  resolve_grey(&mono2, false);
+  EXPECT_EQ(mono1.cut_planes[0].invert, std::optional<bool>(true));
+  EXPECT_EQ(mono2.cut_planes[0].invert, std::optional<bool>(false));
+  for (const Scene* r : {&mono1, &mono2}) {
+    EXPECT_EQ(r->cut_planes[1].invert, std::optional<bool>(false));
+    EXPECT_EQ(r->cut_planes[2].invert, std::optional<bool>(true));
+  }
+  EXPECT_EQ(error_of(R"({"tissues": [{"iso": 1}], "cut_planes": [{"point": [0, 0, 0], "normal": [0, 0, 1], "invert": 1}]})"),
+            "cut_planes[0].invert: must be true or false");
+}
+
 TEST(SceneJson, DefaultSceneFitsTheVolume) {
   // An anisotropic, translated grid: the anterior view sees all of it.
   Mat4 m = Mat4::identity();

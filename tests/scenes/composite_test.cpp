@@ -238,6 +238,32 @@ TEST_F(Composite, CutFaceShowsTheFieldOnThePlane) {
   for (int c = 0; c < 3; ++c) EXPECT_NEAR(img.pixels[4 * centre() + c], 255 * g, 1.0);
 }
 
+// Inverted (MONOCHROME1 shows low values bright): the window read from its
+// top, g' = (hi - value) / (hi - lo) = 1 - g, at the same pixel.
+TEST_F(Composite, InvertedCutFaceReadsTheWindowFromItsTop) {
+  Scene s = with_cut(base_scene(1), CutFace::Mpr);
+  s.cut_planes[0].invert = true;
+  const Image8 img = fresh(s);
+  const double g = (20 - std::sqrt(0.75)) / 20;
+  for (int c = 0; c < 3; ++c) EXPECT_NEAR(img.pixels[4 * centre() + c], 255 * (1 - g), 1.0);
+  // Where no face is drawn the image is the one without inversion.
+  s.cut_planes[0].invert = false;
+  const Image8 plain = fresh(s);
+  int faces = 0;
+  for (std::size_t p = 0; p < img.pixels.size() / 4; ++p) {
+    bool same = true;
+    for (int c = 0; c < 4; ++c) same = same && img.pixels[4 * p + c] == plain.pixels[4 * p + c];
+    if (same) continue;
+    ++faces;
+    for (int c = 0; c < 3; ++c)
+      EXPECT_NEAR(int(img.pixels[4 * p + c]) + int(plain.pixels[4 * p + c]), 255, 2) << "pixel " << p;
+  }
+  // The face is the disc of the outer sphere (r = 15 mm) on the plane, in
+  // 40/49 mm pixels: about pi (15 * 49 / 40)^2 = 1060 of them, less the
+  // few whose grey is 127.5 either way.
+  EXPECT_GT(faces, 900);
+}
+
 // One layer kept: the cut removes the front crossing of every pixel that
 // has one, and those (pixel, tissue) pairs, and only those, are cast again.
 TEST_F(Composite, CutPlaneRecastsOnlyWhereLayersRunOut) {

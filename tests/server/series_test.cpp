@@ -18,6 +18,7 @@
 #include "render/composite.h"
 #include "render/grid.h"
 #include "render/layers.h"
+#include "render/pipeline.h"
 #include "render/scene_json.h"
 #include "server/config.h"
 #include "server/series_list.h"
@@ -223,6 +224,37 @@ TEST_F(SeriesTest, VolumeJsonCarriesTheSeriesUidAndMonochrome1) {
   ASSERT_EQ(v["status"], "ready") << v;
   EXPECT_EQ(v["monochrome1"], true);
   EXPECT_EQ(v["series_uid"], philips_uid);
+  // SeriesNumber and StudyInstanceUID as the series listing reads them.
+  const json listed = json::parse(run->client->Get("/v1/series?path=mono")->body)["series"];
+  ASSERT_EQ(listed.size(), 1u) << listed;
+  EXPECT_TRUE(v["series_number"].is_number_integer()) << v;
+  EXPECT_EQ(v["series_number"], listed[0]["number"]);
+  EXPECT_TRUE(v["study_uid"].is_string()) << v;
+  EXPECT_EQ(v["study_uid"], listed[0]["study_uid"]);
+  // A render's MPR cut face is inverted unless the scene says "invert":
+  // false; both equal the in-process pipeline's frame byte for byte.
+  Pipeline pipeline(std::make_shared<const Grid>(Grid::from_volume(load_volume(data / "mono", {}))));
+  const Scene base = default_scene(pipeline.grid(), default_iso(pipeline.grid()));
+  const Vec3 c = base.camera.look_at;
+  std::vector<std::string> bodies;
+  for (const bool plain : {false, true}) {
+    json plane{{"point", {c.x, c.y, c.z}}, {"normal", {0, -1, 0}}, {"window", {-200, 400}}};  // the anterior half removed
+    if (plain) plane["invert"] = false;
+    const json scene{{"volume", v["id"]}, {"width", 48}, {"height", 40}, {"cut_planes", json::array({plane})}};
+    auto r = run->post("/v1/renders", scene);
+    ASSERT_EQ(r->status, 200) << r->body;
+    json fields = scene;
+    fields.erase("volume");
+    Scene s = parse_scene(fields.dump(), base);
+    s.cut_planes[0].invert = !plain;
+    Image8 image;
+    pipeline.render(s, &image, 1);
+    EXPECT_EQ(std::vector<std::uint8_t>(r->body.begin(), r->body.end()), encode_png(image, 6)) << plane;
+    const json meta = json::parse(run->client->Get("/v1/renders/" + r->get_header_value("X-Render-Id"))->body);
+    EXPECT_EQ(meta["scene"]["cut_planes"][0]["invert"], !plain) << meta["scene"];
+    bodies.push_back(r->body);
+  }
+  EXPECT_NE(bodies[0], bodies[1]);  // the face is seen, and its grey differs
 }
 
 TEST_F(SeriesTest, RefusalsNameTheField) {
