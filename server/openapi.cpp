@@ -54,7 +54,7 @@ const std::string& openapi_json() {
     "/v1/series": {"get": {"summary": "the series of a file or folder under the data folder, headers only",
       "parameters": [{"name": "path", "in": "query", "required": true, "schema": {"type": "string"}}],
       "responses": {"200": {"description": "by SeriesNumber", "content": {"application/json": {"schema": {"type": "object",
-                      "properties": {"series": {"type": "array", "items": {"$ref": "#/components/schemas/Series"}},
+                      "properties": {"series": {"type": "array", "items": {"$ref": "#/components/schemas/Series"}}, "unreadable": {"type": "array", "items": {"type": "string"}},
                         "folders": {"type": "array", "items": {"type": "string"}}, "volume_files": {"type": "array", "items": {"type": "string"}}}}}}},
                     "400": {"$ref": "#/components/responses/Refused"}, "403": {"$ref": "#/components/responses/Refused"},
                     "404": {"$ref": "#/components/responses/Refused"}, "422": {"$ref": "#/components/responses/Refused"}}}},

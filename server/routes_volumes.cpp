@@ -91,12 +91,16 @@ fs::path Server::Impl::confined(const std::string& rel, const std::string& field
   return resolved;
 }
 
-// The series of a file or folder under the data root, headers only.
-std::vector<NumberedSeries> Server::Impl::series_of(const fs::path& resolved) const {
+// The series of a file or folder under the data root, headers only; with
+// `unreadable`, the files too broken to tell their series ("path: problem").
+std::vector<NumberedSeries> Server::Impl::series_of(const fs::path& resolved,
+                                                    std::vector<std::string>* unreadable) const {
   LoadOptions options;
   options.root = data_root.get();
   try {
-    std::vector<NumberedSeries> list = list_series(resolved, options);
+    std::vector<NumberedSeries> list = list_series(resolved, options, unreadable);
+    if (unreadable)
+      for (std::string& u : *unreadable) u = data_root->relative_message(u);
     for (NumberedSeries& n : list) {
       for (std::string& w : n.info.warnings) w = data_root->relative_message(w);
       for (std::string& p : n.info.problems) p = data_root->relative_message(p);
@@ -114,7 +118,8 @@ void Server::Impl::get_series(const httplib::Request& req, httplib::Response& re
     if (key != "path") throw HttpError(400, key + ": unknown query parameter", key);
   if (!req.has_param("path")) throw HttpError(400, "path: required (GET /v1/series?path=REL)", "path");
   const fs::path resolved = confined(req.get_param_value("path"), "path");
-  const std::vector<NumberedSeries> list = series_of(resolved);
+  std::vector<std::string> unreadable;
+  const std::vector<NumberedSeries> list = series_of(resolved, &unreadable);
   json out = json::array();
   for (const NumberedSeries& n : list) out.push_back(series_json(n.info, n.number));
   // For the viewer's study browser: the folder's subfolders and NIfTI/NRRD files (names, sorted).
@@ -134,7 +139,7 @@ void Server::Impl::get_series(const httplib::Request& req, httplib::Response& re
     }
   std::sort(folders.begin(), folders.end());
   std::sort(volume_files.begin(), volume_files.end());
-  send_json(res, {{"series", out}, {"folders", folders}, {"volume_files", volume_files}});
+  send_json(res, {{"series", out}, {"unreadable", unreadable}, {"folders", folders}, {"volume_files", volume_files}});
 }
 
 // "series": "UID" or {"number": N}, "volume_index", "allow_nonuniform" of

@@ -213,7 +213,8 @@ struct Server::Impl {
   RenderPtr stored(const std::string& id);
 
   std::filesystem::path confined(const std::string& rel, const std::string& field) const;
-  std::vector<NumberedSeries> series_of(const std::filesystem::path& resolved) const;
+  std::vector<NumberedSeries> series_of(const std::filesystem::path& resolved,
+                                        std::vector<std::string>* unreadable = nullptr) const;
   LoadChoice load_choice(const json& body, const std::filesystem::path& resolved) const;
   void get_series(const httplib::Request&, httplib::Response&);
   std::string dicomweb_root(const std::string& field) const;

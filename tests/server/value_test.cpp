@@ -83,5 +83,28 @@ TEST(SeriesFolders, ListsSubfoldersAndVolumeFilesByName) {
   EXPECT_EQ(json::parse(sub->body)["volume_files"], json({"z.nrrd"}));
 }
 
+// A folder of files too broken to tell their series: no series, each file
+// listed as unreadable by its name under the data folder (as `isocast info`
+// lists it), not a series of 0x0x0.
+TEST(SeriesFolders, BrokenFilesAreListedAsUnreadable) {
+  const fs::path data = testing::scratch_dir("series_unreadable");
+  fs::create_directories(data / "dcm");
+  // The DICOM preamble and magic, then a truncated meta header.
+  std::ofstream(data / "dcm" / "broken.dcm") << std::string(128, '\0') << "DICM" << std::string("\x02\x00\x00\x00UL\x04", 7);
+  ServerConfig c = test_config();
+  c.phantoms = false;
+  c.data = data;
+  Running run(c);
+  auto r = run.client->Get("/v1/series?path=dcm");
+  ASSERT_TRUE(r);
+  ASSERT_EQ(r->status, 200) << r->body;
+  const json j = json::parse(r->body);
+  EXPECT_EQ(j["series"], json::array()) << j;
+  ASSERT_EQ(j["unreadable"].size(), 1u) << j;
+  const std::string u = j["unreadable"][0];
+  EXPECT_EQ(u.rfind("dcm/broken.dcm", 0), 0u) << u;
+  EXPECT_EQ(u.find(data.string()), std::string::npos) << u;
+}
+
 }  // namespace
 }  // namespace isocast::server
