@@ -5,6 +5,7 @@
 #include <httplib.h>
 #include <stdlib.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -125,15 +126,23 @@ TEST(AccessLog, OneLinePerAnswerWithoutQueryValuesBodiesOrTokens) {
                        {"POST", "/v1/renders", 404, p->body.size(), p->get_header_value("X-Request-Id")},
                        {"GET", "/v1/volumes", 401, u->body.size(), u->get_header_value("X-Request-Id")},
                        {"POST", "/v1/renders", 413, big->body.size(), big->get_header_value("X-Request-Id")}};
+  // Found by id, not by position: a line is written once its answer is
+  // sent, so the client's next request can be logged by another thread
+  // before the previous one's line is.
   for (std::size_t i = 0; i < 5; ++i) {
+    const auto at = std::find_if(lines.begin(), lines.end(), [&](const std::string& l) {
+      return l.find(" id=" + want[i].id + " ") != std::string::npos;
+    });
+    ASSERT_NE(at, lines.end()) << "no line with id " << want[i].id;
+    const std::string& text = *at;
     std::smatch m;
-    ASSERT_TRUE(std::regex_match(lines[i], m, line)) << lines[i];
-    EXPECT_EQ(m[2], want[i].method) << lines[i];
-    EXPECT_EQ(m[3], want[i].path) << lines[i];
-    EXPECT_EQ(std::stoi(m[4]), want[i].status) << lines[i];
-    EXPECT_EQ(std::stoul(m[5]), want[i].bytes) << lines[i];
-    EXPECT_EQ(m[7], want[i].id) << lines[i];
-    EXPECT_EQ(lines[i].find("SECRET"), std::string::npos) << lines[i];
+    ASSERT_TRUE(std::regex_match(text, m, line)) << text;
+    EXPECT_EQ(m[2], want[i].method) << text;
+    EXPECT_EQ(m[3], want[i].path) << text;
+    EXPECT_EQ(std::stoi(m[4]), want[i].status) << text;
+    EXPECT_EQ(std::stoul(m[5]), want[i].bytes) << text;
+    EXPECT_EQ(m[7], want[i].id) << text;
+    EXPECT_EQ(text.find("SECRET"), std::string::npos) << text;
   }
   EXPECT_NE(want[2].id, want[3].id);
 }
