@@ -63,24 +63,32 @@ TEST_F(ValueTest, OutsideTheGridIsNullAndABadQueryNamesItsField) {
   EXPECT_EQ(unknown->status, 404);
 }
 
+// A service on `data` alone (no phantoms), and its GET /v1/series?path=.
+ServerConfig data_only(const fs::path& data) {
+  ServerConfig c = test_config();
+  c.phantoms = false;
+  c.data = data;
+  return c;
+}
+
+json series_listing(Running& run, const std::string& path) {
+  auto r = run.client->Get("/v1/series?path=" + path);
+  if (!r) ADD_FAILURE() << "GET /v1/series?path=" << path << ": no answer";
+  else if (r->status != 200) ADD_FAILURE() << "GET /v1/series?path=" << path << ": " << r->status << " " << r->body;
+  return r && r->status == 200 ? json::parse(r->body) : json::object();
+}
+
 TEST(SeriesFolders, ListsSubfoldersAndVolumeFilesByName) {
   const fs::path data = testing::scratch_dir("series_folders");
   for (const char* d : {"b", "a", ".hidden", "a/deeper"}) fs::create_directories(data / d);
   for (const char* f : {"x.nii.gz", "y.txt", "c.nhdr", "a/z.nrrd", ".h.nii"}) std::ofstream(data / f) << "not a volume";
-  ServerConfig c = test_config();
-  c.phantoms = false;
-  c.data = data;
-  Running run(c);
-  auto r = run.client->Get("/v1/series?path=.");
-  ASSERT_TRUE(r);
-  ASSERT_EQ(r->status, 200) << r->body;
-  const json j = json::parse(r->body);
+  Running run(data_only(data));
+  const json j = series_listing(run, ".");
   EXPECT_EQ(j["folders"], json({"a", "b"}));
   EXPECT_EQ(j["volume_files"], json({"c.nhdr", "x.nii.gz"}));
-  auto sub = run.client->Get("/v1/series?path=a");
-  ASSERT_TRUE(sub);
-  EXPECT_EQ(json::parse(sub->body)["folders"], json({"deeper"}));
-  EXPECT_EQ(json::parse(sub->body)["volume_files"], json({"z.nrrd"}));
+  const json sub = series_listing(run, "a");
+  EXPECT_EQ(sub["folders"], json({"deeper"}));
+  EXPECT_EQ(sub["volume_files"], json({"z.nrrd"}));
 }
 
 // A folder of files too broken to tell their series: no series, each file
@@ -91,14 +99,8 @@ TEST(SeriesFolders, BrokenFilesAreListedAsUnreadable) {
   fs::create_directories(data / "dcm");
   // The DICOM preamble and magic, then a truncated meta header.
   std::ofstream(data / "dcm" / "broken.dcm") << std::string(128, '\0') << "DICM" << std::string("\x02\x00\x00\x00UL\x04", 7);
-  ServerConfig c = test_config();
-  c.phantoms = false;
-  c.data = data;
-  Running run(c);
-  auto r = run.client->Get("/v1/series?path=dcm");
-  ASSERT_TRUE(r);
-  ASSERT_EQ(r->status, 200) << r->body;
-  const json j = json::parse(r->body);
+  Running run(data_only(data));
+  const json j = series_listing(run, "dcm");
   EXPECT_EQ(j["series"], json::array()) << j;
   ASSERT_EQ(j["unreadable"].size(), 1u) << j;
   const std::string u = j["unreadable"][0];
