@@ -7,10 +7,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstring>
+#include <map>
 #include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
-#include <regex>
 #include <set>
 #include <sstream>
 #include <string>
@@ -69,13 +70,47 @@ TEST(AccessLog, TargetsKeepQueryKeysAndDropTheirValues) {
   EXPECT_EQ(loggable_target("/a b\"\\\n\x01\xc3\xa9?k\r=v"), "/a%20b%22%5C%0A%01%C3%A9?k%0D");
 }
 
+// A generated request id: 32 lower-case hex digits. (No std::regex in this
+// file: GCC 12 warns -Wmaybe-uninitialized inside libstdc++'s <regex> in
+// the ASan build.)
+bool generated_id(const std::string& id) {
+  return id.size() == 32 && id.find_first_not_of("0123456789abcdef") == std::string::npos;
+}
+
+bool digits(const std::string& s) { return !s.empty() && s.find_first_not_of("0123456789") == std::string::npos; }
+
+// An access-log line, "TIME method=M path=P status=S bytes=B ms=X.YY id=I
+// peer=127.0.0.1", as its fields (TIME under "time"); empty when it is not
+// of that form.
+std::map<std::string, std::string> log_fields(const std::string& line) {
+  std::istringstream in(line);
+  std::string time, word;
+  in >> time;
+  // 2026-12-18T04:33:03.719Z
+  const bool time_ok = time.size() == 24 && time[4] == '-' && time[7] == '-' && time[10] == 'T' && time[13] == ':' &&
+                       time[16] == ':' && time[19] == '.' && time[23] == 'Z';
+  if (!time_ok) return {};
+  std::map<std::string, std::string> f{{"time", time}};
+  const char* keys[] = {"method", "path", "status", "bytes", "ms", "id", "peer"};
+  for (const char* k : keys) {
+    if (!(in >> word) || word.rfind(std::string(k) + "=", 0) != 0) return {};
+    f[k] = word.substr(std::strlen(k) + 1);
+  }
+  if (in >> word) return {};
+  const std::string& ms = f["ms"];
+  const std::size_t dot = ms.find('.');
+  if (!digits(f["status"]) || !digits(f["bytes"]) || dot == std::string::npos || !digits(ms.substr(0, dot)) ||
+      ms.size() - dot != 3 || !digits(ms.substr(dot + 1)) || f["peer"] != "127.0.0.1")
+    return {};
+  return f;
+}
+
 TEST(AccessLog, RequestIdsAreTheClientsWhenSaneElseNew) {
   EXPECT_EQ(request_id("abc-123_x.y:z+/=@"), "abc-123_x.y:z+/=@");
-  const std::regex generated("[0-9a-f]{32}");
   for (const std::string& bad : {std::string(""), std::string("a b"), std::string("x\"y"), std::string(129, 'a'),
                                 std::string("\xc3\xa9")}) {
     const std::string id = request_id(bad);
-    EXPECT_TRUE(std::regex_match(id, generated)) << id;
+    EXPECT_TRUE(generated_id(id)) << id;
   }
   EXPECT_EQ(request_id(std::string(128, 'a')), std::string(128, 'a'));
   EXPECT_NE(request_id(""), request_id(""));
@@ -99,7 +134,7 @@ TEST(AccessLog, OneLinePerAnswerWithoutQueryValuesBodiesOrTokens) {
                            httplib::Headers{{"Authorization", "Bearer tok-SECRET-1"}, {"X-Request-Id", "bad id"}});
   ASSERT_EQ(s->status, 403);  // no DICOMweb source
   const std::string new_id = s->get_header_value("X-Request-Id");
-  EXPECT_TRUE(std::regex_match(new_id, std::regex("[0-9a-f]{32}"))) << new_id;
+  EXPECT_TRUE(generated_id(new_id)) << new_id;
   // 3: a body that is never logged; 4: a refusal without the token.
   auto p = run.client->Post("/v1/renders", auth, R"({"volume": "SECRET-BODY"})", "application/json");
   ASSERT_EQ(p->status, 404);
@@ -109,12 +144,10 @@ TEST(AccessLog, OneLinePerAnswerWithoutQueryValuesBodiesOrTokens) {
   auto big = run.client->Post("/v1/renders", auth, std::string(c.max_body_bytes + 1, ' '), "application/json");
   ASSERT_TRUE(big);
   EXPECT_EQ(big->status, 413);
-  EXPECT_TRUE(std::regex_match(big->get_header_value("X-Request-Id"), std::regex("[0-9a-f]{32}")));
+  EXPECT_TRUE(generated_id(big->get_header_value("X-Request-Id")));
 
   const std::vector<std::string> lines = wait_lines(log, 5);
   ASSERT_EQ(lines.size(), 5u);
-  const std::regex line(
-      R"((\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z) method=(\S+) path=(\S+) status=(\d+) bytes=(\d+) ms=(\d+\.\d\d) id=(\S+) peer=127\.0\.0\.1)");
   struct Want {
     std::string method, path;
     int status;
@@ -135,13 +168,13 @@ TEST(AccessLog, OneLinePerAnswerWithoutQueryValuesBodiesOrTokens) {
     });
     ASSERT_NE(at, lines.end()) << "no line with id " << want[i].id;
     const std::string& text = *at;
-    std::smatch m;
-    ASSERT_TRUE(std::regex_match(text, m, line)) << text;
-    EXPECT_EQ(m[2], want[i].method) << text;
-    EXPECT_EQ(m[3], want[i].path) << text;
-    EXPECT_EQ(std::stoi(m[4]), want[i].status) << text;
-    EXPECT_EQ(std::stoul(m[5]), want[i].bytes) << text;
-    EXPECT_EQ(m[7], want[i].id) << text;
+    const std::map<std::string, std::string> m = log_fields(text);
+    ASSERT_FALSE(m.empty()) << "not an access-log line: " << text;
+    EXPECT_EQ(m.at("method"), want[i].method) << text;
+    EXPECT_EQ(m.at("path"), want[i].path) << text;
+    EXPECT_EQ(std::stoi(m.at("status")), want[i].status) << text;
+    EXPECT_EQ(std::stoul(m.at("bytes")), want[i].bytes) << text;
+    EXPECT_EQ(m.at("id"), want[i].id) << text;
     EXPECT_EQ(text.find("SECRET"), std::string::npos) << text;
   }
   EXPECT_NE(want[2].id, want[3].id);
