@@ -4,8 +4,10 @@
 #   scripts/setup.sh            install + release build in build/
 #   scripts/setup.sh --asan     also configure + build build-asan/ (ASan+UBSan)
 #   scripts/setup.sh --deps     install packages only
-#   scripts/setup.sh --peers    also the benchmark peers (VTK 9, Embree 3) and
-#                               bench/peers (never needed by CI; docs/bench/README.md)
+#   scripts/setup.sh --bench    also the benchmarks (bench/, server_bench; never
+#                               needed by CI, which builds none)
+#   scripts/setup.sh --peers    also the benchmarks, the benchmark peers (VTK 9,
+#                               Embree 3) and bench/peers (docs/bench/README.md)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -26,10 +28,12 @@ PEER_PACKAGES=(libembree-dev libvtk9-dev)
 want_asan=0
 deps_only=0
 want_peers=0
+want_bench=0
 for a in "$@"; do
   case "$a" in
     --asan) want_asan=1 ;;
-    --peers) want_peers=1 ;;
+    --peers) want_peers=1; want_bench=1 ;;
+    --bench) want_bench=1 ;;
     --deps) deps_only=1 ;;
     *) echo "setup.sh: unknown option $a" >&2; exit 2 ;;
   esac
@@ -77,11 +81,16 @@ fi
 JOBS=$(nproc)
 # ccache makes rebuilds (and the TSan and fuzz builds of the same sources) cheap.
 LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccache)
-PEERS=()
-[ "$want_peers" -eq 1 ] && PEERS=(-DISOCAST_PEERS=ON)
-cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "${LAUNCHER[@]}" "${PEERS[@]}" >/dev/null
+# Benchmarks only on request (--bench, --peers): the tests need none, so
+# CI's builds stay lean. Stated every time, so a build/ configured with
+# --bench once goes back to lean without it.
+BENCH=(-DISOCAST_BENCH=OFF -DISOCAST_PEERS=OFF)
+[ "$want_bench" -eq 1 ] && BENCH=(-DISOCAST_BENCH=ON -DISOCAST_PEERS=OFF)
+[ "$want_peers" -eq 1 ] && BENCH=(-DISOCAST_BENCH=ON -DISOCAST_PEERS=ON)
+cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "${LAUNCHER[@]}" "${BENCH[@]}" >/dev/null
 cmake --build build -j "$JOBS"
 if [ "$want_asan" -eq 1 ]; then
-  cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DISOCAST_SANITIZE=ON "${LAUNCHER[@]}" >/dev/null
+  cmake -S . -B build-asan -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo -DISOCAST_SANITIZE=ON \
+    -DISOCAST_BENCH=OFF "${LAUNCHER[@]}" >/dev/null
   cmake --build build-asan -j "$JOBS"
 fi
