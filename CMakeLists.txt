@@ -51,6 +51,7 @@ set(ISOCAST_REAL_DATA "${CMAKE_SOURCE_DIR}/../shared/data/real" CACHE PATH
 
 include(cmake/Dependencies.cmake)
 
+add_subdirectory(core)
 add_subdirectory(io)
 add_subdirectory(render)
 add_subdirectory(samples)

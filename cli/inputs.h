@@ -9,7 +9,7 @@
 
 #include "io/load.h"
 #include "io/load_identity.h"
-#include "io/volume.h"
+#include "core/volume.h"
 
 namespace isocast::cli {
 

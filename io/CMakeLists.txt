@@ -1,8 +1,3 @@
-# isocast_core: the Volume and geometry, no third-party dependencies.
-add_library(isocast_core STATIC volume.cpp geometry.cpp progress.cpp)
-target_include_directories(isocast_core PUBLIC ${PROJECT_SOURCE_DIR})
-target_compile_features(isocast_core PUBLIC cxx_std_20)
-
 # isocast_io: the loaders and writers (NIfTI, NRRD, DICOM).
 file(GLOB ISOCAST_IO_SOURCES CONFIGURE_DEPENDS
   ${CMAKE_CURRENT_SOURCE_DIR}/file_access.cpp

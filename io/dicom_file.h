@@ -12,8 +12,8 @@
 #include <vector>
 
 #include "io/file_access.h"
-#include "io/geometry.h"
-#include "io/volume.h"
+#include "core/geometry.h"
+#include "core/volume.h"
 
 namespace isocast::dicom {
 

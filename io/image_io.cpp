@@ -97,8 +97,4 @@ std::vector<float> read_depth_exr(const std::filesystem::path& path, int* width,
   return depth;
 }
 
-void invert_grey(Image8& image) {
-  for (std::uint8_t& g : image.pixels) g = static_cast<std::uint8_t>(255 - g);
-}
-
 }  // namespace isocast

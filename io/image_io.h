@@ -1,4 +1,5 @@
-// Image encoding: 8-bit RGB(A) PNG and single-channel float EXR depth buffers.
+// Image encoding: 8-bit RGB(A) PNG (core/image.h) and single-channel float
+// EXR depth buffers.
 #pragma once
 
 #include <cstdint>
@@ -6,16 +7,9 @@
 #include <string>
 #include <vector>
 
+#include "core/image.h"
+
 namespace isocast {
-
-struct Image8 {
-  int width = 0, height = 0, channels = 3;  // row 0 at the top
-  std::vector<std::uint8_t> pixels;         // width * height * channels
-};
-
-// MONOCHROME1 (Volume::invert_display): grey g shown as 255 - g, the
-// minimum sample white (DICOM PS3.3 C.7.6.3.1.2). Every channel of every pixel.
-void invert_grey(Image8& image);
 
 // zlib level 1 (fast, interactive) to 9; 6 is the usual default.
 std::vector<std::uint8_t> encode_png(const Image8& image, int compression = 6);

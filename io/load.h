@@ -7,8 +7,8 @@
 #include <vector>
 
 #include "io/load_options.h"
-#include "io/progress.h"
-#include "io/volume.h"
+#include "core/progress.h"
+#include "core/volume.h"
 
 namespace isocast {
 

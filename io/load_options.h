@@ -9,9 +9,9 @@
 #include <string>
 #include <vector>
 
-#include "io/geometry.h"
-#include "io/progress.h"
-#include "io/volume.h"
+#include "core/geometry.h"
+#include "core/progress.h"
+#include "core/volume.h"
 
 namespace isocast {
 

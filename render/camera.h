@@ -2,7 +2,7 @@
 // pixels"): world space is LPS mm, rays go through pixel centres.
 #pragma once
 
-#include "io/geometry.h"
+#include "core/geometry.h"
 
 namespace isocast {
 

@@ -9,7 +9,7 @@
 #include <cstdint>
 #include <memory>
 
-#include "io/image_io.h"
+#include "core/image.h"
 #include "render/field.h"
 #include "render/layers.h"
 #include "render/scene.h"

@@ -5,7 +5,7 @@
 
 #include <cstdint>
 
-#include "io/geometry.h"
+#include "core/geometry.h"
 #include "render/filter.h"
 #include "render/grid.h"
 

@@ -4,7 +4,7 @@
 
 #include <string>
 
-#include "io/geometry.h"
+#include "core/geometry.h"
 #include "render/filter.h"
 #include "render/grid.h"
 

@@ -6,8 +6,8 @@
 #include <cstdint>
 #include <vector>
 
-#include "io/geometry.h"
-#include "io/volume.h"
+#include "core/geometry.h"
+#include "core/volume.h"
 
 namespace isocast {
 

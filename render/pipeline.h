@@ -16,7 +16,7 @@
 #include <mutex>
 #include <string>
 
-#include "io/image_io.h"
+#include "core/image.h"
 #include "render/composite.h"
 #include "render/field.h"
 #include "render/filter.h"

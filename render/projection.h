@@ -47,9 +47,9 @@
 #include <optional>
 #include <vector>
 
-#include "io/geometry.h"
-#include "io/image_io.h"
-#include "io/volume.h"
+#include "core/geometry.h"
+#include "core/image.h"
+#include "core/volume.h"
 #include "render/camera.h"
 #include "render/filter.h"
 #include "render/grid.h"

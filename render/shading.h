@@ -4,7 +4,7 @@
 // the Compositor (composite.h).
 #pragma once
 
-#include "io/image_io.h"
+#include "core/image.h"
 #include "render/layers.h"
 #include "render/scene.h"
 

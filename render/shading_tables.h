@@ -12,7 +12,7 @@
 #include <cstddef>
 #include <vector>
 
-#include "io/geometry.h"
+#include "core/geometry.h"
 #include "render/scene.h"
 
 namespace isocast {

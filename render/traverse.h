@@ -20,7 +20,7 @@
 #include <limits>
 #include <vector>
 
-#include "io/geometry.h"
+#include "core/geometry.h"
 #include "render/camera.h"
 #include "render/grid.h"
 #include "render/range_tree.h"

@@ -31,7 +31,7 @@
 #include <string>
 #include <vector>
 
-#include "io/volume.h"
+#include "core/volume.h"
 
 namespace isocast {
 

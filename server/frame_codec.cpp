@@ -8,6 +8,8 @@
 #include <memory>
 #include <stdexcept>
 
+#include "io/image_io.h"
+
 namespace isocast::server {
 namespace {
 

@@ -8,7 +8,7 @@
 #include <string>
 #include <vector>
 
-#include "io/image_io.h"
+#include "core/image.h"
 
 namespace isocast::server {
 

@@ -9,8 +9,8 @@
 #include <string_view>
 #include <vector>
 
-#include "io/progress.h"
-#include "io/volume.h"
+#include "core/progress.h"
+#include "core/volume.h"
 #include "server/config.h"
 
 namespace isocast::server {

@@ -13,7 +13,7 @@
 #include <stdexcept>
 #include <string>
 
-#include "io/geometry.h"
+#include "core/geometry.h"
 #include "server/lru_cache.h"
 
 namespace isocast::server {

@@ -12,7 +12,7 @@
 
 #include "io/load.h"
 #include "io/load_identity.h"
-#include "io/progress.h"
+#include "core/progress.h"
 #include "render/scene.h"
 #include "samples/phantoms.h"
 #include "server/lru_cache.h"

@@ -24,9 +24,9 @@
 #include <vector>
 
 #include "io/file_access.h"
-#include "io/geometry.h"
-#include "io/progress.h"
-#include "io/volume.h"
+#include "core/geometry.h"
+#include "core/progress.h"
+#include "core/volume.h"
 #include "render/grid.h"
 #include "render/pipeline.h"
 

@@ -1,4 +1,4 @@
-#include "io/volume.h"
+#include "core/volume.h"
 
 #include <gtest/gtest.h>
 

@@ -10,7 +10,7 @@
 #include <string>
 #include <vector>
 
-#include "io/volume.h"
+#include "core/volume.h"
 
 namespace isocast::testing {
 

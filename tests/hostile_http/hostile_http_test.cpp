@@ -195,6 +195,7 @@ struct Service {
 ServerConfig base_config() {
   ServerConfig c;
   c.port = 0;
+  c.access_log = "off";  // quiet output: a failure stays readable
   c.render_threads = 1;
   return c;
 }

@@ -10,7 +10,7 @@
 #include <vector>
 
 #include "io/load.h"
-#include "io/progress.h"
+#include "core/progress.h"
 #include "samples/dicom_writer.h"
 #include "samples/phantoms.h"
 #include "tests/common/testing.h"

@@ -9,7 +9,7 @@
 #include <vector>
 
 #include "io/image_io.h"
-#include "io/volume.h"
+#include "core/volume.h"
 
 namespace isocast::safety {
 

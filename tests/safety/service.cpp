@@ -16,6 +16,7 @@ TestService::TestService(const std::filesystem::path& data,
                          const std::function<void(server::ServerConfig&)>& adjust) {
   server::ServerConfig c;
   c.port = 0;
+  c.access_log = "off";  // quiet output: a failure stays readable
   c.phantoms = false;
   c.data = data;
   if (adjust) adjust(c);

@@ -217,6 +217,7 @@ TEST(ServerOrthanc, SeriesFromOrthancEqualsTheSeriesOnDisk) {
     }
     ServerConfig c;
     c.port = 0;
+    c.access_log = "off";  // quiet output: a failure stays readable
     c.phantoms = false;
     c.data = data;
     c.orthanc = orthanc.url();

@@ -112,6 +112,7 @@ struct Node {
     ServerConfig c;
     if (!data.empty()) c.data = data;
     c.port = 0;
+    c.access_log = "off";  // quiet output: a failure stays readable
     c.node_name = name;
     c.max_body_bytes = 4096;
     return c;

@@ -49,6 +49,9 @@ inline ServerConfig test_config() {
   ServerConfig c;
   c.port = 0;
   c.max_body_bytes = 64 * 1024;
+  // No access log on stderr: a failure's message stays readable among the
+  // output (front_test checks the log with a file of its own).
+  c.access_log = "off";
   return c;
 }
 

@@ -57,6 +57,7 @@ server::Server* start_data_server(const fs::path& data,
                                   const std::function<void(server::ServerConfig&)>& tweak) {
   server::ServerConfig c;
   c.port = 0;
+  c.access_log = "off";  // quiet output: a failure stays readable
   c.phantoms = false;
   c.data = data;
   c.render_threads = 1;

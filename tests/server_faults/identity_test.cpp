@@ -13,7 +13,7 @@
 #include <sstream>
 
 #include "io/load.h"
-#include "io/volume.h"
+#include "core/volume.h"
 #include "samples/dicom_writer.h"
 #include "samples/phantoms.h"
 #include "server/config.h"
@@ -70,6 +70,7 @@ class Identity : public ::testing::Test {
     fs::create_directories(root_ / "elsewhere");
     server::ServerConfig c;
     c.port = 0;
+    c.access_log = "off";  // quiet output: a failure stays readable
     c.phantoms = false;
     c.data = data();
     c.render_threads = 1;

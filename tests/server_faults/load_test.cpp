@@ -28,6 +28,7 @@ constexpr int kMaxQueue = 2;
 server::ServerConfig load_config() {
   server::ServerConfig c;
   c.port = 0;
+  c.access_log = "off";  // quiet output: a failure stays readable
   c.render_workers = 1;
   c.max_queue = kMaxQueue;
   c.render_threads = 1;

@@ -11,7 +11,7 @@
 
 #include <thread>
 
-#include "io/volume.h"
+#include "core/volume.h"
 #include "samples/dicom_writer.h"
 #include "server/server.h"
 #include "tests/common/testing.h"

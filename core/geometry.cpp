@@ -1,4 +1,4 @@
-#include "io/geometry.h"
+#include "core/geometry.h"
 
 #include <cstdio>
 #include <stdexcept>

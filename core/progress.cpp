@@ -1,4 +1,4 @@
-#include "io/progress.h"
+#include "core/progress.h"
 
 #include <unistd.h>
 

@@ -7,7 +7,7 @@
 #include <variant>
 #include <vector>
 
-#include "io/geometry.h"
+#include "core/geometry.h"
 
 namespace isocast {
 
