@@ -2,6 +2,7 @@
 #include "render/gradient.h"
 
 #include <cmath>
+#include <cstdint>
 #include <stdexcept>
 
 #include "render/field.h"
@@ -95,20 +96,29 @@ Vec3 central_gradient_trilinear(const Grid& g, const Vec3& p) {
     idx[a][0] = clamp_index(base, size[a]);
     idx[a][1] = clamp_index(base + 1, size[a]);
   }
-  auto at = [&](int i, int j, int k) { return g.v[static_cast<std::size_t>(g.index(i, j, k))]; };
+  // Per axis and corner the clamped sample index and its two neighbours
+  // (clamped again, as central_at), as element offsets: the eight corners'
+  // 48 reads then need no clamping or index arithmetic of their own.
+  const std::int64_t stride[3] = {1, g.nx, static_cast<std::int64_t>(g.nx) * g.ny};
+  std::int64_t at0[3][2], lo[3][2], hi[3][2];
+  for (int a = 0; a < 3; ++a)
+    for (int s = 0; s < 2; ++s) {
+      const int i = idx[a][s];
+      at0[a][s] = i * stride[a];
+      lo[a][s] = clamp_index(i - 1, size[a]) * stride[a];
+      hi[a][s] = clamp_index(i + 1, size[a]) * stride[a];
+    }
+  const float* v = g.v.data();
   Vec3 r;
   for (int c = 0; c < 2; ++c)
     for (int b = 0; b < 2; ++b)
       for (int a = 0; a < 2; ++a) {
         const double wt = w[0][a] * w[1][b] * w[2][c];
-        const int i = idx[0][a], j = idx[1][b], k = idx[2][c];
-        const int i0 = clamp_index(i - 1, g.nx), i1 = clamp_index(i + 1, g.nx);
-        const int j0 = clamp_index(j - 1, g.ny), j1 = clamp_index(j + 1, g.ny);
-        const int k0 = clamp_index(k - 1, g.nz), k1 = clamp_index(k + 1, g.nz);
+        const std::int64_t i = at0[0][a], j = at0[1][b], k = at0[2][c];
         // (D[n+1] - D[n-1]) / 2 in float then double, as central_at.
-        const double gx = 0.5 * (at(i1, j, k) - at(i0, j, k));
-        const double gy = 0.5 * (at(i, j1, k) - at(i, j0, k));
-        const double gz = 0.5 * (at(i, j, k1) - at(i, j, k0));
+        const double gx = 0.5 * (v[hi[0][a] + j + k] - v[lo[0][a] + j + k]);
+        const double gy = 0.5 * (v[i + hi[1][b] + k] - v[i + lo[1][b] + k]);
+        const double gz = 0.5 * (v[i + j + hi[2][c]] - v[i + j + lo[2][c]]);
         r += Vec3{gx, gy, gz} * wt;
       }
   return r;

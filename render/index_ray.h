@@ -19,13 +19,16 @@ struct IndexRay {
 };
 
 inline IndexRay to_index_ray(const Grid& grid, const Ray& ray) {
+  // Mat4::transform_point and transform_vector written out (the same sums
+  // in the same order; a call each per ray otherwise).
   IndexRay r;
-  const Vec3 a = grid.to_index.transform_point(ray.origin);
-  const Vec3 b = grid.to_index.transform_vector(ray.dir);
+  const Mat4& m = grid.to_index;
+  const Vec3& o = ray.origin;
+  const Vec3& d = ray.dir;
   for (int ax = 0; ax < 3; ++ax) {
-    r.a[ax] = a[ax];
-    r.b[ax] = b[ax];
-    r.inv[ax] = b[ax] != 0 ? 1.0 / b[ax] : std::numeric_limits<double>::infinity();
+    r.a[ax] = m(ax, 0) * o.x + m(ax, 1) * o.y + m(ax, 2) * o.z + m(ax, 3);
+    r.b[ax] = m(ax, 0) * d.x + m(ax, 1) * d.y + m(ax, 2) * d.z;
+    r.inv[ax] = r.b[ax] != 0 ? 1.0 / r.b[ax] : std::numeric_limits<double>::infinity();
   }
   return r;
 }

@@ -5,6 +5,10 @@
 #include <stdexcept>
 #include <type_traits>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include "render/field.h"
 #include "render/index_ray.h"
 #include "render/shell.h"
@@ -69,11 +73,26 @@ class TrilinearSampler {
     off_[1] = grid.ny > 1 ? grid.nx : 0;
     off_[2] = grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0;
   }
-  CellPoly load(const int c[3]) const {
+  // The cell's eight corners: 000, 100, 010, 110, 001, 101, 011, 111 (i fastest).
+  void corners(const int c[3], float cv[8]) const {
     const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
-    const double c000 = v[0], c100 = v[off_[0]], c010 = v[off_[1]], c110 = v[off_[0] + off_[1]];
-    const double c001 = v[off_[2]], c101 = v[off_[0] + off_[2]], c011 = v[off_[1] + off_[2]],
-                 c111 = v[off_[0] + off_[1] + off_[2]];
+    cv[0] = v[0];
+    cv[1] = v[off_[0]];
+    cv[2] = v[off_[1]];
+    cv[3] = v[off_[0] + off_[1]];
+    cv[4] = v[off_[2]];
+    cv[5] = v[off_[0] + off_[2]];
+    cv[6] = v[off_[1] + off_[2]];
+    cv[7] = v[off_[0] + off_[1] + off_[2]];
+  }
+  CellPoly load(const int c[3]) const {
+    float cv[8];
+    corners(c, cv);
+    return load(cv);
+  }
+  CellPoly load(const float cv[8]) const {
+    const double c000 = cv[0], c100 = cv[1], c010 = cv[2], c110 = cv[3];
+    const double c001 = cv[4], c101 = cv[5], c011 = cv[6], c111 = cv[7];
     CellPoly p;
     p.k0 = c000 - iso_;
     p.kx = c100 - c000;
@@ -88,19 +107,36 @@ class TrilinearSampler {
   double eval(const CellPoly& p, const double f[3]) const { return p.eval(f[0], f[1], f[2]); }
   // The range of the cell's eight corners (NaN corners ignored, as the
   // shell's thresholds ignore them): the shell's trilinear cell bound.
+  // The least and greatest non-NaN corner (+inf, -inf when every corner is
+  // NaN). Each step is acc = x < acc ? x : acc (x > acc for the top), which
+  // keeps acc when x is NaN and never makes acc NaN; the values are those
+  // of any scan order (only the sign of a zero may differ, which no
+  // comparison with an iso-value sees). SSE2 (baseline x86-64): minps and
+  // maxps compute exactly that step, four lanes at a time.
   static constexpr bool kHasBounds = true;
-  void bounds(const int c[3], float* lo, float* hi) const {
-    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
-    const std::int64_t o[8] = {0, off_[0], off_[1], off_[0] + off_[1], off_[2], off_[0] + off_[2],
-                               off_[1] + off_[2], off_[0] + off_[1] + off_[2]};
+  static void bounds(const float cv[8], float* lo, float* hi) {
+#if defined(__SSE2__)
+    // Built from the scalars (corners() just wrote them), not reloaded as
+    // vectors: a vector load of fresh scalar stores stalls store forwarding.
+    const __m128 a = _mm_setr_ps(cv[0], cv[1], cv[2], cv[3]), b = _mm_setr_ps(cv[4], cv[5], cv[6], cv[7]);
+    __m128 l = _mm_min_ps(b, _mm_min_ps(a, _mm_set1_ps(std::numeric_limits<float>::infinity())));
+    __m128 h = _mm_max_ps(b, _mm_max_ps(a, _mm_set1_ps(-std::numeric_limits<float>::infinity())));
+    l = _mm_min_ps(_mm_movehl_ps(l, l), l);
+    h = _mm_max_ps(_mm_movehl_ps(h, h), h);
+    l = _mm_min_ss(_mm_shuffle_ps(l, l, 1), l);
+    h = _mm_max_ss(_mm_shuffle_ps(h, h, 1), h);
+    *lo = _mm_cvtss_f32(l);
+    *hi = _mm_cvtss_f32(h);
+#else
     float l = std::numeric_limits<float>::infinity(), h = -l;
-    for (std::int64_t d : o) {
-      const float x = v[d];
+    for (int d = 0; d < 8; ++d) {
+      const float x = cv[d];
       l = x < l ? x : l;
       h = x > h ? x : h;
     }
     *lo = l;
     *hi = h;
+#endif
   }
 
  private:
@@ -122,7 +158,9 @@ class FieldSampler {
     return field_.value({cell.c[0] + f[0], cell.c[1] + f[1], cell.c[2] + f[2]}) - iso_;
   }
   static constexpr bool kHasBounds = false;
-  void bounds(const int*, float*, float*) const {}
+  void corners(const int*, float*) const {}
+  static void bounds(const float*, float*, float*) {}
+  Cell load(const float*) const { return {}; }
 
  private:
   const Field& field_;
@@ -170,13 +208,17 @@ class Walk {
     return shell.cells_x() == cells_[0] && shell.cells_y() == cells_[1] && shell.cells_z() == cells_[2] &&
            n_[0] > 1 && n_[1] > 1 && n_[2] > 1;
   }
-  // Whether cell c may hold a crossing (the shell's per-cell test).
-  bool cell_kept(const int c[3]) const {
+  // Whether cell c may hold a crossing (the shell's per-cell test). The
+  // trilinear corner test leaves the corners it read in cv (*read true) for
+  // the cell's polynomial.
+  bool cell_kept(const int c[3], float cv[8], bool* read) const {
     if (shell_) return shell_->contains(c[0], c[1], c[2]);
     if constexpr (Sampler::kHasBounds) {
       if (corner_test_) {
+        sampler_.corners(c, cv);
+        *read = true;
         float lo, hi;
-        sampler_.bounds(c, &lo, &hi);
+        Sampler::bounds(cv, &lo, &hi);
         return range_->crosses(lo, hi);
       }
     }
@@ -220,10 +262,12 @@ class Walk {
   // The same as clamp(down ? ceil(p) - 1 : floor(p), lo, hi), without
   // std::floor / std::ceil (a libm call or a long sequence on baseline
   // x86-64, no SSE4.1 roundsd: 12 % of a frame): p is first clamped to
-  // [lo - 1, hi + 1], which changes no result, so truncation toward zero
-  // plus one correction is exact.
+  // [-2^30, 2^30] (int range; cells lie far inside it, so the final clamp
+  // gives the same cell), so truncation toward zero plus one correction is
+  // exact.
   int cell_at(const IndexRay& r, int ax, double t, bool leaving, int lo, int hi) const {
-    const double p = std::clamp(r.a[ax] + t * r.b[ax], lo - 1.0, hi + 1.0);
+    constexpr double kFar = 1 << 30;
+    const double p = std::clamp(r.a[ax] + t * r.b[ax], -kFar, kFar);
     const bool down = (r.b[ax] < 0) != leaving;
     int i = static_cast<int>(p);  // toward zero
     if (down) i -= static_cast<double>(i) >= p;  // ceil(p) - 1
@@ -470,33 +514,48 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   bool have_in = true;
   double t_in = t_start;
 
+  // Per axis, t of the next cell face the ray crosses (+inf: never), kept
+  // between DDA steps: a step changes one axis' cell, a skip all three.
+  double t_face[3];
+  auto face_at = [&](int ax) {
+    return step[ax] == 0 ? kInf : ((step[ax] > 0 ? c[ax] + 1 : c[ax]) - r.a[ax]) * r.inv[ax];
+  };
+  for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
+  // The empty-space test is needed only where the ray enters a brick
+  // (macro-cell): at the start and after a step across a brick face.
+  const int unit = range_ ? RangeTree::kBrick : Shell::kMacro;
+  bool new_brick = true;
+
   for (;;) {
     // Skip empty space: whole macro-cells without shell cells.
-    if (skipping() && macro_empty(c)) {
+    if (new_brick && skipping() && macro_empty(c)) {
       if (!(range_ ? skip_nodes(r, step, t_end, c, &t_in) : skip_macros(r, step, t_end, c, &t_in)))
         return end_of_ray();
       have_in = false;
+      for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
     }
     // Exit of this cell: the nearest next cell face (DDA step).
     int axis = -1;
     double t_out = t_end;
     for (int ax = 0; ax < 3; ++ax) {
-      if (step[ax] == 0) continue;
-      const double t = ((step[ax] > 0 ? c[ax] + 1 : c[ax]) - r.a[ax]) * r.inv[ax];
-      if (t < t_out) {
-        t_out = t;
+      if (t_face[ax] < t_out) {
+        t_out = t_face[ax];
         axis = ax;
       }
     }
     t_out = std::max(t_out, t_in);
     const bool last_cell =
         axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
-    if (!cell_kept(c)) {
+    float cv[8];
+    bool have_corners = false;
+    if (!cell_kept(c, cv, &have_corners)) {
       // Skip a cell outside the shell: no iso crossing inside it.
       have_in = false;
     } else {
       ++visited;
-      const Cell p = sampler_.load(c);
+      Cell p;
+      if constexpr (Sampler::kHasBounds) p = have_corners ? sampler_.load(cv) : sampler_.load(c);
+      else p = sampler_.load(c);
       if (!have_in) {
         g_in = sample(p, r, t_in, c, -1);
         ++counters_->samples;
@@ -527,6 +586,8 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
     if (last_cell || t_out >= t_end) return end_of_ray();
     // DDA step into the neighbouring cell.
     c[axis] += step[axis];
+    t_face[axis] = face_at(axis);
+    new_brick = (step[axis] > 0 ? c[axis] : c[axis] + 1) % unit == 0;
     t_in = t_out;
   }
 }

@@ -1,0 +1,43 @@
+#!/usr/bin/env bash
+# Instructions of one frame's casts (callgrind, repeatable on a loaded
+# machine, unlike wall-clock) of two isocast builds on the issue 13 scenes:
+#   bash bench/frame_instructions.sh BASE_ISOCAST NEW_ISOCAST
+# Counts every instruction inside LayerRenderer::Impl::cast (the per-pixel
+# cast: ray, traversal, refinement, gradient), one thread, 512x512, one
+# bone surface, epsilon 0.001 mm. Needs valgrind. Valgrind 3.19 cannot
+# decode the rdtscp that libhwy (pulled in by OpenImageIO) runs at load
+# time, so a one-function stand-in for it is preloaded.
+set -euo pipefail
+base=${1:?base isocast binary}
+new=${2:?new isocast binary}
+source "$(dirname "$0")/inputs.sh"
+bench_inputs "$new"
+printf 'HWY_0 { global: _ZN3hwy8platform15TimerResolutionEv; };\n' > "$tmp/hwy.map"
+printf 'unsigned long long f(void) __asm__("_ZN3hwy8platform15TimerResolutionEv");\nunsigned long long f(void) { return 1; }\n' > "$tmp/hwy.c"
+gcc -shared -fPIC -O2 -o "$tmp/libhwyshim.so" "$tmp/hwy.c" -Wl,--version-script="$tmp/hwy.map"
+O='"projection": "orthographic", "look_at": [0, 0, 0], "height_mm": 300'
+echo "{\"width\": 512, \"height\": 512, \"camera\": {$O, \"position\": [188, -325.5, 136.8], \"up\": [0, 0, 1]}, \"tissues\": [{\"iso\": 400}]}" > "$tmp/oblique.json"
+echo "{\"width\": 512, \"height\": 512, \"camera\": {$O, \"position\": [0, 0, -400], \"up\": [0, 1, 0]}, \"tissues\": [{\"iso\": 1500}]}" > "$tmp/below.json"
+# name|input (empty: the head phantom)|scene or iso arguments
+scenes=(
+  "head-phantom-anterior||--iso 400"
+  "head-phantom-oblique||--scene $tmp/oblique.json"
+  "ct-head-below|$tmp/cthead.nhdr|--scene $tmp/below.json"
+  "philips-ct-oblique|$real/dcm_qa_ct/In/Philips/S21610/S2010|--scene $tmp/oblique.json"
+  "sphere-512x512x113|$tmp/sphere/sphere.nii.gz|--iso 500"
+)
+count() {
+  LD_PRELOAD="$tmp/libhwyshim.so" valgrind --tool=callgrind --dump-instr=no --collect-atstart=no \
+    --toggle-collect='isocast::LayerRenderer::Impl::cast*' --callgrind-out-file="$tmp/cg.out" \
+    "$@" 2>&1 | sed -n 's/.*Collected : \([0-9]*\).*/\1/p'
+}
+printf '%-24s %14s %14s %7s\n' scene base_instr new_instr ratio
+for s in "${scenes[@]}"; do
+  IFS='|' read -r name input args <<<"$s"
+  in=(); [ -n "$input" ] && in=(--input "$input")
+  # shellcheck disable=SC2086
+  b=$(count "$base" render --threads 1 --out "$tmp/b.png" "${in[@]}" $args)
+  # shellcheck disable=SC2086
+  n=$(count "$new" render --threads 1 --out "$tmp/n.png" "${in[@]}" $args)
+  printf '%-24s %14d %14d %7.3f\n' "$name" "$b" "$n" "$(python3 -c "print($n / $b)")"
+done
