@@ -106,8 +106,8 @@ class TrilinearSampler {
   }
   double eval(const CellPoly& p, const double f[3]) const { return p.eval(f[0], f[1], f[2]); }
   // The range of the cell's eight corners (NaN corners ignored, as the
-  // shell's thresholds ignore them): the shell's trilinear cell bound.
-  // The least and greatest non-NaN corner (+inf, -inf when every corner is
+  // shell's thresholds ignore them): the shell's trilinear cell bound, the
+  // least and greatest non-NaN corner (+inf, -inf when every corner is
   // NaN). Each step is acc = x < acc ? x : acc (x > acc for the top), which
   // keeps acc when x is NaN and never makes acc NaN; the values are those
   // of any scan order (only the sign of a zero may differ, which no
@@ -157,10 +157,7 @@ class FieldSampler {
   double eval(const Cell& cell, const double f[3]) const {
     return field_.value({cell.c[0] + f[0], cell.c[1] + f[1], cell.c[2] + f[2]}) - iso_;
   }
-  static constexpr bool kHasBounds = false;
-  void corners(const int*, float*) const {}
-  static void bounds(const float*, float*, float*) {}
-  Cell load(const float*) const { return {}; }
+  static constexpr bool kHasBounds = false;  // no corners(), bounds() or load(corners)
 
  private:
   const Field& field_;
