@@ -3,8 +3,18 @@
 
 const COLOURS = { L: '#f55', P: '#5d5', S: '#59f' };
 
+// The crosshair colours of the 2x2 layout, per plane, as OHIF's MPR
+// viewports (Cornerstone3D CrosshairsTool): axial red, coronal green,
+// sagittal yellow. A view draws each other plane's line in that plane's colour.
+export const PLANE_COLOURS = { axial: '#c80000', coronal: '#00c800', sagittal: '#c8c800' };
+// Crosshair lines leave this many canvas pixels (x devicePixelRatio) free
+// around their centre, as Cornerstone's do, so the point itself stays visible.
+export const CROSS_GAP = 8;
+
 // o: {mode, scale (canvas pixels per image pixel), size, cross: [u, v] (the
-// linked crosshair), lines: [{from, to, mm}]
+// linked crosshair), crossLines: [{at: [u, v], dir: [du, dv] (unit, image
+// pixels), color}] (2x2: the other planes through the crosshair), frame: a
+// colour for the view's border, lines: [{from, to, mm}]
 // in image pixels, scaleBar: {mm, px} in image pixels, marker: {L, P, S}: the
 // screen direction (x right, y down) of each LPS axis}.
 export function drawOverlay(canvas, o) {
@@ -29,6 +39,22 @@ export function drawOverlay(canvas, o) {
     ctx.moveTo(o.cross[0] * k, 0); ctx.lineTo(o.cross[0] * k, canvas.height);
     ctx.moveTo(0, o.cross[1] * k); ctx.lineTo(canvas.width, o.cross[1] * k);
     ctx.stroke();
+  }
+  if (o.crossLines) {
+    // Each line across the whole canvas through `at`, with a gap around it.
+    const far = 2 * Math.hypot(canvas.width, canvas.height), gap = CROSS_GAP * dpr;
+    for (const c of o.crossLines) {
+      const x = c.at[0] * k, y = c.at[1] * k, [dx, dy] = c.dir;
+      ctx.strokeStyle = c.color;
+      ctx.beginPath();
+      ctx.moveTo(x - dx * far, y - dy * far); ctx.lineTo(x - dx * gap, y - dy * gap);
+      ctx.moveTo(x + dx * gap, y + dy * gap); ctx.lineTo(x + dx * far, y + dy * far);
+      ctx.stroke();
+    }
+  }
+  if (o.frame) {
+    ctx.strokeStyle = o.frame;
+    ctx.strokeRect(ctx.lineWidth / 2, ctx.lineWidth / 2, canvas.width - ctx.lineWidth, canvas.height - ctx.lineWidth);
   }
   if (o.scaleBar) {
     const len = o.scaleBar.px * k, x1 = canvas.width - 12 * dpr, y = canvas.height - 14 * dpr;

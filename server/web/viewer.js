@@ -22,6 +22,7 @@ import { add, boxRange, cameraBasis, dot, endoscopeCamera, lightDirection, norma
          orbitCamera, orientation, scale, volumeFrame } from './camera.js';
 import { recent, setupBrowser } from './browser.js';
 import { niceLength, obliquePlane, pixelToWorld, sideLabels, slicePlane } from './mpr.js';
+import { GRID_VIEWS, setupGrid } from './grid.js';
 import { drawOverlay } from './overlay.js';
 import { readView, writeView } from './view_url.js';
 
@@ -53,7 +54,23 @@ const state = window.isocastViewer = {
   stillRenders: 0, interactiveRenders: 0, interactiveAsked: 0, composites: 0, projections: 0,
   errors: [], busy: 0, timers: 0, seq: 0, shown: 0, last: null,
   rerenders: 0,  // renders made again after a render_unknown or a volume loading again
+  // The 2x2 layout (grid.js): per MPR view its zoom, pan, lengths, the last
+  // body sent and how many were sent; `active`: the view whose plane cuts
+  // the 3D view at the crosshair (when linkCut).
+  grid: { on: false, active: 'axial', linkCut: true, zoom: {}, pan: {}, lengths: {}, keys: {}, sent: {},
+          requests: {}, answered: {}, crossAt: {}, lines: {}, scaleBars: {}, labels: {}, measuring: null },
 };
+for (const v of GRID_VIEWS) Object.assign(state.grid.requests, { [v]: 0 }), Object.assign(state.grid.answered, { [v]: 0 });
+
+function resetGridViews() {
+  for (const v of GRID_VIEWS) {
+    state.grid.zoom[v] = 1;
+    state.grid.pan[v] = [0, 0];
+    state.grid.lengths[v] = [];
+    state.grid.keys[v] = null;
+  }
+}
+resetGridViews();
 
 const $ = (id) => document.getElementById(id);
 const imageChannel = new Channel();
@@ -199,12 +216,14 @@ function resetForVolume(info) {
   for (const v of ['axial', 'coronal', 'sagittal']) state.mpr.slices[v] = Math.floor(slicePlane(info, v, 0).count / 2);
   state.measurements = [];
   state.cross = null;
+  resetGridViews();
   state.endo.on = false;  // a new volume opens in the orbit view
   $('endoscopy').checked = false;
   state.endo.position = state.frame.centre.slice();
   fillPresets(info);
   resetView();
   renderTissues();
+  if (state.grid.on) grid.enter();
   syncControls();
 }
 
@@ -232,6 +251,15 @@ function cutRange(cam) {
 }
 
 function cutPlanes(cam) {
+  if (state.grid.on && state.grid.linkCut && state.cross) {
+    // The active MPR view's plane at the crosshair, its MPR face in the
+    // views' window; the normal points to the eye, so the half towards the
+    // viewer is removed and the face looks at the camera.
+    let n = gridGeometry(state.grid.active).plane.normal;
+    if (dot(n, cameraBasis(cam).forward) > 0) n = scale(n, -1);
+    const w = state.window;
+    return [{ point: state.cross.slice(), normal: n, face: 'mpr', window: [w.center - w.width / 2, w.center + w.width / 2] }];
+  }
   if (!state.cut.on) return [];
   const { forward } = cameraBasis(cam);
   const [lo, hi] = cutRange(cam);
@@ -313,14 +341,35 @@ function refresh(quality) {
   // past 100 calls in 10 s; a drag's interactive frames end in a still one).
   if (quality === 'still') writeView(viewForUrl());
   drawOverlays();
+  if (state.grid.on) { grid.refresh(quality); refresh3d(quality); return; }
   if (state.mode === '3d') requestRender(quality);
   else requestProjection(quality);
+}
+
+// What a render casts: camera, iso-values, size (a change needs a new render;
+// anything else is a re-composite).
+function geometryKey(cam) {
+  return JSON.stringify({ cam, iso: state.tissues.map((t) => t.iso), size: SIZE, volume: state.volume });
+}
+
+// The 2x2 layout's 3D view: a render when the geometry changed (or the image
+// shown is an interactive one), else a re-composite when the look did (the
+// crosshair's cut plane, the window of its face).
+function refresh3d(quality) {
+  const cam = camera();
+  if (!state.renderId || geometryKey(cam) !== state.renderedGeometry || (quality === 'still' && state.shownInteractive))
+    requestRender(quality);
+  else {
+    const key = JSON.stringify(look(state.renderedCamera));
+    if (key !== state.lookSent || (quality === 'still' && key !== state.renderedLook)) lookChanged(quality);
+  }
 }
 
 async function requestRender(quality) {
   const cam = camera();
   const body = scene(quality, cam);
   const lookKey = JSON.stringify(look(cam));
+  state.lookSent = lookKey;
   if (quality === 'still') state.lookDirty = false;  // this render carries the current look
   else state.interactiveAsked++;
   const answered = await imageRequest('render', volumePath() + '/renders', body, (r) => {
@@ -330,9 +379,11 @@ async function requestRender(quality) {
       state.renderId = id;
       state.renderedCamera = cam;
       state.renderedLook = lookKey;
+      state.renderedGeometry = geometryKey(cam);
     } else {
       state.interactiveRenders++;
     }
+    state.shownInteractive = quality === 'interactive';
     state.last = { kind: 'render', quality, renderId: id, cache: r.headers.get('X-Cache'),
                    ms: Number(r.headers.get('X-Render-Ms')) };
     status(`${quality} render ` + (state.last.cache === 'hit' ? '(cached)' : `${state.last.ms.toFixed(0)} ms`));
@@ -358,9 +409,11 @@ async function recomposite(quality) {
   const cam = state.renderedCamera;  // light and cut plane relative to the stored view
   const changes = Object.assign(look(cam), { quality });
   const lookKey = JSON.stringify(look(cam));
+  state.lookSent = lookKey;
   const id = state.renderId;
   await imageRequest('composite', `${volumePath()}/renders/${id}/composite`, changes, (r) => {
     state.composites++;
+    state.shownInteractive = false;
     if (quality === 'still') state.renderedLook = lookKey;
     state.last = { kind: 'composite', quality, renderId: id,
                    raysCast: Number(r.headers.get('X-Rays-Cast')),
@@ -378,23 +431,33 @@ function planeOf(view, index) {
   return slicePlane(state.info, view === 'oblique' ? 'axial' : view, index);
 }
 
-function mprGeometry() {
-  const plane = planeOf(state.mpr.plane, state.mpr.slices[state.mpr.plane]);
+function geometryOf(view, zoom, pan) {
+  const plane = planeOf(view, state.mpr.slices[view]);
   const side = 2 * Math.max(plane.halfWidth, plane.halfHeight, 1e-3);
-  const pixelMm = 1.05 * side / SIZE / state.mpr.zoom;
-  const point = add(plane.centre, add(scale(plane.right, state.mpr.pan[0]), scale(plane.up, state.mpr.pan[1])));
+  const pixelMm = 1.05 * side / SIZE / zoom;
+  const point = add(plane.centre, add(scale(plane.right, pan[0]), scale(plane.up, pan[1])));
   return { plane, point, pixelMm, size: SIZE };
+}
+
+function mprGeometry() { return geometryOf(state.mpr.plane, state.mpr.zoom, state.mpr.pan); }
+
+// A view of the 2x2 layout: its own zoom and pan.
+function gridGeometry(view) { return geometryOf(view, state.grid.zoom[view], state.grid.pan[view]); }
+
+// The MPR projection JSON (render/projection_json.h) of geometry g.
+function mprBody(g, quality) {
+  return { volume: state.volume, quality, mode: 'mpr', width: SIZE, height: SIZE,
+           window: { center: state.window.center, width: state.window.width },
+           plane: { orientation: 'oblique', normal: g.plane.normal, up: g.plane.up, point: g.point,
+                    pixel_mm: Math.max(g.pixelMm, 1e-4) } };
 }
 
 // The projection JSON (render/projection_json.h) for the current mode.
 function projectionBody(quality) {
+  if (state.mode === 'mpr') return mprBody(mprGeometry(), quality);
   const body = { volume: state.volume, quality, mode: state.mode, width: SIZE, height: SIZE,
                  window: { center: state.window.center, width: state.window.width } };
-  if (state.mode === 'mpr') {
-    const g = mprGeometry();
-    body.plane = { orientation: 'oblique', normal: g.plane.normal, up: g.plane.up, point: g.point,
-                   pixel_mm: Math.max(g.pixelMm, 1e-4) };
-  } else {
+  {
     body.camera = camera();
     if (state.mode === 'cvp') body.threshold = state.threshold;
     if (state.slab > 0) {
@@ -593,7 +656,7 @@ function syncControls() {
   $('win-center').value = +state.window.center.toFixed(2);
   $('win-width').value = +state.window.width.toFixed(2);
   $('wl-text').textContent = `W ${state.window.width.toFixed(0)} L ${state.window.center.toFixed(0)}`;
-  $('image').classList.toggle('inverted', state.invert);
+  $('image').classList.toggle('inverted', state.invert && state.mode !== '3d');
   $('invert').checked = state.invert;
   $('fov-text').textContent = state.endo.fov + '°';
   $('light-az').disabled = $('light-el').disabled = state.light.head || state.endo.on;
@@ -615,20 +678,39 @@ function syncControls() {
     $('plane').value = state.mpr.plane;
     $('slice-text').textContent = ` ${g.plane.index + 1} / ${g.plane.count}`;
   }
-  for (const p of document.querySelectorAll('.panel[data-modes]'))
-    p.hidden = !p.dataset.modes.split(' ').includes(state.mode);
-  for (const b of document.querySelectorAll('#modes button'))
-    b.classList.toggle('active', b.dataset.mode === state.mode);
+  for (const p of document.querySelectorAll('.panel[data-modes]')) {
+    const modes = p.dataset.modes.split(' ');
+    p.hidden = !(modes.includes(state.mode) || (state.grid.on && modes.includes('grid')));
+  }
+  for (const b of document.querySelectorAll('#modes button[data-mode]'))
+    b.classList.toggle('active', b.dataset.mode === state.mode && !state.grid.on);
+  $('layout-grid').classList.toggle('active', state.grid.on);
+  $('link-cut').checked = state.grid.linkCut;
+  // The crosshair's plane replaces the cut plane panel's while linked.
+  const linked = state.grid.on && state.grid.linkCut;
+  for (const id of ['cut-on', 'cut-face', 'cut-offset']) $(id).disabled = linked;
   $('metrics-panel').hidden = !$('dev').checked;
   $('slab').value = state.slab;
   $('slab-text').textContent = state.slab > 0 && state.frame ? ` ${(state.slab * state.frame.extent).toFixed(0)} mm` : ' whole';
+  if (grid && state.grid.on && state.info) grid.draw();
 }
 
 function setMode(mode) {
+  if (state.grid.on) setLayout(false, false);
   state.mode = mode;
   $('readout').textContent = mode === '3d' ? 'depth: –' : mode === 'mpr' ? 'value: –' : '';
   syncControls();
   refresh('still');
+}
+
+// The 2x2 layout on or off (G): the 3D view beside the three MPR views,
+// linked by the crosshair; `again`: refresh at once.
+function setLayout(on, again = true) {
+  if (on) state.mode = '3d';
+  grid.show(on);
+  fitImage();
+  syncControls();
+  if (again) refresh('still');
 }
 
 function setWindow(w, preset = '') {
@@ -685,8 +767,10 @@ function zoomMpr(factor) {
 
 function setupPanels() {
   $('add-tissue').addEventListener('click', addTissue);
-  for (const b of document.querySelectorAll('#modes button'))
+  for (const b of document.querySelectorAll('#modes button[data-mode]'))
     b.addEventListener('click', () => setMode(b.dataset.mode));
+  $('layout-grid').addEventListener('click', () => setLayout(!state.grid.on));
+  $('link-cut').addEventListener('change', (e) => { state.grid.linkCut = e.target.checked; syncControls(); refresh('still'); });
   // Cut plane: a look change (re-composite).
   $('cut-on').addEventListener('change', (e) => { state.cut.on = e.target.checked; lookChanged('still'); });
   $('cut-face').addEventListener('change', (e) => { state.cut.face = e.target.value; lookChanged('still'); });
@@ -800,7 +884,9 @@ function setupKeys() {
     if (e.key === '?') { toggleHelp(); e.preventDefault(); return; }
     if (e.key === 'Escape') { toggleHelp(false); $('browser').hidden = true; state.measurements = []; drawOverlays(); return; }
     if (!state.info) return;
-    if (e.key === 'i' && state.mode !== '3d') { state.invert = !state.invert; syncControls(); writeView(viewForUrl()); return; }
+    if (grid.handleKey(e)) return;
+    if (e.key === 'g') { setLayout(!state.grid.on); return; }
+    if (e.key === 'i' && (state.mode !== '3d' || state.grid.on)) { state.invert = !state.invert; syncControls(); writeView(viewForUrl()); return; }
     if (state.mode === 'mpr') {
       const steps = { PageDown: 1, PageUp: -1, ArrowDown: 1, ArrowUp: -1 }[e.key];
       if (steps) { e.preventDefault(); moveSlice(steps); return; }
@@ -990,9 +1076,12 @@ function setupImage() {
 let valueBusy = false, valueNext = null;
 function readValue(e) {
   if (state.mode !== 'mpr' || !state.info) return;
-  const [u, v] = imagePoint(e);
-  if (u < 0 || v < 0 || u >= SIZE || v >= SIZE) return;
-  const g = mprGeometry();
+  probeAt(mprGeometry(), ...imagePoint(e));
+}
+
+// The value at image position (u, v) of MPR geometry g, shown in the read-out.
+function probeAt(g, u, v) {
+  if (!state.info || u < 0 || v < 0 || u >= SIZE || v >= SIZE) return;
   valueNext = { px: [Math.floor(u), Math.floor(v)], point: pixelToWorld(g.plane, g.point, g.pixelMm, SIZE, SIZE, Math.floor(u), Math.floor(v)) };
   pumpValue();
 }
@@ -1104,6 +1193,7 @@ function drawOverlays() {
   }
   o.scaleBar = state.mode === 'mpr' || state.mode === '3d' ? state.scaleBar : null;
   drawOverlay(canvas, o);
+  if (state.grid.on) grid.draw();
 }
 
 // ---------------------------------------------------------------------------
@@ -1118,6 +1208,8 @@ function viewForUrl() {
     view: state.view, endo: state.endo.on ? state.endo : null,
     tissues: state.tissues, window: state.window, invert: state.invert,
     mpr: state.mpr, threshold: state.threshold, cross: state.cross, slab: state.slab,
+    layout: state.grid.on ? '2x2' : '1x1', cut: state.cut,
+    grid: { active: state.grid.active, linkCut: state.grid.linkCut, zoom: state.grid.zoom, pan: state.grid.pan },
   };
 }
 
@@ -1133,6 +1225,17 @@ function applyView(v) {
   if (Number.isFinite(v.slab)) state.slab = v.slab;
   if (v.endo) { Object.assign(state.endo, v.endo); $('endoscopy').checked = state.endo.on; }
   if (v.window) $('wl-preset').value = '';
+  if (v.cut && typeof v.cut.on === 'boolean') Object.assign(state.cut, v.cut);
+  if (v.grid) {
+    if (GRID_VIEWS.includes(v.grid.active)) state.grid.active = v.grid.active;
+    if (typeof v.grid.linkCut === 'boolean') state.grid.linkCut = v.grid.linkCut;
+    for (const view of GRID_VIEWS) {
+      if (v.grid.zoom && Number.isFinite(v.grid.zoom[view])) state.grid.zoom[view] = v.grid.zoom[view];
+      if (v.grid.pan && Array.isArray(v.grid.pan[view]) && v.grid.pan[view].length === 2) state.grid.pan[view] = v.grid.pan[view];
+    }
+  }
+  // The layout last: entering it puts every view's slice through the crosshair.
+  if ((v.layout === '2x2') !== state.grid.on) setLayout(v.layout === '2x2', false);
 }
 
 // ---------------------------------------------------------------------------
@@ -1147,12 +1250,14 @@ function fitImage() {
     css = FIXED_SIZE;
   } else {
     const aside = document.querySelector('aside').getBoundingClientRect().width;
-    const top = $('stage').getBoundingClientRect().top;
+    const top = $(state.grid.on ? 'grid' : 'stage').getBoundingClientRect().top;
     css = Math.floor(Math.max(128, Math.min(window.innerWidth - aside - 48, window.innerHeight - top - 48)));
+    if (state.grid.on) css = Math.max(96, Math.floor((css - 2) / 2));  // four views in that square
     SIZE = Math.max(64, Math.min(2048, Math.round(css * (window.devicePixelRatio || 1))));
   }
   img.style.width = img.style.height = css + 'px';
   img.width = img.height = css;
+  grid.fit(css);
   drawOverlays();
 }
 
@@ -1170,9 +1275,13 @@ function setupResize() {
 
 // ---------------------------------------------------------------------------
 
-let browser = null;
+let browser = null, grid = null;
 
 function setup() {
+  grid = setupGrid({
+    state, planeOf, geometry: gridGeometry, body: mprBody, refresh, stillSoon, probeAt, volumePath, fail,
+    setWindow: (w) => setWindow(w), size: () => SIZE,
+  });
   $('volume').addEventListener('change', (e) => { state.source = null; chooseVolume(e.target.value).catch(fail); });
   browser = setupBrowser({ open: openVolume, fail });
   setupPanels();
@@ -1185,6 +1294,7 @@ function setup() {
   state.chooseVolume = (id) => chooseVolume(id).catch(fail);
   state.browser = browser.state;
   state.mprGeometry = () => mprGeometry();
+  state.gridGeometry = (view) => gridGeometry(view);
   state.idle = () => state.busy === 0 && state.timers === 0 && !state.lookDirty;
   loadVolumes().catch(fail);
 }

@@ -179,7 +179,7 @@ try {
       const s = window.isocastViewer;
       if (s && s.errors.length > n) return true;
       return s && s.idle && s.idle() && new Function('s', 'return ' + p)(s) &&
-             document.getElementById('image').complete;
+             [...document.querySelectorAll('#image, .cell-image')].every((i) => i.complete);
     };
     for (let round = 0; round < 2; ++round) {  // twice: a debounced still may follow
       await page.waitForFunction(idle, [pred, errorsBefore], { timeout: 60000, polling: 100 })
@@ -921,6 +921,155 @@ try {
     await settle(`s.mode === '3d' && s.last.kind !== 'projection'`, 'back to 3D after the oblique MPR');
     await page.locator('#cut-on').uncheck();
     await settle('true', 'the cut off');
+
+    // 17b. The 2x2 layout (OHIF's MPR layout): axial, coronal, sagittal and
+    // 3D at once, linked by the crosshair; the 3D view cut by the active
+    // view's plane at the crosshair (re-composites of one render).
+    const t17b = Date.now();
+    const grid = () => page.evaluate(() => {
+      const s = window.isocastViewer;
+      return JSON.parse(JSON.stringify({ g: s.grid, cross: s.cross, slices: s.mpr.slices, sent: s.sent, window: s.window }));
+    });
+    const VIEWS = ['axial', 'coronal', 'sagittal'];
+    const cellBox = (view) => page.locator(`#grid .cell[data-view="${view}"] .cell-image`).boundingBox();
+    const cellAt = async (view, u, vv) => { const b = await cellBox(view); return [b.x + u / S * b.width, b.y + vv / S * b.height]; };
+    // The overlay of a view: whether a pixel near (u, v) (within `r`) has the plane's colour.
+    const colourNear = (view, u, vv, colour, r = 1) => page.evaluate(([view, u, vv, colour, r]) => {
+      const c = document.querySelector(`#grid .cell[data-view="${view}"] .cell-overlay`);
+      const k = c.width / window.isocastViewer.gridGeometry(view).size;
+      const x0 = Math.round(u * k - 0.5), y0 = Math.round(vv * k - 0.5);
+      const d = c.getContext('2d').getImageData(x0 - r, y0 - r, 2 * r + 1, 2 * r + 1).data;
+      const want = { red: (p) => p[0] > 90 && p[1] < 40 && p[2] < 40, green: (p) => p[1] > 90 && p[0] < 40 && p[2] < 40,
+                     yellow: (p) => p[0] > 90 && p[1] > 90 && p[2] < 40 }[colour];
+      for (let i = 0; i < d.length; i += 4) if (d[i + 3] > 0 && want([d[i], d[i + 1], d[i + 2]])) return true;
+      return false;
+    }, [view, u, vv, colour, r]);
+    const COLOUR = { axial: 'red', coronal: 'green', sagittal: 'yellow' };
+    const info17 = await page.evaluate(() => window.isocastViewer.info);
+    const M = info17.affine, colM = (c) => [M[0][c], M[1][c], M[2][c]];
+    const worldOf = (ijk) => [0, 1, 2].map((r) => M[r][0] * ijk[0] + M[r][1] * ijk[1] + M[r][2] * ijk[2] + M[r][3]);
+    // The index coordinates of LPS point x (the 3x3 part inverted by Cramer's rule).
+    const indexOf = (x) => {
+      const a = [colM(0), colM(1), colM(2)], d = sub(x, [M[0][3], M[1][3], M[2][3]]);
+      const det = dot3(a[0], cross3(a[1], a[2]));
+      return [dot3(d, cross3(a[1], a[2])) / det, dot3(a[0], cross3(d, a[2])) / det, dot3(a[0], cross3(a[1], d)) / det];
+    };
+    v11 = await viewer();
+    const m17 = await metrics(server.url);
+    await page.locator('#layout-grid').click();
+    await settle(`s.grid.on && ['axial', 'coronal', 'sagittal'].every((v) => s.grid.answered[v] >= 1) && s.composites >= ${v11.composites + 1}`, 'the 2x2 layout');
+    let G = await grid();
+    const centre17 = await page.evaluate(() => window.isocastViewer.frame.centre);
+    const cut0 = G.sent.body.cut_planes[0];
+    check(G.sent.kind === 'composite' && cut0 && near(cut0.point, centre17, 1e-9) && near(cut0.point, G.cross, 1e-9) && cut0.face === 'mpr' &&
+          Math.abs(Math.abs(dot3(cut0.normal, G.g.sent.axial.plane.normal)) - 1) < 1e-9,
+          `the 2x2 layout cuts the 3D render at the crosshair (the centre) along the axial plane (${G.sent.kind}, normal ${cut0 && cut0.normal.map((x) => x.toFixed(3))})`);
+    const L17 = G.g.labels;
+    check(JSON.stringify(L17.axial) === JSON.stringify({ right: 'L', left: 'R', top: 'AS', bottom: 'PI' }) &&
+          JSON.stringify(L17.sagittal) === JSON.stringify({ right: 'P', left: 'A', top: 'S', bottom: 'I' }) &&
+          L17.coronal.left === 'R' && L17.coronal.right === 'L' && L17.coronal.top[0] === 'S',
+          `every view is labelled from the affine (${JSON.stringify(L17)})`);
+    const grid0 = await shotPixels(await page.locator('#grid').screenshot());
+    fs.writeFileSync(path.join(artefacts, `${String(++shots).padStart(2, '0')}-philips-2x2.png`), await page.locator('#grid').screenshot());
+    check(grid0.w >= 2 * S && grid0.h >= 2 * S, `the four views fill a ${grid0.w}x${grid0.h} square`);
+
+    // A click in the axial view: the crosshair at the pixel's LPS point; the
+    // coronal and sagittal show the slices through it (index j and i of the
+    // affine, rounded), the axial asks nothing.
+    const ax0 = G.g.sent.axial, req0 = G.g.requests;
+    const cpx2 = [S / 2 + 20.5, S / 2 - 12.5];
+    const rightAx = cross3(ax0.plane.normal, ax0.plane.up);
+    const want17 = ax0.plane.point.map((x, i) => x + (cpx2[0] - S / 2) * ax0.plane.pixel_mm * rightAx[i] - (cpx2[1] - S / 2) * ax0.plane.pixel_mm * ax0.plane.up[i]);
+    v11 = await viewer();
+    await page.mouse.click(...await cellAt('axial', ...cpx2));
+    await settle(`s.grid.answered.coronal >= ${G.g.answered.coronal + 1} && s.grid.answered.sagittal >= ${G.g.answered.sagittal + 1} && s.composites >= ${v11.composites + 1}`,
+                 'the views through the clicked point');
+    G = await grid();
+    const ijk = indexOf(G.cross);
+    const onSlice = (body, axis, index) => {
+      const at = [0, 0, 0];
+      at[axis] = index;
+      const others = [0, 1, 2].filter((a) => a !== axis);
+      return Math.abs(dot3(sub(body.plane.point, worldOf(at)), body.plane.normal)) < 1e-6 &&
+             others.every((a) => Math.abs(dot3(colM(a), body.plane.normal)) < 1e-9 * Math.hypot(...colM(a)));
+    };
+    check(near(G.cross, want17, 1e-6), `a click in the axial view puts the crosshair at its LPS point (${G.cross.map((x) => x.toFixed(2))})`);
+    check(onSlice(G.g.sent.coronal, 1, Math.round(ijk[1])) && onSlice(G.g.sent.sagittal, 0, Math.round(ijk[0])) &&
+          G.slices.coronal === Math.round(ijk[1]) && G.slices.sagittal === Math.round(ijk[0]),
+          `the coronal and sagittal show the slices through it (j ${ijk[1].toFixed(2)} -> ${G.slices.coronal}, i ${ijk[0].toFixed(2)} -> ${G.slices.sagittal})`);
+    check(G.g.requests.axial === req0.axial && Math.abs(ijk[2] - G.slices.axial) < 1e-6 && G.g.sent.coronal.quality === 'still',
+          `the axial view asked for nothing (its slice ${G.slices.axial} holds the point: k ${ijk[2].toFixed(6)})`);
+    // Every view draws the other two planes through the crosshair in their colours.
+    let drawn = 0, misplaced = 0;
+    for (const view of VIEWS) {
+      const body = G.g.sent[view], at = imageOf(body, G.cross), right = cross3(body.plane.normal, body.plane.up);
+      for (const other of VIEWS.filter((x) => x !== view)) {
+        const d = cross3(body.plane.normal, G.g.sent[other].plane.normal);
+        const dir = [dot3(d, right), -dot3(d, body.plane.up)], n = Math.hypot(...dir);
+        const p = [at[0] + 40 * dir[0] / n, at[1] + 40 * dir[1] / n], off = [-dir[1] / n * 5, dir[0] / n * 5];
+        if (await colourNear(view, p[0], p[1], COLOUR[other])) ++drawn;
+        if (await colourNear(view, p[0] + off[0], p[1] + off[1], COLOUR[other], 0)) ++misplaced;
+      }
+    }
+    check(drawn === 6 && misplaced === 0, `each view draws the other planes' lines through the crosshair in their colours (${drawn} of 6 found, ${misplaced} 5 px off)`);
+    const cutA = G.sent.body.cut_planes[0];
+    check(G.sent.kind === 'composite' && near(cutA.point, G.cross, 1e-9), `the 3D cut follows the crosshair (${cutA.point.map((x) => x.toFixed(2))})`);
+    await page.screenshot({ path: path.join(artefacts, `${String(++shots).padStart(2, '0')}-philips-2x2-page.png`) });
+
+    // One wheel notch in the coronal view moves its slice and the crosshair
+    // along its normal; the axial view's coronal (green) line moves by that
+    // distance over the axial's pixel size (zoomed first: 1.25^8).
+    await page.locator('#grid .cell[data-view="axial"] .cell-image').focus();
+    for (let i = 0; i < 8; ++i) await page.keyboard.press('+');
+    await settle(`s.grid.zoom.axial > 5.9`, 'the zoomed axial view');
+    G = await grid();
+    const axZ = G.g.sent.axial, cor0 = G.g.sent.coronal, cross17 = G.cross, reqZ = G.g.requests;
+    check(Math.abs(axZ.plane.pixel_mm * 1.25 ** 8 - ax0.plane.pixel_mm) < 1e-9 && G.g.requests.coronal === req0.coronal + 1,
+          `+ zooms the axial view alone (pixel ${ax0.plane.pixel_mm.toFixed(3)} -> ${axZ.plane.pixel_mm.toFixed(3)} mm; coronal asked ${G.g.requests.coronal - req0.coronal} time(s) since the layout opened)`);
+    const atAx0 = imageOf(axZ, cross17);
+    v11 = await viewer();
+    await page.mouse.move(...await cellAt('coronal', S / 2, S / 2 + 30));
+    await page.mouse.wheel(0, 100);
+    await settle(`s.grid.requests.coronal >= ${G.g.requests.coronal + 2} && s.grid.sent.coronal.quality === 'still' && s.composites >= ${v11.composites + 1} && s.sent.body.quality === 'still'`,
+                 'the next coronal slice');
+    G = await grid();
+    const cor1 = G.g.sent.coronal;
+    const movedMm = dot3(sub(cor1.plane.point, cor0.plane.point), cor0.plane.normal);
+    const corStep = Math.abs(dot3(colM(1), cor0.plane.normal));
+    check(Math.abs(Math.abs(movedMm) - corStep) < 1e-6 && near(sub(G.cross, cross17), cor0.plane.normal.map((x) => x * movedMm), 1e-6),
+          `one notch moves the coronal slice and the crosshair ${movedMm.toFixed(4)} mm along its normal (step ${corStep.toFixed(4)} mm)`);
+    const shift = -dot3(cor0.plane.normal, axZ.plane.up) * movedMm / axZ.plane.pixel_mm;
+    const atAx1 = imageOf(G.g.sent.axial, G.cross);
+    const dAx = cross3(axZ.plane.normal, cor0.plane.normal), rAx = cross3(axZ.plane.normal, axZ.plane.up);
+    const dirAx = [dot3(dAx, rAx), -dot3(dAx, axZ.plane.up)].map((x, _, a) => x / Math.hypot(...a));
+    const sampleAt = (at) => [at[0] + 40 * dirAx[0], at[1] + 40 * dirAx[1]];
+    const greenNew = await colourNear('axial', ...sampleAt(atAx1), 'green');
+    const greenOld = await colourNear('axial', ...sampleAt(atAx0), 'green', 0);
+    check(G.g.requests.axial === reqZ.axial && Math.abs(atAx1[1] - atAx0[1] - shift) < 1e-6 && Math.abs(shift) > 2 &&
+          near(G.g.crossAt.axial, atAx1, 1e-6) && greenNew && !greenOld,
+          `the axial view's coronal line moves ${(atAx1[1] - atAx0[1]).toFixed(2)} px (want ${shift.toFixed(2)}) without a new axial image ` +
+          `(axial asked ${G.g.requests.axial - reqZ.axial}, line ${greenNew ? '' : 'not '}found there, ${greenOld ? 'still' : 'no longer'} at the old place)`);
+    const cutB = G.sent.body.cut_planes[0];
+    const m17b = await metrics(server.url);
+    check(G.sent.kind === 'composite' && near(cutB.point, G.cross, 1e-9) && Math.abs(Math.abs(dot3(cutB.normal, cor0.plane.normal)) - 1) < 1e-9 &&
+          near(cutB.window, [G.window.center - G.window.width / 2, G.window.center + G.window.width / 2], 1e-9),
+          `the 3D cut is the coronal plane at the crosshair now, its face in the views' window (${JSON.stringify(cutB.window)})`);
+    check(m17b.renders_total === m17.renders_total,
+          `moving the crosshair re-composited the 3D view without a new render (renders ${m17.renders_total} -> ${m17b.renders_total}, composites ${m17.composites_total} -> ${m17b.composites_total})`);
+    await image('philips-2x2-3d-coronal-cut');
+
+    // The URL restores the layout, the crosshair and every view.
+    const before17 = await grid();
+    await page.reload();
+    await settle(`s.info && s.grid.on && ['axial', 'coronal', 'sagittal'].every((v) => s.grid.answered[v] >= 1) && s.stillRenders >= 1`, 'the reloaded 2x2 layout');
+    G = await grid();
+    check(near(G.cross, before17.cross, 1e-9) && VIEWS.every((view) => JSON.stringify(G.g.sent[view]) === JSON.stringify(before17.g.sent[view])) &&
+          G.g.active === 'coronal' && near(G.sent.body.cut_planes[0].point, before17.cross, 1e-9),
+          `a reload restores the 2x2 layout, the crosshair and the three planes (${G.cross.map((x) => x.toFixed(2))})`);
+    fs.writeFileSync(path.join(artefacts, `${String(++shots).padStart(2, '0')}-philips-2x2-reloaded.png`), await page.locator('#grid').screenshot());
+    await page.locator('#layout-grid').click();
+    await settle('!s.grid.on && s.mode === "3d"', 'the single view again');
+    console.log(`     (the 2x2 layout checks took ${((Date.now() - t17b) / 1000).toFixed(1)} s)`);
 
     // 18. Help (?), the developer counters behind their toggle.
     check(await page.locator('#help').isHidden() && await page.locator('#metrics-panel').isHidden(),
