@@ -9,40 +9,22 @@
 // shading changes), re-composites cast no ray (/v1/metrics and
 // X-Rays-Cast). The depth read-out shows mm; the page logs no error and no
 // request fails. Screenshots go to ARTEFACT_DIR.
-import { spawn } from 'node:child_process';
 import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
+import { CHROMIUM, launch, playwrightChromium, report, startServer as serve } from './harness.mjs';
 
-const CHROMIUM = '/usr/bin/chromium';
 // The viewer renders S x S (#size=S): small enough for the ASan build.
 const S = 256;
 const [exe, artefacts, realArg] = process.argv.slice(2);
 // The real scans (../shared/data/real; $ISOCAST_REAL_DATA wins, as for the C++ tests).
 const real = process.env.ISOCAST_REAL_DATA || realArg || '';
-let passed = 0, failed = 0;
-const t0 = Date.now();
-
-function check(ok, what) {
-  const at = `[${((Date.now() - t0) / 1000).toFixed(1).padStart(5)} s] `;
-  if (ok) { passed++; console.log('ok   ' + at + what); } else { failed++; console.log('FAIL ' + at + what); }
-}
-
-function die(message) {
-  console.error('browser test: ' + message);
-  console.log('0 passed, 1 failed');
-  process.exit(1);
-}
+const { check, die, counts } = report('browser test');
 
 if (!exe || !artefacts) die('usage: node viewer_test.mjs ISOCAST_EXE ARTEFACT_DIR');
 if (!fs.existsSync(CHROMIUM)) die(`${CHROMIUM} not found: install Debian's chromium (scripts/setup.sh)`);
 if (!fs.existsSync(exe)) die(`${exe} not found: build the isocast target first`);
-let chromium;
-try {
-  ({ chromium } = await import('playwright-core'));
-} catch (e) {
-  die('playwright-core is not installed: run scripts/setup.sh (npm ci in tests/browser): ' + e.message);
-}
+const chromium = await playwrightChromium(die);
 fs.rmSync(artefacts, { recursive: true, force: true });  // this run's screenshots only
 fs.mkdirSync(artefacts, { recursive: true });
 
@@ -74,20 +56,7 @@ if (haveReal) {
 }
 
 // Starts the server and resolves with the viewer's URL from its first line.
-function startServer() {
-  const proc = spawn(exe, ['serve', '--port', '0', '--data', dataDir], { stdio: ['ignore', 'pipe', 'pipe'] });
-  return new Promise((resolve, reject) => {
-    let out = '';
-    const timer = setTimeout(() => reject(new Error('the server printed no URL in 60 s: ' + out)), 60000);
-    proc.stdout.on('data', (d) => {
-      out += d;
-      const m = out.match(/(http:\/\/127\.0\.0\.1:\d+\/)/);
-      if (m) { clearTimeout(timer); resolve({ proc, url: m[1] }); }
-    });
-    proc.stderr.on('data', (d) => { out += d; });
-    proc.on('exit', (code) => { clearTimeout(timer); reject(new Error(`the server exited (${code}): ${out}`)); });
-  });
-}
+const startServer = () => serve(exe, ['--data', dataDir]);
 
 async function metrics(url) {
   const r = await fetch(url + 'v1/metrics');
@@ -147,13 +116,7 @@ for (const id of ['head', 'colon']) await fetch(server.url + 'v1/volumes/' + id)
 const userDir = fs.mkdtempSync(path.join(os.tmpdir(), 'isocast-chromium-'));
 let context;
 try {
-  context = await chromium.launchPersistentContext(userDir, {
-    executablePath: CHROMIUM,
-    headless: true,
-    args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
-           '--disable-background-networking', '--disable-component-update', '--disable-sync'],
-    viewport: { width: 1000, height: 760 },
-  });
+  context = await launch(chromium, userDir, { width: 1000, height: 760 });
   const page = context.pages()[0] || await context.newPage();
   const consoleErrors = [], failedRequests = [];
   page.on('console', (m) => { if (m.type() === 'error') consoleErrors.push(m.text()); });
@@ -1115,5 +1078,5 @@ try {
   fs.rmSync(userDir, { recursive: true, force: true });
   fs.rmSync(dataDir, { recursive: true, force: true });
 }
-console.log(`${passed} passed, ${failed} failed`);
-process.exit(failed === 0 && passed > 0 ? 0 : 1);
+console.log(`${counts.passed} passed, ${counts.failed} failed`);
+process.exit(counts.failed === 0 && counts.passed > 0 ? 0 : 1);
