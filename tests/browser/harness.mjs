@@ -24,9 +24,11 @@ export function report(name) {
   return { check, die, counts, seconds: () => (Date.now() - t0) / 1000 };
 }
 
-// `isocast serve --port 0 ARGS...`: resolves with {proc, url} from its first line.
-export function startServer(exe, args) {
-  const proc = spawn(exe, ['serve', '--port', '0', ...args], { stdio: ['ignore', 'pipe', 'pipe'] });
+// `isocast serve --port 0 ARGS...` (with `env` added to the environment):
+// resolves with {proc, url} from its first line.
+export function startServer(exe, args, env = {}) {
+  const proc = spawn(exe, ['serve', '--port', '0', ...args], { stdio: ['ignore', 'pipe', 'pipe'],
+                                                               env: Object.assign({}, process.env, env) });
   return new Promise((resolve, reject) => {
     let out = '';
     const timer = setTimeout(() => reject(new Error('the server printed no URL in 60 s: ' + out)), 60000);

@@ -81,10 +81,14 @@ async function startOrthanc() {
 function startIsocast(dataDir) {
   const config = path.join(orthancDir, 'isocast.json');
   fs.writeFileSync(config, JSON.stringify({ phantoms: false }));
-  return startServer(exe, ['--data', dataDir, '--orthanc', orthancUrl, '--config', config]);
+  // Its own TMPDIR: the WADO-RS download's private folder is made there (and
+  // must be gone after the load), not beside other tests' (orthanc_test.cpp
+  // counts the isocast-orthanc-* entries of the shared one).
+  return startServer(exe, ['--data', dataDir, '--orthanc', orthancUrl, '--config', config], { TMPDIR: serveTmp });
 }
 
-const dataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'isocast-orthanc-viewer-data-'));
+const dataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'isocast-browser-pacs-data-'));
+const serveTmp = fs.mkdtempSync(path.join(os.tmpdir(), 'isocast-browser-pacs-tmp-'));
 const userDir = fs.mkdtempSync(path.join(os.tmpdir(), 'isocast-chromium-'));
 let server = null, context = null;
 try {
@@ -134,6 +138,8 @@ try {
   check(body.dicomweb && /^[\d.]+$/.test(body.dicomweb.study) && body.dicomweb.series === pacs.info.series_uid && pacs.info.dims.join('x') === '512x512x54',
         `"open" loads the series by WADO-RS (${JSON.stringify(body)}, ${pacs.info.dims.join('x')})`);
   fs.writeFileSync(path.join(artefacts, '01-orthanc-3d.png'), await page.locator('#image').screenshot());
+  const left = fs.readdirSync(serveTmp);
+  check(left.length === 0, `the service's download folder is gone after the load (${JSON.stringify(left)} left in its TMPDIR)`);
 
   // The same series from the data folder, the same scene and the same MPR plane.
   const api = (p, init) => fetch(server.url + 'v1' + p, init);
@@ -188,6 +194,7 @@ try {
   fs.rmSync(userDir, { recursive: true, force: true });
   fs.rmSync(dataDir, { recursive: true, force: true });
   fs.rmSync(orthancDir, { recursive: true, force: true });
+  fs.rmSync(serveTmp, { recursive: true, force: true });
 }
 console.log(`${counts.passed} passed, ${counts.failed} failed (${seconds().toFixed(1)} s)`);
 process.exit(counts.failed === 0 && counts.passed > 0 ? 0 : 1);
