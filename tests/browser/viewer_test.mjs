@@ -1021,13 +1021,45 @@ try {
           `moving the crosshair re-composited the 3D view without a new render (renders ${m17.renders_total} -> ${m17b.renders_total}, composites ${m17.composites_total} -> ${m17b.composites_total})`);
     await image('philips-2x2-3d-coronal-cut');
 
+    // A left drag in the sagittal view carries the crosshair to where it
+    // ends; the axial and coronal follow (slices k and j through it), the
+    // sagittal's own plane asks nothing. A right drag there windows every view.
+    G = await grid();
+    const sag0 = G.g.sent.sagittal, reqD = G.g.requests;
+    const from = imageOf(sag0, G.cross), to = [from[0] + 30.5, from[1] + 20.5];
+    v11 = await viewer();
+    await drag(await cellAt('sagittal', ...from), await cellAt('sagittal', ...to));
+    await settle(`s.grid.sent.axial.quality === 'still' && s.grid.sent.coronal.quality === 'still' && s.sent.body.quality === 'still' && s.composites >= ${v11.composites + 1}`,
+                 'the views after a crosshair drag');
+    G = await grid();
+    const rightSag = cross3(sag0.plane.normal, sag0.plane.up);
+    const wantD = sag0.plane.point.map((x, i) => x + (to[0] - S / 2) * sag0.plane.pixel_mm * rightSag[i] - (to[1] - S / 2) * sag0.plane.pixel_mm * sag0.plane.up[i]);
+    const ijkD = indexOf(G.cross);
+    // (1e-3 mm: Chromium carries pointer positions as float, ~1e-5 px here.)
+    check(near(G.cross, wantD, 1e-3) && onSlice(G.g.sent.axial, 2, Math.round(ijkD[2])) && onSlice(G.g.sent.coronal, 1, Math.round(ijkD[1])) &&
+          G.g.requests.sagittal === reqD.sagittal && G.g.requests.axial > reqD.axial + 1 && near(G.sent.body.cut_planes[0].point, G.cross, 1e-9),
+          `a left drag in the sagittal moves the crosshair there (${G.cross.map((x) => x.toFixed(2))}); axial slice ${G.slices.axial}, coronal ${G.slices.coronal} through it, ` +
+          `${G.g.requests.axial - reqD.axial} axial frames while dragging, none for the sagittal ` +
+          `(${Math.max(...sub(G.cross, wantD).map(Math.abs)).toExponential(1)} mm from the end's LPS point)`);
+    const perPx17 = (info17.histogram.max - info17.histogram.min) / 1024, w17 = G.window.width;
+    v11 = await viewer();
+    await drag(await cellAt('sagittal', S / 2, S / 2), await cellAt('sagittal', S / 2 + 40, S / 2), { button: 'right' });
+    await settle(`${VIEWS.map((x) => `s.grid.sent.${x}.quality === 'still'`).join(' && ')} && s.sent.body.quality === 'still' && s.composites >= ${v11.composites + 1}`,
+                 'the window dragged in the sagittal');
+    G = await grid();
+    const w17b = G.window.width, c17 = G.window.center;
+    check(Math.abs(w17b - (w17 + 40 * perPx17)) < 1e-6 && VIEWS.every((x) => G.g.sent[x].window.width === w17b) &&
+          near(G.sent.body.cut_planes[0].window, [c17 - w17b / 2, c17 + w17b / 2], 1e-9) &&
+          VIEWS.every((x) => Math.abs(G.g.scaleBars[x].px * G.g.sent[x].plane.pixel_mm - G.g.scaleBars[x].mm) < 1e-9),
+          `a right drag in one view windows all three and the 3D cut face (W ${w17.toFixed(1)} -> ${w17b.toFixed(1)}); each view's scale bar matches its pixel size`);
+
     // The URL restores the layout, the crosshair and every view.
     const before17 = await grid();
     await page.reload();
     await settle(`s.info && s.grid.on && ['axial', 'coronal', 'sagittal'].every((v) => s.grid.answered[v] >= 1) && s.stillRenders >= 1`, 'the reloaded 2x2 layout');
     G = await grid();
     check(near(G.cross, before17.cross, 1e-9) && VIEWS.every((view) => JSON.stringify(G.g.sent[view]) === JSON.stringify(before17.g.sent[view])) &&
-          G.g.active === 'coronal' && near(G.sent.body.cut_planes[0].point, before17.cross, 1e-9),
+          G.g.active === 'sagittal' && near(G.sent.body.cut_planes[0].point, before17.cross, 1e-9),
           `a reload restores the 2x2 layout, the crosshair and the three planes (${G.cross.map((x) => x.toFixed(2))})`);
     fs.writeFileSync(path.join(artefacts, `${String(++shots).padStart(2, '0')}-philips-2x2-reloaded.png`), await page.locator('#grid').screenshot());
     await page.locator('#layout-grid').click();
