@@ -60,7 +60,7 @@ const state = window.isocastViewer = {
   grid: { on: false, active: 'axial', linkCut: true, zoom: {}, pan: {}, lengths: {}, keys: {}, sent: {},
           requests: {}, answered: {}, crossAt: {}, lines: {}, scaleBars: {}, labels: {}, measuring: null },
 };
-for (const v of GRID_VIEWS) Object.assign(state.grid.requests, { [v]: 0 }), Object.assign(state.grid.answered, { [v]: 0 });
+for (const v of GRID_VIEWS) { state.grid.requests[v] = 0; state.grid.answered[v] = 0; }
 
 function resetGridViews() {
   for (const v of GRID_VIEWS) {
@@ -457,15 +457,13 @@ function projectionBody(quality) {
   if (state.mode === 'mpr') return mprBody(mprGeometry(), quality);
   const body = { volume: state.volume, quality, mode: state.mode, width: SIZE, height: SIZE,
                  window: { center: state.window.center, width: state.window.width } };
-  {
-    body.camera = camera();
-    if (state.mode === 'cvp') body.threshold = state.threshold;
-    if (state.slab > 0) {
-      // A slab of that thickness around the box's centre, in mm along the rays.
-      const d = dot(add(state.frame.centre, scale(body.camera.position, -1)), cameraBasis(body.camera).forward);
-      const t = state.slab * state.frame.extent;
-      body.slab = { near: Math.max(0, d - t / 2), far: d + t / 2 };
-    }
+  body.camera = camera();
+  if (state.mode === 'cvp') body.threshold = state.threshold;
+  if (state.slab > 0) {
+    // A slab of that thickness around the box's centre, in mm along the rays.
+    const d = dot(add(state.frame.centre, scale(body.camera.position, -1)), cameraBasis(body.camera).forward);
+    const t = state.slab * state.frame.extent;
+    body.slab = { near: Math.max(0, d - t / 2), far: d + t / 2 };
   }
   return body;
 }
@@ -882,7 +880,14 @@ function setupKeys() {
     if (a && (a.tagName === 'SELECT' || a.tagName === 'TEXTAREA' || (a.tagName === 'INPUT' && a.type !== 'checkbox'))) return;
     if (e.ctrlKey || e.metaKey || e.altKey) return;
     if (e.key === '?') { toggleHelp(); e.preventDefault(); return; }
-    if (e.key === 'Escape') { toggleHelp(false); $('browser').hidden = true; state.measurements = []; drawOverlays(); return; }
+    if (e.key === 'Escape') {
+      toggleHelp(false);
+      $('browser').hidden = true;
+      state.measurements = [];
+      for (const v of GRID_VIEWS) state.grid.lengths[v] = [];
+      drawOverlays();
+      return;
+    }
     if (!state.info) return;
     if (grid.handleKey(e)) return;
     if (e.key === 'g') { setLayout(!state.grid.on); return; }
@@ -1208,7 +1213,7 @@ function viewForUrl() {
     view: state.view, endo: state.endo.on ? state.endo : null,
     tissues: state.tissues, window: state.window, invert: state.invert,
     mpr: state.mpr, threshold: state.threshold, cross: state.cross, slab: state.slab,
-    layout: state.grid.on ? '2x2' : '1x1', cut: state.cut,
+    layout: state.grid.on ? '2x2' : '1x1',
     grid: { active: state.grid.active, linkCut: state.grid.linkCut, zoom: state.grid.zoom, pan: state.grid.pan },
   };
 }
@@ -1225,7 +1230,6 @@ function applyView(v) {
   if (Number.isFinite(v.slab)) state.slab = v.slab;
   if (v.endo) { Object.assign(state.endo, v.endo); $('endoscopy').checked = state.endo.on; }
   if (v.window) $('wl-preset').value = '';
-  if (v.cut && typeof v.cut.on === 'boolean') Object.assign(state.cut, v.cut);
   if (v.grid) {
     if (GRID_VIEWS.includes(v.grid.active)) state.grid.active = v.grid.active;
     if (typeof v.grid.linkCut === 'boolean') state.grid.linkCut = v.grid.linkCut;
