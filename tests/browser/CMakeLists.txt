@@ -21,5 +21,5 @@ if(ISOCAST_NODE)
            COMMAND ${ISOCAST_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/orthanc_test.mjs
                    $<TARGET_FILE:isocast> ${CMAKE_CURRENT_BINARY_DIR}/artefacts-orthanc ${ISOCAST_REAL_DATA}
            WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR})
-  set_tests_properties(browser_orthanc PROPERTIES TIMEOUT 300)
+  set_tests_properties(browser_orthanc PROPERTIES TIMEOUT 300 SKIP_RETURN_CODE 77)
 endif()

@@ -26,7 +26,11 @@ if (!exe || !artefacts) die('usage: node orthanc_test.mjs ISOCAST_EXE ARTEFACT_D
 for (const f of [CHROMIUM, ORTHANC, DICOMWEB, exe])
   if (!fs.existsSync(f)) die(`${f} not found (scripts/setup.sh installs chromium, orthanc and orthanc-dicomweb; build isocast)`);
 const series = path.join(real, 'dcm_qa_ct/In/Philips/S21610/S2010');
-if (!real || !fs.existsSync(path.join(series, 'I10'))) die(`the Philips CT of dcm_qa_ct is not under ${real || '(no REAL_DATA_DIR)'}`);
+if (!real || !fs.existsSync(path.join(series, 'I10'))) {
+  // As viewer_test.mjs skips its real-data part: ctest reports it skipped (SKIP_RETURN_CODE 77).
+  console.log(`skip: the Philips CT of dcm_qa_ct is not under ${real || '(no REAL_DATA_DIR)'}`);
+  process.exit(77);
+}
 const chromium = await playwrightChromium(die);
 fs.rmSync(artefacts, { recursive: true, force: true });
 fs.mkdirSync(artefacts, { recursive: true });
