@@ -230,9 +230,12 @@ try {
     await page.mouse.move(cx + 12 * i, cy + 3 * i);
     await page.waitForTimeout(50);
   }
-  // Hold still until an interactive frame (half size) arrives, then release.
+  // Hold still until an interactive frame (half size) arrives and is
+  // decoded, then release. (complete alone is also true for an image not yet
+  // decoded into its element, naturalWidth 0: seen once under load.)
   await page.waitForFunction(() => window.isocastViewer.interactiveRenders >= 1 &&
-                                   document.getElementById('image').complete, null, { timeout: 60000 })
+                                   document.getElementById('image').complete &&
+                                   document.getElementById('image').naturalWidth > 0, null, { timeout: 60000 })
     .catch(() => {});
   const half = await page.evaluate(() => document.getElementById('image').naturalWidth);
   check(half === S / 2, `an interactive frame arrives at half size while dragging (${half} pixels wide)`);
