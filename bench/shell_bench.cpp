@@ -38,8 +38,9 @@ const Grid& head() {
   return g;
 }
 
-// Min/max of v[begin, end), four lanes at a time (SSE2 where available),
-// so the floor is set by memory rather than by a scalar dependency chain.
+// Min/max of v[begin, end) in the grid's sample type, float four lanes at
+// a time (SSE2 where available), so the floor is set by memory rather than
+// by a scalar dependency chain.
 std::pair<float, float> minmax_range(const float* v, std::size_t begin, std::size_t end) {
   float lo = v[begin], hi = v[begin];
   std::size_t n = begin;
@@ -65,17 +66,33 @@ std::pair<float, float> minmax_range(const float* v, std::size_t begin, std::siz
   return {lo, hi};
 }
 
-std::pair<float, float> minmax_serial(const std::vector<float>& v) { return minmax_range(v.data(), 0, v.size()); }
+// int16: a plain loop, which the compiler vectorises (integer min/max,
+// unlike float's, has no NaN order to keep).
+std::pair<float, float> minmax_range(const std::int16_t* v, std::size_t begin, std::size_t end) {
+  std::int16_t lo = v[begin], hi = v[begin];
+  for (std::size_t n = begin; n < end; ++n) {
+    lo = std::min(lo, v[n]);
+    hi = std::max(hi, v[n]);
+  }
+  return {lo, hi};
+}
 
-std::pair<float, float> minmax_parallel(const std::vector<float>& v) {
+std::pair<float, float> minmax_serial(const Grid& g) {
+  return g.visit([&](const auto* v) { return minmax_range(v, 0, static_cast<std::size_t>(g.size())); });
+}
+
+std::pair<float, float> minmax_parallel(const Grid& g) {
   using P = std::pair<float, float>;
-  return tbb::parallel_reduce(
-      tbb::blocked_range<std::size_t>(0, v.size(), 1 << 16), P{v[0], v[0]},
-      [&](const tbb::blocked_range<std::size_t>& r, P p) {
-        const P q = minmax_range(v.data(), r.begin(), r.end());
-        return P{std::min(p.first, q.first), std::max(p.second, q.second)};
-      },
-      [](P a, P b) { return P{std::min(a.first, b.first), std::max(a.second, b.second)}; });
+  return g.visit([&](const auto* v) {
+    const float first = v[0];
+    return tbb::parallel_reduce(
+        tbb::blocked_range<std::size_t>(0, static_cast<std::size_t>(g.size()), 1 << 16), P{first, first},
+        [&](const tbb::blocked_range<std::size_t>& r, P p) {
+          const P q = minmax_range(v, r.begin(), r.end());
+          return P{std::min(p.first, q.first), std::max(p.second, q.second)};
+        },
+        [](P a, P b) { return P{std::min(a.first, b.first), std::max(a.second, b.second)}; });
+  });
 }
 
 // CPU time of the whole process (every thread), in ms: on a shared,
@@ -107,23 +124,23 @@ Timing median_timing(F&& f, int runs = 21) {
 }
 
 const Timing& floor_serial() {
-  static const Timing t = median_timing([] { benchmark::DoNotOptimize(minmax_serial(head().v)); });
+  static const Timing t = median_timing([] { benchmark::DoNotOptimize(minmax_serial(head())); });
   return t;
 }
 
 const Timing& floor_parallel() {
-  static const Timing t = median_timing([] { benchmark::DoNotOptimize(minmax_parallel(head().v)); });
+  static const Timing t = median_timing([] { benchmark::DoNotOptimize(minmax_parallel(head())); });
   return t;
 }
 
 void BM_MinMaxSerial(benchmark::State& state) {
-  for (auto _ : state) benchmark::DoNotOptimize(minmax_serial(head().v));
-  state.SetBytesProcessed(state.iterations() * head().v.size() * sizeof(float));
+  for (auto _ : state) benchmark::DoNotOptimize(minmax_serial(head()));
+  state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations() * head().sample_bytes()));
 }
 
 void BM_MinMaxParallel(benchmark::State& state) {
-  for (auto _ : state) benchmark::DoNotOptimize(minmax_parallel(head().v));
-  state.SetBytesProcessed(state.iterations() * head().v.size() * sizeof(float));
+  for (auto _ : state) benchmark::DoNotOptimize(minmax_parallel(head()));
+  state.SetBytesProcessed(static_cast<std::int64_t>(state.iterations() * head().sample_bytes()));
 }
 
 // Shell of `isos` with `filter` on state.range(0) threads (0: all).
@@ -159,7 +176,7 @@ void shell_bench(benchmark::State& state, const char* filter, std::vector<float>
 
 // The floors themselves, measured like the shells.
 void BM_Floors(benchmark::State& state) {
-  for (auto _ : state) benchmark::DoNotOptimize(minmax_serial(head().v));
+  for (auto _ : state) benchmark::DoNotOptimize(minmax_serial(head()));
   state.counters["serial_wall_ms"] = floor_serial().wall_ms;
   state.counters["serial_cpu_ms"] = floor_serial().cpu_ms;
   state.counters["parallel_wall_ms"] = floor_parallel().wall_ms;

@@ -171,7 +171,7 @@ int run_bench(const BenchOptions& opt) {
     volume = load_volume(opt.input, load_options(opt.input, opt.choice));
     if (dataset.empty()) dataset = opt.input;
   }
-  const auto grid_ptr = std::make_shared<const Grid>(Grid::from_volume(volume));
+  const auto grid_ptr = std::make_shared<const Grid>(Grid::from_volume(std::move(volume)));  // takes the samples
   const Grid& grid = *grid_ptr;
   Pipeline pipeline(grid_ptr);
   const double load_ms = ms_since(t0);
@@ -186,9 +186,11 @@ int run_bench(const BenchOptions& opt) {
   auto trilinear = make_filter(FilterSpec{});
   float lo = 0, hi = 0;
   const Timing plain = time_it(opt.repeat, [&] {
-    auto [a, b] = std::minmax_element(grid.v.begin(), grid.v.end());
-    lo = *a;
-    hi = *b;
+    grid.visit([&](const auto* v) {
+      const auto mm = std::minmax_element(v, v + grid.size());
+      lo = *mm.first;
+      hi = *mm.second;
+    });
   });
   ShellStats shell_stats;
   const Timing shell = time_it(opt.repeat, [&] { shell_stats = Shell::build(grid, *trilinear, {iso}).stats(); });

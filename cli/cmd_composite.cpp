@@ -49,8 +49,8 @@ double ms(Clock::time_point a, Clock::time_point b) { return std::chrono::durati
 // Mode 1: render the layers and keep them.
 void run_keep(const CompositeOptions& opt) {
   SourceIdentity identity;
-  const Volume volume = load_input(opt.input, opt.series, &identity);
-  Pipeline pipeline(std::make_shared<const Grid>(Grid::from_volume(volume)));
+  Volume volume = load_input(opt.input, opt.series, &identity);
+  Pipeline pipeline(std::make_shared<const Grid>(Grid::from_volume(std::move(volume))));  // takes the samples
   const Grid& grid = pipeline.grid();
   Scene base = default_scene(grid, default_iso(grid));
   Scene scene = base;

@@ -45,7 +45,7 @@ void run_project(const ProjectOptions& opt) {
   Volume volume = load_input(opt.input, opt.choice);
   const std::optional<Window> volume_window = volume.window;
   const bool monochrome1 = volume.invert_display;
-  const Grid grid = Grid::from_volume(volume);
+  const Grid grid = Grid::from_volume(std::move(volume));  // takes the samples
   volume = Volume{};
   // Spec (errors name the spec file and the field), then the projection.
   ProjectionSpec spec;

@@ -101,9 +101,9 @@ void run_render(const RenderOptions& opt) {
   if (!opt.keep.empty() && (opt.choice.volume_index != 0 || opt.choice.allow_nonuniform))
     throw std::invalid_argument("--keep records the input and --series only: not with --volume-index or --allow-nonuniform");
   Volume volume = load_input(opt.input, opt.choice, opt.keep.empty() ? nullptr : &identity);
-  const auto grid_ptr = std::make_shared<const Grid>(Grid::from_volume(volume));
-  const Grid& grid = *grid_ptr;
   const bool monochrome1 = volume.invert_display;
+  const auto grid_ptr = std::make_shared<const Grid>(Grid::from_volume(std::move(volume)));  // takes the samples
+  const Grid& grid = *grid_ptr;
   volume = Volume{};
   const auto t1 = Clock::now();
   // The pipeline: the scene's filter prepared once (field, range tree,

@@ -173,11 +173,12 @@ struct Compositor::Cache {
   void data_range(const Grid& grid, double* lo, double* hi) {
     const std::lock_guard<std::mutex> lock(mutex);
     if (!has_range) {
-      if (!grid.v.empty()) {
-        const auto [mn, mx] = std::minmax_element(grid.v.begin(), grid.v.end());
-        data_lo = *mn;
-        data_hi = *mx;
-      }
+      if (!grid.empty())
+        grid.visit([&](const auto* v) {
+          const auto mm = std::minmax_element(v, v + grid.size());
+          data_lo = *mm.first;
+          data_hi = *mm.second;
+        });
       if (!(data_hi > data_lo)) data_hi = data_lo + 1;
       has_range = true;
     }

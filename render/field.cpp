@@ -34,32 +34,36 @@ void axis_taps(const Filter& filter, double x, int size, AxisTaps* taps) {
 Field::Field(const Grid& grid, const Filter& filter)
     : grid_(&grid), filter_(&filter), linear_(filter.taps() == 2 && filter.name() == "trilinear") {}
 
+// The sample type chosen once per evaluation.
+double Field::evaluate(const Vec3& p, Vec3* d) const {
+  return grid_->visit([&](const auto* v) { return linear_ ? trilinear(v, p, d) : separable(v, p, d); });
+}
+
 double Field::value(const Vec3& p) const {
-  if (grid_->v.empty()) return 0.0;
-  return linear_ ? trilinear(p, nullptr) : separable(p, nullptr); }
+  if (grid_->empty()) return 0.0;
+  return evaluate(p, nullptr);
+}
 
 Vec3 Field::derivative(const Vec3& p) const {
   Vec3 d;
-  if (grid_->v.empty()) return d;
-  if (linear_)
-    trilinear(p, &d);
-  else
-    separable(p, &d);
+  if (grid_->empty()) return d;
+  evaluate(p, &d);
   return d;
 }
 
 double Field::value_and_derivative(const Vec3& p, Vec3* d) const {
-  if (grid_->v.empty()) {
+  if (grid_->empty()) {
     *d = {};
     return 0.0;
   }
-  return linear_ ? trilinear(p, d) : separable(p, d);
+  return evaluate(p, d);
 }
 
 // Trilinear (eq. 2.1 per axis): lerp along i, then j, then k; the
 // derivative is the congruent one (eq. 2.14), constant along its own axis
 // inside a cell, right-sided on cell faces.
-double Field::trilinear(const Vec3& p, Vec3* d) const {
+template <class T>
+double Field::trilinear(const T* v, const Vec3& p, Vec3* d) const {
   const Grid& g = *grid_;
   const int size[3] = {g.nx, g.ny, g.nz};
   int i0[3], i1[3];
@@ -75,7 +79,7 @@ double Field::trilinear(const Vec3& p, Vec3* d) const {
   double c[2][2][2];
   for (int k = 0; k < 2; ++k)
     for (int j = 0; j < 2; ++j) {
-      const float* row = g.v.data() + g.index(0, j ? i1[1] : i0[1], k ? i1[2] : i0[2]);
+      const T* row = v + g.index(0, j ? i1[1] : i0[1], k ? i1[2] : i0[2]);
       c[k][j][0] = row[i0[0]];
       c[k][j][1] = row[i1[0]];
     }
@@ -101,7 +105,8 @@ double Field::trilinear(const Vec3& p, Vec3* d) const {
 
 // General separable filter: F = sum w_i w_j w_k D, and each derivative
 // component swaps in the derivative weights on its own axis (eq. 2.14).
-double Field::separable(const Vec3& p, Vec3* d) const {
+template <class T>
+double Field::separable(const T* v, const Vec3& p, Vec3* d) const {
   const Grid& g = *grid_;
   AxisTaps tx, ty, tz;
   axis_taps(*filter_, p.x, g.nx, &tx);
@@ -111,7 +116,7 @@ double Field::separable(const Vec3& p, Vec3* d) const {
   for (int c = 0; c < tz.count; ++c) {
     double vz = 0, gxz = 0, gyz = 0;
     for (int b = 0; b < ty.count; ++b) {
-      const float* row = g.v.data() + g.index(0, ty.index[b], tz.index[c]);
+      const T* row = v + g.index(0, ty.index[b], tz.index[c]);
       double s = 0, ds = 0;
       for (int a = 0; a < tx.count; ++a) {
         const double sample = row[tx.index[a]];

@@ -39,8 +39,12 @@ class Field {
   const Filter& filter() const { return *filter_; }
 
  private:
-  double trilinear(const Vec3& p, Vec3* d) const;
-  double separable(const Vec3& p, Vec3* d) const;
+  // Both paths read the grid's samples as their own type T.
+  double evaluate(const Vec3& p, Vec3* d) const;
+  template <class T>
+  double trilinear(const T* v, const Vec3& p, Vec3* d) const;
+  template <class T>
+  double separable(const T* v, const Vec3& p, Vec3* d) const;
 
   const Grid* grid_;
   const Filter* filter_;

@@ -1,6 +1,7 @@
 // Central, intermediate and congruent gradients (Bosma 2000, ch. 2.4).
 #include "render/gradient.h"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -12,9 +13,23 @@ namespace {
 
 int clamp_index(int i, int size) { return i < 0 ? 0 : (i >= size ? size - 1 : i); }
 
+// The grid's samples read as their own type T (as float, exactly Grid::at).
+template <class T>
+struct Samples {
+  const Grid& grid;
+  const T* v;
+  int nx, ny, nz;
+  Samples(const Grid& g, const T* p) : grid(g), v(p), nx(g.nx), ny(g.ny), nz(g.nz) {}
+  float at(int i, int j, int k) const { return static_cast<float>(v[grid.index(i, j, k)]); }
+  float at_clamped(int i, int j, int k) const {
+    return at(std::clamp(i, 0, nx - 1), std::clamp(j, 0, ny - 1), std::clamp(k, 0, nz - 1));
+  }
+};
+
 // Central difference at sample (i, j, k) along `axis` (eq. 2.11), with
 // clamp to edge.
-double central_at(const Grid& g, int axis, int i, int j, int k) {
+template <class S>
+double central_at(const S& g, int axis, int i, int j, int k) {
   int lo[3] = {i, j, k}, hi[3] = {i, j, k};
   lo[axis] -= 1;
   hi[axis] += 1;
@@ -22,7 +37,8 @@ double central_at(const Grid& g, int axis, int i, int j, int k) {
 }
 
 // Eq. 2.11 reconstructed: sum over the filter's taps of w_i w_j w_k G[n].
-Vec3 central(const Grid& g, const Filter& filter, const Vec3& p) {
+template <class S>
+Vec3 central(const S& g, const Filter& filter, const Vec3& p) {
   AxisTaps tx, ty, tz;
   axis_taps(filter, p.x, g.nx, &tx);
   axis_taps(filter, p.y, g.ny, &ty);
@@ -41,7 +57,8 @@ Vec3 central(const Grid& g, const Filter& filter, const Vec3& p) {
 // One component of eq. 2.12: the staggered grid G[m] = D[m+1] - D[m] along
 // `axis` sits at m + 1/2 (m in [0, n-2]); reconstruct it at p with the
 // filter, shifting p by -1/2 on that axis.
-double intermediate_component(const Grid& g, const Filter& filter, int axis, const Vec3& p) {
+template <class S>
+double intermediate_component(const S& g, const Filter& filter, int axis, const Vec3& p) {
   const int size[3] = {g.nx, g.ny, g.nz};
   if (size[axis] < 2) return 0.0;
   AxisTaps t[3];
@@ -71,14 +88,12 @@ double sane(double x, int size) {
   return x;
 }
 
-}  // namespace
-
 // central() with the linear filter's taps written out: the same weights
 // (1 - |d| at d = f and f - 1, as Filter::weights evaluates the linear
 // piece), the same indices and the same order of operations, without the
 // virtual filter calls and the general tap loops.
-Vec3 central_gradient_trilinear(const Grid& g, const Vec3& p) {
-  if (g.v.empty()) throw std::invalid_argument("volume_gradient: empty grid");
+template <class S>
+Vec3 central_trilinear(const S& g, const Vec3& p) {
   const int size[3] = {g.nx, g.ny, g.nz};
   int idx[3][2];
   double w[3][2];
@@ -95,7 +110,7 @@ Vec3 central_gradient_trilinear(const Grid& g, const Vec3& p) {
     idx[a][0] = clamp_index(base, size[a]);
     idx[a][1] = clamp_index(base + 1, size[a]);
   }
-  auto at = [&](int i, int j, int k) { return g.v[static_cast<std::size_t>(g.index(i, j, k))]; };
+  auto at = [&](int i, int j, int k) { return g.at(i, j, k); };
   Vec3 r;
   for (int c = 0; c < 2; ++c)
     for (int b = 0; b < 2; ++b)
@@ -112,6 +127,13 @@ Vec3 central_gradient_trilinear(const Grid& g, const Vec3& p) {
         r += Vec3{gx, gy, gz} * wt;
       }
   return r;
+}
+
+}  // namespace
+
+Vec3 central_gradient_trilinear(const Grid& g, const Vec3& p) {
+  if (g.empty()) throw std::invalid_argument("volume_gradient: empty grid");
+  return g.visit([&](const auto* v) { return central_trilinear(Samples(g, v), p); });
 }
 
 GradientKind parse_gradient(const std::string& name) {
@@ -134,12 +156,16 @@ const char* to_string(GradientKind kind) {
 }
 
 Vec3 volume_gradient(const Grid& grid, const Filter& filter, GradientKind kind, const Vec3& p) {
-  if (grid.v.empty()) throw std::invalid_argument("volume_gradient: empty grid");
+  if (grid.empty()) throw std::invalid_argument("volume_gradient: empty grid");
   switch (kind) {
-    case GradientKind::Central: return central(grid, filter, p);
+    case GradientKind::Central:
+      return grid.visit([&](const auto* v) { return central(Samples(grid, v), filter, p); });
     case GradientKind::Intermediate:
-      return {intermediate_component(grid, filter, 0, p), intermediate_component(grid, filter, 1, p),
-              intermediate_component(grid, filter, 2, p)};
+      return grid.visit([&](const auto* v) {
+        const Samples s(grid, v);
+        return Vec3{intermediate_component(s, filter, 0, p), intermediate_component(s, filter, 1, p),
+                    intermediate_component(s, filter, 2, p)};
+      });
     case GradientKind::Congruent: return Field(grid, filter).derivative(p);
     case GradientKind::Surface: break;
   }

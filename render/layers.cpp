@@ -30,7 +30,7 @@ double ms_since(std::chrono::steady_clock::time_point t0) {
 
 void validate(const Grid& grid, const Scene& scene) {
   if (scene.tissues.empty()) throw std::invalid_argument("tissues: at least one tissue is required");
-  if (grid.v.empty()) throw std::invalid_argument("layers: empty grid");
+  if (grid.empty()) throw std::invalid_argument("layers: empty grid");
   if (scene.layers < 1 || scene.layers > Scene::kMaxLayers)
     throw std::invalid_argument("layers: must be in [1, " + std::to_string(Scene::kMaxLayers) + "]");
   for (std::size_t i = 0; i < scene.tissues.size(); ++i) {

@@ -62,7 +62,7 @@ float float_below(double v, double margin) { return -float_above(-v, margin); }
 }  // namespace
 
 MacroRange MacroRange::build(const Grid& grid, const FilterSpec& spec) {
-  if (grid.v.empty()) throw std::invalid_argument("grid: no samples");
+  if (grid.empty()) throw std::invalid_argument("grid: no samples");
   const std::unique_ptr<Filter> filter = make_filter(spec);
   MacroRange r;
   r.nx_ = grid.nx;
@@ -93,14 +93,16 @@ MacroRange MacroRange::build(const Grid& grid, const FilterSpec& spec) {
           macro_support(mj, grid.ny, filter->taps(), &f[1], &l[1]);
           macro_support(mk, grid.nz, filter->taps(), &f[2], &l[2]);
           float mn = std::numeric_limits<float>::infinity(), mx = -mn;
-          for (int k = f[2]; k <= l[2]; ++k)
-            for (int j = f[1]; j <= l[1]; ++j) {
-              const float* row = grid.v.data() + grid.index(0, j, k);
-              for (int i = f[0]; i <= l[0]; ++i) {
-                mn = std::min(mn, row[i]);
-                mx = std::max(mx, row[i]);
+          grid.visit([&](const auto* samples) {
+            for (int k = f[2]; k <= l[2]; ++k)
+              for (int j = f[1]; j <= l[1]; ++j) {
+                const auto* row = samples + grid.index(0, j, k);
+                for (int i = f[0]; i <= l[0]; ++i) {
+                  mn = std::min(mn, static_cast<float>(row[i]));
+                  mx = std::max(mx, static_cast<float>(row[i]));
+                }
               }
-            }
+          });
           const std::size_t at = r.at(0, mi, mj, mk);
           if (linear) {
             base.lo[at] = mn;
@@ -143,19 +145,21 @@ double lerp(double a, double b, double f) { return a + f * (b - a); }
 // Trilinear (eq. 2.1 per axis) on one cell's eight corners, as lerps: at a
 // corner it returns that sample exactly and it never leaves the corners'
 // range (rounding is monotone), which keeps the macro-cell bounds exact.
+// T: the grid's sample type.
+template <class T>
 class TrilinearSampler {
  public:
   struct Cell {
     double c[8];  // c[i + 2 j + 4 k]
   };
-  explicit TrilinearSampler(const Grid& grid) : grid_(grid) {
+  explicit TrilinearSampler(const Grid& grid) : grid_(grid), v_(grid.samples<T>()) {
     // Corner offsets; a one-sample axis repeats its sample (clamp to edge).
     off_[0] = grid.nx > 1 ? 1 : 0;
     off_[1] = grid.ny > 1 ? grid.nx : 0;
     off_[2] = grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0;
   }
   Cell load(const int c[3]) const {
-    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
+    const T* v = v_ + grid_.index(c[0], c[1], c[2]);
     Cell cell;
     for (int n = 0; n < 8; ++n) cell.c[n] = v[(n & 1 ? off_[0] : 0) + (n & 2 ? off_[1] : 0) + (n & 4 ? off_[2] : 0)];
     return cell;
@@ -168,6 +172,7 @@ class TrilinearSampler {
 
  private:
   const Grid& grid_;
+  const T* v_;
   std::int64_t off_[3];
 };
 
@@ -283,7 +288,7 @@ class RayWalk {
 template <class Sampler>
 int RayWalk<Sampler>::extrema(const Cell& p, const IndexRay& r, const int c[3], double t_in,
                               double t_out, double out[2]) const {
-  if constexpr (!std::is_same_v<Sampler, TrilinearSampler>) {
+  if constexpr (std::is_same_v<Sampler, FieldSampler>) {
     return 0;
   } else {
     const double* v = p.c;
@@ -572,7 +577,7 @@ ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threa
     fail("filter", e.what());
   }
   check_spec(spec, *filter);
-  if (grid.v.empty()) throw std::invalid_argument("grid: no samples");
+  if (grid.empty()) throw std::invalid_argument("grid: no samples");
   ProjectionResult out;
   out.width = spec.width;
   out.height = spec.height;
@@ -589,7 +594,10 @@ ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threa
     }
     if (!spec.skip) ranges = nullptr;
     if (is_trilinear(*filter)) {
-      project_rays(grid, spec, TrilinearSampler(grid), ranges, threads, &out);
+      grid.visit([&](const auto* samples) {
+        using T = std::remove_cv_t<std::remove_pointer_t<decltype(samples)>>;
+        project_rays(grid, spec, TrilinearSampler<T>(grid), ranges, threads, &out);
+      });
     } else {
       const Field field(grid, *filter);
       project_rays(grid, spec, FieldSampler(field), ranges, threads, &out);

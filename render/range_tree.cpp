@@ -73,7 +73,7 @@ bool RangeTree::fits(const Grid& grid) const {
 }
 
 RangeTree RangeTree::build(const Grid& grid, const Filter& filter) {
-  if (grid.v.size() != static_cast<std::size_t>(std::max(grid.nx, 0)) * std::max(grid.ny, 0) * std::max(grid.nz, 0))
+  if (grid.size() != static_cast<std::int64_t>(std::max(grid.nx, 0)) * std::max(grid.ny, 0) * std::max(grid.nz, 0))
     throw std::invalid_argument("range tree: grid sample count does not match its dimensions");
   const auto start = std::chrono::steady_clock::now();
   RangeTree t;
@@ -83,7 +83,7 @@ RangeTree RangeTree::build(const Grid& grid, const Filter& filter) {
   t.n_[0] = grid.nx;
   t.n_[1] = grid.ny;
   t.n_[2] = grid.nz;
-  t.stats_.sample_bytes = static_cast<std::int64_t>(grid.v.size() * sizeof(float));
+  t.stats_.sample_bytes = static_cast<std::int64_t>(grid.sample_bytes());
   if (grid.nx < 2 || grid.ny < 2 || grid.nz < 2) return t;
   const int n[3] = {grid.nx, grid.ny, grid.nz};
   int b[3];
@@ -120,21 +120,23 @@ RangeTree RangeTree::build(const Grid& grid, const Filter& filter) {
       const int z0 = wf[2][bk], nzw = wl[2][bk] - z0 + 1;
       rlo.resize(static_cast<std::size_t>(nzw) * n[1] * b[0]);
       rhi.resize(rlo.size());
-      for (int z = 0; z < nzw; ++z)
-        for (int y = 0; y < n[1]; ++y) {
-          const float* v = grid.v.data() + grid.index(0, y, z0 + z);
-          float* ol = rlo.data() + (static_cast<std::size_t>(z) * n[1] + y) * b[0];
-          float* oh = rhi.data() + (static_cast<std::size_t>(z) * n[1] + y) * b[0];
-          for (int i = 0; i < b[0]; ++i) {
-            float l = kInfF, h = -kInfF;
-            for (int x = wf[0][i]; x <= wl[0][i]; ++x) {
-              l = fmin_nan(l, v[x]);
-              h = fmax_nan(h, v[x]);
+      grid.visit([&](const auto* samples) {
+        for (int z = 0; z < nzw; ++z)
+          for (int y = 0; y < n[1]; ++y) {
+            const auto* v = samples + grid.index(0, y, z0 + z);
+            float* ol = rlo.data() + (static_cast<std::size_t>(z) * n[1] + y) * b[0];
+            float* oh = rhi.data() + (static_cast<std::size_t>(z) * n[1] + y) * b[0];
+            for (int i = 0; i < b[0]; ++i) {
+              float l = kInfF, h = -kInfF;
+              for (int x = wf[0][i]; x <= wl[0][i]; ++x) {
+                l = fmin_nan(l, static_cast<float>(v[x]));
+                h = fmax_nan(h, static_cast<float>(v[x]));
+              }
+              ol[i] = l;
+              oh[i] = h;
             }
-            ol[i] = l;
-            oh[i] = h;
           }
-        }
+      });
       slo.assign(static_cast<std::size_t>(nzw) * b[1] * b[0], kInfF);
       shi.assign(slo.size(), -kInfF);
       for (int z = 0; z < nzw; ++z)

@@ -69,6 +69,14 @@ void threshold_word(const float* p, int n, float iso, std::uint64_t* above, std:
   *below = b;
 }
 
+// The same for int16 samples: converted to float (exact) 16 at a time, so
+// the comparisons are those of a float grid of the same values.
+void threshold_word(const std::int16_t* p, int n, float iso, std::uint64_t* above, std::uint64_t* below) {
+  float f[64];
+  for (int t = 0; t < n; ++t) f[t] = p[t];
+  threshold_word(f, n, iso, above, below);
+}
+
 // Mask of the valid cell bits in the last word of a row of `cells` cells.
 std::uint64_t last_word_mask(int cells) {
   const int rem = cells & 63;
@@ -133,15 +141,17 @@ class ShellBuilder {
     const std::int64_t rows = static_cast<std::int64_t>(g_.ny) * g_.nz;
     planes->assign(static_cast<std::size_t>(rows) * nq * 2 * swpr, 0);
     tbb::parallel_for(tbb::blocked_range<std::int64_t>(0, rows), [&](const tbb::blocked_range<std::int64_t>& r) {
-      for (std::int64_t row = r.begin(); row != r.end(); ++row) {
-        const float* v = g_.v.data() + row * g_.nx;
-        for (int q = 0; q < nq; ++q) {
-          std::uint64_t* above = planes->data() + (row * nq + q) * 2 * swpr;
-          std::uint64_t* below = above + swpr;
-          for (int w = 0; w < swpr; ++w)
-            threshold_word(v + 64 * w, std::min(64, g_.nx - 64 * w), s_.isos_[q0 + q], above + w, below + w);
+      g_.visit([&](const auto* samples) {
+        for (std::int64_t row = r.begin(); row != r.end(); ++row) {
+          const auto* v = samples + row * g_.nx;
+          for (int q = 0; q < nq; ++q) {
+            std::uint64_t* above = planes->data() + (row * nq + q) * 2 * swpr;
+            std::uint64_t* below = above + swpr;
+            for (int w = 0; w < swpr; ++w)
+              threshold_word(v + 64 * w, std::min(64, g_.nx - 64 * w), s_.isos_[q0 + q], above + w, below + w);
+          }
         }
-      }
+      });
     });
   }
 
@@ -205,15 +215,17 @@ class ShellBuilder {
     const int cx = s_.cx_, cy = s_.cy_;
     rmn->resize(static_cast<std::size_t>(cx) * g_.ny);
     rmx->resize(rmn->size());
-    for (int j = 0; j < g_.ny; ++j) {
-      const float* src = g_.v.data() + g_.index(0, j, slab);
-      float* omn = rmn->data() + std::size_t(j) * cx;
-      float* omx = rmx->data() + std::size_t(j) * cx;
-      if (taps == 4)
-        window_row<4>(src, g_.nx, cx, omn, omx);
-      else
-        window_row<2>(src, g_.nx, cx, omn, omx);
-    }
+    g_.visit([&](const auto* samples) {
+      for (int j = 0; j < g_.ny; ++j) {
+        const auto* src = samples + g_.index(0, j, slab);
+        float* omn = rmn->data() + std::size_t(j) * cx;
+        float* omx = rmx->data() + std::size_t(j) * cx;
+        if (taps == 4)
+          window_row<4>(src, g_.nx, cx, omn, omx);
+        else
+          window_row<2>(src, g_.nx, cx, omn, omx);
+      }
+    });
     mn->resize(static_cast<std::size_t>(cx) * cy);
     mx->resize(mn->size());
     for (int j = 0; j < cy; ++j) {
@@ -233,16 +245,16 @@ class ShellBuilder {
 
   // out[i] = min/max of src[clamp(i - a + t)], t < taps, for i < n_out; the
   // interior without clamping and with a fixed tap count, so it vectorises.
-  template <int kTaps>
-  static void window_row(const float* __restrict src, int n, int n_out, float* __restrict mn,
+  template <int kTaps, class T>
+  static void window_row(const T* __restrict src, int n, int n_out, float* __restrict mn,
                          float* __restrict mx) {
     constexpr int a = kTaps / 2 - 1;
     const int lo = std::min(a, n_out), hi = std::max(lo, std::min(n_out, n - kTaps + a + 1));
     auto edge = [&](int i) {
       float l = src[clamp_index(i - a, n)], h = l;
       for (int t = 1; t < kTaps; ++t) {
-        l = std::min(l, src[clamp_index(i - a + t, n)]);
-        h = std::max(h, src[clamp_index(i - a + t, n)]);
+        l = std::min(l, static_cast<float>(src[clamp_index(i - a + t, n)]));
+        h = std::max(h, static_cast<float>(src[clamp_index(i - a + t, n)]));
       }
       mn[i] = l;
       mx[i] = h;
@@ -251,8 +263,8 @@ class ShellBuilder {
     for (int i = lo; i < hi; ++i) {
       float l = src[i - a], h = l;
       for (int t = 1; t < kTaps; ++t) {
-        l = std::min(l, src[i - a + t]);
-        h = std::max(h, src[i - a + t]);
+        l = std::min(l, static_cast<float>(src[i - a + t]));
+        h = std::max(h, static_cast<float>(src[i - a + t]));
       }
       mn[i] = l;
       mx[i] = h;
@@ -394,7 +406,7 @@ class ShellBuilder {
 };
 
 Shell Shell::build(const Grid& grid, const Filter& filter, std::vector<float> isos) {
-  if (grid.v.size() != static_cast<std::size_t>(std::max(grid.nx, 0)) * std::max(grid.ny, 0) * std::max(grid.nz, 0))
+  if (grid.size() != static_cast<std::int64_t>(std::max(grid.nx, 0)) * std::max(grid.ny, 0) * std::max(grid.nz, 0))
     throw std::invalid_argument("shell: grid sample count does not match its dimensions");
   Shell shell;
   ShellBuilder(grid, filter, &shell).run(std::move(isos));

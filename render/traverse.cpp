@@ -59,18 +59,19 @@ struct SignState {
 };
 
 // The trilinear sampler: a cell's eight corners as polynomial coefficients,
-// evaluated without a call per sample.
+// evaluated without a call per sample; T the grid's sample type.
+template <class T>
 class TrilinearSampler {
  public:
   using Cell = CellPoly;
-  TrilinearSampler(const Grid& grid, double iso) : grid_(grid), iso_(iso) {
+  TrilinearSampler(const Grid& grid, double iso) : grid_(grid), v_(grid.samples<T>()), iso_(iso) {
     // Corner offsets; a one-sample axis repeats its sample (clamp to edge).
     off_[0] = grid.nx > 1 ? 1 : 0;
     off_[1] = grid.ny > 1 ? grid.nx : 0;
     off_[2] = grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0;
   }
   CellPoly load(const int c[3]) const {
-    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
+    const T* v = v_ + grid_.index(c[0], c[1], c[2]);
     const double c000 = v[0], c100 = v[off_[0]], c010 = v[off_[1]], c110 = v[off_[0] + off_[1]];
     const double c001 = v[off_[2]], c101 = v[off_[0] + off_[2]], c011 = v[off_[1] + off_[2]],
                  c111 = v[off_[0] + off_[1] + off_[2]];
@@ -90,7 +91,7 @@ class TrilinearSampler {
   // shell's thresholds ignore them): the shell's trilinear cell bound.
   static constexpr bool kHasBounds = true;
   void bounds(const int c[3], float* lo, float* hi) const {
-    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
+    const T* v = v_ + grid_.index(c[0], c[1], c[2]);
     const std::int64_t o[8] = {0, off_[0], off_[1], off_[0] + off_[1], off_[2], off_[0] + off_[2],
                                off_[1] + off_[2], off_[0] + off_[1] + off_[2]};
     float l = std::numeric_limits<float>::infinity(), h = -l;
@@ -105,6 +106,7 @@ class TrilinearSampler {
 
  private:
   const Grid& grid_;
+  const T* v_;
   double iso_;
   std::int64_t off_[3];
 };
@@ -534,7 +536,8 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
 // Fixed-step sampling (super-resolution volume rendering, section 4.3):
 // samples every step_voxels of index-space length, no empty-space
 // skipping, the crossing linearly interpolated between the last two samples.
-bool fixed_step(const Grid& grid, const TraversalOptions& opt, const IndexRay& r, float iso,
+template <class T>
+bool fixed_step(const Grid& grid, const T* samples, const TraversalOptions& opt, const IndexRay& r, float iso,
                 double t_start, double t_end, Hit* hit, RayCounters* counters) {
   const double blen = std::sqrt(r.b[0] * r.b[0] + r.b[1] * r.b[1] + r.b[2] * r.b[2]);
   const double dt = opt.step_voxels / blen;
@@ -548,7 +551,9 @@ bool fixed_step(const Grid& grid, const TraversalOptions& opt, const IndexRay& r
       f[ax] = std::clamp(p - c[ax], 0.0, 1.0);
       c1[ax] = std::min(c[ax] + 1, (ax == 0 ? grid.nx : ax == 1 ? grid.ny : grid.nz) - 1);
     }
-    auto v = [&](int i, int j, int k) -> double { return grid.at(i ? c1[0] : c[0], j ? c1[1] : c[1], k ? c1[2] : c[2]); };
+    auto v = [&](int i, int j, int k) -> double {
+      return static_cast<float>(samples[grid.index(i ? c1[0] : c[0], j ? c1[1] : c[1], k ? c1[2] : c[2])]);
+    };
     const double x0 = v(0, 0, 0) + f[0] * (v(1, 0, 0) - v(0, 0, 0));
     const double x1 = v(0, 1, 0) + f[0] * (v(1, 1, 0) - v(0, 1, 0));
     const double x2 = v(0, 0, 1) + f[0] * (v(1, 0, 1) - v(0, 0, 1));
@@ -750,13 +755,16 @@ bool Traverser::walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters,
   double lo, hi;
   if (!clip_to_box(r, n, std::max(t0, 0.0), t1, &lo, &hi)) return false;
   if (options_.method == Method::FixedStep)
-    return fixed_step(grid_, options_, r, iso, lo, hi, hit, counters);
+    return grid_.visit([&](const auto* s) { return fixed_step(grid_, s, options_, r, iso, lo, hi, hit, counters); });
   if (field_) {
     const FieldSampler sampler(*field_, iso);
     return Walk<FieldSampler>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
   }
-  const TrilinearSampler sampler(grid_, iso);
-  return Walk<TrilinearSampler>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
+  return grid_.visit([&](const auto* samples) {
+    using T = std::remove_cv_t<std::remove_pointer_t<decltype(samples)>>;
+    const TrilinearSampler<T> sampler(grid_, iso);
+    return Walk<TrilinearSampler<T>>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
+  });
 }
 
 bool Traverser::first_hit(const Ray& ray, float iso, const RangeSkip& range, const Shell* cells, Hit* hit,

@@ -7,6 +7,7 @@
 #include <cstdio>
 #include <optional>
 #include <stdexcept>
+#include <tuple>
 
 #include <unistd.h>
 
@@ -200,7 +201,7 @@ VolumeInfo describe_volume(const Volume& v, const Grid& grid) {
   info.affine = v.affine;
   info.modality = v.modality;
   info.description = v.series_description;
-  info.sample_type = to_string(v.type());
+  info.sample_type = to_string(grid.type());
   info.warnings = v.warnings;
   info.histogram = histogram(grid, 128);
   info.default_iso = default_iso(grid);
@@ -218,7 +219,7 @@ VolumeInfo describe_volume(const Volume& v, const Grid& grid) {
 
 }  // namespace
 
-std::uint64_t grid_bytes(const Grid& grid) { return grid.v.capacity() * sizeof(float); }
+std::uint64_t grid_bytes(const Grid& grid) { return grid.sample_bytes(); }
 
 std::uint64_t default_volume_budget() {
   const long pages = ::sysconf(_SC_PHYS_PAGES), size = ::sysconf(_SC_PAGESIZE);
@@ -229,15 +230,16 @@ std::uint64_t default_volume_budget() {
 Histogram histogram(const Grid& grid, int bins) {
   Histogram h;
   h.bins.assign(std::max(bins, 1), 0);
-  if (grid.v.empty()) return h;
-  h.min = grid.min_value();
-  h.max = grid.max_value();
+  if (grid.empty()) return h;
+  std::tie(h.min, h.max) = grid.range();
   const double width = h.max > h.min ? (static_cast<double>(h.max) - h.min) / h.bins.size() : 1.0;
   const auto last = static_cast<std::int64_t>(h.bins.size()) - 1;
-  for (float x : grid.v) {
-    const auto b = static_cast<std::int64_t>((x - h.min) / width);
-    ++h.bins[std::clamp<std::int64_t>(b, 0, last)];
-  }
+  grid.visit([&](const auto* v) {
+    for (std::int64_t n = 0; n < grid.size(); ++n) {
+      const auto b = static_cast<std::int64_t>((static_cast<float>(v[n]) - h.min) / width);
+      ++h.bins[std::clamp<std::int64_t>(b, 0, last)];
+    }
+  });
   return h;
 }
 
@@ -334,7 +336,8 @@ void VolumeStore::run_job(Pool& pool, const std::shared_ptr<Job>& job) {
     {
       Volume v = job->loader ? job->loader(&progress) : make_phantom(job->name);
       progress.update(1, "preparing");
-      grid = std::make_shared<const Grid>(Grid::from_volume(v));
+      // The grid takes the samples (one copy); v keeps its header fields.
+      grid = std::make_shared<const Grid>(Grid::from_volume(std::move(v)));
       info = std::make_shared<const VolumeInfo>(describe_volume(v, *grid));
     }
     progress.check();

@@ -128,7 +128,7 @@ struct Mesh {
 Mesh flying_edges(const Grid& grid, float iso) {
   std::vector<double> index_xyz;
   Mesh m;
-  vtk_flying_edges(grid.v.data(), grid.nx, grid.ny, grid.nz, iso, &index_xyz, &m.triangles);
+  grid.visit([&](const auto* v) { vtk_flying_edges(v, grid.nx, grid.ny, grid.nz, iso, &index_xyz, &m.triangles); });
   m.xyz.resize(index_xyz.size());
   for (std::size_t i = 0; i < index_xyz.size(); i += 3) {
     const Vec3 w = grid.to_world.transform_point({index_xyz[i], index_xyz[i + 1], index_xyz[i + 2]});
@@ -226,8 +226,7 @@ nlohmann::json errors(const std::vector<float>& d, const std::vector<float>& exa
 
 int run(int argc, char** argv) {
   const Options o = parse(argc, argv);
-  const Volume volume = o.input.empty() ? make_phantom("head") : load_volume(o.input);
-  const auto grid = std::make_shared<const Grid>(Grid::from_volume(volume));
+  const auto grid = std::make_shared<const Grid>(Grid::from_volume(o.input.empty() ? make_phantom("head") : load_volume(o.input)));
   const Scene scene = scene_for(*grid, static_cast<float>(o.iso), o.size, o.view);
   if (!o.scene_out.empty()) std::ofstream(o.scene_out) << scene_to_json(scene) << "\n";
   double voxel = std::numeric_limits<double>::infinity();

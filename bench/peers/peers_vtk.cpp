@@ -10,6 +10,7 @@
 #include <vtkPoints.h>
 #include <vtkPolyData.h>
 #include <vtkSMPTools.h>
+#include <vtkShortArray.h>
 
 namespace isocast {
 
@@ -18,12 +19,15 @@ void vtk_threads(int threads) {
   vtkSMPTools::Initialize(threads);
 }
 
-void vtk_flying_edges(const float* samples, int nx, int ny, int nz, float iso, std::vector<double>* index_xyz,
-                      std::vector<unsigned>* triangles) {
-  vtkNew<vtkFloatArray> scalars;
+namespace {
+
+template <class Array, class T>
+void flying_edges(const T* samples, int nx, int ny, int nz, float iso, std::vector<double>* index_xyz,
+                  std::vector<unsigned>* triangles) {
+  vtkNew<Array> scalars;
   scalars->SetNumberOfComponents(1);
   // save = 1: VTK neither copies nor frees the samples.
-  scalars->SetArray(const_cast<float*>(samples), static_cast<vtkIdType>(nx) * ny * nz, 1);
+  scalars->SetArray(const_cast<T*>(samples), static_cast<vtkIdType>(nx) * ny * nz, 1);
   vtkNew<vtkImageData> image;
   image->SetDimensions(nx, ny, nz);
   image->SetSpacing(1, 1, 1);
@@ -49,6 +53,18 @@ void vtk_flying_edges(const float* samples, int nx, int ny, int nz, float iso, s
   for (polys->InitTraversal(); polys->GetNextCell(ids);)
     if (ids->GetNumberOfIds() == 3)
       for (int c = 0; c < 3; ++c) triangles->push_back(static_cast<unsigned>(ids->GetId(c)));
+}
+
+}  // namespace
+
+void vtk_flying_edges(const float* samples, int nx, int ny, int nz, float iso, std::vector<double>* index_xyz,
+                      std::vector<unsigned>* triangles) {
+  flying_edges<vtkFloatArray>(samples, nx, ny, nz, iso, index_xyz, triangles);
+}
+
+void vtk_flying_edges(const short* samples, int nx, int ny, int nz, float iso, std::vector<double>* index_xyz,
+                      std::vector<unsigned>* triangles) {
+  flying_edges<vtkShortArray>(samples, nx, ny, nz, iso, index_xyz, triangles);
 }
 
 }  // namespace isocast

@@ -110,14 +110,12 @@ Markers markers() {
   // i -> -L (patient's right), j -> +P, k -> +S; world centre at (0, 0, 0).
   const Mat4 m = Mat4::from_columns({-1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {10, -10, -10});
   std::vector<float> v(21 * 21 * 21, 0.f);
-  Markers out{Grid::make(21, 21, 21, v, m)};
   const Mat4 inv = m.inverse_affine();
   for (const Vec3 w : {Vec3{8, 0, 0}, Vec3{0, -8, 0}, Vec3{0, 0, 8}}) {
     const Vec3 p = inv.transform_point(w);
-    out.grid.v[out.grid.index(static_cast<int>(std::lround(p.x)), static_cast<int>(std::lround(p.y)),
-                              static_cast<int>(std::lround(p.z)))] = Markers::kMarker;
+    v[std::lround(p.x) + 21 * (std::lround(p.y) + 21 * std::lround(p.z))] = Markers::kMarker;
   }
-  return out;
+  return Markers{Grid::make(21, 21, 21, std::move(v), m)};
 }
 
 // With 21x21 pixels of 1 mm centred on the origin, pixel (px, py) has
@@ -240,8 +238,7 @@ ProjectionSpec ray_spec(ProjectionMode mode, const CameraSpec& cam, int w, int h
 // exact, so the face crossings hit the voxel exactly.
 TEST(Mip, FindsOneBrightVoxelAtItsPixel) {
   const Mat4 m = diag_affine({0.5, 0.5, 2}, {-4, 3, 10});
-  Grid g = grid_of(16, 16, 16, [](int, int, int) { return 0; }, m);
-  g.v[g.index(5, 9, 11)] = 1000;
+  const Grid g = grid_of(16, 16, 16, [](int i, int j, int k) { return i == 5 && j == 9 && k == 11 ? 1000 : 0; }, m);
   // 16 x 16 pixels of 0.5 mm centred on the grid's centre (index 7.5, 7.5):
   // pixel (px, py) sees index (px, py) (right = +i, down = +j).
   const CameraSpec cam = axial_camera(m.transform_point({7.5, 7.5, 7.5}), 8.0);
@@ -259,9 +256,8 @@ TEST(Mip, FindsOneBrightVoxelAtItsPixel) {
 // passes through the voxel (CONVENTIONS.md's pinhole model, solved for
 // the camera position).
 TEST(Mip, PerspectiveFindsTheVoxelAtItsPixel) {
-  Grid g = grid_of(24, 24, 24, [](int, int, int) { return 0; });
+  const Grid g = grid_of(24, 24, 24, [](int i, int j, int k) { return i == 15 && j == 7 && k == 12 ? 500 : 0; });
   const Vec3 voxel{15, 7, 12};
-  g.v[g.index(15, 7, 12)] = 500;
   const int w = 64, h = 48, px = 40, py = 10;
   const double fov = 40, t = std::tan(fov * M_PI / 360);
   const double u = (px + 0.5) / w - 0.5, v = 0.5 - (py + 0.5) / h;
@@ -285,8 +281,7 @@ TEST(Mip, PerspectiveFindsTheVoxelAtItsPixel) {
 }
 
 TEST(MinIp, FindsOneDarkVoxel) {
-  Grid g = grid_of(16, 16, 16, [](int, int, int) { return 100; });
-  g.v[g.index(3, 12, 6)] = -40;
+  const Grid g = grid_of(16, 16, 16, [](int i, int j, int k) { return i == 3 && j == 12 && k == 6 ? -40 : 100; });
   const CameraSpec cam = axial_camera({7.5, 7.5, 7.5}, 16.0);
   const ProjectionResult r = project(g, ray_spec(ProjectionMode::MinIp, cam, 16, 16));
   for (int py = 0; py < 16; ++py)
@@ -294,8 +289,7 @@ TEST(MinIp, FindsOneDarkVoxel) {
 }
 
 TEST(Mip, SlabExcludesAVoxelOutsideIt) {
-  Grid g = grid_of(16, 16, 16, [](int, int, int) { return 0; });
-  g.v[g.index(5, 9, 11)] = 1000;
+  const Grid g = grid_of(16, 16, 16, [](int i, int j, int k) { return i == 5 && j == 9 && k == 11 ? 1000 : 0; });
   // The camera sits at z = 7.5 - 500: the voxel is 503.5 mm along the ray,
   // the box spans [492.5, 507.5].
   ProjectionSpec s = ray_spec(ProjectionMode::Mip, axial_camera({7.5, 7.5, 7.5}, 16.0), 16, 16);

@@ -1,5 +1,5 @@
 isocast_test(test_render
-  SOURCES linear_field_test.cpp cubic_roots_test.cpp extremes_test.cpp renderer_test.cpp scene_json_test.cpp pipeline_test.cpp layer_merge_test.cpp
+  SOURCES linear_field_test.cpp cubic_roots_test.cpp extremes_test.cpp renderer_test.cpp scene_json_test.cpp pipeline_test.cpp layer_merge_test.cpp int16_grid_test.cpp
   LIBS isocast_render)
 
 # The CLI end to end (links OpenImageIO to read the images back).

@@ -174,9 +174,8 @@ TEST(RangeTree, EmptyForIsoOutsideTheData) {
 TEST(RangeTree, DegenerateGrids) {
   const auto filter = make_filter("trilinear");
   EXPECT_FALSE(RangeTree::build(Grid::make(1, 5, 5, std::vector<float>(25, 1.f)), *filter).usable());
-  Grid bad = Grid::make(2, 2, 2, std::vector<float>(8, 1.f));
-  bad.v.pop_back();
-  EXPECT_THROW(RangeTree::build(bad, *filter), std::invalid_argument);
+  // A sample count that does not match the dimensions never makes a grid.
+  EXPECT_THROW(Grid::make(2, 2, 2, std::vector<float>(7, 1.f)), std::invalid_argument);
   // A grid of one brick and one cell.
   const Grid two = Grid::make(2, 2, 2, {0, 1, 0, 1, 0, 1, 0, 1});
   const RangeTree t = RangeTree::build(two, *filter);
@@ -246,9 +245,10 @@ TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
 // the shell path's, bit for bit (edge bricks of a grid not a multiple of
 // 4, NaN samples).
 TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
-  Grid g = noise(23, 14, 18, 31);
-  for (std::size_t i = 5; i < g.v.size(); i += 97) g.v[i] = std::nanf("");
-  const Grid grids[] = {std::move(g), sparse_noise(30, 5)};
+  const Grid n = noise(23, 14, 18, 31);
+  std::vector<float> v = n.to_float();
+  for (std::size_t i = 5; i < v.size(); i += 97) v[i] = std::nanf("");
+  const Grid grids[] = {Grid::make(n.nx, n.ny, n.nz, std::move(v)), sparse_noise(30, 5)};
   for (const Grid& grid : grids) {
     const auto filter = make_filter("trilinear");
     const RangeTree tree = RangeTree::build(grid, *filter);

@@ -142,11 +142,13 @@ TEST(Shell, TrilinearEqualsNaiveOnRandomVolumes) {
 
 TEST(Shell, TrilinearEqualsNaiveWithIsoOnVoxelValuesAndFlatRegions) {
   const auto tri = make_filter("trilinear");
-  Grid g = integer_grid(70, 9, 8, 7, 4);
+  const Grid ints = integer_grid(70, 9, 8, 7, 4);
+  std::vector<float> v = ints.to_float();
   // A flat block exactly at iso 2: touching without crossing is no hit.
   for (int k = 2; k < 6; ++k)
     for (int j = 2; j < 7; ++j)
-      for (int i = 10; i < 50; ++i) g.v[g.index(i, j, k)] = 2.f;
+      for (int i = 10; i < 50; ++i) v[ints.index(i, j, k)] = 2.f;
+  const Grid g = Grid::make(ints.nx, ints.ny, ints.nz, std::move(v));
   for (const std::vector<float>& isos : {std::vector<float>{2.f}, std::vector<float>{0.f}, std::vector<float>{3.f},
                                          std::vector<float>{1.f, 2.f}, std::vector<float>{1.5f, 2.f}}) {
     const Shell s = Shell::build(g, *tri, isos);

@@ -208,7 +208,7 @@ LoadState state_in_list(const VolumeStore& store, const std::string& id) {
 // within the budget after every load.
 TEST(LoadPool, ByteBudgetUnloadsTheLeastRecentlyUsedAndHeldGridsSurvive) {
   const std::uint64_t one = server::grid_bytes(Grid::from_volume(cube(32, 0)));
-  ASSERT_EQ(one, 32u * 32 * 32 * sizeof(float));
+  ASSERT_EQ(one, 32u * 32 * 32 * sizeof(std::int16_t));  // int16 samples, held once
   // Before the store: its loader threads call on_gone until it is destroyed.
   std::vector<std::string> released;
   std::mutex released_mutex;
@@ -248,8 +248,9 @@ TEST(LoadPool, ByteBudgetUnloadsTheLeastRecentlyUsedAndHeldGridsSurvive) {
   ASSERT_TRUE(released_count(1));
   EXPECT_EQ(state_in_list(store, "b"), LoadState::Unloaded);
   EXPECT_EQ(state_in_list(store, "a"), LoadState::Ready);
-  EXPECT_EQ(held->v.size(), 32u * 32 * 32);
-  EXPECT_TRUE(std::all_of(held->v.begin(), held->v.end(), [](float x) { return x == 2; }))
+  const std::vector<float> held_samples = held->to_float();
+  EXPECT_EQ(held_samples.size(), 32u * 32 * 32);
+  EXPECT_TRUE(std::all_of(held_samples.begin(), held_samples.end(), [](float x) { return x == 2; }))
       << "the held grid of an unloaded volume changed";
   // Next: a (found before c was loaded) goes, c stays.
   load("d", 4);
@@ -265,7 +266,7 @@ TEST(LoadPool, ByteBudgetUnloadsTheLeastRecentlyUsedAndHeldGridsSurvive) {
   ASSERT_TRUE(store.wait_loaded("b", 20));
   EXPECT_EQ(state_in_list(store, "b"), LoadState::Ready);
   EXPECT_EQ(state_in_list(store, "c"), LoadState::Unloaded);
-  EXPECT_EQ(snapshot_of(store, "b").grid->v[0], 2);
+  EXPECT_EQ(snapshot_of(store, "b").grid->at(0, 0, 0), 2);
   EXPECT_EQ(ready_bytes(), 2 * one);
 }
 
