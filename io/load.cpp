@@ -24,20 +24,6 @@ bool ends_with(const std::string& s, const std::string& suffix) {
   return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
-SeriesInfo summarise(const Volume& v, std::optional<std::string> uid) {
-  SeriesInfo s;
-  s.uid = std::move(uid);
-  s.dims = v.dims;
-  s.spacing = v.spacing();
-  s.affine = v.affine;
-  s.modality = v.modality;
-  s.description = v.series_description;
-  s.invert_display = v.invert_display;
-  s.type = v.type();
-  s.warnings = v.warnings;
-  return s;
-}
-
 }  // namespace
 
 void note_read(const LoadOptions& options, const std::filesystem::path& path) {
@@ -85,8 +71,8 @@ Volume load_volume(const std::filesystem::path& path, const LoadOptions& options
 std::vector<SeriesInfo> describe(const std::filesystem::path& path, const LoadOptions& options,
                                  std::vector<std::string>* unreadable) {
   switch (format_of(path, options)) {
-    case Format::Nifti: return {summarise(load_nifti(path, options), std::nullopt)};
-    case Format::Nrrd: return {summarise(load_nrrd(path, options), std::nullopt)};
+    case Format::Nifti: return {describe_nifti(path, options)};  // the headers only
+    case Format::Nrrd: return {describe_nrrd(path, options)};
     case Format::Dicom: return describe_dicom(path, options, unreadable);
     case Format::Unknown: break;
   }

@@ -16,6 +16,21 @@
 #include "io/error.h"
 
 namespace isocast::detail {
+
+SampleType header_sample_type(Scalar t, double slope, double inter) {
+  double lo = 0, hi = 0;
+  switch (t) {
+    case Scalar::U8: hi = 255; break;
+    case Scalar::I8: lo = -128, hi = 127; break;
+    case Scalar::I16: lo = -32768, hi = 32767; break;
+    default: return SampleType::Float32;  // wider integers and floats
+  }
+  // Integer slope and intercept keep integers integers; both ends in range.
+  if (slope != std::nearbyint(slope) || inter != std::nearbyint(inter)) return SampleType::Float32;
+  for (double x : {lo * slope + inter, hi * slope + inter})
+    if (!(x >= -32768 && x <= 32767)) return SampleType::Float32;
+  return SampleType::Int16;
+}
 namespace {
 
 // Chunks a RawSource is read in: small enough to stay in cache, a multiple

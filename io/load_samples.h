@@ -65,6 +65,14 @@ Volume decode_volume(const std::string& file, std::array<std::int64_t, 3> dims, 
                      NonFinitePolicy policy, std::vector<std::string> warnings,
                      Progress* progress = nullptr);
 
+// The sample type a volume of type t rescaled by slope, inter is described
+// with from its header alone: Int16 when every value t can hold maps to an
+// exact int16, Float32 otherwise. A load may still store int16 where the
+// header allows more (decode_volume looks at the values: uint16 CT below
+// 32768, integer float32), so this is an upper bound of the bytes a load
+// takes.
+SampleType header_sample_type(Scalar t, double slope, double inter);
+
 // Bytes read between two progress reports of a large read.
 inline constexpr std::size_t kProgressBytes = std::size_t{64} << 20;
 

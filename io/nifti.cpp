@@ -14,6 +14,7 @@
 #include <cstring>
 #include <memory>
 #include <optional>
+#include <tuple>
 
 #include "io/error.h"
 #include "io/file_access.h"
@@ -402,45 +403,86 @@ Volume read_samples(const InputFile& data, const std::string& file, std::int64_t
 
 }  // namespace
 
-Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options) {
+namespace {
+
+// Everything the header says (steps 1 to 4), with the files opened once,
+// inside the root: header and samples come from these descriptors, whatever
+// happens to the names meanwhile. No sample is read.
+struct Header {
+  std::optional<InputFile> header, pair_data;
+  RawHeader raw;
+  NimPtr nim;
+  Scalar type = Scalar::I16;
+  std::array<std::int64_t, 3> dims{0, 0, 0};
+  Mat4 affine = Mat4::identity();
+  std::int64_t pick = 0, volumes = 1;
+  bool swap = false;
+  double slope = 1, inter = 0;
+  std::vector<std::string> warnings;
+
+  const InputFile& data() const { return pair_data ? *pair_data : *header; }
+};
+
+Header read_header(const std::filesystem::path& path, const LoadOptions& options) {
   const std::string file = path.string();
   nifti_set_debug_level(0);  // errors are reported through IoError instead
-  report(options.progress, 0.0, "reading NIfTI header");
-  // Each file opened once, inside the root: header and samples come from
-  // these descriptors, whatever happens to the names meanwhile.
-  const InputFile header = open_header(path, options.root);
-  const std::string hdr_file = header.path().string();
-  note_read(options, header.path());
-  const RawHeader raw = check_raw_header(header);
-  check_dims_and_type(raw, hdr_file);
-  NimPtr nim(nim_of(raw, hdr_file));
-  if (!nim) throw IoError(file, "niftilib could not read the header");
-  std::optional<InputFile> pair_data;
-  if (!raw.one_file) {
-    pair_data = open_sibling(header.path(), "img", options.root);
-    if (!pair_data) throw IoError(hdr_file, "no .img file with the samples found next to this header");
+  Header h;
+  h.header.emplace(open_header(path, options.root));
+  const std::string hdr_file = h.header->path().string();
+  note_read(options, h.header->path());
+  h.raw = check_raw_header(*h.header);
+  check_dims_and_type(h.raw, hdr_file);
+  h.nim.reset(nim_of(h.raw, hdr_file));
+  if (!h.nim) throw IoError(file, "niftilib could not read the header");
+  if (!h.raw.one_file) {
+    h.pair_data = open_sibling(h.header->path(), "img", options.root);
+    if (!h.pair_data) throw IoError(hdr_file, "no .img file with the samples found next to this header");
   }
-  if (pair_data) note_read(options, pair_data->path());
-  const InputFile& data = pair_data ? *pair_data : header;
-  check_sizes(raw, hdr_file, data, nim->iname_offset);
-  const Scalar type = scalar_of(nim->datatype, file);
-
-  std::vector<std::string> warnings;
-  const std::array<std::int64_t, 3> dims{nim->nx, nim->ny, nim->nz};
-  const Mat4 affine = choose_affine(*nim, dims, warnings);
-  const std::int64_t pick = pick_volume(*nim, options.volume_index, file, warnings);
-
-  report(options.progress, 0.1, "reading NIfTI samples");
-  std::int64_t volumes = 1;
+  h.type = scalar_of(h.nim->datatype, file);
+  h.dims = {h.nim->nx, h.nim->ny, h.nim->nz};
+  h.affine = choose_affine(*h.nim, h.dims, h.warnings);
+  h.pick = pick_volume(*h.nim, options.volume_index, file, h.warnings);
   for (int a = 4; a <= 7; ++a)
-    if (nim->dim[0] >= a) volumes *= std::max<std::int64_t>(1, nim->dim[a]);
-  const bool swap = nim->byteorder != nifti_short_order();
-  const auto [slope, inter] = rescale_of(*nim);
-  Volume v = read_samples(data, file, nim->iname_offset, pick, volumes, type, swap, slope, inter, dims,
-                          affine, options.non_finite, std::move(warnings), options.progress);
-  v.series_description = std::string(nim->descrip, strnlen(nim->descrip, sizeof nim->descrip));
+    if (h.nim->dim[0] >= a) h.volumes *= std::max<std::int64_t>(1, h.nim->dim[a]);
+  h.swap = h.nim->byteorder != nifti_short_order();
+  std::tie(h.slope, h.inter) = rescale_of(*h.nim);
+  return h;
+}
+
+std::string description_of(const nifti_image& nim) {
+  return std::string(nim.descrip, strnlen(nim.descrip, sizeof nim.descrip));
+}
+
+}  // namespace
+
+Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options) {
+  report(options.progress, 0.0, "reading NIfTI header");
+  Header h = read_header(path, options);
+  if (h.pair_data) note_read(options, h.pair_data->path());
+  check_sizes(h.raw, h.header->path().string(), h.data(), h.nim->iname_offset);
+  report(options.progress, 0.1, "reading NIfTI samples");
+  Volume v = read_samples(h.data(), path.string(), h.nim->iname_offset, h.pick, h.volumes, h.type, h.swap, h.slope,
+                          h.inter, h.dims, h.affine, options.non_finite, std::move(h.warnings), options.progress);
+  v.series_description = description_of(*h.nim);
   report(options.progress, 1.0, "done");
   return v;
+}
+
+SeriesInfo describe_nifti(const std::filesystem::path& path, const LoadOptions& options) {
+  Header h = read_header(path, options);
+  SeriesInfo s;
+  s.dims = h.dims;
+  s.affine = h.affine;
+  s.spacing = {length(h.affine.column(0)), length(h.affine.column(1)), length(h.affine.column(2))};
+  s.description = description_of(*h.nim);
+  s.type = detail::header_sample_type(h.type, h.slope, h.inter);
+  s.warnings = std::move(h.warnings);
+  try {  // an uncompressed file too short for its samples (a stat, no read)
+    check_sizes(h.raw, h.header->path().string(), h.data(), h.nim->iname_offset);
+  } catch (const IoError& e) {
+    s.problems.push_back(e.what());
+  }
+  return s;
 }
 
 namespace {

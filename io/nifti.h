@@ -23,6 +23,10 @@
 namespace isocast {
 
 Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options);
+// The header only (dims, sample type, affine, description, warnings): no
+// sample is read. The type is the header's (detail::header_sample_type); an
+// uncompressed file too short for its samples gets a problem.
+SeriesInfo describe_nifti(const std::filesystem::path& path, const LoadOptions& options);
 
 // .nii or .nii.gz; int16 samples as DT_INT16, float32 as DT_FLOAT32. The
 // sform (code 1, scanner) holds the exact affine; the qform (code 1) is

@@ -495,28 +495,60 @@ std::unique_ptr<unsigned char[]> select_volume(const unsigned char* all, const H
   return out;
 }
 
+// What the header says of the volume to load, no sample read: its sample
+// count over every axis, dims, affine and which axis is not spatial.
+struct Layout {
+  int bytes = 0;
+  std::int64_t total = 0;
+  Mat4 affine = Mat4::identity();
+  std::array<std::int64_t, 3> dims{1, 1, 1};
+  int skip = -1;
+};
+
+Layout layout_of(Header& h, const LoadOptions& options) {
+  require_fields(h);
+  Layout l;
+  l.bytes = h.encoding == Encoding::Ascii ? 8 : detail::scalar_size(h.type);
+  l.total = detail::checked_voxel_count(h.file, h.sizes, l.bytes);
+  l.affine = affine_of(h);
+  l.skip = non_spatial_axis(h);
+  for (int a = 0, n = 0; a < h.dimension; ++a)
+    if (a != l.skip) l.dims[n++] = h.sizes[a];
+  if (l.skip >= 0) {
+    if (options.volume_index < 0 || options.volume_index >= h.sizes[l.skip])
+      throw IoError(h.file, "volume index " + std::to_string(options.volume_index) +
+                                " out of range (file has " + std::to_string(h.sizes[l.skip]) + ")");
+    h.warnings.push_back("4D file with " + std::to_string(h.sizes[l.skip]) + " volumes: loaded volume " +
+                         std::to_string(options.volume_index));
+  }
+  return l;
+}
+
 }  // namespace
+
+SeriesInfo describe_nrrd(const std::filesystem::path& path, const LoadOptions& options) {
+  note_read(options, path);
+  Header h = parse_header(path, options.root);
+  const Layout l = layout_of(h, options);
+  SeriesInfo s;
+  s.dims = l.dims;
+  s.affine = l.affine;
+  s.spacing = {length(l.affine.column(0)), length(l.affine.column(1)), length(l.affine.column(2))};
+  s.description = h.content;
+  s.type = h.encoding == Encoding::Ascii ? SampleType::Float32 : detail::header_sample_type(h.type, 1.0, 0.0);
+  s.warnings = std::move(h.warnings);
+  return s;
+}
 
 Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options) {
   report(options.progress, 0.0, "reading NRRD header");
   note_read(options, path);
   Header h = parse_header(path, options.root);
-  require_fields(h);
-  const int bytes = h.encoding == Encoding::Ascii ? 8 : detail::scalar_size(h.type);
-  const std::int64_t total = detail::checked_voxel_count(h.file, h.sizes, bytes);
-  const Mat4 affine = affine_of(h);
-
-  std::array<std::int64_t, 3> dims{1, 1, 1};
-  const int skip = non_spatial_axis(h);
-  for (int a = 0, n = 0; a < h.dimension; ++a)
-    if (a != skip) dims[n++] = h.sizes[a];
-  if (skip >= 0) {
-    if (options.volume_index < 0 || options.volume_index >= h.sizes[skip])
-      throw IoError(h.file, "volume index " + std::to_string(options.volume_index) +
-                                " out of range (file has " + std::to_string(h.sizes[skip]) + ")");
-    h.warnings.push_back("4D file with " + std::to_string(h.sizes[skip]) + " volumes: loaded volume " +
-                         std::to_string(options.volume_index));
-  }
+  const Layout l = layout_of(h, options);
+  const int bytes = l.bytes, skip = l.skip;
+  const std::int64_t total = l.total;
+  const Mat4& affine = l.affine;
+  const std::array<std::int64_t, 3>& dims = l.dims;
   const Scalar type = h.encoding == Encoding::Ascii ? Scalar::F64 : h.type;
   const bool swap = h.encoding != Encoding::Ascii && bytes > 1 &&
                     (h.endian == "little") != detail::host_is_little_endian();

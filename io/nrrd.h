@@ -23,6 +23,9 @@ namespace isocast {
 enum class NrrdEncoding { Raw, Gzip };
 
 Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options);
+// The header only (dims, sample type from "type", affine, content as the
+// description, warnings): no data file is opened.
+SeriesInfo describe_nrrd(const std::filesystem::path& path, const LoadOptions& options);
 
 // Writes an attached .nrrd in LPS ("space: left-posterior-superior"), int16
 // or float32 samples in the host's byte order. Atomic: a temporary file in

@@ -6,7 +6,9 @@
 #include <limits>
 #include <sstream>
 
+#include "io/load.h"
 #include "io/nifti.h"
+#include "io/nrrd.h"
 #include "tests/common/testing.h"
 #include "tests/io/io_test_util.h"
 
@@ -408,6 +410,46 @@ TEST(NiftiBad, TruncatedNii) {
   std::string b = read_file(p);
   write_file(p, b.substr(0, b.size() - 10));
   expect_error(p, "truncated");
+}
+
+// describe() (isocast info, the service's series list) reads headers only:
+// a file whose samples were cut short is described with its dims, type,
+// affine and description, and a NIfTI file whose size is short of its
+// samples gets that as a problem; loading it fails naming the file.
+TEST(Describe, ReadsTheHeaderOnlyOfATruncatedFile) {
+  const auto dir = testing::scratch_dir("describe_header_only");
+  Volume v = int16_phantom(oblique_affine());
+  v.series_description = "cut short";
+  save_nifti(v, dir / "t.nii");
+  save_nrrd(v, dir / "t.nrrd", NrrdEncoding::Raw);
+  Volume f = float_phantom(oblique_affine());
+  save_nifti(f, dir / "f.nii");
+  for (const char* name : {"t.nii", "t.nrrd", "f.nii"}) {
+    const std::string b = read_file(dir / name);
+    write_file(dir / name, b.substr(0, b.size() - 300));  // the header and some samples
+    const std::vector<SeriesInfo> d = describe(dir / name);
+    ASSERT_EQ(d.size(), 1u) << name;
+    EXPECT_EQ(d[0].dims, v.dims) << name;
+    for (int n = 0; n < 16; ++n) EXPECT_NEAR(d[0].affine.m[n], v.affine.m[n], 1e-6) << name;
+    EXPECT_EQ(d[0].type, name[0] == 'f' ? SampleType::Float32 : SampleType::Int16) << name;
+    const bool nifti = std::string(name).ends_with(".nii");
+    if (nifti) {
+      ASSERT_EQ(d[0].problems.size(), 1u) << name;
+      EXPECT_NE(d[0].problems[0].find("truncated"), std::string::npos) << d[0].problems[0];
+    }
+    if (name[0] == 't') {
+      EXPECT_EQ(d[0].description, "cut short") << name;
+    }
+    const std::string msg = load_error(dir / name, {});
+    EXPECT_NE(msg.find(name), std::string::npos) << msg;
+    EXPECT_NE(msg.find(nifti ? "truncated" : "size mismatch"), std::string::npos) << msg;
+  }
+  // An intact file has no problem.
+  save_nifti(v, dir / "t.nii");
+  const std::vector<SeriesInfo> intact = describe(dir / "t.nii");
+  ASSERT_EQ(intact.size(), 1u);
+  EXPECT_TRUE(intact[0].problems.empty());
+  EXPECT_EQ(intact[0].type, SampleType::Int16);
 }
 
 TEST(NiftiBad, TruncatedNiiGz) {

@@ -279,9 +279,9 @@ TEST(LoadPool, ServiceReportsTheBudgetAndUnloadsPastIt) {
   for (int n = 0; n < 3; ++n)
     save_volume(cube(64, static_cast<std::int16_t>(n)), data / ("v" + std::to_string(n) + ".nii"));
   std::unique_ptr<server::Server> s(start_data_server(data, [](server::ServerConfig& c) {
-    apply_config_json(R"({"volume_cache_mb": 2})", &c, "test.json");
+    apply_config_json(R"({"volume_cache_mb": 1})", &c, "test.json");
   }));
-  const std::int64_t one = 64 * 64 * 64 * 4;
+  const std::int64_t one = 64 * 64 * 64 * 2;  // int16 samples, held once: two fit in 1 MB
   std::vector<std::string> ids;
   for (int n = 0; n < 3; ++n) {
     auto r = post_json(*make_client(s->port()), "/v1/volumes", {{"path", "v" + std::to_string(n) + ".nii"}});
@@ -290,7 +290,7 @@ TEST(LoadPool, ServiceReportsTheBudgetAndUnloadsPastIt) {
     ASSERT_EQ(wait_loaded(s->port(), ids.back(), 20).value("status", ""), "ready") << ids.back();
   }
   const json m = metrics(s->port());
-  EXPECT_EQ(counter(m, "volumes", "budget_bytes"), 2 << 20);
+  EXPECT_EQ(counter(m, "volumes", "budget_bytes"), 1 << 20);
   EXPECT_EQ(counter(m, "volumes", "bytes"), 2 * one) << m.dump();
   EXPECT_EQ(counter(m, "volumes", "ready"), 2);
   const json by_id = m["volumes"]["bytes_by_id"];
