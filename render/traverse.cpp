@@ -63,11 +63,12 @@ struct SignState {
 };
 
 // The trilinear sampler: a cell's eight corners as polynomial coefficients,
-// evaluated without a call per sample.
+// evaluated without a call per sample; T the grid's sample type.
+template <class T>
 class TrilinearSampler {
  public:
   using Cell = CellPoly;
-  TrilinearSampler(const Grid& grid, double iso) : grid_(grid), iso_(iso) {
+  TrilinearSampler(const Grid& grid, double iso) : grid_(grid), v_(grid.samples<T>()), iso_(iso) {
     // Corner offsets; a one-sample axis repeats its sample (clamp to edge).
     off_[0] = grid.nx > 1 ? 1 : 0;
     off_[1] = grid.ny > 1 ? grid.nx : 0;
@@ -75,15 +76,15 @@ class TrilinearSampler {
   }
   // The cell's eight corners: 000, 100, 010, 110, 001, 101, 011, 111 (i fastest).
   void corners(const int c[3], float cv[8]) const {
-    const float* v = grid_.v.data() + grid_.index(c[0], c[1], c[2]);
-    cv[0] = v[0];
-    cv[1] = v[off_[0]];
-    cv[2] = v[off_[1]];
-    cv[3] = v[off_[0] + off_[1]];
-    cv[4] = v[off_[2]];
-    cv[5] = v[off_[0] + off_[2]];
-    cv[6] = v[off_[1] + off_[2]];
-    cv[7] = v[off_[0] + off_[1] + off_[2]];
+    const T* v = v_ + grid_.index(c[0], c[1], c[2]);
+    cv[0] = static_cast<float>(v[0]);
+    cv[1] = static_cast<float>(v[off_[0]]);
+    cv[2] = static_cast<float>(v[off_[1]]);
+    cv[3] = static_cast<float>(v[off_[0] + off_[1]]);
+    cv[4] = static_cast<float>(v[off_[2]]);
+    cv[5] = static_cast<float>(v[off_[0] + off_[2]]);
+    cv[6] = static_cast<float>(v[off_[1] + off_[2]]);
+    cv[7] = static_cast<float>(v[off_[0] + off_[1] + off_[2]]);
   }
   CellPoly load(const int c[3]) const {
     float cv[8];
@@ -141,6 +142,7 @@ class TrilinearSampler {
 
  private:
   const Grid& grid_;
+  const T* v_;
   double iso_;
   std::int64_t off_[3];
 };
@@ -592,7 +594,8 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
 // Fixed-step sampling (super-resolution volume rendering, section 4.3):
 // samples every step_voxels of index-space length, no empty-space
 // skipping, the crossing linearly interpolated between the last two samples.
-bool fixed_step(const Grid& grid, const TraversalOptions& opt, const IndexRay& r, float iso,
+template <class T>
+bool fixed_step(const Grid& grid, const T* samples, const TraversalOptions& opt, const IndexRay& r, float iso,
                 double t_start, double t_end, Hit* hit, RayCounters* counters) {
   const double blen = std::sqrt(r.b[0] * r.b[0] + r.b[1] * r.b[1] + r.b[2] * r.b[2]);
   const double dt = opt.step_voxels / blen;
@@ -606,7 +609,9 @@ bool fixed_step(const Grid& grid, const TraversalOptions& opt, const IndexRay& r
       f[ax] = std::clamp(p - c[ax], 0.0, 1.0);
       c1[ax] = std::min(c[ax] + 1, (ax == 0 ? grid.nx : ax == 1 ? grid.ny : grid.nz) - 1);
     }
-    auto v = [&](int i, int j, int k) -> double { return grid.at(i ? c1[0] : c[0], j ? c1[1] : c[1], k ? c1[2] : c[2]); };
+    auto v = [&](int i, int j, int k) -> double {
+      return static_cast<float>(samples[grid.index(i ? c1[0] : c[0], j ? c1[1] : c[1], k ? c1[2] : c[2])]);
+    };
     const double x0 = v(0, 0, 0) + f[0] * (v(1, 0, 0) - v(0, 0, 0));
     const double x1 = v(0, 1, 0) + f[0] * (v(1, 1, 0) - v(0, 1, 0));
     const double x2 = v(0, 0, 1) + f[0] * (v(1, 0, 1) - v(0, 0, 1));
@@ -808,13 +813,16 @@ bool Traverser::walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters,
   double lo, hi;
   if (!clip_to_box(r, n, std::max(t0, 0.0), t1, &lo, &hi)) return false;
   if (options_.method == Method::FixedStep)
-    return fixed_step(grid_, options_, r, iso, lo, hi, hit, counters);
+    return grid_.visit([&](const auto* s) { return fixed_step(grid_, s, options_, r, iso, lo, hi, hit, counters); });
   if (field_) {
     const FieldSampler sampler(*field_, iso);
     return Walk<FieldSampler>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
   }
-  const TrilinearSampler sampler(grid_, iso);
-  return Walk<TrilinearSampler>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
+  return grid_.visit([&](const auto* samples) {
+    using T = std::remove_cv_t<std::remove_pointer_t<decltype(samples)>>;
+    const TrilinearSampler<T> sampler(grid_, iso);
+    return Walk<TrilinearSampler<T>>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
+  });
 }
 
 bool Traverser::first_hit(const Ray& ray, float iso, const RangeSkip& range, const Shell* cells, Hit* hit,

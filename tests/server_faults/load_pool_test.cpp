@@ -208,7 +208,7 @@ LoadState state_in_list(const VolumeStore& store, const std::string& id) {
 // within the budget after every load.
 TEST(LoadPool, ByteBudgetUnloadsTheLeastRecentlyUsedAndHeldGridsSurvive) {
   const std::uint64_t one = server::grid_bytes(Grid::from_volume(cube(32, 0)));
-  ASSERT_EQ(one, 32u * 32 * 32 * sizeof(float));
+  ASSERT_EQ(one, 32u * 32 * 32 * sizeof(std::int16_t));  // int16 samples, held once
   // Before the store: its loader threads call on_gone until it is destroyed.
   std::vector<std::string> released;
   std::mutex released_mutex;
@@ -248,8 +248,9 @@ TEST(LoadPool, ByteBudgetUnloadsTheLeastRecentlyUsedAndHeldGridsSurvive) {
   ASSERT_TRUE(released_count(1));
   EXPECT_EQ(state_in_list(store, "b"), LoadState::Unloaded);
   EXPECT_EQ(state_in_list(store, "a"), LoadState::Ready);
-  EXPECT_EQ(held->v.size(), 32u * 32 * 32);
-  EXPECT_TRUE(std::all_of(held->v.begin(), held->v.end(), [](float x) { return x == 2; }))
+  const std::vector<float> held_samples = held->to_float();
+  EXPECT_EQ(held_samples.size(), 32u * 32 * 32);
+  EXPECT_TRUE(std::all_of(held_samples.begin(), held_samples.end(), [](float x) { return x == 2; }))
       << "the held grid of an unloaded volume changed";
   // Next: a (found before c was loaded) goes, c stays.
   load("d", 4);
@@ -265,7 +266,7 @@ TEST(LoadPool, ByteBudgetUnloadsTheLeastRecentlyUsedAndHeldGridsSurvive) {
   ASSERT_TRUE(store.wait_loaded("b", 20));
   EXPECT_EQ(state_in_list(store, "b"), LoadState::Ready);
   EXPECT_EQ(state_in_list(store, "c"), LoadState::Unloaded);
-  EXPECT_EQ(snapshot_of(store, "b").grid->v[0], 2);
+  EXPECT_EQ(snapshot_of(store, "b").grid->at(0, 0, 0), 2);
   EXPECT_EQ(ready_bytes(), 2 * one);
 }
 
@@ -278,9 +279,9 @@ TEST(LoadPool, ServiceReportsTheBudgetAndUnloadsPastIt) {
   for (int n = 0; n < 3; ++n)
     save_volume(cube(64, static_cast<std::int16_t>(n)), data / ("v" + std::to_string(n) + ".nii"));
   std::unique_ptr<server::Server> s(start_data_server(data, [](server::ServerConfig& c) {
-    apply_config_json(R"({"volume_cache_mb": 2})", &c, "test.json");
+    apply_config_json(R"({"volume_cache_mb": 1})", &c, "test.json");
   }));
-  const std::int64_t one = 64 * 64 * 64 * 4;
+  const std::int64_t one = 64 * 64 * 64 * 2;  // int16 samples, held once: two fit in 1 MB
   std::vector<std::string> ids;
   for (int n = 0; n < 3; ++n) {
     auto r = post_json(*make_client(s->port()), "/v1/volumes", {{"path", "v" + std::to_string(n) + ".nii"}});
@@ -289,7 +290,7 @@ TEST(LoadPool, ServiceReportsTheBudgetAndUnloadsPastIt) {
     ASSERT_EQ(wait_loaded(s->port(), ids.back(), 20).value("status", ""), "ready") << ids.back();
   }
   const json m = metrics(s->port());
-  EXPECT_EQ(counter(m, "volumes", "budget_bytes"), 2 << 20);
+  EXPECT_EQ(counter(m, "volumes", "budget_bytes"), 1 << 20);
   EXPECT_EQ(counter(m, "volumes", "bytes"), 2 * one) << m.dump();
   EXPECT_EQ(counter(m, "volumes", "ready"), 2);
   const json by_id = m["volumes"]["bytes_by_id"];
