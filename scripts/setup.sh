@@ -84,7 +84,8 @@ LAUNCHER=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache -DCMAKE_C_COMPILER_LAUNCHER=ccach
 # Benchmarks only on request (--bench, --peers): the tests need none, so
 # CI's builds stay lean. Stated every time, so a build/ configured with
 # --bench once goes back to lean without it.
-BENCH=(-DISOCAST_BENCH=OFF -DISOCAST_PEERS=OFF)
+# (ISOCAST_PEERS is an option of bench/, so it is named only with the benchmarks.)
+BENCH=(-DISOCAST_BENCH=OFF)
 [ "$want_bench" -eq 1 ] && BENCH=(-DISOCAST_BENCH=ON -DISOCAST_PEERS=OFF)
 [ "$want_peers" -eq 1 ] && BENCH=(-DISOCAST_BENCH=ON -DISOCAST_PEERS=ON)
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release "${LAUNCHER[@]}" "${BENCH[@]}" >/dev/null
