@@ -598,7 +598,6 @@ bool GuardedServer::process_and_close_socket(socket_t sock) {
   ++total_;
   std::string peer, local;
   int peer_port = -1, local_port = -1;
-  Connection c(*this, sock);
   if (!socket_endpoints(sock, &peer, &peer_port, &local, &local_port)) {
     ::close(sock);
     return false;
@@ -619,7 +618,12 @@ bool GuardedServer::process_and_close_socket(socket_t sock) {
     log(e);
     return false;
   }
-  c.serve(peer, peer_port, local, local_port);
+  {
+    // Gone (its buffers freed) before the socket closes, so nothing of the
+    // connection is still held once its client has read the end.
+    Connection c(*this, sock);
+    c.serve(peer, peer_port, local, local_port);
+  }
   release(peer);
   ::shutdown(sock, SHUT_RDWR);
   ::close(sock);

@@ -9,7 +9,12 @@
 namespace isocast::server {
 namespace {
 
-thread_local std::string t_path_volume;
+// A pointer to the front's string, not a std::string: a thread_local with a
+// destructor registers a thread-exit handler, freed only as the detached
+// connection thread exits, after its client has its answer (fuzz_http's
+// leak check once caught a thread in between and reported the handler).
+thread_local const std::string* t_path_volume = nullptr;
+const std::string kNoVolume;
 
 // The volume id as GET /v1/volumes/{id} matches it (server.cpp's route).
 bool volume_id_char(char c) {
@@ -71,9 +76,9 @@ RouteRewrite rewrite_volume_route(const std::string& method, const std::string& 
   return r;
 }
 
-const std::string& path_volume() { return t_path_volume; }
-void set_path_volume(const std::string& volume) { t_path_volume = volume; }
+const std::string& path_volume() { return t_path_volume ? *t_path_volume : kNoVolume; }
+void set_path_volume(const std::string& volume) { t_path_volume = volume.empty() ? nullptr : &volume; }
 
-bool path_volume_allows(const std::string& volume) { return t_path_volume.empty() || t_path_volume == volume; }
+bool path_volume_allows(const std::string& volume) { return !t_path_volume || *t_path_volume == volume; }
 
 }  // namespace isocast::server

@@ -50,7 +50,8 @@ RouteRewrite rewrite_volume_route(const std::string& method, const std::string& 
 
 // The {vid} of the prefixed request this thread is handling ("" for the
 // unprefixed form or outside a handler). Set by the HTTP front around the
-// handler.
+// handler; the string given must outlive the handler (the front's own), and
+// "" clears it.
 const std::string& path_volume();
 void set_path_volume(const std::string& volume);
 
