@@ -87,6 +87,11 @@ std::string exchange(const std::uint8_t* data, std::size_t size) {
     answer.append(buf, static_cast<std::size_t>(n));
   }
   ::close(fd);
+  // Until the server has let the connection go (bounded: 2 s): its thread
+  // can still hold the connection's buffers after the answer's end reached
+  // us, which libFuzzer's leak check after this input would report.
+  for (int i = 0; i < 2000 && g_server->open_connections() > 0; ++i)
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
   return answer;
 }
 

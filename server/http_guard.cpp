@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cstring>
@@ -31,6 +32,9 @@ Clock::time_point after(double seconds) {
 thread_local bool t_over_capacity = false;
 // The socket whose request this thread is handling (connection_socket).
 thread_local int t_socket = -1;
+// Connection threads started and not yet ended: counted down as a thread's
+// last act, after its task (and every buffer of the connection) is gone.
+std::atomic<std::int64_t> g_connection_threads{0};
 
 // Once the server stops, reads and idle waits end within this.
 constexpr double kStopGraceS = 1.0;
@@ -172,14 +176,19 @@ class GuardedServer::ConnectionThreads final : public httplib::TaskQueue {
       if (running_ < max_) {
         ++running_;
         try {
+          ++g_connection_threads;
           std::thread([this, task]() mutable {
             (*task)();
             task.reset();
-            std::lock_guard done(mutex_);
-            if (--running_ == 0) idle_.notify_all();
+            {
+              std::lock_guard done(mutex_);
+              if (--running_ == 0) idle_.notify_all();
+            }
+            --g_connection_threads;
           }).detach();
           return;
         } catch (const std::system_error&) {  // no thread to be had: refuse
+          --g_connection_threads;
           --running_;
         }
       }
@@ -553,6 +562,7 @@ GuardCounters GuardedServer::counters() const {
     c.workers_busy = busy_;
   }
   c.connections_total = total_;
+  c.connection_threads = g_connection_threads.load();
   c.connections_refused = refused_;
   c.timeouts = timeouts_;
   c.refusals = refusals_;

@@ -71,6 +71,7 @@ struct GuardLimits {
 
 struct GuardCounters {
   std::int64_t connections_open = 0, connections_total = 0, connections_refused = 0;
+  std::int64_t connection_threads = 0;  // connection threads not yet ended (of every server in the process)
   std::int64_t timeouts = 0;   // 408: headers or body too slow
   std::int64_t refusals = 0;   // 400/413/415/431/501 answered here
   int workers_busy = 0;

@@ -324,6 +324,10 @@ std::vector<std::pair<std::string, std::string>> Server::api_routes() const {
 
 bool Server::running() const { return impl_->http.is_running(); }
 int Server::port() const { return impl_->bound_port; }
+std::int64_t Server::open_connections() const {
+  const GuardCounters c = impl_->http.counters();
+  return c.connections_open + c.connection_threads;
+}
 
 std::string Server::url() const {
   const std::string& host = impl_->config.bind;

@@ -3,6 +3,8 @@
 // renders are cached by content within a memory budget (server/README.md).
 #pragma once
 
+#include <cstdint>
+
 #include <memory>
 #include <string>
 #include <utility>
@@ -40,6 +42,9 @@ class Server {
   std::vector<std::pair<std::string, std::string>> api_routes() const;
   bool running() const;
   int port() const;
+  // Connections the HTTP front holds now, and connection threads not yet
+  // ended (a test's or harness's wait for quiet).
+  std::int64_t open_connections() const;
   // The viewer's address, e.g. "http://127.0.0.1:8080/".
   std::string url() const;
 
