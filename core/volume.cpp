@@ -51,8 +51,10 @@ void Volume::validate() const {
     throw std::invalid_argument("volume affine is singular");
 }
 
-Volume Volume::from_float(std::array<std::int64_t, 3> dims, std::vector<float> v,
-                          const Mat4& affine) {
+namespace {
+
+template <class T>
+Volume volume_of(std::array<std::int64_t, 3> dims, std::vector<T> v, const Mat4& affine) {
   Volume vol;
   vol.dims = dims;
   vol.samples = std::move(v);
@@ -61,14 +63,16 @@ Volume Volume::from_float(std::array<std::int64_t, 3> dims, std::vector<float> v
   return vol;
 }
 
+}  // namespace
+
+Volume Volume::from_float(std::array<std::int64_t, 3> dims, std::vector<float> v,
+                          const Mat4& affine) {
+  return volume_of(dims, std::move(v), affine);
+}
+
 Volume Volume::from_int16(std::array<std::int64_t, 3> dims, std::vector<std::int16_t> v,
                           const Mat4& affine) {
-  Volume vol;
-  vol.dims = dims;
-  vol.samples = std::move(v);
-  vol.affine = affine;
-  vol.validate();
-  return vol;
+  return volume_of(dims, std::move(v), affine);
 }
 
 bool fits_int16_exactly(const std::vector<float>& v) {
