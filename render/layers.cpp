@@ -313,8 +313,9 @@ void LayerRenderer::Impl::setup_ranges(std::shared_ptr<const RangeTree> shared,
   if (shared && !(shared->fits(grid) && shared->fits(*filter)))
     throw std::invalid_argument("range tree: built for another grid or filter");
   tree = shared ? std::move(shared) : std::make_shared<const RangeTree>(RangeTree::build(grid, *filter));
-  for (const Tissue& t : scene.tissues) ranges.emplace_back(*tree, shell_isos(t));
   const bool trilinear = filter->taps() == 2;  // the Traverser's specialised path
+  // Trilinear: with the cell masks of the kept bricks (the per-cell corner test, made once).
+  for (const Tissue& t : scene.tissues) ranges.emplace_back(*tree, shell_isos(t), trilinear ? &grid : nullptr);
   if (trilinear) cells.clear();
   const bool build = !trilinear && cells.empty();
   setup(std::move(cells), build);

@@ -5,6 +5,9 @@
 #include <stdexcept>
 #include <type_traits>
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -192,6 +195,8 @@ class Walk {
     range_ = &range;
     if (cells && fits(*cells)) shell_ = cells;
     corner_test_ = !shell_ && Sampler::kHasBounds;
+    // The corner test from the skip's cell masks, when made for this grid.
+    masked_ = corner_test_ && range.mask_grid() == &grid;
   }
 
   bool run(const IndexRay& r, double t0, double t1, Hit* hit);
@@ -213,6 +218,15 @@ class Walk {
   bool cell_kept(const int c[3], float cv[8], bool* read) const {
     if (shell_) return shell_->contains(c[0], c[1], c[2]);
     if constexpr (Sampler::kHasBounds) {
+      if (masked_) {
+        // Cells are >= 0: the cell's place in its brick from the low bits.
+        const unsigned bit = (static_cast<unsigned>(c[0]) & 3u) | (static_cast<unsigned>(c[1]) & 3u) << 2 |
+                             (static_cast<unsigned>(c[2]) & 3u) << 4;
+        if (!((mask_ >> bit) & 1)) return false;
+        sampler_.corners(c, cv);
+        *read = true;
+        return true;
+      }
       if (corner_test_) {
         sampler_.corners(c, cv);
         *read = true;
@@ -294,6 +308,8 @@ class Walk {
   const ShellSkip* skip_ = nullptr;
   const RangeSkip* range_ = nullptr;
   bool corner_test_ = false;
+  bool masked_ = false;
+  std::uint64_t mask_ = 0;  // masked_: the cell mask of the brick the walk is in
   const Sampler& sampler_;
   RayCounters* counters_;
   int n_[3], cells_[3];
@@ -527,11 +543,17 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
 
   for (;;) {
     // Skip empty space: whole macro-cells without shell cells.
-    if (new_brick && skipping() && macro_empty(c)) {
-      if (!(range_ ? skip_nodes(r, step, t_end, c, &t_in) : skip_macros(r, step, t_end, c, &t_in)))
-        return end_of_ray();
-      have_in = false;
-      for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
+    if (new_brick && skipping()) {
+      if (macro_empty(c)) {
+        if (!(range_ ? skip_nodes(r, step, t_end, c, &t_in) : skip_macros(r, step, t_end, c, &t_in)))
+          return end_of_ray();
+        have_in = false;
+        for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
+      }
+      if (masked_) {
+        mask_ = range_->cell_mask(range_->brick_index(static_cast<unsigned>(c[0]) >> 2, static_cast<unsigned>(c[1]) >> 2,
+                                                      static_cast<unsigned>(c[2]) >> 2));
+      }
     }
     // Exit of this cell: the nearest next cell face (DDA step).
     int axis = -1;
@@ -721,7 +743,7 @@ bool Traverser::first_hit(const Ray& ray, float iso, const Shell* shell, Hit* hi
   return first_hit(ray, iso, &skip, hit, counters, t0, t1);
 }
 
-RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos) : tree_(&tree) {
+RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos, const Grid* grid) : tree_(&tree) {
   for (float q : isos) {
     if (!std::isfinite(q)) throw std::invalid_argument("range skip: iso-value must be finite");
     keys_.push_back(std::nextafter(q, -std::numeric_limits<float>::infinity()));
@@ -799,6 +821,84 @@ RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos) : tr
     lo_[ax] = lo[ax] * RangeTree::kBrick;
     hi_[ax] = std::min((hi[ax] + 1) * RangeTree::kBrick, tree.cells(ax));
   }
+  if (grid && tree.fits(*grid)) build_masks(*grid);
+}
+
+namespace {
+
+// The cell mask of brick (bi, bj, bk): per cell, the trilinear walk's
+// corner test (TrilinearSampler::bounds, then RangeSkip::crosses) from the
+// brick's 5^3 samples, the min and max reduced separably over the corner
+// pairs along i, j, then k. NaN samples are ignored (the first pair's
+// accumulator starts at +-inf, so no partial bound is NaN), and min/max
+// that ignore NaN give the same values in any order, so each cell's bound
+// is the corner test's. Cells past the grid's last stay 0.
+template <class T>
+std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, int bi, int bj, int bk) {
+  constexpr int B = RangeTree::kBrick, S = B + 1;
+  constexpr float inf = std::numeric_limits<float>::infinity();
+  const int x0 = bi * B, y0 = bj * B, z0 = bk * B;
+  int xs[S], ys[S], zs[S];
+  for (int t = 0; t < S; ++t) {
+    xs[t] = std::min(x0 + t, g.nx - 1);
+    ys[t] = std::min(y0 + t, g.ny - 1);
+    zs[t] = std::min(z0 + t, g.nz - 1);
+  }
+  float lx[S][S][B], hx[S][S][B];  // [z][y][cell x]: pairs along i
+  for (int z = 0; z < S; ++z)
+    for (int y = 0; y < S; ++y) {
+      const T* row = v + g.index(0, ys[y], zs[z]);
+      float s[S];
+      for (int t = 0; t < S; ++t) s[t] = static_cast<float>(row[xs[t]]);
+      for (int x = 0; x < B; ++x) {
+        float l = s[x] < inf ? s[x] : inf, h = s[x] > -inf ? s[x] : -inf;
+        l = s[x + 1] < l ? s[x + 1] : l;
+        h = s[x + 1] > h ? s[x + 1] : h;
+        lx[z][y][x] = l;
+        hx[z][y][x] = h;
+      }
+    }
+  const int nx = std::min(B, g.nx - 1 - x0), ny = std::min(B, g.ny - 1 - y0), nz = std::min(B, g.nz - 1 - z0);
+  std::uint64_t mask = 0;
+  for (int z = 0; z < nz; ++z)
+    for (int y = 0; y < ny; ++y)
+      for (int x = 0; x < nx; ++x) {
+        const float l = std::min(std::min(lx[z][y][x], lx[z][y + 1][x]), std::min(lx[z + 1][y][x], lx[z + 1][y + 1][x]));
+        const float h = std::max(std::max(hx[z][y][x], hx[z][y + 1][x]), std::max(hx[z + 1][y][x], hx[z + 1][y + 1][x]));
+        if (skip.crosses(l, h)) mask |= std::uint64_t{1} << (x + B * (y + B * z));
+      }
+  return mask;
+}
+
+}  // namespace
+
+// The cell masks of the kept bricks, one slab of bricks per task.
+void RangeSkip::build_masks(const Grid& grid) {
+  static_assert(RangeTree::kBrick == 4, "a cell mask is the 64 cells of a 4^3 brick");
+  const std::size_t bricks = skip_level_.size();
+  block_rank_.assign((bricks + 63) / 64, 0);
+  rank_.assign(bricks, 0);
+  std::size_t kept = 0;
+  for (std::size_t b = 0; b < bricks; ++b) {
+    if ((b & 63) == 0) block_rank_[b >> 6] = static_cast<std::uint32_t>(kept);
+    rank_[b] = static_cast<std::uint8_t>(kept - block_rank_[b >> 6]);
+    kept += skip_level_[b] == kKept;
+  }
+  masks_.assign(kept, 0);
+  mask_grid_ = &grid;
+  if (kept == 0) return;
+  const int bz = tree_->nodes(0, 2);
+  tbb::parallel_for(tbb::blocked_range<int>(0, bz), [&](const tbb::blocked_range<int>& r) {
+    grid.visit([&](const auto* v) {
+      for (int k = r.begin(); k != r.end(); ++k)
+        for (int j = 0; j < static_cast<int>(by_); ++j)
+          for (int i = 0; i < static_cast<int>(bx_); ++i) {
+            const std::size_t b = brick_index(i, j, k);
+            if (skip_level_[b] != kKept) continue;
+            masks_[block_rank_[b >> 6] + rank_[b]] = brick_cell_mask(grid, v, *this, i, j, k);
+          }
+    });
+  });
 }
 
 // The walk for one ray: clip to the box, then fixed-step or the DDA with

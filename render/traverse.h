@@ -102,11 +102,19 @@ class ShellSkip {
 // index-space box of the bricks that may. The iso-values are widened to the
 // two floats adjacent to each, as Shell::build_inclusive does, so a brick
 // or cell is kept when some widened value lies strictly inside its bound.
+//
+// With a grid (the tree's, the traverser's), also a 64-bit cell mask per
+// kept brick (its 4^3 cells, bit i + 4 j + 16 k of the brick): the cells
+// whose eight corners' range (NaN corners ignored) holds a widened
+// iso-value, the trilinear walk's per-cell corner test made once per iso
+// change and kept brick, so the walk tests one bit instead of reading eight
+// corners; the same cells, so the same hits. Masks are kept only for kept
+// bricks (8 bytes each, plus about one byte per brick for their rank).
 class RangeSkip {
  public:
   // Throws std::invalid_argument for a non-finite iso-value. Keeps a
-  // reference to tree.
-  RangeSkip(const RangeTree& tree, const std::vector<float>& isos);
+  // reference to tree (and to grid, when given: it must outlive the skip).
+  RangeSkip(const RangeTree& tree, const std::vector<float>& isos, const Grid* grid = nullptr);
   const RangeTree& tree() const { return *tree_; }
   bool empty() const { return empty_; }
   const double* lo() const { return lo_; }
@@ -138,6 +146,14 @@ class RangeSkip {
     return static_cast<std::size_t>(i) + bx_ * (static_cast<std::size_t>(j) + by_ * static_cast<std::size_t>(k));
   }
   std::uint8_t skip_level_at(std::size_t brick) const { return skip_level_[brick]; }
+  // The grid the cell masks were made from (null: no masks).
+  const Grid* mask_grid() const { return mask_grid_; }
+  // The cell mask of a kept brick (skip_level_at(brick) == kKept, masks made).
+  std::uint64_t cell_mask(std::size_t brick) const { return masks_[block_rank_[brick >> 6] + rank_[brick]]; }
+  // Bytes of the cell masks and their rank index.
+  std::size_t mask_bytes() const {
+    return masks_.size() * sizeof(std::uint64_t) + rank_.size() + block_rank_.size() * sizeof(std::uint32_t);
+  }
 
  private:
   const RangeTree* tree_;
@@ -150,6 +166,13 @@ class RangeSkip {
   };
   std::vector<LevelIndex> index_;
   std::vector<std::uint8_t> flat_;  // occ_ concatenated, level by level
+  void build_masks(const Grid& grid);
+  const Grid* mask_grid_ = nullptr;
+  // A kept brick's mask: masks_[block_rank_[b / 64] + rank_[b]], the kept
+  // bricks before its block of 64 and before it in that block.
+  std::vector<std::uint32_t> block_rank_;
+  std::vector<std::uint8_t> rank_;
+  std::vector<std::uint64_t> masks_;  // per kept brick, in brick order
   bool empty_ = true;
   double lo_[3] = {0, 0, 0}, hi_[3] = {0, 0, 0};
 };

@@ -213,19 +213,26 @@ TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
           const Shell shell = Shell::build_inclusive(g, *filter, {iso});
           const ShellSkip shell_skip(shell);
           const RangeSkip range(tree, {iso});
+          const RangeSkip masked(tree, {iso}, &g);  // with the kept bricks' cell masks
           int hits = 0;
           for (const Ray& ray : rays) {
-            Hit brute, by_shell, by_tree, by_tree_cells;
-            RayCounters cb, cs1, ct, cc;
+            Hit brute, by_shell, by_tree, by_tree_cells, by_mask;
+            RayCounters cb, cs1, ct, cc, cm;
             const bool hb = tr.first_hit(ray, iso, nullptr, &brute, &cb);
             const bool hs = tr.first_hit(ray, iso, &shell_skip, &by_shell, &cs1);
             const bool ht = tr.first_hit(ray, iso, range, nullptr, &by_tree, &ct);
             const bool hc = tr.first_hit(ray, iso, range, &shell, &by_tree_cells, &cc);
+            const bool hm = tr.first_hit(ray, iso, masked, nullptr, &by_mask, &cm);
             ASSERT_EQ(hb, ht) << spec.name << " iso " << iso;
             ASSERT_EQ(hs, ht) << spec.name << " iso " << iso;
             ASSERT_EQ(hs, hc) << spec.name << " iso " << iso;
+            ASSERT_EQ(hb, hm) << spec.name << " iso " << iso;
+            // The masks are the corner test made once: the same walk, bit for bit.
+            EXPECT_EQ(cm.samples, ct.samples) << spec.name << " iso " << iso;
+            EXPECT_EQ(cm.cells_visited, ct.cells_visited) << spec.name << " iso " << iso;
             if (!hb) continue;
             ++hits;
+            EXPECT_EQ(std::memcmp(&by_mask.t, &by_tree.t, sizeof(double)), 0) << spec.name << " iso " << iso;
             EXPECT_NEAR(by_tree.t, brute.t, 3e-4) << spec.name << " iso " << iso;
             EXPECT_NEAR(by_tree.t, by_shell.t, 3e-4) << spec.name << " iso " << iso;
             EXPECT_NEAR(by_tree_cells.t, by_shell.t, 3e-4) << spec.name << " iso " << iso;
@@ -243,7 +250,8 @@ TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
 // test keeps the cells the shell keeps: with two skips for different
 // iso-values used ray by ray in turn, every hit and every counter equals
 // the shell path's, bit for bit (edge bricks of a grid not a multiple of
-// 4, NaN samples).
+// 4, NaN samples); so do the walks with the skips' cell masks, and each
+// kept brick's mask holds exactly the shell's cells of that brick.
 TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
   const Grid n = noise(23, 14, 18, 31);
   std::vector<float> v = n.to_float();
@@ -253,11 +261,32 @@ TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
     const auto filter = make_filter("trilinear");
     const RangeTree tree = RangeTree::build(grid, *filter);
     const std::vector<std::vector<float>> iso_sets = {{0.3f}, {-0.2f, 0.5f}};
-    std::vector<RangeSkip> skips;
+    std::vector<RangeSkip> skips, masked;
     std::vector<Shell> shells;
     for (const auto& isos : iso_sets) {
       skips.emplace_back(tree, isos);
+      masked.emplace_back(tree, isos, &grid);
       shells.push_back(Shell::build_inclusive(grid, *filter, isos));
+    }
+    // Each kept brick's cell mask holds exactly the shell's cells of that brick.
+    for (std::size_t s = 0; s < masked.size(); ++s) {
+      ASSERT_EQ(masked[s].mask_grid(), &grid);
+      EXPECT_EQ(skips[s].mask_grid(), nullptr);
+      int kept_cells = 0;
+      for (int k = 0; k < tree.nodes(0, 2); ++k)
+        for (int j = 0; j < tree.nodes(0, 1); ++j)
+          for (int i = 0; i < tree.nodes(0, 0); ++i) {
+            if (masked[s].skip_level(i, j, k) != RangeSkip::kKept) continue;
+            const std::uint64_t mask = masked[s].cell_mask(masked[s].brick_index(i, j, k));
+            for (int bit = 0; bit < 64; ++bit) {
+              const int c[3] = {4 * i + bit % 4, 4 * j + bit / 4 % 4, 4 * k + bit / 16};
+              const bool inside = c[0] < grid.nx - 1 && c[1] < grid.ny - 1 && c[2] < grid.nz - 1;
+              const bool want = inside && shells[s].contains(c[0], c[1], c[2]);
+              ASSERT_EQ((mask >> bit) & 1, want ? 1u : 0u) << "brick " << i << " " << j << " " << k << " bit " << bit;
+              kept_cells += want;
+            }
+          }
+      EXPECT_EQ(kept_cells, shells[s].stats().cells_in_shell);
     }
     for (const RangeSkip& skip : skips)
       for (int k = 0; k < tree.nodes(0, 2); ++k)
@@ -276,16 +305,22 @@ TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
     for (const Ray& ray : rays_through(grid, 800, 3))
       for (std::size_t s = 0; s < skips.size(); ++s)
         for (float iso : iso_sets[s]) {
-          Hit a, b;
-          RayCounters ca, cb;
+          Hit a, b, m;
+          RayCounters ca, cb, cm;
           const bool ha = tr.first_hit(ray, iso, skips[s], nullptr, &a, &ca);
           const bool hb = tr.first_hit(ray, iso, skips[s], &shells[s], &b, &cb);
+          const bool hm = tr.first_hit(ray, iso, masked[s], nullptr, &m, &cm);
           ASSERT_EQ(ha, hb);
+          ASSERT_EQ(ha, hm);
           EXPECT_EQ(ca.cells_visited, cb.cells_visited);
           EXPECT_EQ(ca.samples, cb.samples);
+          EXPECT_EQ(cm.cells_visited, cb.cells_visited);
+          EXPECT_EQ(cm.samples, cb.samples);
+          EXPECT_EQ(cm.cells_skipped, cb.cells_skipped);
           if (!ha) continue;
           ++hits;
           EXPECT_EQ(std::memcmp(&a.t, &b.t, sizeof(double)), 0) << a.t << " vs " << b.t;
+          EXPECT_EQ(std::memcmp(&m.t, &b.t, sizeof(double)), 0) << m.t << " vs " << b.t;
         }
     EXPECT_GT(hits, 200);
   }
