@@ -538,7 +538,9 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
   // The empty-space test is needed only where the ray enters a brick
   // (macro-cell): at the start and after a step across a brick face.
-  const int unit = range_ ? RangeTree::kBrick : Shell::kMacro;
+  // Both powers of two, and the face index below is >= 0: a mask, no division.
+  static_assert((RangeTree::kBrick & (RangeTree::kBrick - 1)) == 0 && (Shell::kMacro & (Shell::kMacro - 1)) == 0);
+  const unsigned unit_mask = (range_ ? RangeTree::kBrick : Shell::kMacro) - 1u;
   bool new_brick = true;
 
   for (;;) {
@@ -608,7 +610,7 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
     // DDA step into the neighbouring cell.
     c[axis] += step[axis];
     t_face[axis] = face_at(axis);
-    new_brick = (step[axis] > 0 ? c[axis] : c[axis] + 1) % unit == 0;
+    new_brick = (static_cast<unsigned>(step[axis] > 0 ? c[axis] : c[axis] + 1) & unit_mask) == 0;
     t_in = t_out;
   }
 }
