@@ -257,11 +257,15 @@ class Walk {
   // Exact mode: the extrema of the cubic along the ray inside (t_in, t_out).
   int extrema(const CellPoly& p, const IndexRay& r, const int c[3], double t_in, double t_out,
               double out[2]) const;
+  // The range tree's brick holding cell c (cells are >= 0: shifts, not
+  // signed divisions).
+  std::size_t brick_of(const int c[3]) const {
+    static_assert(RangeTree::kBrick == 4);
+    return range_->brick_index(static_cast<unsigned>(c[0]) >> 2, static_cast<unsigned>(c[1]) >> 2,
+                               static_cast<unsigned>(c[2]) >> 2);
+  }
   bool macro_empty(const int c[3]) const {
-    if (range_) {
-      constexpr int B = RangeTree::kBrick;
-      return range_->skip_level(c[0] / B, c[1] / B, c[2] / B) != RangeSkip::kKept;
-    }
+    if (range_) return range_->skip_level_at(brick_of(c)) != RangeSkip::kKept;
     constexpr int K = Shell::kMacro;
     return !shell_->macro_occupied(c[0] / K, c[1] / K, c[2] / K);
   }
@@ -553,8 +557,7 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
         for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
       }
       if (masked_) {
-        mask_ = range_->cell_mask(range_->brick_index(static_cast<unsigned>(c[0]) >> 2, static_cast<unsigned>(c[1]) >> 2,
-                                                      static_cast<unsigned>(c[2]) >> 2));
+        mask_ = range_->cell_mask(brick_of(c));
       }
     }
     // Exit of this cell: the nearest next cell face (DDA step).
