@@ -1,12 +1,11 @@
 #include "render/traverse.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
 #include <stdexcept>
 #include <type_traits>
 
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -557,7 +556,9 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
         for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
       }
       if (masked_) {
-        mask_ = range_->cell_mask(brick_of(c));
+        mask_ = range_->cell_mask(brick_of(c), static_cast<int>(static_cast<unsigned>(c[0]) >> 2),
+                                  static_cast<int>(static_cast<unsigned>(c[1]) >> 2),
+                                  static_cast<int>(static_cast<unsigned>(c[2]) >> 2));
       }
     }
     // Exit of this cell: the nearest next cell face (DDA step).
@@ -877,33 +878,30 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
 
 }  // namespace
 
-// The cell masks of the kept bricks, one slab of bricks per task.
+// The kept bits, their ranks and the unmade slots of the kept bricks' cell
+// masks (made by cell_mask on first use).
 void RangeSkip::build_masks(const Grid& grid) {
   static_assert(RangeTree::kBrick == 4, "a cell mask is the 64 cells of a 4^3 brick");
   const std::size_t bricks = skip_level_.size();
-  block_rank_.assign((bricks + 63) / 64, 0);
-  rank_.assign(bricks, 0);
+  kept_bits_.assign((bricks + 63) / 64, 0);
+  block_rank_.assign(kept_bits_.size(), 0);
   std::size_t kept = 0;
-  for (std::size_t b = 0; b < bricks; ++b) {
-    if ((b & 63) == 0) block_rank_[b >> 6] = static_cast<std::uint32_t>(kept);
-    rank_[b] = static_cast<std::uint8_t>(kept - block_rank_[b >> 6]);
-    kept += skip_level_[b] == kKept;
+  for (std::size_t w = 0; w < kept_bits_.size(); ++w) {
+    block_rank_[w] = static_cast<std::uint32_t>(kept);
+    std::uint64_t bits = 0;
+    const std::size_t end = std::min(bricks, 64 * w + 64);
+    for (std::size_t b = 64 * w; b < end; ++b) bits |= static_cast<std::uint64_t>(skip_level_[b] == kKept) << (b & 63);
+    kept_bits_[w] = bits;
+    kept += static_cast<std::size_t>(std::popcount(bits));
   }
-  masks_.assign(kept, 0);
+  kept_ = kept;
+  masks_ = std::make_unique<std::atomic<std::uint64_t>[]>(kept);
+  for (std::size_t i = 0; i < kept; ++i) masks_[i].store(kUnmade, std::memory_order_relaxed);
   mask_grid_ = &grid;
-  if (kept == 0) return;
-  const int bz = tree_->nodes(0, 2);
-  tbb::parallel_for(tbb::blocked_range<int>(0, bz), [&](const tbb::blocked_range<int>& r) {
-    grid.visit([&](const auto* v) {
-      for (int k = r.begin(); k != r.end(); ++k)
-        for (int j = 0; j < static_cast<int>(by_); ++j)
-          for (int i = 0; i < static_cast<int>(bx_); ++i) {
-            const std::size_t b = brick_index(i, j, k);
-            if (skip_level_[b] != kKept) continue;
-            masks_[block_rank_[b >> 6] + rank_[b]] = brick_cell_mask(grid, v, *this, i, j, k);
-          }
-    });
-  });
+}
+
+std::uint64_t RangeSkip::make_mask(int bi, int bj, int bk) const {
+  return mask_grid_->visit([&](const auto* v) { return brick_cell_mask(*mask_grid_, v, *this, bi, bj, bk); });
 }
 
 // The walk for one ray: clip to the box, then fixed-step or the DDA with

@@ -15,9 +15,11 @@
 // touches iso without crossing gives no hit (CONVENTIONS.md).
 #pragma once
 
+#include <atomic>
 #include <cstddef>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <vector>
 
 #include "core/geometry.h"
@@ -106,10 +108,14 @@ class ShellSkip {
 // With a grid (the tree's, the traverser's), also a 64-bit cell mask per
 // kept brick (its 4^3 cells, bit i + 4 j + 16 k of the brick): the cells
 // whose eight corners' range (NaN corners ignored) holds a widened
-// iso-value, the trilinear walk's per-cell corner test made once per iso
-// change and kept brick, so the walk tests one bit instead of reading eight
-// corners; the same cells, so the same hits. Masks are kept only for kept
-// bricks (8 bytes each, plus about one byte per brick for their rank).
+// iso-value, the trilinear walk's per-cell corner test made once per kept
+// brick, so the walk tests one bit instead of reading eight corners; the
+// same cells, so the same hits. A mask is made the first time a ray enters
+// its brick (most kept bricks lie behind the surface and are never
+// entered; making them all up front cost more than the frame saves) and
+// kept in an atomic slot, so threads share it and every frame is the same
+// whichever thread made it. Memory: 8 bytes per kept brick, and a kept bit
+// per brick with a count per 64 bricks for the slot's rank.
 class RangeSkip {
  public:
   // Throws std::invalid_argument for a non-finite iso-value. Keeps a
@@ -146,13 +152,25 @@ class RangeSkip {
     return static_cast<std::size_t>(i) + bx_ * (static_cast<std::size_t>(j) + by_ * static_cast<std::size_t>(k));
   }
   std::uint8_t skip_level_at(std::size_t brick) const { return skip_level_[brick]; }
-  // The grid the cell masks were made from (null: no masks).
+  // The grid the cell masks are made from (null: no masks).
   const Grid* mask_grid() const { return mask_grid_; }
-  // The cell mask of a kept brick (skip_level_at(brick) == kKept, masks made).
-  std::uint64_t cell_mask(std::size_t brick) const { return masks_[block_rank_[brick >> 6] + rank_[brick]]; }
+  // The cell mask of kept brick (bi, bj, bk) = brick_index(bi, bj, bk)
+  // (skip_level_at(brick) == kKept, mask_grid() not null), made on first use.
+  std::uint64_t cell_mask(std::size_t brick, int bi, int bj, int bk) const {
+    std::atomic<std::uint64_t>& slot = masks_[mask_slot(brick)];
+    std::uint64_t m = slot.load(std::memory_order_relaxed);
+    // kUnmade is also the mask of a brick with all 64 cells kept: that one
+    // is made again at each use (the same value), which is rare and correct.
+    if (m == kUnmade) {
+      m = make_mask(bi, bj, bk);
+      slot.store(m, std::memory_order_relaxed);
+    }
+    return m;
+  }
   // Bytes of the cell masks and their rank index.
   std::size_t mask_bytes() const {
-    return masks_.size() * sizeof(std::uint64_t) + rank_.size() + block_rank_.size() * sizeof(std::uint32_t);
+    return kept_ * sizeof(std::uint64_t) + kept_bits_.size() * sizeof(std::uint64_t) +
+           block_rank_.size() * sizeof(std::uint32_t);
   }
 
  private:
@@ -167,12 +185,23 @@ class RangeSkip {
   std::vector<LevelIndex> index_;
   std::vector<std::uint8_t> flat_;  // occ_ concatenated, level by level
   void build_masks(const Grid& grid);
+  std::uint64_t make_mask(int bi, int bj, int bk) const;
+  // The slot of a kept brick: kept bricks before its block of 64, plus
+  // those before it in the block (a popcount written out: baseline x86-64
+  // has no popcnt instruction, and the library call costs more).
+  std::size_t mask_slot(std::size_t brick) const {
+    std::uint64_t x = kept_bits_[brick >> 6] & ((std::uint64_t{1} << (brick & 63)) - 1);
+    x = x - ((x >> 1) & 0x5555555555555555ull);
+    x = (x & 0x3333333333333333ull) + ((x >> 2) & 0x3333333333333333ull);
+    x = (x + (x >> 4)) & 0x0F0F0F0F0F0F0F0Full;
+    return block_rank_[brick >> 6] + static_cast<std::size_t>((x * 0x0101010101010101ull) >> 56);
+  }
+  static constexpr std::uint64_t kUnmade = ~std::uint64_t{0};
   const Grid* mask_grid_ = nullptr;
-  // A kept brick's mask: masks_[block_rank_[b / 64] + rank_[b]], the kept
-  // bricks before its block of 64 and before it in that block.
-  std::vector<std::uint32_t> block_rank_;
-  std::vector<std::uint8_t> rank_;
-  std::vector<std::uint64_t> masks_;  // per kept brick, in brick order
+  std::vector<std::uint64_t> kept_bits_;   // per brick: kept
+  std::vector<std::uint32_t> block_rank_;  // per 64 bricks: kept bricks before
+  std::size_t kept_ = 0;
+  std::unique_ptr<std::atomic<std::uint64_t>[]> masks_;  // per kept brick, in brick order
   bool empty_ = true;
   double lo_[3] = {0, 0, 0}, hi_[3] = {0, 0, 0};
 };

@@ -277,7 +277,7 @@ TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
         for (int j = 0; j < tree.nodes(0, 1); ++j)
           for (int i = 0; i < tree.nodes(0, 0); ++i) {
             if (masked[s].skip_level(i, j, k) != RangeSkip::kKept) continue;
-            const std::uint64_t mask = masked[s].cell_mask(masked[s].brick_index(i, j, k));
+            const std::uint64_t mask = masked[s].cell_mask(masked[s].brick_index(i, j, k), i, j, k);
             for (int bit = 0; bit < 64; ++bit) {
               const int c[3] = {4 * i + bit % 4, 4 * j + bit / 4 % 4, 4 * k + bit / 16};
               const bool inside = c[0] < grid.nx - 1 && c[1] < grid.ny - 1 && c[2] < grid.nz - 1;
