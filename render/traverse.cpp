@@ -850,6 +850,38 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
     ys[t] = std::min(y0 + t, g.ny - 1);
     zs[t] = std::min(z0 + t, g.nz - 1);
   }
+  const int nx = std::min(B, g.nx - 1 - x0), ny = std::min(B, g.ny - 1 - y0), nz = std::min(B, g.nz - 1 - z0);
+  std::uint64_t mask = 0;
+#if defined(__SSE2__)
+  // Four cells along i per vector: minps / maxps are the corner test's step
+  // (acc = x < acc ? x : acc, keeping acc for a NaN x), and a cell holds a
+  // crossing when some key q has lo < q < hi, which is RangeSkip::crosses
+  // (the first key above lo is below hi iff some key lies in between).
+  __m128 lx[S][S], hx[S][S];  // [z][y]: the pairs along i
+  const __m128 pinf = _mm_set1_ps(inf), minf = _mm_set1_ps(-inf);
+  for (int z = 0; z < S; ++z)
+    for (int y = 0; y < S; ++y) {
+      const T* row = v + g.index(0, ys[y], zs[z]);
+      float s[S];
+      for (int t = 0; t < S; ++t) s[t] = static_cast<float>(row[xs[t]]);
+      const __m128 p = _mm_setr_ps(s[0], s[1], s[2], s[3]), q = _mm_setr_ps(s[1], s[2], s[3], s[4]);
+      lx[z][y] = _mm_min_ps(q, _mm_min_ps(p, pinf));
+      hx[z][y] = _mm_max_ps(q, _mm_max_ps(p, minf));
+    }
+  const std::vector<float>& keys = skip.keys();
+  const int lanes = (1 << nx) - 1;
+  for (int z = 0; z < nz; ++z)
+    for (int y = 0; y < ny; ++y) {
+      const __m128 l = _mm_min_ps(_mm_min_ps(lx[z][y], lx[z][y + 1]), _mm_min_ps(lx[z + 1][y], lx[z + 1][y + 1]));
+      const __m128 h = _mm_max_ps(_mm_max_ps(hx[z][y], hx[z][y + 1]), _mm_max_ps(hx[z + 1][y], hx[z + 1][y + 1]));
+      int in = 0;
+      for (float key : keys) {
+        const __m128 k = _mm_set1_ps(key);
+        in |= _mm_movemask_ps(_mm_and_ps(_mm_cmplt_ps(l, k), _mm_cmplt_ps(k, h)));
+      }
+      mask |= static_cast<std::uint64_t>(in & lanes) << (B * (y + B * z));
+    }
+#else
   float lx[S][S][B], hx[S][S][B];  // [z][y][cell x]: pairs along i
   for (int z = 0; z < S; ++z)
     for (int y = 0; y < S; ++y) {
@@ -864,8 +896,6 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
         hx[z][y][x] = h;
       }
     }
-  const int nx = std::min(B, g.nx - 1 - x0), ny = std::min(B, g.ny - 1 - y0), nz = std::min(B, g.nz - 1 - z0);
-  std::uint64_t mask = 0;
   for (int z = 0; z < nz; ++z)
     for (int y = 0; y < ny; ++y)
       for (int x = 0; x < nx; ++x) {
@@ -873,6 +903,7 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
         const float h = std::max(std::max(hx[z][y][x], hx[z][y + 1][x]), std::max(hx[z + 1][y][x], hx[z + 1][y + 1][x]));
         if (skip.crosses(l, h)) mask |= std::uint64_t{1} << (x + B * (y + B * z));
       }
+#endif
   return mask;
 }
 
