@@ -20,10 +20,19 @@ class Progress {
     update(total ? static_cast<double>(done) / static_cast<double>(total) : 0.0, stage);
   }
   virtual void done() {}
+  // The load knows, from its headers, how many bytes its volume's samples
+  // will take (an upper bound: the final buffer, dims x bytes per sample)
+  // and is about to allocate them. Called at most once per load, before
+  // that allocation; a budgeted store (server/volume_store.h) makes room
+  // first. May throw to abort the load (a cancelled one). Default: nothing.
+  virtual void reserve(std::uint64_t bytes) { (void)bytes; }
 };
 
 inline void report(Progress* p, double fraction, std::string_view stage) {
   if (p) p->update(fraction, stage);
+}
+inline void report_reserve(Progress* p, std::uint64_t bytes) {
+  if (p) p->reserve(bytes);
 }
 inline void report_bytes(Progress* p, std::uint64_t done, std::uint64_t total, std::string_view stage) {
   if (p) p->update_bytes(done, total, stage);

@@ -720,6 +720,8 @@ Volume load_dicom(const std::filesystem::path& path, const LoadOptions& options)
   if (!plan.info.problems.empty())
     throw IoError(path.string(), "series " + part.id + ": " + join(plan.info.problems, "; "));
   if (plan.slices.empty()) throw IoError(path.string(), "series " + part.id + " has no frames");
+  // The scan's rows x columns x slices and sample type, before the samples are allocated.
+  reserve_samples(options, plan.info.dims, plan.info.type);
   try {
     return decode(plan, options);
   } catch (const std::invalid_argument& e) {  // Volume::validate: a load error like any other

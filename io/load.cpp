@@ -30,6 +30,12 @@ void note_read(const LoadOptions& options, const std::filesystem::path& path) {
   if (options.read_log) options.read_log->opened(path);
 }
 
+void reserve_samples(const LoadOptions& options, const std::array<std::int64_t, 3>& dims, SampleType type) {
+  std::uint64_t n = type == SampleType::Int16 ? sizeof(std::int16_t) : sizeof(float);
+  for (std::int64_t d : dims) n *= static_cast<std::uint64_t>(std::max<std::int64_t>(d, 0));
+  report_reserve(options.progress, n);
+}
+
 Format detect_format(const std::filesystem::path& path) {
   namespace fs = std::filesystem;
   if (fs::is_directory(path)) return Format::Dicom;

@@ -40,6 +40,10 @@ struct LoadOptions {
 // Tells options.read_log (when set) that the loader is about to read path.
 void note_read(const LoadOptions& options, const std::filesystem::path& path);
 
+// Tells options.progress (Progress::reserve) the bytes of the final sample
+// buffer of a volume of dims and type, before the loader allocates it.
+void reserve_samples(const LoadOptions& options, const std::array<std::int64_t, 3>& dims, SampleType type);
+
 // One series (DICOM) or one file (NIfTI/NRRD), as `isocast info` lists it.
 struct SeriesInfo {
   std::optional<std::string> uid;  // null for NIfTI / NRRD

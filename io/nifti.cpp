@@ -460,6 +460,8 @@ Volume load_nifti(const std::filesystem::path& path, const LoadOptions& options)
   Header h = read_header(path, options);
   if (h.pair_data) note_read(options, h.pair_data->path());
   check_sizes(h.raw, h.header->path().string(), h.data(), h.nim->iname_offset);
+  // The header's upper bound of what the samples take, before they are allocated.
+  reserve_samples(options, h.dims, detail::header_sample_type(h.type, h.slope, h.inter));
   report(options.progress, 0.1, "reading NIfTI samples");
   Volume v = read_samples(h.data(), path.string(), h.nim->iname_offset, h.pick, h.volumes, h.type, h.swap, h.slope,
                           h.inter, h.dims, h.affine, options.non_finite, std::move(h.warnings), options.progress);

@@ -503,6 +503,7 @@ struct Layout {
   Mat4 affine = Mat4::identity();
   std::array<std::int64_t, 3> dims{1, 1, 1};
   int skip = -1;
+  SampleType stored = SampleType::Int16;  // from the header: an upper bound of what a load stores
 };
 
 Layout layout_of(Header& h, const LoadOptions& options) {
@@ -512,6 +513,7 @@ Layout layout_of(Header& h, const LoadOptions& options) {
   l.total = detail::checked_voxel_count(h.file, h.sizes, l.bytes);
   l.affine = affine_of(h);
   l.skip = non_spatial_axis(h);
+  l.stored = h.encoding == Encoding::Ascii ? SampleType::Float32 : detail::header_sample_type(h.type, 1.0, 0.0);
   for (int a = 0, n = 0; a < h.dimension; ++a)
     if (a != l.skip) l.dims[n++] = h.sizes[a];
   if (l.skip >= 0) {
@@ -535,7 +537,7 @@ SeriesInfo describe_nrrd(const std::filesystem::path& path, const LoadOptions& o
   s.affine = l.affine;
   s.spacing = {length(l.affine.column(0)), length(l.affine.column(1)), length(l.affine.column(2))};
   s.description = h.content;
-  s.type = h.encoding == Encoding::Ascii ? SampleType::Float32 : detail::header_sample_type(h.type, 1.0, 0.0);
+  s.type = l.stored;
   s.warnings = std::move(h.warnings);
   return s;
 }
@@ -549,6 +551,7 @@ Volume load_nrrd(const std::filesystem::path& path, const LoadOptions& options) 
   const std::int64_t total = l.total;
   const Mat4& affine = l.affine;
   const std::array<std::int64_t, 3>& dims = l.dims;
+  reserve_samples(options, dims, l.stored);  // before the samples are allocated
   const Scalar type = h.encoding == Encoding::Ascii ? Scalar::F64 : h.type;
   const bool swap = h.encoding != Encoding::Ascii && bytes > 1 &&
                     (h.endian == "little") != detail::host_is_little_endian();

@@ -314,7 +314,7 @@ Volume load_dicomweb_series(const std::string& root, const std::string& study, c
     }
   }
   std::filesystem::remove(answer);
-  Volume v = dir.load(series);
+  Volume v = dir.load(series, progress);
   report(progress, 1, "loaded");
   return v;
 }

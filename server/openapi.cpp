@@ -49,7 +49,14 @@ const std::string& openapi_json() {
     "/v1/health": {"get": {"summary": "the balancer's check: no token, no worker; 503 while draining",
       "responses": {"200": {"description": "up", "content": {"application/json": {"schema": {"$ref": "#/components/schemas/Health"}}}},
                     "503": {"$ref": "#/components/responses/Refused"}}}},
-    "/v1/metrics": {"get": {"summary": "counters", "responses": {"200": {"$ref": "#/components/responses/Json"}}}},
+    "/v1/metrics": {"get": {"summary": "counters (server/README.md)", "responses": {"200": {"description": "counters",
+      "content": {"application/json": {"schema": {"type": "object", "properties": {
+        "volumes": {"type": "object", "properties": {
+          "ready": {"type": "integer"}, "loading": {"type": "integer"}, "max_volumes": {"type": "integer"},
+          "bytes": {"type": "integer", "description": "the ready volumes' samples and range trees"},
+          "reserved_bytes": {"type": "integer", "description": "what the loads in flight reserved for their samples (from their headers) before allocating them; bytes + reserved_bytes is kept within budget_bytes"},
+          "budget_bytes": {"type": "integer", "description": "volume_cache_mb; 0: none"},
+          "bytes_by_id": {"type": "object", "additionalProperties": {"type": "integer"}}}}}}}}}}}},
     "/v1/openapi.json": {"get": {"summary": "this document", "responses": {"200": {"$ref": "#/components/responses/Json"}}}},
     "/v1/series": {"get": {"summary": "the series of a file or folder under the data folder, headers only",
       "parameters": [{"name": "path", "in": "query", "required": true, "schema": {"type": "string"}}],

@@ -101,9 +101,24 @@ void InstanceFolder::add(std::string_view bytes) {
   ++count_;
 }
 
-Volume InstanceFolder::load(const std::string& series_uid) const {
+namespace {
+// Passes on only Progress::reserve.
+class ReserveOnly : public Progress {
+ public:
+  explicit ReserveOnly(Progress* to) : to_(to) {}
+  void update(double, std::string_view) override {}
+  void reserve(std::uint64_t bytes) override { report_reserve(to_, bytes); }
+
+ private:
+  Progress* to_;
+};
+}  // namespace
+
+Volume InstanceFolder::load(const std::string& series_uid, Progress* progress) const {
+  ReserveOnly reserve(progress);
   LoadOptions options;
   options.series_uid = series_uid;
+  options.progress = &reserve;
   return load_volume(path_, options);
 }
 
@@ -131,7 +146,7 @@ Volume load_orthanc_series(const std::string& url, const std::string& uid, Progr
     dir.add(fetch(cli, url, "/instances/" + iid + "/file"));
     report(progress, 0.8 * (i + 1) / instances.size(), "downloading instances");
   }
-  Volume v = dir.load(uid);
+  Volume v = dir.load(uid, progress);
   report(progress, 1, "loaded");
   return v;
 }

@@ -29,8 +29,10 @@ class InstanceFolder {
 
   void add(std::string_view dicom_bytes);  // IoError when it cannot be written
   int count() const { return count_; }
-  // The series with this SeriesInstanceUID among the instances.
-  Volume load(const std::string& series_uid) const;
+  // The series with this SeriesInstanceUID among the instances. Only its
+  // reservation (Progress::reserve, from the scan) goes to `progress`: the
+  // download reported the rest.
+  Volume load(const std::string& series_uid, Progress* progress = nullptr) const;
   const std::filesystem::path& path() const { return path_; }
 
  private:

@@ -51,6 +51,10 @@ struct VolumeStore::Entry {
   std::uint64_t attempt = 0;                // of the load queued or running
   std::shared_ptr<Job> job;                 // that load, while Loading
   std::optional<Clock::time_point> running_since;  // while a loader thread runs it
+  // While Loading: the bytes its loader reserved for its samples before
+  // allocating them (Progress::reserve), counted against the budget until
+  // the load ends (then its grid's bytes count instead, or nothing).
+  std::uint64_t reserved = 0;
   mutable Clock::time_point last_used{};    // last found: the least recent is unloaded first (max_loaded)
 };
 
@@ -106,6 +110,26 @@ class VolumeStore::JobProgress : public Progress {
       e.snap.bytes_per_second = rate;
     });
   }
+  // The loader knows its samples' size and is about to allocate them: the
+  // least recently used ready volumes are unloaded first, until the ready
+  // ones and every reservation fit the budget (this thread, the store's lock).
+  void reserve(std::uint64_t bytes) override {
+    check();
+    std::vector<std::string> unloaded;
+    std::function<void(const std::string&)> notify;
+    {
+      // Held while on_gone runs, as in finish().
+      std::lock_guard link(pool_.store_mutex);
+      with_entry_linked([&](VolumeStore& s, Entry& e) {
+        e.reserved = bytes;
+        s.fit_budget_locked(&e, &unloaded);
+        notify = s.on_gone_;
+      });
+      if (notify)
+        for (const std::string& id : unloaded) notify(id);
+    }
+    check();  // cancelled meanwhile: the reservation went with the attempt
+  }
   void check() const {
     if (job_.cancel == Job::Stopping) throw std::runtime_error("the server is stopping");
     if (job_.cancel == Job::TimedOut) throw std::runtime_error("the load ran past its deadline");
@@ -128,6 +152,7 @@ class VolumeStore::JobProgress : public Progress {
     with_entry_linked([&](VolumeStore& s, Entry& e) {
       e.job.reset();
       e.running_since.reset();
+      e.reserved = 0;  // the grid's bytes count from now on, or nothing
       if (error.empty()) {
         e.snap.bytes = grid_bytes(*grid);
         e.snap.pipeline = std::make_shared<Pipeline>(grid);
@@ -376,6 +401,7 @@ void VolumeStore::watchdog_loop() {
                       e->snap.stage + "\") and was abandoned";
       e->snap.stage = "failed";
       e->running_since.reset();
+      e->reserved = 0;
       failed = true;
       const std::shared_ptr<Job> job = std::move(e->job);
       if (!job) continue;
@@ -553,6 +579,7 @@ void VolumeStore::drop_job_locked(Entry* e) {
   }
   e->job.reset();
   e->running_since.reset();
+  e->reserved = 0;
 }
 
 // Back to Unloaded, for a fresh load (a load still running is not published).
@@ -708,10 +735,11 @@ void VolumeStore::unload_locked(Entry* e, std::vector<std::string>* unloaded) {
 }
 
 // Unloads the least recently used ready volumes other than `keep` until
-// the ready ones fit Options::budget_bytes (or only `keep` is left).
+// the ready ones and the loads' reservations fit Options::budget_bytes (or
+// no other ready volume is left).
 void VolumeStore::fit_budget_locked(const Entry* keep, std::vector<std::string>* unloaded) {
   if (options_.budget_bytes == 0) return;
-  std::uint64_t total = 0;
+  std::uint64_t total = reserved_bytes_locked();
   for (const auto& [key, e] : entries_)
     if (e->snap.state == LoadState::Ready) {
       refresh_bytes(&e->snap);
@@ -726,6 +754,18 @@ void VolumeStore::fit_budget_locked(const Entry* keep, std::vector<std::string>*
     total -= lru->snap.bytes;
     unload_locked(lru, unloaded);
   }
+}
+
+std::uint64_t VolumeStore::reserved_bytes_locked() const {
+  std::uint64_t total = 0;
+  for (const auto& [key, e] : entries_)
+    if (e->snap.state == LoadState::Loading) total += e->reserved;
+  return total;
+}
+
+std::uint64_t VolumeStore::reserved_bytes() const {
+  std::lock_guard lock(mutex_);
+  return reserved_bytes_locked();
 }
 
 void VolumeStore::fit_budget(const std::string& id) {

@@ -99,12 +99,19 @@ class VolumeStore {
     // volume (reloaded on demand); when every one is still loading, the
     // load is refused (request_load false, the volume stays unloaded).
     int max_loaded = 0;
-    // The byte budget of the ready volumes (volume_cache_mb; 0: none): when
-    // a load finishes past it, the least recently used other ready volumes
-    // are unloaded (reloaded on demand) until the rest fit. A render that
-    // holds an unloaded volume's grid keeps it (shared ownership): the
-    // memory is freed when the last holder lets go. A single volume larger
-    // than the budget still loads.
+    // The byte budget of the ready volumes and the loads in flight
+    // (volume_cache_mb; 0: none). A loader that knows its samples' size
+    // before allocating them (Progress::reserve: NIfTI, NRRD and DICOM from
+    // their headers) reserves it first: the least recently used ready
+    // volumes are unloaded (reloaded on demand) until the ready bytes plus
+    // every reservation fit. The reservation becomes the grid's bytes when
+    // the load finishes, and is dropped when it fails, is cancelled or times
+    // out. When a load finishes past the budget (a loader that reserved
+    // nothing, or more than it reserved) the least recently used other
+    // ready volumes are unloaded likewise. A render that holds an unloaded
+    // volume's grid keeps it (shared ownership): the memory is freed when
+    // the last holder lets go. A single volume larger than the budget still
+    // loads, after every other ready volume is unloaded.
     std::uint64_t budget_bytes = 0;
     // add_file: every file a load opens must resolve inside this folder.
     std::shared_ptr<const InputRoot> root;
@@ -155,6 +162,8 @@ class VolumeStore {
 
   std::vector<VolumeSnapshot> list() const;
   std::uint64_t budget_bytes() const { return options_.budget_bytes; }
+  // What the loads in flight reserved for their samples (Options::budget_bytes).
+  std::uint64_t reserved_bytes() const;
   // Also marks the volume used now (max_loaded unloads the least recent).
   bool find(const std::string& id, VolumeSnapshot* out) const;
   // Queues the load of an Unloaded volume (no-op otherwise, true). False
@@ -164,7 +173,7 @@ class VolumeStore {
   bool wait_loaded(const std::string& id, double seconds);
   // Applies the byte budget again after `id`'s pipeline prepared more
   // (its bytes grew): the least recently used other ready volumes are
-  // unloaded until the rest fit, as when a load finishes.
+  // unloaded until the rest (and the reservations) fit, as when a load finishes.
   void fit_budget(const std::string& id);
 
  private:
@@ -178,6 +187,7 @@ class VolumeStore {
   void drop_job_locked(Entry* e);
   bool make_room_locked(std::vector<std::string>* unloaded);
   void fit_budget_locked(const Entry* keep, std::vector<std::string>* unloaded);
+  std::uint64_t reserved_bytes_locked() const;
   void unload_locked(Entry* e, std::vector<std::string>* unloaded);
   struct Job;
   struct Pool;

@@ -1,6 +1,6 @@
 isocast_test(test_server
   SOURCES server_test.cpp dicomweb_test.cpp series_test.cpp frames_test.cpp openapi_test.cpp metrics_test.cpp route_alias_test.cpp front_test.cpp value_test.cpp
-          pipeline_service_test.cpp
+          pipeline_service_test.cpp volume_budget_test.cpp
   LIBS isocast_server isocast_render isocast_samples isocast_io isocast_image
        PkgConfig::HTTPLIB PkgConfig::TURBOJPEG nlohmann_json::nlohmann_json Threads::Threads
   TIMEOUT 600)

@@ -291,6 +291,7 @@ TEST(LoadPool, ServiceReportsTheBudgetAndUnloadsPastIt) {
   }
   const json m = metrics(s->port());
   EXPECT_EQ(counter(m, "volumes", "budget_bytes"), 1 << 20);
+  EXPECT_EQ(counter(m, "volumes", "reserved_bytes"), 0) << m.dump();  // no load in flight
   EXPECT_EQ(counter(m, "volumes", "bytes"), 2 * one) << m.dump();
   EXPECT_EQ(counter(m, "volumes", "ready"), 2);
   const json by_id = m["volumes"]["bytes_by_id"];
