@@ -21,8 +21,9 @@ class Progress {
   }
   virtual void done() {}
   // The load knows, from its headers, how many bytes its volume's samples
-  // will take (an upper bound: the final buffer, dims x bytes per sample)
-  // and is about to allocate them. Called at most once per load, before
+  // will take (the final buffer: dims x bytes per sample of the type the
+  // headers give; a DICOM series whose values overflow int16 ends float32,
+  // twice that) and is about to allocate them. Called once per load, before
   // that allocation; a budgeted store (server/volume_store.h) makes room
   // first. May throw to abort the load (a cancelled one). Default: nothing.
   virtual void reserve(std::uint64_t bytes) { (void)bytes; }
