@@ -2,8 +2,10 @@
 # Instructions of one frame's casts (callgrind, repeatable on a loaded
 # machine, unlike wall-clock) of two isocast builds on the issue 13 scenes:
 #   bash bench/frame_instructions.sh BASE_ISOCAST NEW_ISOCAST
-# Counts every instruction inside LayerRenderer::Impl::cast (the per-pixel
-# cast: ray, traversal, refinement, gradient), one thread, 512x512, one
+# Counts every instruction inside LayerRenderer::Impl::cast* (the per-pixel
+# cast: ray, traversal, refinement, gradient; cast_coverage, the frame's
+# per-tissue coverage of kept bricks, and cast_miss, the pixels it leaves
+# out), one thread, 512x512, one
 # bone surface, epsilon 0.001 mm. Needs valgrind. Valgrind 3.19 cannot
 # decode the rdtscp that libhwy (pulled in by OpenImageIO) runs at load
 # time, so a one-function stand-in for it is preloaded.

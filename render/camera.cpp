@@ -53,4 +53,20 @@ Ray Camera::ray_at(double x, double y) const {
           normalize(forward_ + (u * half_extent_u_) * right_ + (v * half_extent_v_) * up_)};
 }
 
+double Camera::image_point(const Vec3& p, double* x, double* y) const {
+  // ray_at solved for (u, v): orthographic, p - position = u hu right + v hv up
+  // + t forward; perspective, the same over the depth (right, up, forward
+  // orthonormal).
+  const Vec3 q = p - spec_.position;
+  const double z = dot(q, forward_);
+  double su = dot(q, right_), sv = dot(q, up_);
+  if (spec_.projection == Projection::Perspective) {
+    su /= z;
+    sv /= z;
+  }
+  *x = (su / half_extent_u_ + 0.5) * width_;
+  *y = (0.5 - sv / half_extent_v_) * height_;
+  return z;
+}
+
 }  // namespace isocast

@@ -32,6 +32,10 @@ class Camera {
   Ray ray(int px, int py) const { return ray_at(px + 0.5, py + 0.5); }
   // A ray through any image point (x, y in pixels, (0, 0) the top-left corner).
   Ray ray_at(double x, double y) const;
+  // The inverse: the image point (x, y as ray_at takes them) whose ray
+  // passes through world point p; returns p's depth along forward() from
+  // the camera position (perspective: x and y are valid only for depth > 0).
+  double image_point(const Vec3& p, double* x, double* y) const;
 
   const CameraSpec& spec() const { return spec_; }
   int width() const { return width_; }

@@ -156,6 +156,16 @@ struct LayerRenderer::Impl {
                      RayCounters* counters) const;
   void cast(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
             RayCounters* counters, std::int64_t* hits) const;
+  // What cast() writes for a ray that finds no crossing (its kept interval
+  // from the planes only); for pixels cast_coverage() leaves out.
+  void cast_miss(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes) const;
+  // Both: the pixel's layers emptied and its kept interval [*t0, *t1] from
+  // the planes (ray null: no plane, [0, inf)); false when they keep nothing.
+  bool clear_pixel(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
+                   const Ray* ray, double* t0, double* t1) const;
+  // Per pixel, 1 where the tissue's ray may reach a kept brick; empty when
+  // every ray must be walked (no range tree in use for the walk).
+  std::vector<std::uint8_t> cast_coverage(std::size_t tissue) const;
   void surface_normals(LayerFrame* frame, std::size_t pix, std::size_t tissue) const;
 };
 
@@ -195,22 +205,9 @@ void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t t
   LayerBuffers& b = frame->tissues[tissue];
   const std::size_t pixels = frame->pixels();
   const int L = frame->layers;
-  for (int l = 0; l < L; ++l) {
-    b.depth[l * pixels + pix] = kNoHit;
-    for (int c = 0; c < 3; ++c) b.normal[3 * (l * pixels + pix) + c] = 0.f;
-  }
-  b.count[pix] = 0;
   const Ray ray = camera.ray(static_cast<int>(pix % frame->width), static_cast<int>(pix / frame->width));
   double t0, t1;
-  if (!kept_interval(ray, planes, &t0, &t1)) {
-    // Nothing kept: not cast, so nothing of the ray is known (an empty
-    // interval), and planes that keep some of it again find it missing.
-    b.known_lo[pix] = kNoHit;
-    b.known_hi[pix] = -kNoHit;
-    return;
-  }
-  b.known_lo[pix] = static_cast<float>(t0);
-  b.known_hi[pix] = static_cast<float>(t1);
+  if (!clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1)) return;
   double t = t0;
   for (int l = 0; l < L; ++l) {
     Hit hit;
@@ -230,6 +227,138 @@ void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t t
     b.normal[3 * at + 1] = static_cast<float>(n.y);
     b.normal[3 * at + 2] = static_cast<float>(n.z);
   }
+}
+
+void LayerRenderer::Impl::cast_miss(LayerFrame* frame, std::size_t pix, std::size_t tissue,
+                                    const std::vector<CutPlane>& planes) const {
+  double t0, t1;
+  if (planes.empty()) {
+    clear_pixel(frame, pix, tissue, planes, nullptr, &t0, &t1);
+    return;
+  }
+  const Ray ray = camera.ray(static_cast<int>(pix % frame->width), static_cast<int>(pix / frame->width));
+  clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1);
+}
+
+bool LayerRenderer::Impl::clear_pixel(LayerFrame* frame, std::size_t pix, std::size_t tissue,
+                                      const std::vector<CutPlane>& planes, const Ray* ray, double* t0,
+                                      double* t1) const {
+  LayerBuffers& b = frame->tissues[tissue];
+  const std::size_t pixels = frame->pixels();
+  for (int l = 0; l < frame->layers; ++l) {
+    b.depth[l * pixels + pix] = kNoHit;
+    for (int c = 0; c < 3; ++c) b.normal[3 * (l * pixels + pix) + c] = 0.f;
+  }
+  b.count[pix] = 0;
+  *t0 = 0;
+  *t1 = kInf;  // kept_interval's for no plane
+  if (ray && !kept_interval(*ray, planes, t0, t1)) {
+    // Nothing kept: not cast, so nothing of the ray is known (an empty
+    // interval), and planes that keep some of it again find it missing.
+    b.known_lo[pix] = kNoHit;
+    b.known_hi[pix] = -kNoHit;
+    return false;
+  }
+  b.known_lo[pix] = static_cast<float>(*t0);
+  b.known_hi[pix] = static_cast<float>(*t1);
+  return true;
+}
+
+// The frame's conservative coverage of a tissue's kept bricks, rasterised
+// as SparseLeap does with its occupancy geometry (Hadwiger et al. 2018), or
+// as the frustum culling of Wald et al. 2005's implicit kd-tree: a ray
+// finds a crossing only in a cell of a kept brick (Walk::run samples no
+// other cell), and the walk's cells lie within rounding of the exact ray,
+// so a ray whose pixel lies outside the image rectangle of every kept
+// brick's box widened by one cell (plus half a pixel) would return no
+// crossing. Orthographic: the image position is affine in index space, so
+// a box's rectangle is its centre's image +- the absolute column sums;
+// perspective: the rectangle of its eight projected corners, every pixel
+// when a box reaches the camera's plane (depth <= 0 somewhere).
+std::vector<std::uint8_t> LayerRenderer::Impl::cast_coverage(std::size_t tissue) const {
+  if (ranges.empty()) return {};
+  const RangeSkip& range = ranges[tissue];
+  const RangeTree& tree = range.tree();
+  const int n[3] = {grid.nx, grid.ny, grid.nz};
+  if (!tree.usable()) return {};
+  for (int ax = 0; ax < 3; ++ax)
+    if (tree.cells(ax) != n[ax] - 1) return {};  // Walk does not use the tree then
+  const int w = camera.width(), h = camera.height();
+  std::vector<std::uint8_t> cover(static_cast<std::size_t>(w) * h, 0);
+  if (range.empty()) return cover;
+  constexpr double kMarginPx = 0.5, kWidenCells = 1.0;
+  // Marks the pixels whose centre (px + 0.5, py + 0.5) lies in [x0, x1] x [y0, y1].
+  auto mark = [&](double x0, double x1, double y0, double y1) {
+    const double lo_x = std::ceil(std::max(x0 - kMarginPx - 0.5, -1.0));
+    const double hi_x = std::floor(std::min(x1 + kMarginPx - 0.5, static_cast<double>(w)));
+    const double lo_y = std::ceil(std::max(y0 - kMarginPx - 0.5, -1.0));
+    const double hi_y = std::floor(std::min(y1 + kMarginPx - 0.5, static_cast<double>(h)));
+    const int px0 = std::max(static_cast<int>(lo_x), 0), px1 = std::min(static_cast<int>(hi_x), w - 1);
+    const int py0 = std::max(static_cast<int>(lo_y), 0), py1 = std::min(static_cast<int>(hi_y), h - 1);
+    if (px0 > px1) return;
+    for (int y = py0; y <= py1; ++y)
+      std::fill_n(cover.begin() + static_cast<std::ptrdiff_t>(y) * w + px0, px1 - px0 + 1, std::uint8_t{1});
+  };
+  const bool ortho = camera.spec().projection == Projection::Orthographic;
+  // Orthographic: image x, y = A p + c for index-space p.
+  double ax_[3], ay_[3], cx, cy;
+  if (ortho) {
+    camera.image_point(grid.to_world.transform_point({0, 0, 0}), &cx, &cy);
+    for (int a = 0; a < 3; ++a) {
+      Vec3 e{0, 0, 0};
+      (a == 0 ? e.x : a == 1 ? e.y : e.z) = 1;
+      double x, y;
+      camera.image_point(grid.to_world.transform_point(e), &x, &y);
+      ax_[a] = x - cx;
+      ay_[a] = y - cy;
+    }
+  }
+  constexpr int K = RangeTree::kBrick;
+  for (int k = 0; k < tree.nodes(0, 2); ++k)
+    for (int j = 0; j < tree.nodes(0, 1); ++j)
+      for (int i = 0; i < tree.nodes(0, 0); ++i) {
+        if (range.skip_level(i, j, k) != RangeSkip::kKept) continue;
+        const int m[3] = {i, j, k};
+        double lo[3], hi[3];
+        for (int a = 0; a < 3; ++a) {
+          lo[a] = m[a] * K - kWidenCells;
+          hi[a] = std::min((m[a] + 1) * K, tree.cells(a)) + kWidenCells;
+        }
+        if (ortho) {
+          double x = cx, y = cy, ex = 0, ey = 0;
+          for (int a = 0; a < 3; ++a) {
+            const double mid = 0.5 * (lo[a] + hi[a]), half = 0.5 * (hi[a] - lo[a]);
+            x += ax_[a] * mid;
+            y += ay_[a] * mid;
+            ex += std::abs(ax_[a]) * half;
+            ey += std::abs(ay_[a]) * half;
+          }
+          mark(x - ex, x + ex, y - ey, y + ey);
+          continue;
+        }
+        double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf;
+        int behind = 0;
+        for (int corner = 0; corner < 8; ++corner) {
+          const Vec3 p{corner & 1 ? hi[0] : lo[0], corner & 2 ? hi[1] : lo[1], corner & 4 ? hi[2] : lo[2]};
+          double x, y;
+          const double z = camera.image_point(grid.to_world.transform_point(p), &x, &y);
+          if (!(z > 0)) {
+            ++behind;
+            continue;
+          }
+          x0 = std::min(x0, x);
+          x1 = std::max(x1, x);
+          y0 = std::min(y0, y);
+          y1 = std::max(y1, y);
+        }
+        if (behind == 8) continue;  // wholly behind the camera: t < 0 there
+        if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1))) {
+          std::fill(cover.begin(), cover.end(), std::uint8_t{1});
+          return cover;
+        }
+        mark(x0, x1, y0, y1);
+      }
+  return cover;
 }
 
 // Surface gradient (ch. 5.2) per layer: the cross product of the hit points
@@ -367,7 +496,7 @@ const Scene& LayerRenderer::scene() const { return impl_->scene; }
 const Grid& LayerRenderer::grid() const { return impl_->grid; }
 const std::shared_ptr<const RangeTree>& LayerRenderer::range_tree() const { return impl_->tree; }
 
-LayerFrame LayerRenderer::render(int threads) const {
+LayerFrame LayerRenderer::render(int threads, bool cull) const {
   const auto start = std::chrono::steady_clock::now();
   const Impl& m = *impl_;
   LayerFrame frame;
@@ -396,13 +525,20 @@ LayerFrame LayerRenderer::render(int threads) const {
   std::vector<std::int64_t> hits(static_cast<std::size_t>(tiles_x) * tiles_y, 0);
   std::vector<RayCounters> counters(hits.size());
   in_arena(threads, [&] {
+    // Per tissue, the pixels whose ray may reach a kept brick (empty: all).
+    std::vector<std::vector<std::uint8_t>> cover(tissues);
+    if (cull)
+      tbb::parallel_for(std::size_t{0}, tissues, [&](std::size_t t) { cover[t] = m.cast_coverage(t); });
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t c = r.begin(); c < r.end(); ++c) {
         const int x0 = static_cast<int>(c % tiles_x) * kTile, y0 = static_cast<int>(c / tiles_x) * kTile;
         for (int y = y0; y < std::min(y0 + kTile, frame.height); ++y)
           for (int x = x0; x < std::min(x0 + kTile, frame.width); ++x)
-            for (std::size_t t = 0; t < tissues; ++t)
-              m.cast(&frame, static_cast<std::size_t>(y) * frame.width + x, t, m.scene.cut_planes, &counters[c], &hits[c]);
+            for (std::size_t t = 0; t < tissues; ++t) {
+              const std::size_t p = static_cast<std::size_t>(y) * frame.width + x;
+              if (cover[t].empty() || cover[t][p]) m.cast(&frame, p, t, m.scene.cut_planes, &counters[c], &hits[c]);
+              else m.cast_miss(&frame, p, t, m.scene.cut_planes);
+            }
       }
     });
     if (m.gradient == GradientKind::Surface)

@@ -148,7 +148,12 @@ class LayerRenderer {
 
   // Every pixel, every tissue, rays clipped to the scene's cut planes.
   // threads <= 0: every core TBB offers. Identical for any thread count.
-  LayerFrame render(int threads = 0) const;
+  // With the range tree, pixels whose ray meets no kept brick of a tissue
+  // (per-frame coverage: each kept brick's box, widened by a cell, projected
+  // to the image) are written as misses without a walk; cull = false walks
+  // every ray (the same frame; only the counters differ: a culled ray
+  // counts no cell and no sample).
+  LayerFrame render(int threads = 0, bool cull = true) const;
 
   // Casts again the pairs missing_layers(*frame, scene) names, clipped to
   // scene.cut_planes, and returns how many were cast. scene must be this
