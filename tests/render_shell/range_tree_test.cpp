@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <memory>
@@ -335,6 +336,102 @@ TEST(RangeTree, IsoSweepReusesOneTree) {
       EXPECT_TRUE(same_bits(a.tissues[0].normal, c.tissues[0].normal));
       EXPECT_EQ(a.stats.counters.samples, c.stats.counters.samples);
     }
+  }
+}
+
+// Small clusters of noise scattered in a constant background, on a
+// sheared, anisotropic grid: kept bricks scattered over the box.
+Grid scattered(int n, unsigned seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> u(-1, 1);
+  std::uniform_int_distribution<int> at(2, n - 3);
+  std::vector<std::array<int, 3>> centres(7);
+  for (auto& c : centres) c = {at(rng), at(rng), at(rng)};
+  Mat4 m = Mat4::identity();
+  m(0, 0) = 0.8;
+  m(2, 2) = 1.6;
+  m(0, 2) = 0.35;  // sheared
+  m(1, 3) = -4;
+  const Grid g = make_grid(n, n, n, [&](int i, int j, int k) {
+    const float r = u(rng);
+    for (const auto& c : centres)
+      if (std::abs(i - c[0]) <= 1 && std::abs(j - c[1]) <= 1 && std::abs(k - c[2]) <= 2) return r;
+    return -3.f;
+  });
+  return Grid::make(g.nx, g.ny, g.nz, g.to_float(), m);
+}
+
+// The frame's coverage shortcut (pixels whose ray meets no kept brick are
+// written as misses, LayerRenderer::render) gives the frame every ray's
+// walk gives, bit for bit, on volumes whose kept bricks are scattered, in
+// orthographic and perspective views (one from inside the box, where every
+// pixel is walked), with two tissues (one an interval), two layers and a
+// cut plane; the culled rays visited no cell (same visited cells and
+// bisections), and outside the box some rays are culled.
+TEST(RangeTree, CoverageShortcutGivesTheWalkedFrame) {
+  const Grid grids[] = {scattered(30, 5), thin(25)};
+  for (const Grid& g : grids) {
+    const auto tree = std::make_shared<const RangeTree>(RangeTree::build(g, *make_filter("trilinear")));
+    Scene base = default_scene(g, 0.2f);
+    base.width = 73;
+    base.height = 52;
+    base.layers = 2;
+    Tissue interval = base.tissues[0];
+    interval.iso = -0.4f;
+    interval.iso_high = 50.f;
+    interval.has_iso_high = true;
+    base.tissues.push_back(interval);
+    const Vec3 centre = base.camera.look_at;
+    struct View {
+      const char* name;
+      Projection projection;
+      Vec3 offset;
+      double height_mm, fov_deg;
+      bool cut, inside;
+    };
+    const View views[] = {
+        {"ortho oblique", Projection::Orthographic, {-31, -52, 23}, base.camera.height_mm * 1.3, 45, false, false},
+        {"ortho close, cut", Projection::Orthographic, {17, -40, -30}, base.camera.height_mm * 0.4, 45, true, false},
+        {"perspective", Projection::Perspective, {40, -60, 25}, 0, 40, false, false},
+        {"perspective wide, cut", Projection::Perspective, {-20, -25, -28}, 0, 100, true, false},
+        {"perspective inside", Projection::Perspective, {1, -3, 2}, 0, 90, false, true},
+    };
+    std::int64_t samples_culled = 0, samples_walked = 0;
+    for (const View& v : views) {
+      Scene s = base;
+      s.camera.projection = v.projection;
+      s.camera.position = centre + v.offset;
+      if (v.projection == Projection::Orthographic) s.camera.height_mm = v.height_mm;
+      else s.camera.fov_deg = v.fov_deg;
+      if (v.cut) {
+        CutPlane plane;
+        plane.point = centre + Vec3{0, 0, 2};
+        plane.normal = normalize(Vec3{0.2, 0.1, 1});
+        s.cut_planes.push_back(plane);
+      }
+      const LayerRenderer r(g, s, tree);
+      const LayerFrame culled = r.render(1), walked = r.render(1, false), two = r.render(2);
+      ASSERT_GT(walked.stats.hits, 50) << v.name;
+      for (std::size_t t = 0; t < s.tissues.size(); ++t)
+        for (const LayerFrame* f : {&culled, &two}) {
+          const LayerBuffers &x = f->tissues[t], &y = walked.tissues[t];
+          EXPECT_TRUE(same_bits(x.depth, y.depth)) << v.name << " tissue " << t;
+          EXPECT_TRUE(same_bits(x.normal, y.normal)) << v.name << " tissue " << t;
+          EXPECT_EQ(x.count, y.count) << v.name << " tissue " << t;
+          EXPECT_TRUE(same_bits(x.known_lo, y.known_lo)) << v.name << " tissue " << t;
+          EXPECT_TRUE(same_bits(x.known_hi, y.known_hi)) << v.name << " tissue " << t;
+        }
+      EXPECT_EQ(culled.stats.hits, walked.stats.hits) << v.name;
+      EXPECT_EQ(culled.stats.counters.cells_visited, walked.stats.counters.cells_visited) << v.name;
+      EXPECT_EQ(culled.stats.counters.bisections, walked.stats.counters.bisections) << v.name;
+      if (v.inside) {
+        EXPECT_EQ(culled.stats.counters.samples, walked.stats.counters.samples) << v.name;
+      }
+      EXPECT_LE(culled.stats.counters.samples, walked.stats.counters.samples) << v.name;
+      samples_culled += culled.stats.counters.samples;
+      samples_walked += walked.stats.counters.samples;
+    }
+    EXPECT_LT(samples_culled, samples_walked);  // some rays were culled
   }
 }
 
