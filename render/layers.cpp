@@ -152,10 +152,11 @@ struct LayerRenderer::Impl {
   void setup_ranges(std::shared_ptr<const RangeTree> shared, std::vector<std::shared_ptr<const Shell>> cells = {});
 
   Vec3 world_normal(const Vec3& g, const Vec3& dir) const;
+  // lead: no kept brick of the tissue before it (cast_coverage).
   bool next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1, Hit* hit,
-                     RayCounters* counters) const;
+                     RayCounters* counters, double lead = -kInf) const;
   void cast(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
-            RayCounters* counters, std::int64_t* hits) const;
+            RayCounters* counters, std::int64_t* hits, double lead = -kInf) const;
   // What cast() writes for a ray that finds no crossing (its kept interval
   // from the planes only); for pixels cast_coverage() leaves out.
   void cast_miss(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes) const;
@@ -163,9 +164,10 @@ struct LayerRenderer::Impl {
   // the planes (ray null: no plane, [0, inf)); false when they keep nothing.
   bool clear_pixel(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
                    const Ray* ray, double* t0, double* t1) const;
-  // Per pixel, 1 where the tissue's ray may reach a kept brick; empty when
-  // every ray must be walked (no range tree in use for the walk).
-  std::vector<std::uint8_t> cast_coverage(std::size_t tissue) const;
+  // Per pixel, the least t at which the tissue's ray may reach a kept
+  // brick (+inf: never, -inf: anywhere); empty when every ray must be
+  // walked (no range tree in use for the walk).
+  std::vector<float> cast_coverage(std::size_t tissue) const;
   void surface_normals(LayerFrame* frame, std::size_t pix, std::size_t tissue) const;
 };
 
@@ -175,7 +177,7 @@ Vec3 LayerRenderer::Impl::world_normal(const Vec3& g, const Vec3& dir) const {
 
 // The nearest crossing of any of the tissue's iso-values in [t0, t1].
 bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1,
-                                        Hit* hit, RayCounters* counters) const {
+                                        Hit* hit, RayCounters* counters, double lead) const {
   const ShellSkip* skip = skips.empty() ? nullptr : &skips[tissue];
   const RangeSkip* range = ranges.empty() ? nullptr : &ranges[tissue];
   const Shell* cells = range && !shells.empty() ? shells[tissue].get() : nullptr;
@@ -187,7 +189,7 @@ bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, doub
     const float iso = isos[q];
     Hit h;
     const double end = found ? hit->t : t1;
-    const bool got = range ? traverser->first_hit(ray, iso, *range, cells, &h, counters, t0, end)
+    const bool got = range ? traverser->first_hit(ray, iso, *range, cells, &h, counters, t0, end, lead)
                            : traverser->first_hit(ray, iso, skip, &h, counters, t0, end);
     if (got && (!found || h.t < hit->t)) {
       *hit = h;
@@ -201,7 +203,7 @@ bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, doub
 // the ray the planes keep, each next one searched from just past the last.
 void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t tissue,
                                const std::vector<CutPlane>& planes, RayCounters* counters,
-                               std::int64_t* hits) const {
+                               std::int64_t* hits, double lead) const {
   LayerBuffers& b = frame->tissues[tissue];
   const std::size_t pixels = frame->pixels();
   const int L = frame->layers;
@@ -211,7 +213,7 @@ void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t t
   double t = t0;
   for (int l = 0; l < L; ++l) {
     Hit hit;
-    if (!next_crossing(ray, tissue, t, t1, &hit, counters)) break;
+    if (!next_crossing(ray, tissue, t, t1, &hit, counters, lead)) break;
     ++*hits;
     const std::size_t at = l * pixels + pix;
     b.depth[at] = static_cast<float>(hit.t);
@@ -265,17 +267,20 @@ bool LayerRenderer::Impl::clear_pixel(LayerFrame* frame, std::size_t pix, std::s
 }
 
 // The frame's conservative coverage of a tissue's kept bricks, rasterised
-// as SparseLeap does with its occupancy geometry (Hadwiger et al. 2018), or
-// as the frustum culling of Wald et al. 2005's implicit kd-tree: a ray
-// finds a crossing only in a cell of a kept brick (Walk::run samples no
-// other cell), and the walk's cells lie within rounding of the exact ray,
-// so a ray whose pixel lies outside the image rectangle of every kept
-// brick's box widened by one cell (plus half a pixel) would return no
-// crossing. Orthographic: the image position is affine in index space, so
-// a box's rectangle is its centre's image +- the absolute column sums;
-// perspective: the rectangle of its eight projected corners, every pixel
-// when a box reaches the camera's plane (depth <= 0 somewhere).
-std::vector<std::uint8_t> LayerRenderer::Impl::cast_coverage(std::size_t tissue) const {
+// as SparseLeap does with its occupancy geometry to start rays late
+// (Hadwiger et al. 2018), or as the frustum culling of Wald et al. 2005's
+// implicit kd-tree: a ray finds a crossing only in a cell of a kept brick
+// (Walk::run samples no other cell), and the walk's cells lie within
+// rounding of the exact ray, so a ray whose pixel lies outside the image
+// rectangle of every kept brick's box widened by one cell (plus half a
+// pixel) would return no crossing, and one that lies inside reaches no kept
+// brick before the least depth of the boxes over it (the depth along the
+// view of a box's nearest corner; t >= depth on every ray). Orthographic:
+// image position and depth are affine in index space, so a box's rectangle
+// is its centre's image +- the absolute column sums and t is the depth;
+// perspective: the rectangle of its eight projected corners, and every
+// pixel from t = -inf when a box reaches the camera's plane.
+std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue) const {
   if (ranges.empty()) return {};
   const RangeSkip& range = ranges[tissue];
   const RangeTree& tree = range.tree();
@@ -284,11 +289,14 @@ std::vector<std::uint8_t> LayerRenderer::Impl::cast_coverage(std::size_t tissue)
   for (int ax = 0; ax < 3; ++ax)
     if (tree.cells(ax) != n[ax] - 1) return {};  // Walk does not use the tree then
   const int w = camera.width(), h = camera.height();
-  std::vector<std::uint8_t> cover(static_cast<std::size_t>(w) * h, 0);
-  if (range.empty()) return cover;
+  constexpr float kNever = std::numeric_limits<float>::infinity();
+  std::vector<float> lead(static_cast<std::size_t>(w) * h, kNever);
+  if (range.empty()) return lead;
   constexpr double kMarginPx = 0.5, kWidenCells = 1.0;
-  // Marks the pixels whose centre (px + 0.5, py + 0.5) lies in [x0, x1] x [y0, y1].
-  auto mark = [&](double x0, double x1, double y0, double y1) {
+  // The pixels whose centre (px + 0.5, py + 0.5) lies in [x0, x1] x [y0, y1]
+  // start no later than depth z (rounded down to a float, less a margin for
+  // the rounding of z itself).
+  auto mark = [&](double x0, double x1, double y0, double y1, double z) {
     const double lo_x = std::ceil(std::max(x0 - kMarginPx - 0.5, -1.0));
     const double hi_x = std::floor(std::min(x1 + kMarginPx - 0.5, static_cast<double>(w)));
     const double lo_y = std::ceil(std::max(y0 - kMarginPx - 0.5, -1.0));
@@ -296,19 +304,24 @@ std::vector<std::uint8_t> LayerRenderer::Impl::cast_coverage(std::size_t tissue)
     const int px0 = std::max(static_cast<int>(lo_x), 0), px1 = std::min(static_cast<int>(hi_x), w - 1);
     const int py0 = std::max(static_cast<int>(lo_y), 0), py1 = std::min(static_cast<int>(hi_y), h - 1);
     if (px0 > px1) return;
-    for (int y = py0; y <= py1; ++y)
-      std::fill_n(cover.begin() + static_cast<std::ptrdiff_t>(y) * w + px0, px1 - px0 + 1, std::uint8_t{1});
+    z -= 1e-6 * (1 + std::abs(z));
+    float zf = static_cast<float>(z);
+    if (zf > z) zf = std::nextafter(zf, -kNever);
+    for (int y = py0; y <= py1; ++y) {
+      float* row = lead.data() + static_cast<std::size_t>(y) * w;
+      for (int x = px0; x <= px1; ++x) row[x] = std::min(row[x], zf);
+    }
   };
   const bool ortho = camera.spec().projection == Projection::Orthographic;
-  // Orthographic: image x, y = A p + c for index-space p.
-  double ax_[3], ay_[3], cx, cy;
+  // Orthographic: image x, y and depth z = A p + c for index-space p.
+  double ax_[3], ay_[3], az_[3], cx = 0, cy = 0, cz = 0;
   if (ortho) {
-    camera.image_point(grid.to_world.transform_point({0, 0, 0}), &cx, &cy);
+    cz = camera.image_point(grid.to_world.transform_point({0, 0, 0}), &cx, &cy);
     for (int a = 0; a < 3; ++a) {
       Vec3 e{0, 0, 0};
       (a == 0 ? e.x : a == 1 ? e.y : e.z) = 1;
       double x, y;
-      camera.image_point(grid.to_world.transform_point(e), &x, &y);
+      az_[a] = camera.image_point(grid.to_world.transform_point(e), &x, &y) - cz;
       ax_[a] = x - cx;
       ay_[a] = y - cy;
     }
@@ -325,18 +338,20 @@ std::vector<std::uint8_t> LayerRenderer::Impl::cast_coverage(std::size_t tissue)
           hi[a] = std::min((m[a] + 1) * K, tree.cells(a)) + kWidenCells;
         }
         if (ortho) {
-          double x = cx, y = cy, ex = 0, ey = 0;
+          double x = cx, y = cy, z = cz, ex = 0, ey = 0, ez = 0;
           for (int a = 0; a < 3; ++a) {
             const double mid = 0.5 * (lo[a] + hi[a]), half = 0.5 * (hi[a] - lo[a]);
             x += ax_[a] * mid;
             y += ay_[a] * mid;
+            z += az_[a] * mid;
             ex += std::abs(ax_[a]) * half;
             ey += std::abs(ay_[a]) * half;
+            ez += std::abs(az_[a]) * half;
           }
-          mark(x - ex, x + ex, y - ey, y + ey);
+          mark(x - ex, x + ex, y - ey, y + ey, z - ez);
           continue;
         }
-        double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf;
+        double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf, z0 = kInf;
         int behind = 0;
         for (int corner = 0; corner < 8; ++corner) {
           const Vec3 p{corner & 1 ? hi[0] : lo[0], corner & 2 ? hi[1] : lo[1], corner & 4 ? hi[2] : lo[2]};
@@ -350,15 +365,16 @@ std::vector<std::uint8_t> LayerRenderer::Impl::cast_coverage(std::size_t tissue)
           x1 = std::max(x1, x);
           y0 = std::min(y0, y);
           y1 = std::max(y1, y);
+          z0 = std::min(z0, z);
         }
         if (behind == 8) continue;  // wholly behind the camera: t < 0 there
         if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1))) {
-          std::fill(cover.begin(), cover.end(), std::uint8_t{1});
-          return cover;
+          std::fill(lead.begin(), lead.end(), -kNever);
+          return lead;
         }
-        mark(x0, x1, y0, y1);
+        mark(x0, x1, y0, y1, z0);
       }
-  return cover;
+  return lead;
 }
 
 // Surface gradient (ch. 5.2) per layer: the cross product of the hit points
@@ -525,8 +541,9 @@ LayerFrame LayerRenderer::render(int threads, bool cull) const {
   std::vector<std::int64_t> hits(static_cast<std::size_t>(tiles_x) * tiles_y, 0);
   std::vector<RayCounters> counters(hits.size());
   in_arena(threads, [&] {
-    // Per tissue, the pixels whose ray may reach a kept brick (empty: all).
-    std::vector<std::vector<std::uint8_t>> cover(tissues);
+    // Per tissue and pixel, where the ray may first reach a kept brick
+    // (+inf: never, a miss without a walk; empty: walk every ray).
+    std::vector<std::vector<float>> cover(tissues);
     if (cull)
       tbb::parallel_for(std::size_t{0}, tissues, [&](std::size_t t) { cover[t] = m.cast_coverage(t); });
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
@@ -536,8 +553,9 @@ LayerFrame LayerRenderer::render(int threads, bool cull) const {
           for (int x = x0; x < std::min(x0 + kTile, frame.width); ++x)
             for (std::size_t t = 0; t < tissues; ++t) {
               const std::size_t p = static_cast<std::size_t>(y) * frame.width + x;
-              if (cover[t].empty() || cover[t][p]) m.cast(&frame, p, t, m.scene.cut_planes, &counters[c], &hits[c]);
-              else m.cast_miss(&frame, p, t, m.scene.cut_planes);
+              if (cover[t].empty()) m.cast(&frame, p, t, m.scene.cut_planes, &counters[c], &hits[c]);
+              else if (cover[t][p] == kNoHit) m.cast_miss(&frame, p, t, m.scene.cut_planes);
+              else m.cast(&frame, p, t, m.scene.cut_planes, &counters[c], &hits[c], cover[t][p]);
             }
       }
     });

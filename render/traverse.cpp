@@ -195,6 +195,11 @@ class Walk {
   }
 
   bool run(const IndexRay& r, double t0, double t1, Hit* hit);
+  // No kept brick of the range tree before t (Traverser::first_hit's t_lead).
+  Walk& lead(double t) {
+    lead_ = t;
+    return *this;
+  }
 
  private:
   void set_cells(const Grid& grid) {
@@ -294,6 +299,7 @@ class Walk {
   const ShellSkip* skip_ = nullptr;
   const RangeSkip* range_ = nullptr;
   bool corner_test_ = false;
+  double lead_ = -kInf;
   const Sampler& sampler_;
   RayCounters* counters_;
   int n_[3], cells_[3];
@@ -512,6 +518,19 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   sign.feed(t_start, g_in, true);
   bool have_in = true;
   double t_in = t_start;
+  // A start depth from the frame's coverage: no kept brick before lead_, so
+  // the walk would only skip up to there; it enters the cell there instead,
+  // as a skip does (the start sample above keeps the sign rule's state).
+  if (range_ && lead_ > t_start) {
+    if (lead_ >= t_end) return end_of_ray();
+    for (int ax = 0; ax < 3; ++ax) {
+      c[ax] = cell_at(r, ax, lead_, false, 0, cells_[ax] - 1);
+      if (step[ax] > 0) c[ax] = std::max(c[ax], c_start[ax]);
+      if (step[ax] < 0) c[ax] = std::min(c[ax], c_start[ax]);
+    }
+    t_in = lead_;
+    have_in = false;
+  }
 
   // Per axis, t of the next cell face the ray crosses (+inf: never), kept
   // between DDA steps: a step changes one axis' cell, a skip all three.
@@ -805,7 +824,7 @@ RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos) : tr
 // the sampler of the traverser's filter; `skip...` are the Walk's.
 template <class... Skip>
 bool Traverser::walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters, double t0, double t1,
-                     const Skip&... skip) const {
+                     double t_lead, const Skip&... skip) const {
   RayCounters scratch;
   if (!counters) counters = &scratch;
   const IndexRay r = to_index_ray(grid_, ray);
@@ -816,23 +835,23 @@ bool Traverser::walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters,
     return grid_.visit([&](const auto* s) { return fixed_step(grid_, s, options_, r, iso, lo, hi, hit, counters); });
   if (field_) {
     const FieldSampler sampler(*field_, iso);
-    return Walk<FieldSampler>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
+    return Walk<FieldSampler>(grid_, options_, skip..., sampler, counters).lead(t_lead).run(r, lo, hi, hit);
   }
   return grid_.visit([&](const auto* samples) {
     using T = std::remove_cv_t<std::remove_pointer_t<decltype(samples)>>;
     const TrilinearSampler<T> sampler(grid_, iso);
-    return Walk<TrilinearSampler<T>>(grid_, options_, skip..., sampler, counters).run(r, lo, hi, hit);
+    return Walk<TrilinearSampler<T>>(grid_, options_, skip..., sampler, counters).lead(t_lead).run(r, lo, hi, hit);
   });
 }
 
 bool Traverser::first_hit(const Ray& ray, float iso, const RangeSkip& range, const Shell* cells, Hit* hit,
-                          RayCounters* counters, double t0, double t1) const {
-  return walk(ray, iso, hit, counters, t0, t1, range, cells);
+                          RayCounters* counters, double t0, double t1, double t_lead) const {
+  return walk(ray, iso, hit, counters, t0, t1, t_lead, range, cells);
 }
 
 bool Traverser::first_hit(const Ray& ray, float iso, const ShellSkip* shell, Hit* hit,
                           RayCounters* counters, double t0, double t1) const {
-  return walk(ray, iso, hit, counters, t0, t1, shell);
+  return walk(ray, iso, hit, counters, t0, t1, -kInf, shell);
 }
 
 }  // namespace isocast

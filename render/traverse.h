@@ -181,10 +181,15 @@ class Traverser {
   // the cell's eight corners (trilinear; the same test as the shell's, so
   // the same cells are sampled), else every cell of the kept bricks.
   // `range` must be made for iso (or a set containing it) with a tree
-  // built for the traverser's grid and filter.
+  // built for the traverser's grid and filter. t_lead: where the ray may
+  // first reach a kept brick of `range` at the earliest (a conservative
+  // bound, as the frame's coverage gives it); the walk takes its start
+  // sample as without it, then leaves the cells before t_lead unwalked (the
+  // same hit; the same counters).
   bool first_hit(const Ray& ray, float iso, const RangeSkip& range, const Shell* cells, Hit* hit,
                  RayCounters* counters, double t0 = 0,
-                 double t1 = std::numeric_limits<double>::infinity()) const;
+                 double t1 = std::numeric_limits<double>::infinity(),
+                 double t_lead = -std::numeric_limits<double>::infinity()) const;
 
   const Grid& grid() const { return grid_; }
   const TraversalOptions& options() const { return options_; }
@@ -193,7 +198,7 @@ class Traverser {
 
  private:
   template <class... Skip>
-  bool walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters, double t0, double t1,
+  bool walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters, double t0, double t1, double t_lead,
             const Skip&... skip) const;
 
   const Grid& grid_;

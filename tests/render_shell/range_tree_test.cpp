@@ -361,14 +361,16 @@ Grid scattered(int n, unsigned seed) {
   return Grid::make(g.nx, g.ny, g.nz, g.to_float(), m);
 }
 
-// The frame's coverage shortcut (pixels whose ray meets no kept brick are
+// The frame's coverage (pixels whose ray meets no kept brick are
 // written as misses, LayerRenderer::render) gives the frame every ray's
-// walk gives, bit for bit, on volumes whose kept bricks are scattered, in
+// walk gives, bit for bit, and the other rays, started at the coverage's
+// least depth, the same hits, on volumes whose kept bricks are scattered, in
 // orthographic and perspective views (one from inside the box, where every
-// pixel is walked), with two tissues (one an interval), two layers and a
-// cut plane; the culled rays visited no cell (same visited cells and
-// bisections), and outside the box some rays are culled.
-TEST(RangeTree, CoverageShortcutGivesTheWalkedFrame) {
+// pixel is walked; two along an axis and a diagonal, rays through node
+// edges), with two tissues (one an interval), two layers and a cut plane;
+// the culled rays visited no cell (same visited cells and bisections), and
+// outside the box some rays are culled.
+TEST(RangeTree, CoverageAndStartDepthsGiveTheWalkedFrame) {
   const Grid grids[] = {scattered(30, 5), thin(25)};
   for (const Grid& g : grids) {
     const auto tree = std::make_shared<const RangeTree>(RangeTree::build(g, *make_filter("trilinear")));
@@ -395,6 +397,9 @@ TEST(RangeTree, CoverageShortcutGivesTheWalkedFrame) {
         {"perspective", Projection::Perspective, {40, -60, 25}, 0, 40, false, false},
         {"perspective wide, cut", Projection::Perspective, {-20, -25, -28}, 0, 100, true, false},
         {"perspective inside", Projection::Perspective, {1, -3, 2}, 0, 90, false, true},
+        // Along a world axis and a diagonal: rays through node edges and corners.
+        {"ortho along y", Projection::Orthographic, {0, -70, 0}, base.camera.height_mm, 45, false, false},
+        {"ortho diagonal", Projection::Orthographic, {-50, -50, 50}, base.camera.height_mm * 1.2, 45, false, false},
     };
     std::int64_t samples_culled = 0, samples_walked = 0;
     for (const View& v : views) {
