@@ -150,9 +150,10 @@ class LayerRenderer {
   // threads <= 0: every core TBB offers. Identical for any thread count.
   // With the range tree, pixels whose ray meets no kept brick of a tissue
   // (per-frame coverage: each kept brick's box, widened by a cell, projected
-  // to the image) are written as misses without a walk; cull = false walks
-  // every ray (the same frame; only the counters differ: a culled ray
-  // counts no cell and no sample).
+  // to the image) are written as misses without a walk, and the other rays
+  // skip straight to the least depth of the boxes over their pixel;
+  // cull = false walks every ray from its start (the same frame; only the
+  // counters differ: a culled ray counts no cell and no sample).
   LayerFrame render(int threads = 0, bool cull = true) const;
 
   // Casts again the pairs missing_layers(*frame, scene) names, clipped to
