@@ -20,12 +20,16 @@ gcc -shared -fPIC -O2 -o "$tmp/libhwyshim.so" "$tmp/hwy.c" -Wl,--version-script=
 O='"projection": "orthographic", "look_at": [0, 0, 0], "height_mm": 300'
 echo "{\"width\": 512, \"height\": 512, \"camera\": {$O, \"position\": [188, -325.5, 136.8], \"up\": [0, 0, 1]}, \"tissues\": [{\"iso\": 400}]}" > "$tmp/oblique.json"
 echo "{\"width\": 512, \"height\": 512, \"camera\": {$O, \"position\": [0, 0, -400], \"up\": [0, 1, 0]}, \"tissues\": [{\"iso\": 1500}]}" > "$tmp/below.json"
+# The Philips CT lies around (0, 101, 769.5) mm in LPS, not the origin: the
+# same oblique view, centred on it (an origin-centred view hits nothing).
+P='"projection": "orthographic", "look_at": [0, 101, 769.5], "height_mm": 300'
+echo "{\"width\": 512, \"height\": 512, \"camera\": {$P, \"position\": [188, -224.5, 906.3], \"up\": [0, 0, 1]}, \"tissues\": [{\"iso\": 400}]}" > "$tmp/philips.json"
 # name|input (empty: the head phantom)|scene or iso arguments
 scenes=(
   "head-phantom-anterior||--iso 400"
   "head-phantom-oblique||--scene $tmp/oblique.json"
   "ct-head-below|$tmp/cthead.nhdr|--scene $tmp/below.json"
-  "philips-ct-oblique|$real/dcm_qa_ct/In/Philips/S21610/S2010|--scene $tmp/oblique.json"
+  "philips-ct-oblique|$real/dcm_qa_ct/In/Philips/S21610/S2010|--scene $tmp/philips.json"
   "sphere-512x512x113|$tmp/sphere/sphere.nii.gz|--iso 500"
 )
 count() {
