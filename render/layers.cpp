@@ -327,53 +327,53 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue) const 
     }
   }
   constexpr int K = RangeTree::kBrick;
-  for (int k = 0; k < tree.nodes(0, 2); ++k)
-    for (int j = 0; j < tree.nodes(0, 1); ++j)
-      for (int i = 0; i < tree.nodes(0, 0); ++i) {
-        if (range.skip_level(i, j, k) != RangeSkip::kKept) continue;
-        const int m[3] = {i, j, k};
-        double lo[3], hi[3];
-        for (int a = 0; a < 3; ++a) {
-          lo[a] = m[a] * K - kWidenCells;
-          hi[a] = std::min((m[a] + 1) * K, tree.cells(a)) + kWidenCells;
-        }
-        if (ortho) {
-          double x = cx, y = cy, z = cz, ex = 0, ey = 0, ez = 0;
-          for (int a = 0; a < 3; ++a) {
-            const double mid = 0.5 * (lo[a] + hi[a]), half = 0.5 * (hi[a] - lo[a]);
-            x += ax_[a] * mid;
-            y += ay_[a] * mid;
-            z += az_[a] * mid;
-            ex += std::abs(ax_[a]) * half;
-            ey += std::abs(ay_[a]) * half;
-            ez += std::abs(az_[a]) * half;
-          }
-          mark(x - ex, x + ex, y - ey, y + ey, z - ez);
-          continue;
-        }
-        double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf, z0 = kInf;
-        int behind = 0;
-        for (int corner = 0; corner < 8; ++corner) {
-          const Vec3 p{corner & 1 ? hi[0] : lo[0], corner & 2 ? hi[1] : lo[1], corner & 4 ? hi[2] : lo[2]};
-          double x, y;
-          const double z = camera.image_point(grid.to_world.transform_point(p), &x, &y);
-          if (!(z > 0)) {
-            ++behind;
-            continue;
-          }
-          x0 = std::min(x0, x);
-          x1 = std::max(x1, x);
-          y0 = std::min(y0, y);
-          y1 = std::max(y1, y);
-          z0 = std::min(z0, z);
-        }
-        if (behind == 8) continue;  // wholly behind the camera: t < 0 there
-        if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1))) {
-          std::fill(lead.begin(), lead.end(), -kNever);
-          return lead;
-        }
-        mark(x0, x1, y0, y1, z0);
+  bool everywhere = false;  // a box reaches the camera's plane: walk every pixel
+  range.for_each_kept([&](int i, int j, int k) {
+    if (everywhere) return;
+    const int m[3] = {i, j, k};
+    double lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = m[a] * K - kWidenCells;
+      hi[a] = std::min((m[a] + 1) * K, tree.cells(a)) + kWidenCells;
+    }
+    if (ortho) {
+      double x = cx, y = cy, z = cz, ex = 0, ey = 0, ez = 0;
+      for (int a = 0; a < 3; ++a) {
+        const double mid = 0.5 * (lo[a] + hi[a]), half = 0.5 * (hi[a] - lo[a]);
+        x += ax_[a] * mid;
+        y += ay_[a] * mid;
+        z += az_[a] * mid;
+        ex += std::abs(ax_[a]) * half;
+        ey += std::abs(ay_[a]) * half;
+        ez += std::abs(az_[a]) * half;
       }
+      mark(x - ex, x + ex, y - ey, y + ey, z - ez);
+      return;
+    }
+    double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf, z0 = kInf;
+    int behind = 0;
+    for (int corner = 0; corner < 8; ++corner) {
+      const Vec3 p{corner & 1 ? hi[0] : lo[0], corner & 2 ? hi[1] : lo[1], corner & 4 ? hi[2] : lo[2]};
+      double x, y;
+      const double z = camera.image_point(grid.to_world.transform_point(p), &x, &y);
+      if (!(z > 0)) {
+        ++behind;
+        continue;
+      }
+      x0 = std::min(x0, x);
+      x1 = std::max(x1, x);
+      y0 = std::min(y0, y);
+      y1 = std::max(y1, y);
+      z0 = std::min(z0, z);
+    }
+    if (behind == 8) return;  // wholly behind the camera: t < 0 there
+    if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1))) {
+      everywhere = true;
+      return;
+    }
+    mark(x0, x1, y0, y1, z0);
+  });
+  if (everywhere) std::fill(lead.begin(), lead.end(), -kNever);
   return lead;
 }
 

@@ -6,7 +6,6 @@
 #include <stdexcept>
 #include <type_traits>
 
-
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -481,6 +480,15 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
     step[ax] = r.b[ax] > 0 ? 1 : (r.b[ax] < 0 ? -1 : 0);
   }
   const int c_start[3] = {c[0], c[1], c[2]};
+  // Enter the cell at t further along (never behind the start cell: rounding
+  // at a face): after the occupied-box clip and at a coverage start depth.
+  auto enter_at = [&](double t) {
+    for (int ax = 0; ax < 3; ++ax) {
+      c[ax] = cell_at(r, ax, t, false, 0, cells_[ax] - 1);
+      if (step[ax] > 0) c[ax] = std::max(c[ax], c_start[ax]);
+      if (step[ax] < 0) c[ax] = std::min(c[ax], c_start[ax]);
+    }
+  };
   std::int64_t visited = 0;
   // The end of the ray: count what was skipped, report the hit if any.
   auto end_at_cell = [&](const int* ce) { count_skipped(c_start, ce, visited); };
@@ -517,11 +525,7 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
     if (lo > hi) return end_of_ray();
     if (lo > t_start) {
       t_start = lo;
-      for (int ax = 0; ax < 3; ++ax) {
-        c[ax] = cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
-        if (step[ax] > 0) c[ax] = std::max(c[ax], c_start[ax]);
-        if (step[ax] < 0) c[ax] = std::min(c[ax], c_start[ax]);
-      }
+      enter_at(t_start);
     }
     t_end = hi;
   }
@@ -542,11 +546,7 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   // as a skip does (the start sample above keeps the sign rule's state).
   if (range_ && lead_ > t_start) {
     if (lead_ >= t_end) return end_of_ray();
-    for (int ax = 0; ax < 3; ++ax) {
-      c[ax] = cell_at(r, ax, lead_, false, 0, cells_[ax] - 1);
-      if (step[ax] > 0) c[ax] = std::max(c[ax], c_start[ax]);
-      if (step[ax] < 0) c[ax] = std::min(c[ax], c_start[ax]);
-    }
+    enter_at(lead_);
     t_in = lead_;
     have_in = false;
   }

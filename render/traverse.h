@@ -16,6 +16,7 @@
 #pragma once
 
 #include <atomic>
+#include <bit>
 #include <cstddef>
 #include <cstdint>
 #include <limits>
@@ -152,6 +153,22 @@ class RangeSkip {
     return static_cast<std::size_t>(i) + bx_ * (static_cast<std::size_t>(j) + by_ * static_cast<std::size_t>(k));
   }
   std::uint8_t skip_level_at(std::size_t brick) const { return skip_level_[brick]; }
+  // Calls f(i, j, k) for each kept brick, in brick order: by the kept bits
+  // (64 bricks per word) when the cell masks were made, else by the levels.
+  template <class F>
+  void for_each_kept(F&& f) const {
+    auto emit = [&](std::size_t b) {
+      f(static_cast<int>(b % bx_), static_cast<int>(b / bx_ % by_), static_cast<int>(b / (bx_ * by_)));
+    };
+    if (!kept_bits_.empty()) {
+      for (std::size_t w = 0; w < kept_bits_.size(); ++w)
+        for (std::uint64_t bits = kept_bits_[w]; bits != 0; bits &= bits - 1)
+          emit(64 * w + static_cast<std::size_t>(std::countr_zero(bits)));
+      return;
+    }
+    for (std::size_t b = 0; b < skip_level_.size(); ++b)
+      if (skip_level_[b] == kKept) emit(b);
+  }
   // The grid the cell masks are made from (null: no masks).
   const Grid* mask_grid() const { return mask_grid_; }
   // The cell mask of kept brick (bi, bj, bk) = brick_index(bi, bj, bk)
