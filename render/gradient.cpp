@@ -89,6 +89,46 @@ double sane(double x, int size) {
   return x;
 }
 
+// The 24 central differences of central_trilinear() where every tap and
+// neighbour lies inside the grid (no clamping): the 32 samples they read,
+// each read once (a cell's 8 corners and the 24 samples beside its faces),
+// then the same differences, weights and sums in the same order.
+template <class T>
+Vec3 central_trilinear_inside(const T* v, std::int64_t sy, std::int64_t sz, std::int64_t at,
+                              const double (&w)[3][2]) {
+  auto s = [v](std::int64_t i) { return static_cast<float>(v[i]); };  // as Grid::at
+  // x[c][b][i]: the row at corner y + b, z + c, from x - 1 (i = 0) to x + 2.
+  // y[c][a][e], z[b][a][e]: beside corner x + a, at y - 1 / y + 2 (e = 0 / 1)
+  // and at z - 1 / z + 2.
+  float x[2][2][4], y[2][2][2], z[2][2][2];
+  for (int c = 0; c < 2; ++c)
+    for (int b = 0; b < 2; ++b)
+      for (int i = 0; i < 4; ++i) x[c][b][i] = s(at + (i - 1) + b * sy + c * sz);
+  for (int c = 0; c < 2; ++c)
+    for (int a = 0; a < 2; ++a) {
+      y[c][a][0] = s(at + a - sy + c * sz);
+      y[c][a][1] = s(at + a + 2 * sy + c * sz);
+    }
+  for (int b = 0; b < 2; ++b)
+    for (int a = 0; a < 2; ++a) {
+      z[b][a][0] = s(at + a + b * sy - sz);
+      z[b][a][1] = s(at + a + b * sy + 2 * sz);
+    }
+  Vec3 r;
+  for (int c = 0; c < 2; ++c)
+    for (int b = 0; b < 2; ++b)
+      for (int a = 0; a < 2; ++a) {
+        const double wt = w[0][a] * w[1][b] * w[2][c];
+        const float y_hi = b == 0 ? x[c][1][a + 1] : y[c][a][1], y_lo = b == 0 ? y[c][a][0] : x[c][0][a + 1];
+        const float z_hi = c == 0 ? x[1][b][a + 1] : z[b][a][1], z_lo = c == 0 ? z[b][a][0] : x[0][b][a + 1];
+        const double gx = 0.5 * (x[c][b][a + 2] - x[c][b][a]);
+        const double gy = 0.5 * (y_hi - y_lo);
+        const double gz = 0.5 * (z_hi - z_lo);
+        r += Vec3{gx, gy, gz} * wt;
+      }
+  return r;
+}
+
 // central() with the linear filter's taps written out: the same weights
 // (1 - |d| at d = f and f - 1, as Filter::weights evaluates the linear
 // piece), the same indices and the same order of operations, without the
@@ -98,11 +138,15 @@ Vec3 central_trilinear(const S& g, const Vec3& p) {
   const int size[3] = {g.nx, g.ny, g.nz};
   int idx[3][2];
   double w[3][2];
+  bool inside = true;
   for (int a = 0; a < 3; ++a) {
     const double x = sane(p[a], size[a]);
-    const double fl = std::floor(x);
+    // floor(x) for x in [-8, size + 8] (sane): truncate, then step down
+    // below a negative non-integer (a -0 gives +0: the same f, weights and index).
+    int base = static_cast<int>(x);
+    if (base > x) --base;
+    const double fl = base;
     const double f = x - fl;
-    const int base = static_cast<int>(fl);
     w[a][0] = 1.0 - std::abs(f);
     w[a][1] = 1.0 - std::abs(f - 1.0);
     // The linear piece is 1 - u for u < 1, else 0 (the same value at u = 1).
@@ -110,6 +154,11 @@ Vec3 central_trilinear(const S& g, const Vec3& p) {
     if (!(std::abs(f - 1.0) < 1)) w[a][1] = 0.0;
     idx[a][0] = clamp_index(base, size[a]);
     idx[a][1] = clamp_index(base + 1, size[a]);
+    inside = inside && base >= 1 && base + 2 <= size[a] - 1;
+  }
+  if (inside) {
+    const std::int64_t sy = g.nx, sz = static_cast<std::int64_t>(g.nx) * g.ny;
+    return central_trilinear_inside(g.v, sy, sz, idx[0][0] + sy * idx[1][0] + sz * idx[2][0], w);
   }
   // Per axis and corner the clamped sample index and its two neighbours
   // (clamped again, as central_at), as element offsets: the eight corners'

@@ -23,6 +23,11 @@ namespace {
 
 constexpr float kNoHit = std::numeric_limits<float>::infinity();
 constexpr double kInf = std::numeric_limits<double>::infinity();
+// Image rows per task of the frame's coverage (cast_coverage): 32 bands of
+// a 512-row frame, each clipping every kept brick's rectangle to its rows.
+constexpr int kCoverBandRows = 16;
+// render()'s tiles: kTile x kTile pixels, one task each.
+constexpr int kTile = 16;
 
 double ms_since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -155,19 +160,31 @@ struct LayerRenderer::Impl {
   // lead: no kept brick of the tissue before it (cast_coverage).
   bool next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1, Hit* hit,
                      RayCounters* counters, double lead = -kInf) const;
-  void cast(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
-            RayCounters* counters, std::int64_t* hits, double lead = -kInf) const;
-  // What cast() writes for a ray that finds no crossing (its kept interval
-  // from the planes only); for pixels cast_coverage() leaves out.
-  void cast_miss(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes) const;
-  // Both: the pixel's layers emptied and its kept interval [*t0, *t1] from
-  // the planes (ray null: no plane, [0, inf)); false when they keep nothing.
+  // cleared: the pixel's layers already hold no crossing (render()'s fresh
+  // buffers), so they are not emptied again.
+  void trace(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
+            RayCounters* counters, std::int64_t* hits, double lead = -kInf, bool cleared = false) const;
+  // What trace() writes for a ray that finds no crossing (its kept interval
+  // from the planes only); for pixels cast_coverage() leaves out. With
+  // cleared buffers and no plane that is what they hold: nothing is written.
+  void write_miss(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
+                 bool cleared = false) const;
+  // Both: the pixel's layers emptied (unless cleared) and its kept interval
+  // [*t0, *t1] from the planes (ray null: no plane, [0, inf)); false when
+  // they keep nothing.
   bool clear_pixel(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
-                   const Ray* ray, double* t0, double* t1) const;
+                   const Ray* ray, double* t0, double* t1, bool cleared) const;
   // Per pixel, the least t at which the tissue's ray may reach a kept
   // brick (+inf: never, -inf: anywhere); empty when every ray must be
-  // walked (no range tree in use for the walk).
-  std::vector<float> cast_coverage(std::size_t tissue) const;
+  // walked (no range tree in use for the walk). Rasterised in bands of
+  // band_rows image rows, one task each.
+  std::vector<float> cast_coverage(std::size_t tissue, int band_rows) const;
+  // Every (pixel, tissue) pair of the tile of kTile x kTile pixels at
+  // (x0, y0), into render()'s cleared buffers: walked from its start (cover
+  // empty), written as a miss (+inf) or walked from the cover's depth.
+  // Not inlined: bench/frame_instructions.sh counts Impl::cast*.
+  [[gnu::noinline]] void cast_tile(LayerFrame* frame, int x0, int y0, const std::vector<std::vector<float>>& cover,
+                                   RayCounters* counters, std::int64_t* hits) const;
   void surface_normals(LayerFrame* frame, std::size_t pix, std::size_t tissue) const;
 };
 
@@ -201,15 +218,15 @@ bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, doub
 
 // One pixel, one tissue: up to `layers` successive crossings in the part of
 // the ray the planes keep, each next one searched from just past the last.
-void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t tissue,
+void LayerRenderer::Impl::trace(LayerFrame* frame, std::size_t pix, std::size_t tissue,
                                const std::vector<CutPlane>& planes, RayCounters* counters,
-                               std::int64_t* hits, double lead) const {
+                               std::int64_t* hits, double lead, bool cleared) const {
   LayerBuffers& b = frame->tissues[tissue];
   const std::size_t pixels = frame->pixels();
   const int L = frame->layers;
   const Ray ray = camera.ray(static_cast<int>(pix % frame->width), static_cast<int>(pix / frame->width));
   double t0, t1;
-  if (!clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1)) return;
+  if (!clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1, cleared)) return;
   double t = t0;
   for (int l = 0; l < L; ++l) {
     Hit hit;
@@ -231,29 +248,32 @@ void LayerRenderer::Impl::cast(LayerFrame* frame, std::size_t pix, std::size_t t
   }
 }
 
-void LayerRenderer::Impl::cast_miss(LayerFrame* frame, std::size_t pix, std::size_t tissue,
-                                    const std::vector<CutPlane>& planes) const {
+void LayerRenderer::Impl::write_miss(LayerFrame* frame, std::size_t pix, std::size_t tissue,
+                                    const std::vector<CutPlane>& planes, bool cleared) const {
   double t0, t1;
   if (planes.empty()) {
-    clear_pixel(frame, pix, tissue, planes, nullptr, &t0, &t1);
+    if (!cleared) clear_pixel(frame, pix, tissue, planes, nullptr, &t0, &t1, false);
     return;
   }
   const Ray ray = camera.ray(static_cast<int>(pix % frame->width), static_cast<int>(pix / frame->width));
-  clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1);
+  clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1, cleared);
 }
 
 bool LayerRenderer::Impl::clear_pixel(LayerFrame* frame, std::size_t pix, std::size_t tissue,
                                       const std::vector<CutPlane>& planes, const Ray* ray, double* t0,
-                                      double* t1) const {
+                                      double* t1, bool cleared) const {
   LayerBuffers& b = frame->tissues[tissue];
   const std::size_t pixels = frame->pixels();
-  for (int l = 0; l < frame->layers; ++l) {
-    b.depth[l * pixels + pix] = kNoHit;
-    for (int c = 0; c < 3; ++c) b.normal[3 * (l * pixels + pix) + c] = 0.f;
+  if (!cleared) {
+    for (int l = 0; l < frame->layers; ++l) {
+      b.depth[l * pixels + pix] = kNoHit;
+      for (int c = 0; c < 3; ++c) b.normal[3 * (l * pixels + pix) + c] = 0.f;
+    }
+    b.count[pix] = 0;
   }
-  b.count[pix] = 0;
   *t0 = 0;
   *t1 = kInf;  // kept_interval's for no plane
+  if (cleared && planes.empty()) return true;  // known_lo, known_hi hold 0, inf
   if (ray && !kept_interval(*ray, planes, t0, t1)) {
     // Nothing kept: not cast, so nothing of the ray is known (an empty
     // interval), and planes that keep some of it again find it missing.
@@ -280,7 +300,12 @@ bool LayerRenderer::Impl::clear_pixel(LayerFrame* frame, std::size_t pix, std::s
 // is its centre's image +- the absolute column sums and t is the depth;
 // perspective: the rectangle of its eight projected corners, and every
 // pixel from t = -inf when a box reaches the camera's plane.
-std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue) const {
+//
+// The boxes' rectangles are made in brick order on one thread (a few dozen
+// instructions per kept brick), then rasterised in bands of image rows,
+// one task each, every band clipping every rectangle to its rows: a least
+// depth is a min, so the bits do not depend on the bands or their order.
+std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int band_rows) const {
   if (ranges.empty()) return {};
   const RangeSkip& range = ranges[tissue];
   const RangeTree& tree = range.tree();
@@ -295,7 +320,12 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue) const 
   constexpr double kMarginPx = 0.5, kWidenCells = 1.0;
   // The pixels whose centre (px + 0.5, py + 0.5) lies in [x0, x1] x [y0, y1]
   // start no later than depth z (rounded down to a float, less a margin for
-  // the rounding of z itself).
+  // the rounding of z itself): a rectangle of pixels, kept for the bands.
+  struct Rect {
+    int x0, x1, y0, y1;
+    float z;
+  };
+  std::vector<Rect> rects;
   auto mark = [&](double x0, double x1, double y0, double y1, double z) {
     const double lo_x = std::ceil(std::max(x0 - kMarginPx - 0.5, -1.0));
     const double hi_x = std::floor(std::min(x1 + kMarginPx - 0.5, static_cast<double>(w)));
@@ -303,14 +333,11 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue) const 
     const double hi_y = std::floor(std::min(y1 + kMarginPx - 0.5, static_cast<double>(h)));
     const int px0 = std::max(static_cast<int>(lo_x), 0), px1 = std::min(static_cast<int>(hi_x), w - 1);
     const int py0 = std::max(static_cast<int>(lo_y), 0), py1 = std::min(static_cast<int>(hi_y), h - 1);
-    if (px0 > px1) return;
+    if (px0 > px1 || py0 > py1) return;
     z -= 1e-6 * (1 + std::abs(z));
     float zf = static_cast<float>(z);
     if (zf > z) zf = std::nextafter(zf, -kNever);
-    for (int y = py0; y <= py1; ++y) {
-      float* row = lead.data() + static_cast<std::size_t>(y) * w;
-      for (int x = px0; x <= px1; ++x) row[x] = std::min(row[x], zf);
-    }
+    rects.push_back({px0, px1, py0, py1, zf});
   };
   const bool ortho = camera.spec().projection == Projection::Orthographic;
   // Orthographic: image x, y and depth z = A p + c for index-space p.
@@ -373,7 +400,34 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue) const 
     }
     mark(x0, x1, y0, y1, z0);
   });
-  if (everywhere) std::fill(lead.begin(), lead.end(), -kNever);
+  if (everywhere) {
+    std::fill(lead.begin(), lead.end(), -kNever);
+    return lead;
+  }
+  // The rectangles of each band (a counting sort by the bands they span,
+  // brick order kept within a band), so a band reads only its own.
+  const int rows = std::max(band_rows, 1), bands = (h + rows - 1) / rows;
+  std::vector<std::uint32_t> first(static_cast<std::size_t>(bands) + 1, 0);
+  for (const Rect& q : rects)
+    for (int band = q.y0 / rows; band <= q.y1 / rows; ++band) ++first[band + 1];
+  for (int band = 0; band < bands; ++band) first[band + 1] += first[band];
+  std::vector<std::uint32_t> in_band(first[bands]), next(first.begin(), first.end() - 1);
+  for (std::size_t i = 0; i < rects.size(); ++i)
+    for (int band = rects[i].y0 / rows; band <= rects[i].y1 / rows; ++band)
+      in_band[next[band]++] = static_cast<std::uint32_t>(i);
+  tbb::parallel_for(tbb::blocked_range<int>(0, bands, 1), [&](const tbb::blocked_range<int>& r) {
+    for (int band = r.begin(); band < r.end(); ++band) {
+      const int y_lo = band * rows, y_hi = std::min(y_lo + rows, h) - 1;
+      for (std::uint32_t i = first[band]; i < first[band + 1]; ++i) {
+        const Rect q = rects[in_band[i]];  // a copy: the stores below cannot alias it
+        const int y0 = std::max(q.y0, y_lo), y1 = std::min(q.y1, y_hi);
+        for (int y = y0; y <= y1; ++y) {
+          float* row = lead.data() + static_cast<std::size_t>(y) * w;
+          for (int x = q.x0; x <= q.x1; ++x) row[x] = std::min(row[x], q.z);
+        }
+      }
+    }
+  });
   return lead;
 }
 
@@ -513,6 +567,27 @@ const Scene& LayerRenderer::scene() const { return impl_->scene; }
 const Grid& LayerRenderer::grid() const { return impl_->grid; }
 const std::shared_ptr<const RangeTree>& LayerRenderer::range_tree() const { return impl_->tree; }
 
+void LayerRenderer::Impl::cast_tile(LayerFrame* frame, int x0, int y0, const std::vector<std::vector<float>>& cover,
+                                    RayCounters* counters, std::int64_t* hits) const {
+  const std::vector<CutPlane>& planes = scene.cut_planes;
+  for (int y = y0; y < std::min(y0 + kTile, frame->height); ++y)
+    for (int x = x0; x < std::min(x0 + kTile, frame->width); ++x)
+      for (std::size_t t = 0; t < cover.size(); ++t) {
+        const std::size_t p = static_cast<std::size_t>(y) * frame->width + x;
+        if (cover[t].empty()) trace(frame, p, t, planes, counters, hits, -kInf, true);
+        else if (cover[t][p] == kNoHit) write_miss(frame, p, t, planes, true);
+        else trace(frame, p, t, planes, counters, hits, cover[t][p], true);
+      }
+}
+
+std::vector<float> LayerRenderer::coverage(std::size_t tissue, int threads, int band_rows) const {
+  if (tissue >= impl_->scene.tissues.size())
+    throw std::invalid_argument("coverage: no tissue " + std::to_string(tissue));
+  std::vector<float> lead;
+  in_arena(threads, [&] { lead = impl_->cast_coverage(tissue, band_rows > 0 ? band_rows : kCoverBandRows); });
+  return lead;
+}
+
 LayerFrame LayerRenderer::render(int threads, bool cull) const {
   const auto start = std::chrono::steady_clock::now();
   const Impl& m = *impl_;
@@ -536,7 +611,6 @@ LayerFrame LayerRenderer::render(int threads, bool cull) const {
   // brick masks, and the tiles balance the threads (each pair writes only
   // its own pixel; counts are summed per tile, so any order gives the same
   // frame).
-  constexpr int kTile = 16;
   const std::size_t tissues = frame.tissues.size(), pairs = pixels * tissues;
   const int tiles_x = (frame.width + kTile - 1) / kTile, tiles_y = (frame.height + kTile - 1) / kTile;
   std::vector<std::int64_t> hits(static_cast<std::size_t>(tiles_x) * tiles_y, 0);
@@ -546,18 +620,11 @@ LayerFrame LayerRenderer::render(int threads, bool cull) const {
     // (+inf: never, a miss without a walk; empty: walk every ray).
     std::vector<std::vector<float>> cover(tissues);
     if (cull)
-      tbb::parallel_for(std::size_t{0}, tissues, [&](std::size_t t) { cover[t] = m.cast_coverage(t); });
+      tbb::parallel_for(std::size_t{0}, tissues, [&](std::size_t t) { cover[t] = m.cast_coverage(t, kCoverBandRows); });
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t c = r.begin(); c < r.end(); ++c) {
-        const int x0 = static_cast<int>(c % tiles_x) * kTile, y0 = static_cast<int>(c / tiles_x) * kTile;
-        for (int y = y0; y < std::min(y0 + kTile, frame.height); ++y)
-          for (int x = x0; x < std::min(x0 + kTile, frame.width); ++x)
-            for (std::size_t t = 0; t < tissues; ++t) {
-              const std::size_t p = static_cast<std::size_t>(y) * frame.width + x;
-              if (cover[t].empty()) m.cast(&frame, p, t, m.scene.cut_planes, &counters[c], &hits[c]);
-              else if (cover[t][p] == kNoHit) m.cast_miss(&frame, p, t, m.scene.cut_planes);
-              else m.cast(&frame, p, t, m.scene.cut_planes, &counters[c], &hits[c], cover[t][p]);
-            }
+        m.cast_tile(&frame, static_cast<int>(c % tiles_x) * kTile, static_cast<int>(c / tiles_x) * kTile, cover,
+                    &counters[c], &hits[c]);
       }
     });
     if (m.gradient == GradientKind::Surface)
@@ -606,7 +673,7 @@ std::int64_t LayerRenderer::update(LayerFrame* frame, const Scene& scene, int th
       RayCounters c;
       std::int64_t h = 0;
       for (std::size_t i = r.begin(); i < r.end(); ++i)
-        m.cast(frame, missing[i].first, missing[i].second, scene.cut_planes, &c, &h);
+        m.trace(frame, missing[i].first, missing[i].second, scene.cut_planes, &c, &h);
     });
   });
   if (m.gradient == GradientKind::Surface)

@@ -156,6 +156,16 @@ class LayerRenderer {
   // counters differ: a culled ray counts no cell and no sample).
   LayerFrame render(int threads = 0, bool cull = true) const;
 
+  // The coverage render() culls with, for tissue (in scene order): per
+  // pixel (row-major), the least depth at which its ray may reach a kept
+  // brick of the tissue; +inf: never (a miss without a walk), -inf: from
+  // the ray's start. Empty when render() walks every ray (no range tree,
+  // or one the walk does not use). Rasterised in bands of band_rows rows
+  // (<= 0: render()'s), one task each, on `threads` (<= 0: every core):
+  // the same bits for any bands and threads. Throws std::invalid_argument
+  // for a tissue index out of range.
+  std::vector<float> coverage(std::size_t tissue, int threads = 0, int band_rows = 0) const;
+
   // Casts again the pairs missing_layers(*frame, scene) names, clipped to
   // scene.cut_planes, and returns how many were cast. scene must be this
   // renderer's scene with other compositing fields (cut planes, light,

@@ -4,10 +4,12 @@
 
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 #include <random>
 #include <stdexcept>
+#include <vector>
 
 #include "render/field.h"
 #include "render/gradient.h"
@@ -178,6 +180,60 @@ TEST(Gradient, TrilinearCentralFastPathIsBitIdentical) {
     EXPECT_EQ(same, 3 * static_cast<int>(points.size()));
   }
   EXPECT_THROW(central_gradient_trilinear(Grid{}, {0, 0, 0}), std::invalid_argument);
+}
+
+// The written-out gradient's inside path (every tap and neighbour in the
+// grid: each of its 32 samples read once) equals the general formula bit
+// for bit on int16 and float grids: random points, points on sample
+// planes (cell faces, where a weight is 0 or 1), and points just inside,
+// on and just past the edge of the region where no index is clamped
+// (floor(x) = 1 and n - 3, then 0 and n - 2), with the grid border itself.
+TEST(Gradient, TrilinearCentralInsidePathIsBitIdentical) {
+  std::mt19937 rng(11);
+  const int nx = 9, ny = 8, nz = 10;
+  const std::size_t n = static_cast<std::size_t>(nx) * ny * nz;
+  std::uniform_int_distribution<int> hu(-1024, 3071);
+  std::vector<std::int16_t> v16(n);
+  std::vector<float> vf(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    v16[i] = static_cast<std::int16_t>(hu(rng));
+    vf[i] = static_cast<float>(v16[i]) * 0.37f + 0.001f * static_cast<float>(i);
+  }
+  const Grid grids[] = {Grid::make_int16(nx, ny, nz, v16), Grid::make(nx, ny, nz, vf)};
+  const auto linear = make_filter("trilinear");
+  const int size[3] = {nx, ny, nz};
+  std::uniform_real_distribution<double> unit(0, 1);
+  std::vector<Vec3> points;
+  for (int s = 0; s < 3000; ++s) points.push_back({unit(rng) * (nx - 1), unit(rng) * (ny - 1), unit(rng) * (nz - 1)});
+  // Per axis: one of the edges of the unclamped region, a sample plane, or random.
+  for (int s = 0; s < 3000; ++s) {
+    Vec3 p;
+    for (int a = 0; a < 3; ++a) {
+      const double edges[] = {1, 2, size[a] - 3.0, size[a] - 2.0, 0, size[a] - 1.0};
+      const int pick = static_cast<int>(unit(rng) * 9);
+      double x = unit(rng) * (size[a] - 1);
+      if (pick < 6) x = edges[pick] + (unit(rng) < 0.5 ? 0 : (unit(rng) < 0.5 ? 1e-9 : -1e-9));
+      else if (pick < 8) x = std::floor(x);
+      p[a] = x;
+    }
+    points.push_back(p);
+  }
+  int inside = 0;
+  for (const Vec3& p : points) {
+    bool in = true;
+    for (int a = 0; a < 3; ++a) in = in && std::floor(p[a]) >= 1 && std::floor(p[a]) <= size[a] - 3;
+    inside += in;
+  }
+  ASSERT_GT(inside, 1500);  // the inside path is taken often
+  ASSERT_LT(inside, static_cast<int>(points.size()) - 1500);  // and the clamped one too
+  for (const Grid& g : grids)
+    for (const Vec3& p : points) {
+      Vec3 a = volume_gradient(g, *linear, GradientKind::Central, p);
+      Vec3 b = central_gradient_trilinear(g, p);
+      for (int c = 0; c < 3; ++c)
+        ASSERT_EQ(std::memcmp(&a[c], &b[c], sizeof(double)), 0)
+            << "at " << p.x << " " << p.y << " " << p.z << " component " << c << ": " << a[c] << " vs " << b[c];
+    }
 }
 
 TEST(Gradient, ParseAndSurface) {

@@ -8,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <memory>
 #include <random>
 #include <stdexcept>
@@ -472,6 +473,44 @@ TEST(RangeTree, CoverageAndStartDepthsGiveTheWalkedFrame) {
       samples_walked += walked.stats.counters.samples;
     }
     EXPECT_LT(samples_culled, samples_walked);  // some rays were culled
+  }
+}
+
+// The frame's coverage, rasterised in bands of image rows on the threads,
+// is the same image bit for bit for any band height and thread count as
+// one band on one thread (every rectangle filled whole, in brick order:
+// the serial rasterisation), orthographic and perspective, two tissues;
+// it culls some pixels (+inf) and starts others late (finite); a tissue
+// index out of range is an error.
+TEST(RangeTree, CoverageIsTheSameForAnyBandsAndThreads) {
+  const Grid g = scattered(30, 5);
+  const auto tree = std::make_shared<const RangeTree>(RangeTree::build(g, *make_filter("trilinear")));
+  Scene s = default_scene(g, 0.2f);
+  s.width = 97;
+  s.height = 83;
+  Tissue interval = s.tissues[0];
+  interval.iso = -0.4f;
+  interval.iso_high = 50.f;
+  interval.has_iso_high = true;
+  s.tissues.push_back(interval);
+  const Vec3 centre = s.camera.look_at;
+  for (const Projection projection : {Projection::Orthographic, Projection::Perspective}) {
+    Scene v = s;
+    v.camera.projection = projection;
+    v.camera.position = centre + Vec3{-31, -52, 23};
+    v.camera.fov_deg = 40;
+    const LayerRenderer r(g, v, tree);
+    for (std::size_t t = 0; t < v.tissues.size(); ++t) {
+      const std::vector<float> one = r.coverage(t, 1, v.height);
+      ASSERT_EQ(one.size(), static_cast<std::size_t>(v.width) * v.height);
+      const auto culled = std::count(one.begin(), one.end(), std::numeric_limits<float>::infinity());
+      EXPECT_GT(culled, 0);
+      EXPECT_GT(std::count_if(one.begin(), one.end(), [](float z) { return std::isfinite(z); }), 100);
+      for (const int threads : {1, 2})
+        for (const int rows : {1, 7, 16, 0, 1000})
+          EXPECT_TRUE(same_bits(r.coverage(t, threads, rows), one)) << threads << " threads, " << rows << " rows";
+    }
+    EXPECT_THROW(r.coverage(v.tissues.size()), std::invalid_argument);
   }
 }
 
