@@ -2,10 +2,11 @@
 # Instructions of one frame's casts (callgrind, repeatable on a loaded
 # machine, unlike wall-clock) of two isocast builds on the issue 13 scenes:
 #   bash bench/frame_instructions.sh BASE_ISOCAST NEW_ISOCAST
-# Counts every instruction inside LayerRenderer::Impl::cast* (the per-pixel
-# cast: ray, traversal, refinement, gradient; cast_coverage, the frame's
-# per-tissue coverage of kept bricks, and cast_miss, the pixels it leaves
-# out), one thread, 512x512, one
+# Counts every instruction inside LayerRenderer::render (the whole frame:
+# its buffers, the per-tissue coverage of kept bricks, the tiles, every
+# pixel's ray, traversal, refinement and gradient; FRAME_COUNT=cast counts
+# only LayerRenderer::Impl::cast*, the measure before branch cover13,
+# which depends on what the compiler inlines), one thread, 512x512, one
 # bone surface, epsilon 0.001 mm. Needs valgrind. Valgrind 3.19 cannot
 # decode the rdtscp that libhwy (pulled in by OpenImageIO) runs at load
 # time, so a one-function stand-in for it is preloaded.
@@ -32,9 +33,13 @@ scenes=(
   "philips-ct-oblique|$real/dcm_qa_ct/In/Philips/S21610/S2010|--scene $tmp/philips.json"
   "sphere-512x512x113|$tmp/sphere/sphere.nii.gz|--iso 500"
 )
+# One exact name: a pattern that matches nested functions toggles the
+# collection off inside them.
+toggle='isocast::LayerRenderer::render(int, bool) const'
+[ "${FRAME_COUNT:-}" = cast ] && toggle='isocast::LayerRenderer::Impl::cast*'
 count() {
   LD_PRELOAD="$tmp/libhwyshim.so" valgrind --tool=callgrind --dump-instr=no --collect-atstart=no \
-    --toggle-collect='isocast::LayerRenderer::Impl::cast*' --callgrind-out-file="$tmp/cg.out" \
+    --toggle-collect="$toggle" --callgrind-out-file="$tmp/cg.out" \
     "$@" 2>&1 | sed -n 's/.*Collected : \([0-9]*\).*/\1/p'
 }
 printf '%-24s %14s %14s %7s\n' scene base_instr new_instr ratio

@@ -570,14 +570,19 @@ const std::shared_ptr<const RangeTree>& LayerRenderer::range_tree() const { retu
 void LayerRenderer::Impl::cast_tile(LayerFrame* frame, int x0, int y0, const std::vector<std::vector<float>>& cover,
                                     RayCounters* counters, std::int64_t* hits) const {
   const std::vector<CutPlane>& planes = scene.cut_planes;
-  for (int y = y0; y < std::min(y0 + kTile, frame->height); ++y)
-    for (int x = x0; x < std::min(x0 + kTile, frame->width); ++x)
-      for (std::size_t t = 0; t < cover.size(); ++t) {
-        const std::size_t p = static_cast<std::size_t>(y) * frame->width + x;
-        if (cover[t].empty()) trace(frame, p, t, planes, counters, hits, -kInf, true);
-        else if (cover[t][p] == kNoHit) write_miss(frame, p, t, planes, true);
-        else trace(frame, p, t, planes, counters, hits, cover[t][p], true);
+  const int w = frame->width, x1 = std::min(x0 + kTile, w), y1 = std::min(y0 + kTile, frame->height);
+  // Tissue by tissue (each pair writes only its own pixel and tissue: any
+  // order gives the same frame). A miss without planes writes nothing.
+  for (std::size_t t = 0; t < cover.size(); ++t) {
+    const float* lead = cover[t].empty() ? nullptr : cover[t].data();
+    for (int y = y0; y < y1; ++y)
+      for (int x = x0; x < x1; ++x) {
+        const std::size_t p = static_cast<std::size_t>(y) * w + x;
+        if (!lead) trace(frame, p, t, planes, counters, hits, -kInf, true);
+        else if (lead[p] != kNoHit) trace(frame, p, t, planes, counters, hits, lead[p], true);
+        else if (!planes.empty()) write_miss(frame, p, t, planes, true);
       }
+  }
 }
 
 std::vector<float> LayerRenderer::coverage(std::size_t tissue, int threads, int band_rows) const {

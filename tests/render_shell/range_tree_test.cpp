@@ -397,6 +397,19 @@ Grid scattered(int n, unsigned seed) {
   return Grid::make(g.nx, g.ny, g.nz, g.to_float(), m);
 }
 
+// A width x height scene of two tissues: iso 0.2, and the interval [-0.4, 50].
+Scene two_tissues(const Grid& g, int width, int height) {
+  Scene s = default_scene(g, 0.2f);
+  s.width = width;
+  s.height = height;
+  Tissue interval = s.tissues[0];
+  interval.iso = -0.4f;
+  interval.iso_high = 50.f;
+  interval.has_iso_high = true;
+  s.tissues.push_back(interval);
+  return s;
+}
+
 // The frame's coverage (pixels whose ray meets no kept brick are
 // written as misses, LayerRenderer::render) gives the frame every ray's
 // walk gives, bit for bit, and the other rays, started at the coverage's
@@ -410,15 +423,8 @@ TEST(RangeTree, CoverageAndStartDepthsGiveTheWalkedFrame) {
   const Grid grids[] = {scattered(30, 5), thin(25)};
   for (const Grid& g : grids) {
     const auto tree = std::make_shared<const RangeTree>(RangeTree::build(g, *make_filter("trilinear")));
-    Scene base = default_scene(g, 0.2f);
-    base.width = 73;
-    base.height = 52;
+    Scene base = two_tissues(g, 73, 52);
     base.layers = 2;
-    Tissue interval = base.tissues[0];
-    interval.iso = -0.4f;
-    interval.iso_high = 50.f;
-    interval.has_iso_high = true;
-    base.tissues.push_back(interval);
     const Vec3 centre = base.camera.look_at;
     struct View {
       const char* name;
@@ -485,14 +491,7 @@ TEST(RangeTree, CoverageAndStartDepthsGiveTheWalkedFrame) {
 TEST(RangeTree, CoverageIsTheSameForAnyBandsAndThreads) {
   const Grid g = scattered(30, 5);
   const auto tree = std::make_shared<const RangeTree>(RangeTree::build(g, *make_filter("trilinear")));
-  Scene s = default_scene(g, 0.2f);
-  s.width = 97;
-  s.height = 83;
-  Tissue interval = s.tissues[0];
-  interval.iso = -0.4f;
-  interval.iso_high = 50.f;
-  interval.has_iso_high = true;
-  s.tissues.push_back(interval);
+  const Scene s = two_tissues(g, 97, 83);
   const Vec3 centre = s.camera.look_at;
   for (const Projection projection : {Projection::Orthographic, Projection::Perspective}) {
     Scene v = s;
