@@ -5,6 +5,7 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -301,10 +302,11 @@ bool LayerRenderer::Impl::clear_pixel(LayerFrame* frame, std::size_t pix, std::s
 // perspective: the rectangle of its eight projected corners, and every
 // pixel from t = -inf when a box reaches the camera's plane.
 //
-// The boxes' rectangles are made in brick order on one thread (a few dozen
-// instructions per kept brick), then rasterised in bands of image rows,
-// one task each, every band clipping every rectangle to its rows: a least
-// depth is a min, so the bits do not depend on the bands or their order.
+// The kept bricks are listed in brick order on one thread, their boxes'
+// rectangles made in parallel, binned by band on one thread, then
+// rasterised in bands of image rows, one task each, every band clipping
+// its rectangles to its rows: a least depth is a min, so the bits do not
+// depend on the bands, the threads or their order.
 std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int band_rows) const {
   if (ranges.empty()) return {};
   const RangeSkip& range = ranges[tissue];
@@ -325,8 +327,7 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     int x0, x1, y0, y1;
     float z;
   };
-  std::vector<Rect> rects;
-  auto mark = [&](double x0, double x1, double y0, double y1, double z) {
+  auto mark = [&](double x0, double x1, double y0, double y1, double z, Rect* out) {
     const double lo_x = std::ceil(std::max(x0 - kMarginPx - 0.5, -1.0));
     const double hi_x = std::floor(std::min(x1 + kMarginPx - 0.5, static_cast<double>(w)));
     const double lo_y = std::ceil(std::max(y0 - kMarginPx - 0.5, -1.0));
@@ -337,7 +338,7 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     z -= 1e-6 * (1 + std::abs(z));
     float zf = static_cast<float>(z);
     if (zf > z) zf = std::nextafter(zf, -kNever);
-    rects.push_back({px0, px1, py0, py1, zf});
+    *out = {px0, px1, py0, py1, zf};
   };
   const bool ortho = camera.spec().projection == Projection::Orthographic;
   // Orthographic: image x, y and depth z = A p + c for index-space p.
@@ -354,10 +355,10 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     }
   }
   constexpr int K = RangeTree::kBrick;
-  bool everywhere = false;  // a box reaches the camera's plane: walk every pixel
-  range.for_each_kept([&](int i, int j, int k) {
-    if (everywhere) return;
-    const int m[3] = {i, j, k};
+  // A kept brick's rectangle (none: x0 > x1); false when its box reaches
+  // the camera's plane (then every pixel is walked from its start).
+  auto project = [&](const std::array<int, 3>& m, Rect* out) {
+    *out = {1, 0, 1, 0, kNever};
     double lo[3], hi[3];
     for (int a = 0; a < 3; ++a) {
       lo[a] = m[a] * K - kWidenCells;
@@ -374,8 +375,8 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
         ey += std::abs(ay_[a]) * half;
         ez += std::abs(az_[a]) * half;
       }
-      mark(x - ex, x + ex, y - ey, y + ey, z - ez);
-      return;
+      mark(x - ex, x + ex, y - ey, y + ey, z - ez, out);
+      return true;
     }
     double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf, z0 = kInf;
     int behind = 0;
@@ -393,14 +394,23 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
       y1 = std::max(y1, y);
       z0 = std::min(z0, z);
     }
-    if (behind == 8) return;  // wholly behind the camera: t < 0 there
-    if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1))) {
-      everywhere = true;
-      return;
-    }
-    mark(x0, x1, y0, y1, z0);
+    if (behind == 8) return true;  // wholly behind the camera: t < 0 there
+    if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1)))
+      return false;
+    mark(x0, x1, y0, y1, z0, out);
+    return true;
+  };
+  // The kept bricks in brick order (one pass over the kept bits), then
+  // their rectangles in parallel, each into its own slot.
+  std::vector<std::array<int, 3>> kept;
+  range.for_each_kept([&](int i, int j, int k) { kept.push_back({i, j, k}); });
+  std::vector<Rect> rects(kept.size());
+  std::atomic<bool> everywhere{false};  // a box reaches the camera's plane: walk every pixel
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, kept.size(), 512), [&](const tbb::blocked_range<std::size_t>& r) {
+    for (std::size_t b = r.begin(); b < r.end(); ++b)
+      if (!project(kept[b], &rects[b])) everywhere.store(true, std::memory_order_relaxed);
   });
-  if (everywhere) {
+  if (everywhere.load()) {
     std::fill(lead.begin(), lead.end(), -kNever);
     return lead;
   }
@@ -409,12 +419,14 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
   const int rows = std::max(band_rows, 1), bands = (h + rows - 1) / rows;
   std::vector<std::uint32_t> first(static_cast<std::size_t>(bands) + 1, 0);
   for (const Rect& q : rects)
-    for (int band = q.y0 / rows; band <= q.y1 / rows; ++band) ++first[band + 1];
+    if (q.x0 <= q.x1)
+      for (int band = q.y0 / rows; band <= q.y1 / rows; ++band) ++first[band + 1];
   for (int band = 0; band < bands; ++band) first[band + 1] += first[band];
   std::vector<std::uint32_t> in_band(first[bands]), next(first.begin(), first.end() - 1);
   for (std::size_t i = 0; i < rects.size(); ++i)
-    for (int band = rects[i].y0 / rows; band <= rects[i].y1 / rows; ++band)
-      in_band[next[band]++] = static_cast<std::uint32_t>(i);
+    if (rects[i].x0 <= rects[i].x1)
+      for (int band = rects[i].y0 / rows; band <= rects[i].y1 / rows; ++band)
+        in_band[next[band]++] = static_cast<std::uint32_t>(i);
   tbb::parallel_for(tbb::blocked_range<int>(0, bands, 1), [&](const tbb::blocked_range<int>& r) {
     for (int band = r.begin(); band < r.end(); ++band) {
       const int y_lo = band * rows, y_hi = std::min(y_lo + rows, h) - 1;
