@@ -1,9 +1,9 @@
 // MIP 512x512 of the 256x256x113 "head" phantom (Bosma 2000, ch. 3.3.1),
-// with and without the macro-cell skipping of section 8.1's closing
-// paragraph; the macro-cell bounds are built once outside the loop (as the
-// server keeps them per volume and filter). The views: the default anterior
+// with and without the range-tree skipping of section 8.1's closing
+// paragraph; the range tree is built once outside the loop (as the
+// server's volume pipeline keeps it per volume and filter). The views: the default anterior
 // view of the whole volume, and an oblique one. Also MinIP and CVP with
-// skipping, and the cost of building the bounds. One thread (a TBB arena of
+// skipping, and the cost of building the tree. One thread (a TBB arena of
 // 1): the CPU cost without scheduling noise, so ratios hold on a loaded
 // machine; the counters give cells visited per ray.
 #include <benchmark/benchmark.h>
@@ -17,7 +17,7 @@ namespace {
 
 struct Setup {
   Grid grid = Grid::from_volume(make_phantom("head"));
-  MacroRange ranges = MacroRange::build(grid, FilterSpec{});
+  RangeTree tree = RangeTree::build(grid, *make_filter(FilterSpec{}));
   CameraSpec anterior = default_scene(grid, 0).camera;
   CameraSpec oblique;
   Setup() {
@@ -43,7 +43,7 @@ void run(benchmark::State& state, ProjectionMode mode, bool skip, bool oblique_v
   spec.threshold = 300;  // CVP: bone
   ProjectionStats st;
   for (auto _ : state) {
-    const ProjectionResult r = project(s.grid, spec, 1, skip ? &s.ranges : nullptr);
+    const ProjectionResult r = project(s.grid, spec, 1, skip ? &s.tree : nullptr);
     st = r.stats;
     benchmark::DoNotOptimize(r.values.data());
   }
@@ -66,14 +66,15 @@ BENCHMARK(BM_MipOblique_NoSkip)->Unit(benchmark::kMillisecond)->MinTime(1.0);
 BENCHMARK(BM_MinIp_Skip)->Unit(benchmark::kMillisecond)->MinTime(1.0);
 BENCHMARK(BM_Cvp_Skip)->Unit(benchmark::kMillisecond)->MinTime(1.0);
 
-void BM_BuildMacroRange(benchmark::State& state) {
+void BM_BuildRangeTree(benchmark::State& state) {
   Setup& s = setup();
+  const auto filter = make_filter(FilterSpec{});
   for (auto _ : state) {
-    const MacroRange r = MacroRange::build(s.grid, FilterSpec{});
-    benchmark::DoNotOptimize(r.macro_x());
+    const RangeTree r = RangeTree::build(s.grid, *filter);
+    benchmark::DoNotOptimize(r.levels());
   }
 }
-BENCHMARK(BM_BuildMacroRange)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->MinTime(0.5);
+BENCHMARK(BM_BuildRangeTree)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->MinTime(0.5);
 
 }  // namespace
 }  // namespace isocast

@@ -29,114 +29,12 @@ const float kNaN = std::numeric_limits<float>::quiet_NaN();
   throw std::invalid_argument(field + ": " + what);
 }
 
-// ---------------------------------------------------------------- macro-cells
+// ------------------------------------------------------------------ cells
 
 int cells_along(int n) { return std::max(n - 1, 1); }
-int macros_along(int n) { return (cells_along(n) + MacroRange::kMacro - 1) / MacroRange::kMacro; }
 
 // Is the filter the specialised trilinear one (bounds from the corners)?
 bool is_trilinear(const Filter& f) { return f.taps() == 2 && f.name() == "trilinear"; }
-
-// The sample range [first, last] on one axis read by F at any point of the
-// closed macro-cell m: trilinear the corners m K .. (m+1) K; a 4-tap filter
-// floor - 1 .. floor + 2 for every floor in m K .. (m+1) K (a point on the
-// far face has floor (m+1) K).
-void macro_support(int m, int n, int taps, int* first, int* last) {
-  const int lo = m * MacroRange::kMacro, hi = std::min((m + 1) * MacroRange::kMacro, cells_along(n));
-  const int a = taps / 2 - 1;
-  *first = std::clamp(lo - a, 0, n - 1);
-  *last = std::clamp(hi + taps / 2, 0, n - 1);
-  if (taps == 2) *last = std::clamp(hi, 0, n - 1);
-}
-
-// Widen a double bound to a float that still contains it, plus a relative
-// margin for the rounding of a separable filter's weighted sum.
-float float_above(double v, double margin) {
-  v += margin;
-  float f = static_cast<float>(v);
-  if (static_cast<double>(f) < v) f = std::nextafter(f, std::numeric_limits<float>::infinity());
-  return f;
-}
-float float_below(double v, double margin) { return -float_above(-v, margin); }
-
-}  // namespace
-
-MacroRange MacroRange::build(const Grid& grid, const FilterSpec& spec) {
-  if (grid.empty()) throw std::invalid_argument("grid: no samples");
-  const std::unique_ptr<Filter> filter = make_filter(spec);
-  MacroRange r;
-  r.nx_ = grid.nx;
-  r.ny_ = grid.ny;
-  r.nz_ = grid.nz;
-  r.filter_ = spec;
-  Level& base = r.levels_.emplace_back();
-  base.n[0] = macros_along(grid.nx);
-  base.n[1] = macros_along(grid.ny);
-  base.n[2] = macros_along(grid.nz);
-  const std::size_t count = static_cast<std::size_t>(base.n[0]) * base.n[1] * base.n[2];
-  base.lo.resize(count);
-  base.hi.resize(count);
-  const bool linear = is_trilinear(*filter);
-  // Bound of F from the samples' range [mn, mx]: trilinear the range itself
-  // (F is a convex combination of corners, and the lerps round monotonically,
-  // so a computed sample never leaves it); a separable filter of Lebesgue
-  // constant L per axis has sum |w| <= L^3 in 3D, so F lies in c +- L^3 r
-  // with a partition of unity and in +- L^3 max|D| without.
-  const double L = filter->lebesgue_constant(), L3 = L * L * L;
-  const bool unity = filter->conditions().reproduces_constants;
-  tbb::parallel_for(tbb::blocked_range<int>(0, base.n[2]), [&](const tbb::blocked_range<int>& range) {
-    for (int mk = range.begin(); mk != range.end(); ++mk)
-      for (int mj = 0; mj < base.n[1]; ++mj)
-        for (int mi = 0; mi < base.n[0]; ++mi) {
-          int f[3], l[3];
-          macro_support(mi, grid.nx, filter->taps(), &f[0], &l[0]);
-          macro_support(mj, grid.ny, filter->taps(), &f[1], &l[1]);
-          macro_support(mk, grid.nz, filter->taps(), &f[2], &l[2]);
-          float mn = std::numeric_limits<float>::infinity(), mx = -mn;
-          grid.visit([&](const auto* samples) {
-            for (int k = f[2]; k <= l[2]; ++k)
-              for (int j = f[1]; j <= l[1]; ++j) {
-                const auto* row = samples + grid.index(0, j, k);
-                for (int i = f[0]; i <= l[0]; ++i) {
-                  mn = std::min(mn, static_cast<float>(row[i]));
-                  mx = std::max(mx, static_cast<float>(row[i]));
-                }
-              }
-          });
-          const std::size_t at = r.at(0, mi, mj, mk);
-          if (linear) {
-            base.lo[at] = mn;
-            base.hi[at] = mx;
-            continue;
-          }
-          const double c = 0.5 * (static_cast<double>(mn) + mx), half = 0.5 * (static_cast<double>(mx) - mn);
-          const double big = std::max(std::abs(static_cast<double>(mn)), std::abs(static_cast<double>(mx)));
-          const double margin = 1e-9 * L3 * big + 1e-30;
-          base.lo[at] = float_below(unity ? c - L3 * half : -L3 * big, margin);
-          base.hi[at] = float_above(unity ? c + L3 * half : L3 * big, margin);
-        }
-  });
-  r.build_pyramid();
-  return r;
-}
-
-// Level l + 1 bounds the 2x2x2 blocks of level l below each of its blocks,
-// until one block covers the grid.
-void MacroRange::build_pyramid() {
-  while (levels_.back().n[0] > 1 || levels_.back().n[1] > 1 || levels_.back().n[2] > 1) {
-    const Level& fine = levels_.back();
-    Level coarse;
-    coarser_bounds(fine.n, fine.lo, fine.hi, coarse.n, &coarse.lo, &coarse.hi);
-    levels_.push_back(std::move(coarse));
-  }
-}
-
-bool MacroRange::matches(const Grid& grid, const FilterSpec& f) const {
-  return grid.nx == nx_ && grid.ny == ny_ && grid.nz == nz_ && f.name == filter_.name && f.B == filter_.B &&
-         f.C == filter_.C && f.a == filter_.a;
-}
-
-namespace {
 
 // ------------------------------------------------------------------ samplers
 
@@ -144,7 +42,7 @@ double lerp(double a, double b, double f) { return a + f * (b - a); }
 
 // Trilinear (eq. 2.1 per axis) on one cell's eight corners, as lerps: at a
 // corner it returns that sample exactly and it never leaves the corners'
-// range (rounding is monotone), which keeps the macro-cell bounds exact.
+// range (rounding is monotone), which keeps the range tree's bounds exact.
 // T: the grid's sample type.
 template <class T>
 class TrilinearSampler {
@@ -223,7 +121,7 @@ struct Reduce {
         break;
     }
   }
-  // Can a macro-cell with F in [lo, hi] change the result?
+  // Can a node with F in [lo, hi] change the result?
   bool can_skip(float lo, float hi) const {
     switch (mode) {
       case ProjectionMode::Mip: return !std::isnan(best) && hi <= best;
@@ -236,14 +134,14 @@ struct Reduce {
 };
 
 // The walk of one ray through the cells: a 3D DDA over cells, with whole
-// blocks of the bound pyramid passed when Reduce::can_skip says they cannot
-// matter (the coarsest such block).
+// nodes of the range tree's pyramid passed when Reduce::can_skip says they
+// cannot matter (the coarsest such node).
 template <class Sampler>
 class RayWalk {
  public:
   using Cell = typename Sampler::Cell;
-  RayWalk(const Grid& grid, const Sampler& sampler, const MacroRange* ranges, bool exact)
-      : sampler_(sampler), ranges_(ranges), exact_(exact) {
+  RayWalk(const Grid& grid, const Sampler& sampler, const RangeTree* tree, bool exact)
+      : sampler_(sampler), tree_(tree), exact_(exact) {
     n_[0] = grid.nx;
     n_[1] = grid.ny;
     n_[2] = grid.nz;
@@ -278,7 +176,7 @@ class RayWalk {
   int skippable_level(const Reduce& red, const int c[3]) const;
 
   const Sampler& sampler_;
-  const MacroRange* ranges_;
+  const RangeTree* tree_;
   bool exact_;
   int n_[3], cells_[3];
 };
@@ -327,14 +225,14 @@ int RayWalk<Sampler>::extrema(const Cell& p, const IndexRay& r, const int c[3], 
   }
 }
 
-// Pass the level-`level` block holding cell c: move c and t_in to where the
-// ray enters the next block. False when the ray ends first.
+// Pass the level-`level` node holding cell c: move c and t_in to where the
+// ray enters the next node. False when the ray ends first.
 template <class Sampler>
 bool RayWalk<Sampler>::skip_block(const IndexRay& r, const int step[3], double t_end, int level, int c[3],
                                   double* t_in) const {
-  const int B = MacroRange::kMacro << level;
+  const int B = RangeTree::kBrick << level;
   int m[3] = {c[0] / B, c[1] / B, c[2] / B};
-  // The face of the block the ray leaves it by.
+  // The face of the node the ray leaves it by.
   int axis = -1;
   double t = kInf;
   for (int ax = 0; ax < 3; ++ax) {
@@ -347,12 +245,11 @@ bool RayWalk<Sampler>::skip_block(const IndexRay& r, const int step[3], double t
     }
   }
   if (axis < 0 || t >= t_end) return false;
-  const int blocks[3] = {ranges_->blocks_x(level), ranges_->blocks_y(level), ranges_->blocks_z(level)};
   m[axis] += step[axis];
-  if (m[axis] < 0 || m[axis] >= blocks[axis]) return false;
+  if (m[axis] < 0 || m[axis] >= tree_->nodes(level, axis)) return false;
   *t_in = std::max(*t_in, t);
   // Enter it: its face cell on the stepped axis, the cell at t (kept inside
-  // the same row of blocks) on the others.
+  // the same row of nodes) on the others.
   for (int ax = 0; ax < 3; ++ax) {
     const int lo = m[ax] * B, hi = std::min(lo + B, cells_[ax]) - 1;
     if (ax == axis) c[ax] = step[ax] > 0 ? lo : hi;
@@ -361,15 +258,15 @@ bool RayWalk<Sampler>::skip_block(const IndexRay& r, const int step[3], double t
   return true;
 }
 
-// The coarsest level whose block holding cell c cannot change the result
-// (-1: not even the macro-cell). A block bounds its children, so the
-// levels that can be skipped are 0 .. the returned one.
+// The coarsest level whose node holding cell c cannot change the result
+// (-1: not even the brick). A node bounds its children, so the levels that
+// can be skipped are 0 .. the returned one.
 template <class Sampler>
 int RayWalk<Sampler>::skippable_level(const Reduce& red, const int c[3]) const {
   int level = -1;
-  for (int l = 0; l < ranges_->levels(); ++l) {
-    const int B = MacroRange::kMacro << l;
-    if (!red.can_skip(ranges_->lo(c[0] / B, c[1] / B, c[2] / B, l), ranges_->hi(c[0] / B, c[1] / B, c[2] / B, l)))
+  for (int l = 0; l < tree_->levels(); ++l) {
+    const int B = RangeTree::kBrick << l;
+    if (!red.can_skip(tree_->lo(l, c[0] / B, c[1] / B, c[2] / B), tree_->hi(l, c[0] / B, c[1] / B, c[2] / B)))
       break;
     level = l;
   }
@@ -410,8 +307,8 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
   double t_in = t_start;
   for (;;) {
     if (red->done) return count(c);
-    // Skip macro-cells that cannot change the result (ch. 8.1).
-    if (ranges_) {
+    // Skip nodes that cannot change the result (ch. 8.1).
+    if (tree_) {
       const int level = skippable_level(*red, c);
       if (level >= 0) {
         if (!skip_block(r, step, t_end, level, c, &t_in)) return end_of_ray();
@@ -550,9 +447,9 @@ void project_mpr(const Grid& grid, const ProjectionSpec& spec, const Filter& fil
 // MIP / MinIP / CVP: one ray per pixel, walked by RayWalk.
 template <class Sampler>
 void project_rays(const Grid& grid, const ProjectionSpec& spec, const Sampler& sampler,
-                  const MacroRange* ranges, int threads, ProjectionResult* out) {
+                  const RangeTree* tree, int threads, ProjectionResult* out) {
   const Camera camera(spec.camera, spec.width, spec.height);
-  const RayWalk<Sampler> walk(grid, sampler, ranges, spec.exact);
+  const RayWalk<Sampler> walk(grid, sampler, tree, spec.exact);
   const int n[3] = {grid.nx, grid.ny, grid.nz};
   const double near = spec.slab ? spec.slab->near_mm : 0.0, far = spec.slab ? spec.slab->far_mm : kInf;
   for_tiles(spec.width, spec.height, threads, &out->stats, [&](int px, int py, ProjectionStats* st) {
@@ -568,7 +465,7 @@ void project_rays(const Grid& grid, const ProjectionSpec& spec, const Sampler& s
 
 }  // namespace
 
-ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threads, const MacroRange* ranges) {
+ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threads, const RangeTree* tree) {
   const auto t0 = std::chrono::steady_clock::now();
   std::unique_ptr<Filter> filter;
   try {
@@ -585,22 +482,24 @@ ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threa
   if (spec.mode == ProjectionMode::Mpr) {
     project_mpr(grid, spec, *filter, threads, &out);
   } else {
-    // Macro-cell bounds: the caller's when they fit, else built here.
-    MacroRange own;
-    if (spec.skip && !(ranges && ranges->matches(grid, spec.filter))) {
-      if (ranges) throw std::invalid_argument("ranges: built for another grid or filter");
-      own = MacroRange::build(grid, spec.filter);
-      ranges = &own;
+    // The range tree: the caller's when it fits, else built here. A grid
+    // with one sample on an axis has none (usable() false): no skipping.
+    RangeTree own;
+    if (spec.skip && tree && !(tree->fits(grid) && tree->fits(*filter)))
+      throw std::invalid_argument("tree: built for another grid or filter");
+    if (spec.skip && !tree) {
+      own = RangeTree::build(grid, *filter);
+      tree = &own;
     }
-    if (!spec.skip) ranges = nullptr;
+    if (!spec.skip || !tree->usable()) tree = nullptr;
     if (is_trilinear(*filter)) {
       grid.visit([&](const auto* samples) {
         using T = std::remove_cv_t<std::remove_pointer_t<decltype(samples)>>;
-        project_rays(grid, spec, TrilinearSampler<T>(grid), ranges, threads, &out);
+        project_rays(grid, spec, TrilinearSampler<T>(grid), tree, threads, &out);
       });
     } else {
       const Field field(grid, *filter);
-      project_rays(grid, spec, FieldSampler(field), ranges, threads, &out);
+      project_rays(grid, spec, FieldSampler(field), tree, threads, &out);
     }
   }
   out.stats.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();

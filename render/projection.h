@@ -28,8 +28,9 @@
 // field along the ray is a cubic whose maximum may lie between two faces:
 // `exact` (trilinear only) also samples the cubic's extrema inside each cell
 // (the roots of its derivative), which makes the result the true maximum of
-// the trilinear field along the ray. Macro-cells (and the coarsest block of
-// the bound pyramid, MacroRange) whose bound on F cannot raise the running
+// the trilinear field along the ray. Bricks of the volume's range tree
+// (render/range_tree.h, the structure the iso-surface walk uses too: the
+// coarsest node of its pyramid) whose bound on F cannot raise the running
 // maximum (lower the running minimum) are passed without sampling (section
 // 8.1, closing paragraph); skipping never changes the result, bit for bit
 // (the bound holds every value a sample there could take).
@@ -39,7 +40,7 @@
 // stops at the first sample at or below it (the ray has left the vessel). The
 // pixel is the maximum of the samples inside that first vessel. Rays on which
 // no sample exceeds the threshold are NaN (background). Before the vessel,
-// macro-cells whose bound is at or below the threshold are skipped.
+// nodes whose bound is at or below the threshold are skipped.
 #pragma once
 
 #include <cstdint>
@@ -53,6 +54,7 @@
 #include "render/camera.h"
 #include "render/filter.h"
 #include "render/grid.h"
+#include "render/range_tree.h"
 
 namespace isocast {
 
@@ -86,13 +88,13 @@ struct ProjectionSpec {
   std::optional<SlabSpec> slab;  // MIP, MinIP, CVP
   double threshold = 0;          // CVP
   bool exact = false;            // MIP/MinIP/CVP, trilinear only (see above)
-  bool skip = true;              // macro-cell skipping (off only for tests/benchmarks)
+  bool skip = true;              // range-tree skipping (off only for tests/benchmarks)
 };
 
 struct ProjectionStats {
   std::int64_t rays = 0;           // rays cast (MPR: 0)
   std::int64_t cells_visited = 0;  // cells sampled
-  std::int64_t cells_skipped = 0;  // cells passed inside skipped macro-cells
+  std::int64_t cells_skipped = 0;  // cells passed inside skipped nodes
   std::int64_t samples = 0;        // field evaluations (MPR: one per pixel inside)
   double ms = 0;                   // project() wall time
 };
@@ -103,55 +105,15 @@ struct ProjectionResult {
   ProjectionStats stats;
 };
 
-// Per macro-cell bounds [lo, hi] of F reconstructed with one filter: build
-// once per (grid, filter) and pass to every project() on that grid.
-// Trilinear takes the cell corners (F is their convex combination); any
-// other filter the samples its taps read, c +- L^3 r (c, r their mid-point
-// and half-range, L the filter's Lebesgue constant per axis). Above the
-// macro-cells of kMacro cells a pyramid: level l has blocks of kMacro 2^l
-// cells, each bounding its 2x2x2 children, up to one block for the grid,
-// so a ray passes a large region that cannot matter in one step.
-class MacroRange {
- public:
-  static constexpr int kMacro = 8;  // level-0 block edge in cells
-  static MacroRange build(const Grid& grid, const FilterSpec& filter);
-
-  int levels() const { return static_cast<int>(levels_.size()); }
-  // Blocks along each axis at a level (level 0: the macro-cells).
-  int blocks_x(int level = 0) const { return levels_[level].n[0]; }
-  int blocks_y(int level = 0) const { return levels_[level].n[1]; }
-  int blocks_z(int level = 0) const { return levels_[level].n[2]; }
-  int macro_x() const { return blocks_x(); }
-  int macro_y() const { return blocks_y(); }
-  int macro_z() const { return blocks_z(); }
-  float lo(int mi, int mj, int mk, int level = 0) const { return levels_[level].lo[at(level, mi, mj, mk)]; }
-  float hi(int mi, int mj, int mk, int level = 0) const { return levels_[level].hi[at(level, mi, mj, mk)]; }
-  const FilterSpec& filter() const { return filter_; }
-  // True when built for this grid's size and this filter.
-  bool matches(const Grid& grid, const FilterSpec& filter) const;
-
- private:
-  struct Level {
-    int n[3] = {0, 0, 0};
-    std::vector<float> lo, hi;
-  };
-  std::size_t at(int level, int mi, int mj, int mk) const {
-    const Level& l = levels_[level];
-    return mi + static_cast<std::size_t>(l.n[0]) * (mj + static_cast<std::size_t>(l.n[1]) * mk);
-  }
-  void build_pyramid();
-  int nx_ = 0, ny_ = 0, nz_ = 0;
-  FilterSpec filter_;
-  std::vector<Level> levels_;
-};
-
 // Throws std::invalid_argument naming the field for a degenerate spec
 // (width, camera, plane.normal/up, pixel_mm, slab, exact with a non-trilinear
 // filter). threads <= 0: every core. The image is the same for any thread
-// count. `ranges` (MIP/MinIP/CVP with skip) must match the grid and
-// spec.filter; null builds them for this call.
+// count. `tree` (MIP/MinIP/CVP with skip): the grid's range tree built
+// with spec.filter (RangeTree::fits, else std::invalid_argument), as a
+// volume's Pipeline keeps it; null builds one for this call (a pass over
+// the samples).
 ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threads = 0,
-                         const MacroRange* ranges = nullptr);
+                         const RangeTree* tree = nullptr);
 
 // The volume's window when it has one, else the data range
 // (center = (min + max) / 2, width = max - min, or 1 for a constant grid).

@@ -17,7 +17,7 @@
 //   "camera": {...},                                    (as scenes)
 //   "slab": {"near": n, "far": f},                      (mm along each ray, 0 <= n < f)
 //   "exact": false,                                     (trilinear only)
-//   "skip": true,                                       (macro-cell skipping)
+//   "skip": true,                                       (range-tree skipping)
 //   cvp only:
 //   "threshold": t                                      (required for cvp)
 // }

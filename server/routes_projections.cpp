@@ -66,6 +66,7 @@ void Server::Impl::post_projection(const httplib::Request& req, httplib::Respons
   const bool hit = render_cache.get(id, &e);
   if (!hit) {
     std::shared_ptr<const Grid> grid = v.grid;
+    std::shared_ptr<Pipeline> pipeline = v.pipeline;
     const int threads = config.render_threads;
     const bool monochrome1 = v.info->invert_display;
     e = run_on_pool<RenderPtr>(&req, "", [=, this]() -> RenderPtr {
@@ -74,7 +75,17 @@ void Server::Impl::post_projection(const httplib::Request& req, httplib::Respons
       entry->id = id;
       entry->volume = volume;
       entry->quality = quality;
-      const ProjectionResult r = project(*grid, spec, threads);
+      // MIP/MinIP/CVP skip with the volume's range tree for the filter, the
+      // one its renders use (built once per volume and filter, not per
+      // request); MPR reads the samples directly.
+      std::shared_ptr<const Pipeline::Prepared> prepared;
+      if (spec.mode != ProjectionMode::Mpr && spec.skip) {
+        double built_ms = 0;
+        prepared = pipeline->prepare(spec.filter, &built_ms);
+        // A filter prepared for the first time grew the volume's memory.
+        if (built_ms > 0) volumes.fit_budget(volume);
+      }
+      const ProjectionResult r = project(*grid, spec, threads, prepared ? prepared->tree.get() : nullptr);
       entry->composite_ms = r.stats.ms;
       Image8 grey = to_grey(r, *spec.window);
       if (monochrome1) invert_grey(grey);

@@ -485,85 +485,26 @@ TEST(Skip, ExactNeverFindsLessThanFaceSampling) {
   EXPECT_GT(brightest, phantom::kHead.layers[1].value + 300);
 }
 
-TEST(Skip, CallersRangesMustMatch) {
+TEST(Skip, CallersTreeMustFit) {
   const Grid g = head();
-  const MacroRange ranges = MacroRange::build(g, FilterSpec{});
-  EXPECT_TRUE(ranges.matches(g, FilterSpec{}));
+  const auto linear = make_filter(FilterSpec{});
+  const RangeTree tree = RangeTree::build(g, *linear);
   ProjectionSpec s = ray_spec(ProjectionMode::Mip, oblique_camera(g, 300), 32, 32);
-  EXPECT_TRUE(same_bits(project(g, s, 0, &ranges).values, project(g, s).values));
+  // The caller's tree (as a volume's pipeline keeps it) gives the same
+  // image and the same work as one built for the call.
+  const ProjectionResult given = project(g, s, 0, &tree), own = project(g, s);
+  EXPECT_TRUE(same_bits(given.values, own.values));
+  EXPECT_EQ(given.stats.cells_visited, own.stats.cells_visited);
+  EXPECT_GT(given.stats.cells_skipped, 0);
+  // A tree of another filter or grid is refused, not used.
   s.filter.name = "cubic-bspline";
-  EXPECT_THROW(project(g, s, 0, &ranges), std::invalid_argument);
-}
-
-// The bounds of every block of every pyramid level hold every value F
-// takes in the block's closed box.
-TEST(Skip, BlockBoundsContainTheField) {
-  // Hashed values on slopes: every block has its own extremes.
-  const Grid g = grid_of(19, 11, 10, [](int i, int j, int k) {
-    const unsigned h = (i * 73856093u) ^ (j * 19349663u) ^ (k * 83492791u);
-    return static_cast<double>(h % 201) + 50.0 * i - 30.0 * j * j + 20.0 * k;
-  });
-  for (const std::string name : {"trilinear", "catmull-rom", "cubic-bspline"}) {
-    FilterSpec fs;
-    fs.name = name;
-    const MacroRange r = MacroRange::build(g, fs);
-    // 18 x 10 x 9 cells: 3 x 2 x 2 macro-cells of 8, then 2 x 1 x 1, then 1.
-    ASSERT_EQ(r.levels(), 3);
-    ASSERT_EQ(r.macro_x(), 3);
-    ASSERT_EQ(r.macro_y(), 2);
-    ASSERT_EQ(r.macro_z(), 2);
-    EXPECT_EQ(r.blocks_x(1), 2);
-    EXPECT_EQ(r.blocks_y(1), 1);
-    EXPECT_EQ(r.blocks_x(2), 1);
-    const auto filter = make_filter(fs);
-    const Field field(g, *filter);
-    int checked = 0;
-    for (double z = 0; z <= 9; z += 0.25)
-      for (double y = 0; y <= 10; y += 0.25)
-        for (double x = 0; x <= 18; x += 0.25) {
-          const double v = field.value({x, y, z});
-          for (int l = 0; l < r.levels(); ++l) {
-            const int B = MacroRange::kMacro << l;
-            for (int mk = 0; mk < r.blocks_z(l); ++mk)
-              for (int mj = 0; mj < r.blocks_y(l); ++mj)
-                for (int mi = 0; mi < r.blocks_x(l); ++mi) {
-                  if (x < mi * B || x > (mi + 1) * B || y < mj * B || y > (mj + 1) * B || z < mk * B ||
-                      z > (mk + 1) * B)
-                    continue;
-                  EXPECT_LE(r.lo(mi, mj, mk, l), v) << name;
-                  EXPECT_GE(r.hi(mi, mj, mk, l), v) << name;
-                  ++checked;
-                }
-          }
-        }
-    EXPECT_GT(checked, 3 * 73 * 41 * 37) << name;
-  }
-  // The trilinear bounds are tight: the range of the samples at the
-  // block's closed box of corners, at every level.
-  const MacroRange r = MacroRange::build(g, FilterSpec{});
-  const int n[3] = {g.nx, g.ny, g.nz};
-  for (int l = 0; l < r.levels(); ++l) {
-    const int B = MacroRange::kMacro << l;
-    for (int mk = 0; mk < r.blocks_z(l); ++mk)
-      for (int mj = 0; mj < r.blocks_y(l); ++mj)
-        for (int mi = 0; mi < r.blocks_x(l); ++mi) {
-          const int m[3] = {mi, mj, mk};
-          int first[3], last[3];
-          for (int a = 0; a < 3; ++a) {
-            first[a] = m[a] * B;
-            last[a] = std::min((m[a] + 1) * B, n[a] - 1);
-          }
-          float lo = std::numeric_limits<float>::infinity(), hi = -lo;
-          for (int k = first[2]; k <= last[2]; ++k)
-            for (int j = first[1]; j <= last[1]; ++j)
-              for (int i = first[0]; i <= last[0]; ++i) {
-                lo = std::min(lo, g.at(i, j, k));
-                hi = std::max(hi, g.at(i, j, k));
-              }
-          EXPECT_EQ(r.lo(mi, mj, mk, l), lo) << l << ": " << mi << "," << mj << "," << mk;
-          EXPECT_EQ(r.hi(mi, mj, mk, l), hi) << l << ": " << mi << "," << mj << "," << mk;
-        }
-  }
+  EXPECT_THROW(project(g, s, 0, &tree), std::invalid_argument);
+  s.filter.name = "trilinear";
+  const Grid other = grid_of(9, 8, 7, [](int i, int j, int k) { return static_cast<double>(i + j + k); });
+  EXPECT_THROW(project(other, s, 0, &tree), std::invalid_argument);
+  // No skipping: the tree is not needed and not checked.
+  s.skip = false;
+  EXPECT_NO_THROW(project(other, s, 0, &tree));
 }
 
 }  // namespace

@@ -203,7 +203,6 @@ TEST(Int16Grid, ShellsBoundsFieldAndGradientsEqualAFloatGrids) {
     const RangeTree ta = RangeTree::build(*p.s16, *filter), tb = RangeTree::build(*p.f32, *filter);
     ASSERT_EQ(ta.levels(), tb.levels());
     EXPECT_EQ(ta.stats().sample_bytes * 2, tb.stats().sample_bytes);
-    const auto ma = MacroRange::build(*p.s16, FilterSpec{name}), mb = MacroRange::build(*p.f32, FilterSpec{name});
     std::int64_t bounds_differ = 0, bricks = 0;
     auto bricks_along = [&](int axis) { return (tb.cells(axis) + RangeTree::kBrick - 1) / RangeTree::kBrick; };
     for (int i = 0; i < bricks_along(0); ++i)
@@ -212,13 +211,6 @@ TEST(Int16Grid, ShellsBoundsFieldAndGradientsEqualAFloatGrids) {
           bounds_differ += ta.lo(0, i, j, k) != tb.lo(0, i, j, k) || ta.hi(0, i, j, k) != tb.hi(0, i, j, k);
     EXPECT_EQ(bounds_differ, 0) << name;
     EXPECT_EQ(bricks, 9 * 8 * 6);
-    ASSERT_EQ(ma.levels(), mb.levels());
-    for (int i = 0; i < mb.macro_x(); ++i)
-      for (int j = 0; j < mb.macro_y(); ++j)
-        for (int k = 0; k < mb.macro_z(); ++k) {
-          EXPECT_EQ(ma.lo(i, j, k), mb.lo(i, j, k)) << name;
-          EXPECT_EQ(ma.hi(i, j, k), mb.hi(i, j, k)) << name;
-        }
     // Field values, congruent derivatives and every gradient at random points.
     const Field fa(*p.s16, *filter), fb(*p.f32, *filter);
     std::mt19937 rng(3);

@@ -23,6 +23,7 @@
 #include "render/layers.h"
 #include "render/projection.h"
 #include "render/projection_json.h"
+#include "render/range_tree.h"
 #include "render/scene_json.h"
 #include "render/shell.h"
 #include "samples/phantoms.h"
@@ -496,6 +497,49 @@ TEST_F(ServerTest, ProjectionsAnswerTheWindowedImageCachedByContent) {
   EXPECT_EQ(field({{"mode", "mip"}, {"width", 5000}}), "width");
   EXPECT_EQ(field({{"mode", "mip"}, {"quality", "best"}}), "quality");
   EXPECT_EQ(running->post("/v1/projections", mip)->status, 400);  // no volume
+}
+
+// MIP/MinIP/CVP skip with the volume's range tree for the filter, prepared
+// once in its pipeline (as renders use it) and counted in its memory, not
+// built per request. A service of its own: nothing else prepared the cone.
+TEST(ServerProjections, SkipWithTheVolumesRangeTreeBuiltOnce) {
+  Running own(test_config());
+  own.wait_ready("cone");
+  const Reference ref;
+  auto memory = [&] {
+    const json v = json::parse(own.client->Get("/v1/volumes/cone")->body);
+    return v["memory_bytes"].get<std::int64_t>();
+  };
+  const std::int64_t samples = memory();
+  // MPR reads the samples: nothing is prepared.
+  json mpr = {{"volume", "cone"}, {"mode", "mpr"}, {"width", 20}, {"height", 20}};
+  ASSERT_EQ(own.post("/v1/projections", mpr)->status, 200);
+  EXPECT_EQ(memory(), samples);
+  const auto filter = make_filter(FilterSpec{"catmull-rom"});
+  const std::int64_t tree = RangeTree::build(ref.grid, *filter).stats().bytes;
+  ASSERT_GT(tree, 0);
+  json mip = {{"volume", "cone"}, {"mode", "mip"}, {"width", 24}, {"height", 20}, {"filter", {{"name", "catmull-rom"}}}};
+  auto r = own.post("/v1/projections", mip);
+  ASSERT_EQ(r->status, 200) << r->body;
+  EXPECT_EQ(memory(), samples + tree);
+  // Another view (a cache miss) and CVP reuse it: no second tree.
+  mip["width"] = 30;
+  ASSERT_EQ(own.post("/v1/projections", mip)->get_header_value("X-Cache"), "miss");
+  json cvp = mip;
+  cvp["mode"] = "cvp";
+  cvp["threshold"] = 0.5;
+  ASSERT_EQ(own.post("/v1/projections", cvp)->status, 200);
+  EXPECT_EQ(memory(), samples + tree);
+  // The image is the one built with a tree of its own, in-process.
+  mip.erase("volume");
+  const ProjectionSpec spec = parse_projection(mip.dump(), ref.grid);
+  mip["volume"] = "cone";
+  const ProjectionResult want = project(ref.grid, spec);
+  const json v = json::parse(own.client->Get("/v1/volumes/cone")->body);
+  std::optional<Window> volume_window;
+  if (v.contains("window")) volume_window = Window{v["window"]["center"], v["window"]["width"]};
+  EXPECT_EQ(bytes_of(own.post("/v1/projections", mip)->body),
+            encode_png(to_grey(want, default_window(ref.grid, volume_window)), 6));
 }
 
 TEST_F(ServerTest, InvalidUtf8InAPathGetsAJsonErrorAndTheServerGoesOn) {
