@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "render/dda.h"
 #include "render/field.h"
 #include "render/index_ray.h"
 #include "render/range_tree.h"
@@ -163,13 +164,6 @@ class RayWalk {
     if (face_axis >= 0) f[face_axis] = step[face_axis] > 0 ? 1.0 : 0.0;
     return sampler_.eval(p, f);
   }
-  // The cell holding the ray at t, entering (or leaving) along the ray.
-  int cell_at(const IndexRay& r, int ax, double t, bool leaving, int lo, int hi) const {
-    const double p = r.a[ax] + t * r.b[ax];
-    const bool down = (r.b[ax] < 0) != leaving;
-    const double cell = down ? std::ceil(p) - 1 : std::floor(p);
-    return static_cast<int>(std::clamp(cell, static_cast<double>(lo), static_cast<double>(hi)));
-  }
   int extrema(const Cell& p, const IndexRay& r, const int c[3], double t_in, double t_out,
               double out[2]) const;
   bool skip_block(const IndexRay& r, const int step[3], double t_end, int level, int c[3], double* t_in) const;
@@ -231,31 +225,12 @@ template <class Sampler>
 bool RayWalk<Sampler>::skip_block(const IndexRay& r, const int step[3], double t_end, int level, int c[3],
                                   double* t_in) const {
   const int B = RangeTree::kBrick << level;
-  int m[3] = {c[0] / B, c[1] / B, c[2] / B};
-  // The face of the node the ray leaves it by.
-  int axis = -1;
-  double t = kInf;
+  int lo[3], hi[3];  // the node's cells [lo, hi)
   for (int ax = 0; ax < 3; ++ax) {
-    if (step[ax] == 0) continue;
-    const int bound = step[ax] > 0 ? std::min((m[ax] + 1) * B, cells_[ax]) : m[ax] * B;
-    const double ta = (bound - r.a[ax]) * r.inv[ax];
-    if (ta < t) {
-      t = ta;
-      axis = ax;
-    }
+    lo[ax] = c[ax] / B * B;
+    hi[ax] = std::min(lo[ax] + B, cells_[ax]);
   }
-  if (axis < 0 || t >= t_end) return false;
-  m[axis] += step[axis];
-  if (m[axis] < 0 || m[axis] >= tree_->nodes(level, axis)) return false;
-  *t_in = std::max(*t_in, t);
-  // Enter it: its face cell on the stepped axis, the cell at t (kept inside
-  // the same row of nodes) on the others.
-  for (int ax = 0; ax < 3; ++ax) {
-    const int lo = m[ax] * B, hi = std::min(lo + B, cells_[ax]) - 1;
-    if (ax == axis) c[ax] = step[ax] > 0 ? lo : hi;
-    else c[ax] = cell_at(r, ax, t, false, lo, hi);
-  }
-  return true;
+  return dda::leave_box(r, step, lo, hi, cells_, t_end, c, t_in);
 }
 
 // The coarsest level whose node holding cell c cannot change the result
@@ -276,35 +251,30 @@ int RayWalk<Sampler>::skippable_level(const Reduce& red, const int c[3]) const {
 template <class Sampler>
 void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Reduce* red,
                            ProjectionStats* stats) const {
-  // Set up the 3D DDA: the start cell (direction-aware floor) and the steps.
+  // Set up the 3D DDA (dda.h): the start cell and the steps.
   int c[3], step[3];
-  for (int ax = 0; ax < 3; ++ax) {
-    c[ax] = cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
-    step[ax] = r.b[ax] > 0 ? 1 : (r.b[ax] < 0 ? -1 : 0);
-  }
+  dda::steps(r, step);
+  for (int ax = 0; ax < 3; ++ax) c[ax] = dda::cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
   const int c_start[3] = {c[0], c[1], c[2]};
   std::int64_t visited = 0;
   // Every cell the DDA passed from c_start to c_end was visited or skipped.
   auto count = [&](const int c_end[3]) {
-    std::int64_t crossed = 1;
-    for (int ax = 0; ax < 3; ++ax) crossed += std::abs(c_end[ax] - c_start[ax]);
     stats->cells_visited += visited;
-    stats->cells_skipped += std::max<std::int64_t>(crossed - visited, 0);
+    stats->cells_skipped += std::max<std::int64_t>(dda::cells_crossed(c_start, c_end) - visited, 0);
   };
   auto end_of_ray = [&] {
     int ce[3];
-    for (int ax = 0; ax < 3; ++ax) {
-      ce[ax] = cell_at(r, ax, t_end, true, 0, cells_[ax] - 1);
-      if (step[ax] > 0) ce[ax] = std::max(ce[ax], c_start[ax]);
-      if (step[ax] < 0) ce[ax] = std::min(ce[ax], c_start[ax]);
-      if (step[ax] == 0) ce[ax] = c_start[ax];
-    }
+    dda::end_cell(r, t_end, step, c_start, cells_, ce);
     count(ce);
   };
   // The sample where the ray enters the box (or slab).
   red->feed(sample(sampler_.load(c), r, t_start, c, -1, step));
   ++stats->samples;
   double t_in = t_start;
+  // Per axis, t of the next cell face (kept between steps: a step changes
+  // one axis' cell, a skip all three).
+  double t_face[3];
+  for (int ax = 0; ax < 3; ++ax) t_face[ax] = dda::next_face(r, ax, c[ax], step[ax]);
   for (;;) {
     if (red->done) return count(c);
     // Skip nodes that cannot change the result (ch. 8.1).
@@ -312,6 +282,7 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
       const int level = skippable_level(*red, c);
       if (level >= 0) {
         if (!skip_block(r, step, t_end, level, c, &t_in)) return end_of_ray();
+        for (int ax = 0; ax < 3; ++ax) t_face[ax] = dda::next_face(r, ax, c[ax], step[ax]);
         continue;
       }
     }
@@ -319,10 +290,8 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
     int axis = -1;
     double t_out = t_end;
     for (int ax = 0; ax < 3; ++ax) {
-      if (step[ax] == 0) continue;
-      const double t = ((step[ax] > 0 ? c[ax] + 1 : c[ax]) - r.a[ax]) * r.inv[ax];
-      if (t < t_out) {
-        t_out = t;
+      if (t_face[ax] < t_out) {
+        t_out = t_face[ax];
         axis = ax;
       }
     }
@@ -344,6 +313,7 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
     if (last_cell || t_out >= t_end) return end_of_ray();
     // DDA step into the neighbouring cell.
     c[axis] += step[axis];
+    t_face[axis] = dda::next_face(r, axis, c[axis], step[axis]);
     t_in = t_out;
   }
 }
