@@ -53,15 +53,35 @@ class TrilinearSampler {
   };
   explicit TrilinearSampler(const Grid& grid) : grid_(grid), v_(grid.samples<T>()) {
     // Corner offsets; a one-sample axis repeats its sample (clamp to edge).
-    off_[0] = grid.nx > 1 ? 1 : 0;
-    off_[1] = grid.ny > 1 ? grid.nx : 0;
-    off_[2] = grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0;
+    const std::int64_t off[3] = {grid.nx > 1 ? 1 : 0, grid.ny > 1 ? grid.nx : 0,
+                                 grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0};
+    for (int n = 0; n < 8; ++n) corner_[n] = (n & 1 ? off[0] : 0) + (n & 2 ? off[1] : 0) + (n & 4 ? off[2] : 0);
   }
   Cell load(const int c[3]) const {
     const T* v = v_ + grid_.index(c[0], c[1], c[2]);
     Cell cell;
-    for (int n = 0; n < 8; ++n) cell.c[n] = v[(n & 1 ? off_[0] : 0) + (n & 2 ? off_[1] : 0) + (n & 4 ? off_[2] : 0)];
+    for (int n = 0; n < 8; ++n) cell.c[n] = v[corner_[n]];
     return cell;
+  }
+  // The cell c after a DDA step of `step` on `axis` from the cell in p: the
+  // four corners of the shared face move over, the other four are read.
+  void advance(Cell* p, const int c[3], int axis, int step) const {
+    // Per axis, the corners on its low face (bit clear); +bit: the high one.
+    static constexpr int kLow[3][4] = {{0, 2, 4, 6}, {0, 1, 4, 5}, {0, 1, 2, 3}};
+    const int bit = 1 << axis;
+    const T* v = v_ + grid_.index(c[0], c[1], c[2]);
+    const int* low = kLow[axis];
+    if (step > 0) {
+      for (int q = 0; q < 4; ++q) {
+        p->c[low[q]] = p->c[low[q] + bit];
+        p->c[low[q] + bit] = v[corner_[low[q] + bit]];
+      }
+    } else {
+      for (int q = 0; q < 4; ++q) {
+        p->c[low[q] + bit] = p->c[low[q]];
+        p->c[low[q]] = v[corner_[low[q]]];
+      }
+    }
   }
   double eval(const Cell& p, const double f[3]) const {
     const double x00 = lerp(p.c[0], p.c[1], f[0]), x10 = lerp(p.c[2], p.c[3], f[0]);
@@ -72,7 +92,7 @@ class TrilinearSampler {
  private:
   const Grid& grid_;
   const T* v_;
-  std::int64_t off_[3];
+  std::int64_t corner_[8];  // offset of corner n (i + 2 j + 4 k) from the cell's first sample
 };
 
 // Any other filter: the Field at the point.
@@ -83,6 +103,7 @@ class FieldSampler {
   };
   explicit FieldSampler(const Field& field) : field_(field) {}
   Cell load(const int c[3]) const { return {{c[0], c[1], c[2]}}; }
+  void advance(Cell* p, const int c[3], int, int) const { *p = load(c); }
   double eval(const Cell& cell, const double f[3]) const {
     return field_.value({cell.c[0] + f[0], cell.c[1] + f[1], cell.c[2] + f[2]});
   }
@@ -99,21 +120,31 @@ struct Reduce {
   double threshold;
   double best = std::nan("");  // max (MIP, CVP), min (MinIP); NaN before any
   bool in_vessel = false, done = false;
+  // Counts the feeds that changed best or in_vessel: can_skip's answer for
+  // one node changes only with them.
+  std::uint32_t changes = 0;
 
   // Feed one sample; CVP sets done when the ray leaves the first vessel.
   void feed(double v) {
     switch (mode) {
       case ProjectionMode::Mip:
-        if (!(v <= best)) best = std::isnan(best) ? v : std::max(best, v);
+        if (!(v <= best)) {
+          best = std::isnan(best) ? v : std::max(best, v);
+          ++changes;
+        }
         break;
       case ProjectionMode::MinIp:
-        if (!(v >= best)) best = std::isnan(best) ? v : std::min(best, v);
+        if (!(v >= best)) {
+          best = std::isnan(best) ? v : std::min(best, v);
+          ++changes;
+        }
         break;
       case ProjectionMode::Cvp:
         if (v > threshold) {
           // Inside a vessel: the first sample above the threshold opens it.
           best = in_vessel ? std::max(best, v) : v;
           in_vessel = true;
+          ++changes;
         } else if (in_vessel) {
           done = true;  // left the first vessel: its maximum is final
         }
@@ -147,6 +178,10 @@ class RayWalk {
     n_[1] = grid.ny;
     n_[2] = grid.nz;
     for (int ax = 0; ax < 3; ++ax) cells_[ax] = cells_along(n_[ax]);
+    if (tree_)
+      for (int l = 0; l < tree_->levels(); ++l)
+        levels_.push_back({tree_->lo_level(l).data(), tree_->hi_level(l).data(),
+                           static_cast<std::size_t>(tree_->nodes(l, 0)), static_cast<std::size_t>(tree_->nodes(l, 1))});
   }
 
   // Reduces the samples of the ray over [t0, t1] (box-clipped) into red.
@@ -171,6 +206,13 @@ class RayWalk {
 
   const Sampler& sampler_;
   const RangeTree* tree_;
+  // The tree's levels as flat arrays (the skip test runs per brick entered
+  // and per change of the reduction).
+  struct LevelView {
+    const float *lo, *hi;
+    std::size_t nx, ny;
+  };
+  std::vector<LevelView> levels_;
   bool exact_;
   int n_[3], cells_[3];
 };
@@ -239,10 +281,14 @@ bool RayWalk<Sampler>::skip_block(const IndexRay& r, const int step[3], double t
 template <class Sampler>
 int RayWalk<Sampler>::skippable_level(const Reduce& red, const int c[3]) const {
   int level = -1;
-  for (int l = 0; l < tree_->levels(); ++l) {
-    const int B = RangeTree::kBrick << l;
-    if (!red.can_skip(tree_->lo(l, c[0] / B, c[1] / B, c[2] / B), tree_->hi(l, c[0] / B, c[1] / B, c[2] / B)))
-      break;
+  // Cells are >= 0: the node on level l by shifts (kBrick = 4 = 1 << 2).
+  static_assert(RangeTree::kBrick == 4);
+  for (int l = 0; l < static_cast<int>(levels_.size()); ++l) {
+    const LevelView& v = levels_[static_cast<std::size_t>(l)];
+    const unsigned sh = 2u + static_cast<unsigned>(l);
+    const std::size_t at = (static_cast<unsigned>(c[0]) >> sh) +
+                           v.nx * ((static_cast<unsigned>(c[1]) >> sh) + v.ny * (static_cast<unsigned>(c[2]) >> sh));
+    if (!red.can_skip(v.lo[at], v.hi[at])) break;
     level = l;
   }
   return level;
@@ -275,14 +321,26 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
   // one axis' cell, a skip all three).
   double t_face[3];
   for (int ax = 0; ax < 3; ++ax) t_face[ax] = dda::next_face(r, ax, c[ax], step[ax]);
+  // Whether the skip test must be made: its answer depends only on the
+  // brick the cell is in (every node holding the cell holds its brick) and
+  // on the reduction's state, so it is made again only when either changed.
+  bool new_brick = true;
+  std::uint32_t changes = red->changes;
+  Cell p{};
+  bool have_cell = false;  // p holds the cell before a DDA step along moved_axis
+  int moved_axis = 0;
   for (;;) {
     if (red->done) return count(c);
     // Skip nodes that cannot change the result (ch. 8.1).
-    if (tree_) {
+    if (tree_ && (new_brick || changes != red->changes)) {
+      new_brick = false;
+      changes = red->changes;
       const int level = skippable_level(*red, c);
       if (level >= 0) {
         if (!skip_block(r, step, t_end, level, c, &t_in)) return end_of_ray();
         for (int ax = 0; ax < 3; ++ax) t_face[ax] = dda::next_face(r, ax, c[ax], step[ax]);
+        new_brick = true;
+        have_cell = false;
         continue;
       }
     }
@@ -298,7 +356,11 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
     t_out = std::max(t_out, t_in);
     const bool last_cell = axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
     ++visited;
-    const Cell p = sampler_.load(c);
+    // The cell's samples: moved over from the cell before when the DDA
+    // stepped from a sampled one, else read.
+    if (have_cell) sampler_.advance(&p, c, moved_axis, step[moved_axis]);
+    else p = sampler_.load(c);
+    have_cell = false;
     // Points in this cell: the cubic's extrema (exact mode), then the exit.
     double pts[3];
     int np = exact_ ? extrema(p, r, c, t_in, t_out, pts) : 0;
@@ -314,6 +376,11 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
     // DDA step into the neighbouring cell.
     c[axis] += step[axis];
     t_face[axis] = dda::next_face(r, axis, c[axis], step[axis]);
+    have_cell = true;
+    moved_axis = axis;
+    // Cells are >= 0 and kBrick a power of two: a mask, no division.
+    static_assert((RangeTree::kBrick & (RangeTree::kBrick - 1)) == 0);
+    new_brick = (static_cast<unsigned>(step[axis] > 0 ? c[axis] : c[axis] + 1) & (RangeTree::kBrick - 1u)) == 0;
     t_in = t_out;
   }
 }
