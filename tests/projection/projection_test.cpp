@@ -485,6 +485,52 @@ TEST(Skip, ExactNeverFindsLessThanFaceSampling) {
   EXPECT_GT(brightest, phantom::kHead.layers[1].value + 300);
 }
 
+// MIP and MinIP are the maximum and minimum of trilinear F over the ray's
+// entry, its exit and every cell face it crosses (projection.h), here from
+// the test's own rays, face crossings and trilinear sum: with and without
+// skipping, the walk's corner reuse and skip test change no value beyond
+// rounding (1e-9 of the data range).
+TEST(Mip, IsTheExtremeOverTheFaceCrossings) {
+  // Hashed noise on a slope: extremes everywhere, no two cells alike.
+  const Grid g = grid_of(21, 17, 13, [](int i, int j, int k) {
+    const unsigned h = (i * 73856093u) ^ (j * 19349663u) ^ (k * 83492791u);
+    return static_cast<double>(h % 1000) + 40.0 * i - 25.0 * j + 10.0 * k;
+  });
+  CameraSpec cam;
+  cam.look_at = {10, 8, 6};
+  cam.position = cam.look_at + normalize(Vec3{0.35, -1, 0.27}) * 60;
+  cam.up = {0, 0, 1};
+  cam.height_mm = 18;
+  const int w = 40, h = 36;
+  std::int64_t compared = 0;
+  for (ProjectionMode mode : {ProjectionMode::Mip, ProjectionMode::MinIp})
+    for (bool skip : {false, true}) {
+      ProjectionSpec s = ray_spec(mode, cam, w, h);
+      s.skip = skip;
+      const ProjectionResult r = project(g, s, 2);
+      // The rays run down the slope: the MIP passes bricks below its max.
+      if (mode == ProjectionMode::Mip) EXPECT_EQ(r.stats.cells_skipped > 0, skip);
+      if (!skip) EXPECT_EQ(r.stats.cells_skipped, 0);
+      const std::vector<Ray> rays = pixel_rays(cam, w, h);
+      for (std::size_t p = 0; p < rays.size(); ++p) {
+        const test::IndexLine l = test::index_line(g, rays[p]);
+        const auto in = test::clip(g, l);
+        if (!in || !(in->second > in->first)) {
+          EXPECT_TRUE(std::isnan(r.values[p])) << p;
+          continue;
+        }
+        double want = mode == ProjectionMode::Mip ? -test::kInf : test::kInf;
+        for (double t : test::cell_breaks(l, in->first, in->second)) {
+          const double v = test::trilinear(g, {l.a[0] + t * l.b[0], l.a[1] + t * l.b[1], l.a[2] + t * l.b[2]});
+          want = mode == ProjectionMode::Mip ? std::max(want, v) : std::min(want, v);
+        }
+        EXPECT_NEAR(r.values[p], want, 1e-9 * 2000 + std::abs(want) * 1e-7) << p << (skip ? " skip" : "");
+        ++compared;
+      }
+    }
+  EXPECT_GT(compared, 4 * w * h / 2);
+}
+
 TEST(Skip, CallersTreeMustFit) {
   const Grid g = head();
   const auto linear = make_filter(FilterSpec{});
