@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "render/dda.h"
 #include "render/field.h"
 #include "render/index_ray.h"
 #include "render/range_tree.h"
@@ -29,114 +30,12 @@ const float kNaN = std::numeric_limits<float>::quiet_NaN();
   throw std::invalid_argument(field + ": " + what);
 }
 
-// ---------------------------------------------------------------- macro-cells
+// ------------------------------------------------------------------ cells
 
 int cells_along(int n) { return std::max(n - 1, 1); }
-int macros_along(int n) { return (cells_along(n) + MacroRange::kMacro - 1) / MacroRange::kMacro; }
 
 // Is the filter the specialised trilinear one (bounds from the corners)?
 bool is_trilinear(const Filter& f) { return f.taps() == 2 && f.name() == "trilinear"; }
-
-// The sample range [first, last] on one axis read by F at any point of the
-// closed macro-cell m: trilinear the corners m K .. (m+1) K; a 4-tap filter
-// floor - 1 .. floor + 2 for every floor in m K .. (m+1) K (a point on the
-// far face has floor (m+1) K).
-void macro_support(int m, int n, int taps, int* first, int* last) {
-  const int lo = m * MacroRange::kMacro, hi = std::min((m + 1) * MacroRange::kMacro, cells_along(n));
-  const int a = taps / 2 - 1;
-  *first = std::clamp(lo - a, 0, n - 1);
-  *last = std::clamp(hi + taps / 2, 0, n - 1);
-  if (taps == 2) *last = std::clamp(hi, 0, n - 1);
-}
-
-// Widen a double bound to a float that still contains it, plus a relative
-// margin for the rounding of a separable filter's weighted sum.
-float float_above(double v, double margin) {
-  v += margin;
-  float f = static_cast<float>(v);
-  if (static_cast<double>(f) < v) f = std::nextafter(f, std::numeric_limits<float>::infinity());
-  return f;
-}
-float float_below(double v, double margin) { return -float_above(-v, margin); }
-
-}  // namespace
-
-MacroRange MacroRange::build(const Grid& grid, const FilterSpec& spec) {
-  if (grid.empty()) throw std::invalid_argument("grid: no samples");
-  const std::unique_ptr<Filter> filter = make_filter(spec);
-  MacroRange r;
-  r.nx_ = grid.nx;
-  r.ny_ = grid.ny;
-  r.nz_ = grid.nz;
-  r.filter_ = spec;
-  Level& base = r.levels_.emplace_back();
-  base.n[0] = macros_along(grid.nx);
-  base.n[1] = macros_along(grid.ny);
-  base.n[2] = macros_along(grid.nz);
-  const std::size_t count = static_cast<std::size_t>(base.n[0]) * base.n[1] * base.n[2];
-  base.lo.resize(count);
-  base.hi.resize(count);
-  const bool linear = is_trilinear(*filter);
-  // Bound of F from the samples' range [mn, mx]: trilinear the range itself
-  // (F is a convex combination of corners, and the lerps round monotonically,
-  // so a computed sample never leaves it); a separable filter of Lebesgue
-  // constant L per axis has sum |w| <= L^3 in 3D, so F lies in c +- L^3 r
-  // with a partition of unity and in +- L^3 max|D| without.
-  const double L = filter->lebesgue_constant(), L3 = L * L * L;
-  const bool unity = filter->conditions().reproduces_constants;
-  tbb::parallel_for(tbb::blocked_range<int>(0, base.n[2]), [&](const tbb::blocked_range<int>& range) {
-    for (int mk = range.begin(); mk != range.end(); ++mk)
-      for (int mj = 0; mj < base.n[1]; ++mj)
-        for (int mi = 0; mi < base.n[0]; ++mi) {
-          int f[3], l[3];
-          macro_support(mi, grid.nx, filter->taps(), &f[0], &l[0]);
-          macro_support(mj, grid.ny, filter->taps(), &f[1], &l[1]);
-          macro_support(mk, grid.nz, filter->taps(), &f[2], &l[2]);
-          float mn = std::numeric_limits<float>::infinity(), mx = -mn;
-          grid.visit([&](const auto* samples) {
-            for (int k = f[2]; k <= l[2]; ++k)
-              for (int j = f[1]; j <= l[1]; ++j) {
-                const auto* row = samples + grid.index(0, j, k);
-                for (int i = f[0]; i <= l[0]; ++i) {
-                  mn = std::min(mn, static_cast<float>(row[i]));
-                  mx = std::max(mx, static_cast<float>(row[i]));
-                }
-              }
-          });
-          const std::size_t at = r.at(0, mi, mj, mk);
-          if (linear) {
-            base.lo[at] = mn;
-            base.hi[at] = mx;
-            continue;
-          }
-          const double c = 0.5 * (static_cast<double>(mn) + mx), half = 0.5 * (static_cast<double>(mx) - mn);
-          const double big = std::max(std::abs(static_cast<double>(mn)), std::abs(static_cast<double>(mx)));
-          const double margin = 1e-9 * L3 * big + 1e-30;
-          base.lo[at] = float_below(unity ? c - L3 * half : -L3 * big, margin);
-          base.hi[at] = float_above(unity ? c + L3 * half : L3 * big, margin);
-        }
-  });
-  r.build_pyramid();
-  return r;
-}
-
-// Level l + 1 bounds the 2x2x2 blocks of level l below each of its blocks,
-// until one block covers the grid.
-void MacroRange::build_pyramid() {
-  while (levels_.back().n[0] > 1 || levels_.back().n[1] > 1 || levels_.back().n[2] > 1) {
-    const Level& fine = levels_.back();
-    Level coarse;
-    coarser_bounds(fine.n, fine.lo, fine.hi, coarse.n, &coarse.lo, &coarse.hi);
-    levels_.push_back(std::move(coarse));
-  }
-}
-
-bool MacroRange::matches(const Grid& grid, const FilterSpec& f) const {
-  return grid.nx == nx_ && grid.ny == ny_ && grid.nz == nz_ && f.name == filter_.name && f.B == filter_.B &&
-         f.C == filter_.C && f.a == filter_.a;
-}
-
-namespace {
 
 // ------------------------------------------------------------------ samplers
 
@@ -144,7 +43,7 @@ double lerp(double a, double b, double f) { return a + f * (b - a); }
 
 // Trilinear (eq. 2.1 per axis) on one cell's eight corners, as lerps: at a
 // corner it returns that sample exactly and it never leaves the corners'
-// range (rounding is monotone), which keeps the macro-cell bounds exact.
+// range (rounding is monotone), which keeps the range tree's bounds exact.
 // T: the grid's sample type.
 template <class T>
 class TrilinearSampler {
@@ -154,15 +53,35 @@ class TrilinearSampler {
   };
   explicit TrilinearSampler(const Grid& grid) : grid_(grid), v_(grid.samples<T>()) {
     // Corner offsets; a one-sample axis repeats its sample (clamp to edge).
-    off_[0] = grid.nx > 1 ? 1 : 0;
-    off_[1] = grid.ny > 1 ? grid.nx : 0;
-    off_[2] = grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0;
+    const std::int64_t off[3] = {grid.nx > 1 ? 1 : 0, grid.ny > 1 ? grid.nx : 0,
+                                 grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0};
+    for (int n = 0; n < 8; ++n) corner_[n] = (n & 1 ? off[0] : 0) + (n & 2 ? off[1] : 0) + (n & 4 ? off[2] : 0);
   }
   Cell load(const int c[3]) const {
     const T* v = v_ + grid_.index(c[0], c[1], c[2]);
     Cell cell;
-    for (int n = 0; n < 8; ++n) cell.c[n] = v[(n & 1 ? off_[0] : 0) + (n & 2 ? off_[1] : 0) + (n & 4 ? off_[2] : 0)];
+    for (int n = 0; n < 8; ++n) cell.c[n] = v[corner_[n]];
     return cell;
+  }
+  // The cell c after a DDA step of `step` on `axis` from the cell in p: the
+  // four corners of the shared face move over, the other four are read.
+  void advance(Cell* p, const int c[3], int axis, int step) const {
+    // Per axis, the corners on its low face (bit clear); +bit: the high one.
+    static constexpr int kLow[3][4] = {{0, 2, 4, 6}, {0, 1, 4, 5}, {0, 1, 2, 3}};
+    const int bit = 1 << axis;
+    const T* v = v_ + grid_.index(c[0], c[1], c[2]);
+    const int* low = kLow[axis];
+    if (step > 0) {
+      for (int q = 0; q < 4; ++q) {
+        p->c[low[q]] = p->c[low[q] + bit];
+        p->c[low[q] + bit] = v[corner_[low[q] + bit]];
+      }
+    } else {
+      for (int q = 0; q < 4; ++q) {
+        p->c[low[q] + bit] = p->c[low[q]];
+        p->c[low[q]] = v[corner_[low[q]]];
+      }
+    }
   }
   double eval(const Cell& p, const double f[3]) const {
     const double x00 = lerp(p.c[0], p.c[1], f[0]), x10 = lerp(p.c[2], p.c[3], f[0]);
@@ -173,7 +92,7 @@ class TrilinearSampler {
  private:
   const Grid& grid_;
   const T* v_;
-  std::int64_t off_[3];
+  std::int64_t corner_[8];  // offset of corner n (i + 2 j + 4 k) from the cell's first sample
 };
 
 // Any other filter: the Field at the point.
@@ -184,6 +103,7 @@ class FieldSampler {
   };
   explicit FieldSampler(const Field& field) : field_(field) {}
   Cell load(const int c[3]) const { return {{c[0], c[1], c[2]}}; }
+  void advance(Cell* p, const int c[3], int, int) const { *p = load(c); }
   double eval(const Cell& cell, const double f[3]) const {
     return field_.value({cell.c[0] + f[0], cell.c[1] + f[1], cell.c[2] + f[2]});
   }
@@ -200,21 +120,31 @@ struct Reduce {
   double threshold;
   double best = std::nan("");  // max (MIP, CVP), min (MinIP); NaN before any
   bool in_vessel = false, done = false;
+  // Counts the feeds that changed best or in_vessel: can_skip's answer for
+  // one node changes only with them.
+  std::uint32_t changes = 0;
 
   // Feed one sample; CVP sets done when the ray leaves the first vessel.
   void feed(double v) {
     switch (mode) {
       case ProjectionMode::Mip:
-        if (!(v <= best)) best = std::isnan(best) ? v : std::max(best, v);
+        if (!(v <= best)) {
+          best = std::isnan(best) ? v : std::max(best, v);
+          ++changes;
+        }
         break;
       case ProjectionMode::MinIp:
-        if (!(v >= best)) best = std::isnan(best) ? v : std::min(best, v);
+        if (!(v >= best)) {
+          best = std::isnan(best) ? v : std::min(best, v);
+          ++changes;
+        }
         break;
       case ProjectionMode::Cvp:
         if (v > threshold) {
           // Inside a vessel: the first sample above the threshold opens it.
           best = in_vessel ? std::max(best, v) : v;
           in_vessel = true;
+          ++changes;
         } else if (in_vessel) {
           done = true;  // left the first vessel: its maximum is final
         }
@@ -223,7 +153,7 @@ struct Reduce {
         break;
     }
   }
-  // Can a macro-cell with F in [lo, hi] change the result?
+  // Can a node with F in [lo, hi] change the result?
   bool can_skip(float lo, float hi) const {
     switch (mode) {
       case ProjectionMode::Mip: return !std::isnan(best) && hi <= best;
@@ -236,18 +166,22 @@ struct Reduce {
 };
 
 // The walk of one ray through the cells: a 3D DDA over cells, with whole
-// blocks of the bound pyramid passed when Reduce::can_skip says they cannot
-// matter (the coarsest such block).
+// nodes of the range tree's pyramid passed when Reduce::can_skip says they
+// cannot matter (the coarsest such node).
 template <class Sampler>
 class RayWalk {
  public:
   using Cell = typename Sampler::Cell;
-  RayWalk(const Grid& grid, const Sampler& sampler, const MacroRange* ranges, bool exact)
-      : sampler_(sampler), ranges_(ranges), exact_(exact) {
+  RayWalk(const Grid& grid, const Sampler& sampler, const RangeTree* tree, bool exact)
+      : sampler_(sampler), tree_(tree), exact_(exact) {
     n_[0] = grid.nx;
     n_[1] = grid.ny;
     n_[2] = grid.nz;
     for (int ax = 0; ax < 3; ++ax) cells_[ax] = cells_along(n_[ax]);
+    if (tree_)
+      for (int l = 0; l < tree_->levels(); ++l)
+        levels_.push_back({tree_->lo_level(l).data(), tree_->hi_level(l).data(),
+                           static_cast<std::size_t>(tree_->nodes(l, 0)), static_cast<std::size_t>(tree_->nodes(l, 1))});
   }
 
   // Reduces the samples of the ray over [t0, t1] (box-clipped) into red.
@@ -265,20 +199,20 @@ class RayWalk {
     if (face_axis >= 0) f[face_axis] = step[face_axis] > 0 ? 1.0 : 0.0;
     return sampler_.eval(p, f);
   }
-  // The cell holding the ray at t, entering (or leaving) along the ray.
-  int cell_at(const IndexRay& r, int ax, double t, bool leaving, int lo, int hi) const {
-    const double p = r.a[ax] + t * r.b[ax];
-    const bool down = (r.b[ax] < 0) != leaving;
-    const double cell = down ? std::ceil(p) - 1 : std::floor(p);
-    return static_cast<int>(std::clamp(cell, static_cast<double>(lo), static_cast<double>(hi)));
-  }
   int extrema(const Cell& p, const IndexRay& r, const int c[3], double t_in, double t_out,
               double out[2]) const;
   bool skip_block(const IndexRay& r, const int step[3], double t_end, int level, int c[3], double* t_in) const;
   int skippable_level(const Reduce& red, const int c[3]) const;
 
   const Sampler& sampler_;
-  const MacroRange* ranges_;
+  const RangeTree* tree_;
+  // The tree's levels as flat arrays (the skip test runs per brick entered
+  // and per change of the reduction).
+  struct LevelView {
+    const float *lo, *hi;
+    std::size_t nx, ny;
+  };
+  std::vector<LevelView> levels_;
   bool exact_;
   int n_[3], cells_[3];
 };
@@ -327,50 +261,34 @@ int RayWalk<Sampler>::extrema(const Cell& p, const IndexRay& r, const int c[3], 
   }
 }
 
-// Pass the level-`level` block holding cell c: move c and t_in to where the
-// ray enters the next block. False when the ray ends first.
+// Pass the level-`level` node holding cell c: move c and t_in to where the
+// ray enters the next node. False when the ray ends first.
 template <class Sampler>
 bool RayWalk<Sampler>::skip_block(const IndexRay& r, const int step[3], double t_end, int level, int c[3],
                                   double* t_in) const {
-  const int B = MacroRange::kMacro << level;
-  int m[3] = {c[0] / B, c[1] / B, c[2] / B};
-  // The face of the block the ray leaves it by.
-  int axis = -1;
-  double t = kInf;
+  const int B = RangeTree::kBrick << level;
+  int lo[3], hi[3];  // the node's cells [lo, hi)
   for (int ax = 0; ax < 3; ++ax) {
-    if (step[ax] == 0) continue;
-    const int bound = step[ax] > 0 ? std::min((m[ax] + 1) * B, cells_[ax]) : m[ax] * B;
-    const double ta = (bound - r.a[ax]) * r.inv[ax];
-    if (ta < t) {
-      t = ta;
-      axis = ax;
-    }
+    lo[ax] = c[ax] / B * B;
+    hi[ax] = std::min(lo[ax] + B, cells_[ax]);
   }
-  if (axis < 0 || t >= t_end) return false;
-  const int blocks[3] = {ranges_->blocks_x(level), ranges_->blocks_y(level), ranges_->blocks_z(level)};
-  m[axis] += step[axis];
-  if (m[axis] < 0 || m[axis] >= blocks[axis]) return false;
-  *t_in = std::max(*t_in, t);
-  // Enter it: its face cell on the stepped axis, the cell at t (kept inside
-  // the same row of blocks) on the others.
-  for (int ax = 0; ax < 3; ++ax) {
-    const int lo = m[ax] * B, hi = std::min(lo + B, cells_[ax]) - 1;
-    if (ax == axis) c[ax] = step[ax] > 0 ? lo : hi;
-    else c[ax] = cell_at(r, ax, t, false, lo, hi);
-  }
-  return true;
+  return dda::leave_box(r, step, lo, hi, cells_, t_end, c, t_in);
 }
 
-// The coarsest level whose block holding cell c cannot change the result
-// (-1: not even the macro-cell). A block bounds its children, so the
-// levels that can be skipped are 0 .. the returned one.
+// The coarsest level whose node holding cell c cannot change the result
+// (-1: not even the brick). A node bounds its children, so the levels that
+// can be skipped are 0 .. the returned one.
 template <class Sampler>
 int RayWalk<Sampler>::skippable_level(const Reduce& red, const int c[3]) const {
   int level = -1;
-  for (int l = 0; l < ranges_->levels(); ++l) {
-    const int B = MacroRange::kMacro << l;
-    if (!red.can_skip(ranges_->lo(c[0] / B, c[1] / B, c[2] / B, l), ranges_->hi(c[0] / B, c[1] / B, c[2] / B, l)))
-      break;
+  // Cells are >= 0: the node on level l by shifts (kBrick = 4 = 1 << 2).
+  static_assert(RangeTree::kBrick == 4);
+  for (int l = 0; l < static_cast<int>(levels_.size()); ++l) {
+    const LevelView& v = levels_[static_cast<std::size_t>(l)];
+    const unsigned sh = 2u + static_cast<unsigned>(l);
+    const std::size_t at = (static_cast<unsigned>(c[0]) >> sh) +
+                           v.nx * ((static_cast<unsigned>(c[1]) >> sh) + v.ny * (static_cast<unsigned>(c[2]) >> sh));
+    if (!red.can_skip(v.lo[at], v.hi[at])) break;
     level = l;
   }
   return level;
@@ -379,42 +297,50 @@ int RayWalk<Sampler>::skippable_level(const Reduce& red, const int c[3]) const {
 template <class Sampler>
 void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Reduce* red,
                            ProjectionStats* stats) const {
-  // Set up the 3D DDA: the start cell (direction-aware floor) and the steps.
+  // Set up the 3D DDA (dda.h): the start cell and the steps.
   int c[3], step[3];
-  for (int ax = 0; ax < 3; ++ax) {
-    c[ax] = cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
-    step[ax] = r.b[ax] > 0 ? 1 : (r.b[ax] < 0 ? -1 : 0);
-  }
+  dda::steps(r, step);
+  for (int ax = 0; ax < 3; ++ax) c[ax] = dda::cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
   const int c_start[3] = {c[0], c[1], c[2]};
   std::int64_t visited = 0;
   // Every cell the DDA passed from c_start to c_end was visited or skipped.
   auto count = [&](const int c_end[3]) {
-    std::int64_t crossed = 1;
-    for (int ax = 0; ax < 3; ++ax) crossed += std::abs(c_end[ax] - c_start[ax]);
     stats->cells_visited += visited;
-    stats->cells_skipped += std::max<std::int64_t>(crossed - visited, 0);
+    stats->cells_skipped += std::max<std::int64_t>(dda::cells_crossed(c_start, c_end) - visited, 0);
   };
   auto end_of_ray = [&] {
     int ce[3];
-    for (int ax = 0; ax < 3; ++ax) {
-      ce[ax] = cell_at(r, ax, t_end, true, 0, cells_[ax] - 1);
-      if (step[ax] > 0) ce[ax] = std::max(ce[ax], c_start[ax]);
-      if (step[ax] < 0) ce[ax] = std::min(ce[ax], c_start[ax]);
-      if (step[ax] == 0) ce[ax] = c_start[ax];
-    }
+    dda::end_cell(r, t_end, step, c_start, cells_, ce);
     count(ce);
   };
   // The sample where the ray enters the box (or slab).
   red->feed(sample(sampler_.load(c), r, t_start, c, -1, step));
   ++stats->samples;
   double t_in = t_start;
+  // Per axis, t of the next cell face (kept between steps: a step changes
+  // one axis' cell, a skip all three).
+  double t_face[3];
+  for (int ax = 0; ax < 3; ++ax) t_face[ax] = dda::next_face(r, ax, c[ax], step[ax]);
+  // Whether the skip test must be made: its answer depends only on the
+  // brick the cell is in (every node holding the cell holds its brick) and
+  // on the reduction's state, so it is made again only when either changed.
+  bool new_brick = true;
+  std::uint32_t changes = red->changes;
+  Cell p{};
+  bool have_cell = false;  // p holds the cell before a DDA step along moved_axis
+  int moved_axis = 0;
   for (;;) {
     if (red->done) return count(c);
-    // Skip macro-cells that cannot change the result (ch. 8.1).
-    if (ranges_) {
+    // Skip nodes that cannot change the result (ch. 8.1).
+    if (tree_ && (new_brick || changes != red->changes)) {
+      new_brick = false;
+      changes = red->changes;
       const int level = skippable_level(*red, c);
       if (level >= 0) {
         if (!skip_block(r, step, t_end, level, c, &t_in)) return end_of_ray();
+        for (int ax = 0; ax < 3; ++ax) t_face[ax] = dda::next_face(r, ax, c[ax], step[ax]);
+        new_brick = true;
+        have_cell = false;
         continue;
       }
     }
@@ -422,17 +348,19 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
     int axis = -1;
     double t_out = t_end;
     for (int ax = 0; ax < 3; ++ax) {
-      if (step[ax] == 0) continue;
-      const double t = ((step[ax] > 0 ? c[ax] + 1 : c[ax]) - r.a[ax]) * r.inv[ax];
-      if (t < t_out) {
-        t_out = t;
+      if (t_face[ax] < t_out) {
+        t_out = t_face[ax];
         axis = ax;
       }
     }
     t_out = std::max(t_out, t_in);
     const bool last_cell = axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
     ++visited;
-    const Cell p = sampler_.load(c);
+    // The cell's samples: moved over from the cell before when the DDA
+    // stepped from a sampled one, else read.
+    if (have_cell) sampler_.advance(&p, c, moved_axis, step[moved_axis]);
+    else p = sampler_.load(c);
+    have_cell = false;
     // Points in this cell: the cubic's extrema (exact mode), then the exit.
     double pts[3];
     int np = exact_ ? extrema(p, r, c, t_in, t_out, pts) : 0;
@@ -447,6 +375,12 @@ void RayWalk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Redu
     if (last_cell || t_out >= t_end) return end_of_ray();
     // DDA step into the neighbouring cell.
     c[axis] += step[axis];
+    t_face[axis] = dda::next_face(r, axis, c[axis], step[axis]);
+    have_cell = true;
+    moved_axis = axis;
+    // Cells are >= 0 and kBrick a power of two: a mask, no division.
+    static_assert((RangeTree::kBrick & (RangeTree::kBrick - 1)) == 0);
+    new_brick = (static_cast<unsigned>(step[axis] > 0 ? c[axis] : c[axis] + 1) & (RangeTree::kBrick - 1u)) == 0;
     t_in = t_out;
   }
 }
@@ -550,9 +484,9 @@ void project_mpr(const Grid& grid, const ProjectionSpec& spec, const Filter& fil
 // MIP / MinIP / CVP: one ray per pixel, walked by RayWalk.
 template <class Sampler>
 void project_rays(const Grid& grid, const ProjectionSpec& spec, const Sampler& sampler,
-                  const MacroRange* ranges, int threads, ProjectionResult* out) {
+                  const RangeTree* tree, int threads, ProjectionResult* out) {
   const Camera camera(spec.camera, spec.width, spec.height);
-  const RayWalk<Sampler> walk(grid, sampler, ranges, spec.exact);
+  const RayWalk<Sampler> walk(grid, sampler, tree, spec.exact);
   const int n[3] = {grid.nx, grid.ny, grid.nz};
   const double near = spec.slab ? spec.slab->near_mm : 0.0, far = spec.slab ? spec.slab->far_mm : kInf;
   for_tiles(spec.width, spec.height, threads, &out->stats, [&](int px, int py, ProjectionStats* st) {
@@ -568,7 +502,7 @@ void project_rays(const Grid& grid, const ProjectionSpec& spec, const Sampler& s
 
 }  // namespace
 
-ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threads, const MacroRange* ranges) {
+ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threads, const RangeTree* tree) {
   const auto t0 = std::chrono::steady_clock::now();
   std::unique_ptr<Filter> filter;
   try {
@@ -585,22 +519,24 @@ ProjectionResult project(const Grid& grid, const ProjectionSpec& spec, int threa
   if (spec.mode == ProjectionMode::Mpr) {
     project_mpr(grid, spec, *filter, threads, &out);
   } else {
-    // Macro-cell bounds: the caller's when they fit, else built here.
-    MacroRange own;
-    if (spec.skip && !(ranges && ranges->matches(grid, spec.filter))) {
-      if (ranges) throw std::invalid_argument("ranges: built for another grid or filter");
-      own = MacroRange::build(grid, spec.filter);
-      ranges = &own;
+    // The range tree: the caller's when it fits, else built here. A grid
+    // with one sample on an axis has none (usable() false): no skipping.
+    RangeTree own;
+    if (spec.skip && tree && !(tree->fits(grid) && tree->fits(*filter)))
+      throw std::invalid_argument("tree: built for another grid or filter");
+    if (spec.skip && !tree) {
+      own = RangeTree::build(grid, *filter);
+      tree = &own;
     }
-    if (!spec.skip) ranges = nullptr;
+    if (!spec.skip || !tree->usable()) tree = nullptr;
     if (is_trilinear(*filter)) {
       grid.visit([&](const auto* samples) {
         using T = std::remove_cv_t<std::remove_pointer_t<decltype(samples)>>;
-        project_rays(grid, spec, TrilinearSampler<T>(grid), ranges, threads, &out);
+        project_rays(grid, spec, TrilinearSampler<T>(grid), tree, threads, &out);
       });
     } else {
       const Field field(grid, *filter);
-      project_rays(grid, spec, FieldSampler(field), ranges, threads, &out);
+      project_rays(grid, spec, FieldSampler(field), tree, threads, &out);
     }
   }
   out.stats.ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
