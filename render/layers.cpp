@@ -1,7 +1,6 @@
 #include "render/layers.h"
 
 #include <tbb/blocked_range.h>
-#include <tbb/parallel_invoke.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -615,6 +614,18 @@ LayerFrame LayerRenderer::render(int threads, bool cull) const {
   frame.layers = m.scene.layers;
   const std::size_t pixels = frame.pixels();
   frame.tissues.resize(m.scene.tissues.size());
+  // Made empty here, on the calling thread: filled by TBB workers (in
+  // parallel, or beside the coverage) the buffers come from the workers'
+  // malloc arenas, which hand their pages back when the frame is freed, so
+  // every frame faulted in fresh pages (measured on the sphere, 2 threads:
+  // 7 to 10 ms a frame, against 0.2 ms once malloc reuses the caller's).
+  for (LayerBuffers& b : frame.tissues) {
+    b.depth.assign(pixels * frame.layers, kNoHit);
+    b.normal.assign(3 * pixels * frame.layers, 0.f);
+    b.count.assign(pixels, 0);
+    b.known_lo.assign(pixels, 0.f);
+    b.known_hi.assign(pixels, kNoHit);
+  }
   // Every (pixel, tissue) pair, clipped to the scene's planes, in tiles of
   // kTile x kTile pixels (no list of pairs: it would be megabytes of fresh
   // pages per frame), one task each: neighbouring rays cross the same
@@ -630,29 +641,8 @@ LayerFrame LayerRenderer::render(int threads, bool cull) const {
     // Per tissue and pixel, where the ray may first reach a kept brick
     // (+inf: never, a miss without a walk; empty: walk every ray).
     std::vector<std::vector<float>> cover(tissues);
-    // The buffers made empty (the normals, 3 floats a pixel and layer, as
-    // one task, the rest as another, per tissue) beside the coverage: on a
-    // small frame their fill (fresh pages, often) is most of what one
-    // thread would do alone before the tiles.
-    tbb::parallel_invoke(
-        [&] {
-          tbb::parallel_for(std::size_t{0}, 2 * tissues, [&](std::size_t i) {
-            LayerBuffers& b = frame.tissues[i / 2];
-            if (i % 2 == 0) {
-              b.normal.assign(3 * pixels * frame.layers, 0.f);
-              return;
-            }
-            b.depth.assign(pixels * frame.layers, kNoHit);
-            b.count.assign(pixels, 0);
-            b.known_lo.assign(pixels, 0.f);
-            b.known_hi.assign(pixels, kNoHit);
-          });
-        },
-        [&] {
-          if (cull)
-            tbb::parallel_for(std::size_t{0}, tissues,
-                              [&](std::size_t t) { cover[t] = m.cast_coverage(t, kCoverBandRows); });
-        });
+    if (cull)
+      tbb::parallel_for(std::size_t{0}, tissues, [&](std::size_t t) { cover[t] = m.cast_coverage(t, kCoverBandRows); });
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t c = r.begin(); c < r.end(); ++c) {
         m.cast_tile(&frame, static_cast<int>(c % tiles_x) * kTile, static_cast<int>(c / tiles_x) * kTile, cover,
