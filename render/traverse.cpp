@@ -197,7 +197,11 @@ class Walk {
     masked_ = corner_test_ && range.mask_grid() == &grid;
   }
 
-  bool run(const IndexRay& r, double t0, double t1, Hit* hit);
+  bool run(const IndexRay& r, double t0, double t1, Hit* hit) {
+    if constexpr (Sampler::kHasBounds)
+      if (masked_) return walk_cells<true>(r, t0, t1, hit);
+    return walk_cells<false>(r, t0, t1, hit);
+  }
   // No kept brick of the range tree before t (Traverser::first_hit's t_lead).
   Walk& lead(double t) {
     lead_ = t;
@@ -215,21 +219,26 @@ class Walk {
     return shell.cells_x() == cells_[0] && shell.cells_y() == cells_[1] && shell.cells_z() == cells_[2] &&
            n_[0] > 1 && n_[1] > 1 && n_[2] > 1;
   }
+  // The DDA over the cells; Masked: masked_, known when compiled (the
+  // frame's trilinear walk, specialised: no mode tests per step).
+  template <bool Masked>
+  bool walk_cells(const IndexRay& r, double t0, double t1, Hit* hit);
   // Whether cell c may hold a crossing (the shell's per-cell test). The
   // trilinear corner test leaves the corners it read in cv (*read true) for
   // the cell's polynomial.
+  template <bool Masked>
   bool cell_kept(const int c[3], float cv[8], bool* read) const {
+    if constexpr (Masked) {
+      // Cells are >= 0: the cell's place in its brick from the low bits.
+      const unsigned bit = (static_cast<unsigned>(c[0]) & 3u) | (static_cast<unsigned>(c[1]) & 3u) << 2 |
+                           (static_cast<unsigned>(c[2]) & 3u) << 4;
+      if (!((mask_ >> bit) & 1)) return false;
+      sampler_.corners(c, cv);
+      *read = true;
+      return true;
+    }
     if (shell_) return shell_->contains(c[0], c[1], c[2]);
     if constexpr (Sampler::kHasBounds) {
-      if (masked_) {
-        // Cells are >= 0: the cell's place in its brick from the low bits.
-        const unsigned bit = (static_cast<unsigned>(c[0]) & 3u) | (static_cast<unsigned>(c[1]) & 3u) << 2 |
-                             (static_cast<unsigned>(c[2]) & 3u) << 4;
-        if (!((mask_ >> bit) & 1)) return false;
-        sampler_.corners(c, cv);
-        *read = true;
-        return true;
-      }
       if (corner_test_) {
         sampler_.corners(c, cv);
         *read = true;
@@ -267,8 +276,8 @@ class Walk {
     return range_->brick_index(static_cast<unsigned>(c[0]) >> 2, static_cast<unsigned>(c[1]) >> 2,
                                static_cast<unsigned>(c[2]) >> 2);
   }
+  // The shell's macro-cell holding c has no shell cell.
   bool macro_empty(const int c[3]) const {
-    if (range_) return range_->skip_level_at(brick_of(c)) != RangeSkip::kKept;
     constexpr int K = Shell::kMacro;
     return !shell_->macro_occupied(c[0] / K, c[1] / K, c[2] / K);
   }
@@ -295,7 +304,8 @@ class Walk {
     return std::clamp(i, lo, hi);
   }
   bool skip_macros(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
-  bool skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
+  bool skip_nodes(const IndexRay& r, const int step[3], double t_end, unsigned level, int c[3], double* t_in,
+                  std::size_t* brick);
   // Counters at the end of a ray: every cell the DDA passed from start to
   // c_end was either visited or skipped (one axis changes per DDA step).
   void count_skipped(const int c_start[3], const int c_end[3], std::int64_t visited) const {
@@ -435,43 +445,47 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
 
 // Hierarchical empty-space skipping over the range tree (a hierarchical
 // DDA, as NanoVDB's and Open VKL's value-range iterators): from an empty
-// brick, climb to the largest node around it that is empty for the
-// iso-values and leave that node's box in one step. False when the ray
-// ends first; on true, c is the first cell of the kept brick the ray
-// enters and t_in where it does.
+// brick (its skip level `level`), climb to the largest node around it that
+// is empty for the iso-values and leave that node's box in one step. False
+// when the ray ends first; on true, c is the first cell of the kept brick
+// the ray enters, *brick its index and t_in where it does.
 template <class Sampler>
-bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in) {
-  constexpr int K = RangeTree::kBrick;
+bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_end, unsigned level, int c[3],
+                               double* t_in, std::size_t* brick) {
+  static_assert(RangeTree::kBrick == 4);
   for (;;) {
-    const int m[3] = {c[0] / K, c[1] / K, c[2] / K};
-    const int l = range_->skip_level(m[0], m[1], m[2]);
-    if (l == RangeSkip::kKept) return true;
-    int lo[3], hi[3];  // the node's cells [lo, hi)
-    for (int ax = 0; ax < 3; ++ax) {
-      lo[ax] = ((m[ax] >> l) << l) * K;
-      hi[ax] = std::min((((m[ax] >> l) + 1) << l) * K, cells_[ax]);
-    }
+    // The node's cells [lo, lo + size) (cut at the grid's last): cells
+    // are >= 0, so shifts, not divisions.
+    const unsigned shift = level + 2;
+    const int size = RangeTree::kBrick << level;
+    int lo[3];
     int axis = -1;
     double t = kInf;
     for (int ax = 0; ax < 3; ++ax) {
+      lo[ax] = static_cast<int>((static_cast<unsigned>(c[ax]) >> shift) << shift);
       if (step[ax] == 0) continue;
-      const double ta = ((step[ax] > 0 ? hi[ax] : lo[ax]) - r.a[ax]) * r.inv[ax];
+      const int bound = step[ax] > 0 ? std::min(lo[ax] + size, cells_[ax]) : lo[ax];
+      const double ta = (bound - r.a[ax]) * r.inv[ax];
       if (ta < t) {
         t = ta;
         axis = ax;
       }
     }
     if (axis < 0 || t >= t_end) return false;
-    const int next = step[axis] > 0 ? hi[axis] : lo[axis] - 1;
+    const int next = step[axis] > 0 ? std::min(lo[axis] + size, cells_[axis]) : lo[axis] - 1;
     if (next < 0 || next >= cells_[axis]) return false;
     *t_in = std::max(*t_in, t);
     for (int ax = 0; ax < 3; ++ax)
-      c[ax] = ax == axis ? next : cell_at(r, ax, t, false, lo[ax], hi[ax] - 1);
+      c[ax] = ax == axis ? next : cell_at(r, ax, t, false, lo[ax], std::min(lo[ax] + size, cells_[ax]) - 1);
+    *brick = brick_of(c);
+    level = range_->skip_level_at(*brick);
+    if (level == RangeSkip::kKept) return true;
   }
 }
 
 template <class Sampler>
-bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hit) {
+template <bool Masked>
+bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, Hit* hit) {
   // Set up the 3D DDA: the start cell (direction-aware floor, clamped) and
   // the cell steps.
   int c[3], step[3];
@@ -554,33 +568,48 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   // Per axis, t of the next cell face the ray crosses (+inf: never), kept
   // between DDA steps: a step changes one axis' cell, a skip all three.
   double t_face[3];
-  auto face_at = [&](int ax) {
-    return step[ax] == 0 ? kInf : ((step[ax] > 0 ? c[ax] + 1 : c[ax]) - r.a[ax]) * r.inv[ax];
-  };
+  // Per axis: the next face's index is c + face_off; the face a step
+  // crosses is a brick (macro-cell) face when c + unit_off is a multiple
+  // of the brick edge; the DDA steps no further than cell last.
+  int face_off[3], unit_off[3], last[3];
+  for (int ax = 0; ax < 3; ++ax) {
+    face_off[ax] = step[ax] > 0 ? 1 : 0;
+    unit_off[ax] = 1 - face_off[ax];
+    last[ax] = step[ax] > 0 ? cells_[ax] - 1 : 0;
+  }
+  auto face_at = [&](int ax) { return step[ax] == 0 ? kInf : ((c[ax] + face_off[ax]) - r.a[ax]) * r.inv[ax]; };
   for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
   // The empty-space test is needed only where the ray enters a brick
   // (macro-cell): at the start and after a step across a brick face.
   // Both powers of two, and the face index below is >= 0: a mask, no division.
   static_assert((RangeTree::kBrick & (RangeTree::kBrick - 1)) == 0 && (Shell::kMacro & (Shell::kMacro - 1)) == 0);
-  const unsigned unit_mask = (range_ ? RangeTree::kBrick : Shell::kMacro) - 1u;
+  const unsigned unit_mask = (Masked || range_ ? RangeTree::kBrick : Shell::kMacro) - 1u;
   bool new_brick = true;
 
   for (;;) {
-    // Skip empty space: whole macro-cells without shell cells.
-    if (new_brick && skipping()) {
-      if (macro_empty(c)) {
-        if (!(range_ ? skip_nodes(r, step, t_end, c, &t_in) : skip_macros(r, step, t_end, c, &t_in)))
-          return end_of_ray();
+    // Skip empty space: whole bricks (macro-cells) without kept cells.
+    if (new_brick && (Masked || skipping())) {
+      if (Masked || range_) {
+        std::size_t brick = brick_of(c);
+        const unsigned level = range_->skip_level_at(brick);
+        if (level != RangeSkip::kKept) {
+          if (!skip_nodes(r, step, t_end, level, c, &t_in, &brick)) return end_of_ray();
+          have_in = false;
+          for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
+        }
+        if (Masked) {
+          mask_ = range_->cell_mask(brick, static_cast<int>(static_cast<unsigned>(c[0]) >> 2),
+                                    static_cast<int>(static_cast<unsigned>(c[1]) >> 2),
+                                    static_cast<int>(static_cast<unsigned>(c[2]) >> 2));
+        }
+      } else if (macro_empty(c)) {
+        if (!skip_macros(r, step, t_end, c, &t_in)) return end_of_ray();
         have_in = false;
         for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
       }
-      if (masked_) {
-        mask_ = range_->cell_mask(brick_of(c), static_cast<int>(static_cast<unsigned>(c[0]) >> 2),
-                                  static_cast<int>(static_cast<unsigned>(c[1]) >> 2),
-                                  static_cast<int>(static_cast<unsigned>(c[2]) >> 2));
-      }
     }
-    // Exit of this cell: the nearest next cell face (DDA step).
+    // Exit of this cell: the nearest next cell face (DDA step), ties to the
+    // lower axis; none before t_end: the ray ends in this cell.
     int axis = -1;
     double t_out = t_end;
     for (int ax = 0; ax < 3; ++ax) {
@@ -590,11 +619,9 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
       }
     }
     t_out = std::max(t_out, t_in);
-    const bool last_cell =
-        axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
     float cv[8];
     bool have_corners = false;
-    if (!cell_kept(c, cv, &have_corners)) {
+    if (!cell_kept<Masked>(c, cv, &have_corners)) {
       // Skip a cell outside the shell: no iso crossing inside it.
       have_in = false;
     } else {
@@ -629,11 +656,13 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
       g_in = ga;
       have_in = true;
     }
-    if (last_cell || t_out >= t_end) return end_of_ray();
+    // The last cell: no face before t_end (then t_out >= t_end), or the
+    // grid's last along the ray.
+    if (t_out >= t_end || c[axis] == last[axis]) return end_of_ray();
     // DDA step into the neighbouring cell.
     c[axis] += step[axis];
-    t_face[axis] = face_at(axis);
-    new_brick = (static_cast<unsigned>(step[axis] > 0 ? c[axis] : c[axis] + 1) & unit_mask) == 0;
+    t_face[axis] = ((c[axis] + face_off[axis]) - r.a[axis]) * r.inv[axis];
+    new_brick = (static_cast<unsigned>(c[axis] + unit_off[axis]) & unit_mask) == 0;
     t_in = t_out;
   }
 }

@@ -83,6 +83,26 @@ std::vector<Ray> rays_through(const Grid& g, int count, unsigned seed) {
   return out;
 }
 
+// Rays from integer points along directions whose nonzero components are
+// all +-1 (face and space diagonals), on a grid with the identity affine:
+// the DDA's next faces come at exactly the same t on two or three axes
+// (ties at cell edges and corners), and its skips end on node edges.
+std::vector<Ray> lattice_rays(const Grid& g, int count, unsigned seed) {
+  std::mt19937 rng(seed);
+  const int dirs[][3] = {{1, 1, 0}, {1, 0, -1}, {0, -1, 1}, {1, 1, 1}, {-1, 1, 1}, {1, -1, -1}, {-1, -1, 1}};
+  std::uniform_int_distribution<int> pick(0, 6), x(0, g.nx - 1), y(0, g.ny - 1), z(0, g.nz - 1);
+  std::vector<Ray> out;
+  for (int r = 0; r < count; ++r) {
+    const int* d = dirs[pick(rng)];
+    const int back = g.nx + g.ny + g.nz;
+    const Vec3 o{static_cast<double>(x(rng) - back * d[0]), static_cast<double>(y(rng) - back * d[1]),
+                 static_cast<double>(z(rng) - back * d[2])};
+    const Vec3 dir{static_cast<double>(d[0]), static_cast<double>(d[1]), static_cast<double>(d[2])};
+    out.push_back({o, dir / length(dir)});
+  }
+  return out;
+}
+
 // Every brick's and node's bound holds F at points of its cells, for every
 // filter (F sampled at random points and at the cells' corners).
 TEST(RangeTree, BoundsHoldTheFieldForEveryFilter) {
@@ -251,8 +271,9 @@ TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
 // test keeps the cells the shell keeps: with two skips for different
 // iso-values used ray by ray in turn, every hit and every counter equals
 // the shell path's, bit for bit (edge bricks of a grid not a multiple of
-// 4, NaN samples); so do the walks with the skips' cell masks, and each
-// kept brick's mask holds exactly the shell's cells of that brick.
+// 4, NaN samples; oblique rays and rays whose faces tie on two or three
+// axes); so do the walks with the skips' cell masks, and each kept
+// brick's mask holds exactly the shell's cells of that brick.
 TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
   const Grid n = noise(23, 14, 18, 31);
   std::vector<float> v = n.to_float();
@@ -303,9 +324,14 @@ TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
           }
     const Traverser tr(grid, TraversalOptions{});
     int hits = 0;
-    for (const Ray& ray : rays_through(grid, 800, 3))
+    std::vector<Ray> rays = rays_through(grid, 800, 3);
+    const std::vector<Ray> ties = lattice_rays(grid, 400, 4);
+    rays.insert(rays.end(), ties.begin(), ties.end());
+    int tie_hits = 0;
+    for (std::size_t n_ray = 0; n_ray < rays.size(); ++n_ray)
       for (std::size_t s = 0; s < skips.size(); ++s)
         for (float iso : iso_sets[s]) {
+          const Ray& ray = rays[n_ray];
           Hit a, b, m;
           RayCounters ca, cb, cm;
           const bool ha = tr.first_hit(ray, iso, skips[s], nullptr, &a, &ca);
@@ -320,9 +346,11 @@ TEST(RangeTree, SkipLevelsEqualTheClimbAndCornerTestsTheShell) {
           EXPECT_EQ(cm.cells_skipped, cb.cells_skipped);
           if (!ha) continue;
           ++hits;
+          tie_hits += n_ray >= rays.size() - ties.size();
           EXPECT_EQ(std::memcmp(&a.t, &b.t, sizeof(double)), 0) << a.t << " vs " << b.t;
           EXPECT_EQ(std::memcmp(&m.t, &b.t, sizeof(double)), 0) << m.t << " vs " << b.t;
         }
+    EXPECT_GT(tie_hits, 50);
     EXPECT_GT(hits, 200);
   }
 }
