@@ -10,6 +10,7 @@
 #include <emmintrin.h>
 #endif
 
+#include "render/dda.h"
 #include "render/field.h"
 #include "render/index_ray.h"
 #include "render/shell.h"
@@ -287,32 +288,14 @@ class Walk {
     const int bound = step > 0 ? std::min((m + 1) * Shell::kMacro, cells_[ax]) : m * Shell::kMacro;
     return (bound - r.a[ax]) * r.inv[ax];
   }
-  // The cell holding the ray at t, entering (or leaving) along step.
-  // The same as clamp(down ? ceil(p) - 1 : floor(p), lo, hi), without
-  // std::floor / std::ceil (a libm call or a long sequence on baseline
-  // x86-64, no SSE4.1 roundsd: 12 % of a frame): p is first clamped to
-  // [-2^30, 2^30] (int range; cells lie far inside it, so the final clamp
-  // gives the same cell), so truncation toward zero plus one correction is
-  // exact.
-  int cell_at(const IndexRay& r, int ax, double t, bool leaving, int lo, int hi) const {
-    constexpr double kFar = 1 << 30;
-    const double p = std::clamp(r.a[ax] + t * r.b[ax], -kFar, kFar);
-    const bool down = (r.b[ax] < 0) != leaving;
-    int i = static_cast<int>(p);  // toward zero
-    if (down) i -= static_cast<double>(i) >= p;  // ceil(p) - 1
-    else i -= static_cast<double>(i) > p;        // floor(p)
-    return std::clamp(i, lo, hi);
-  }
   bool skip_macros(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
   bool skip_nodes(const IndexRay& r, const int step[3], double t_end, unsigned level, int c[3], double* t_in,
                   std::size_t* brick);
   // Counters at the end of a ray: every cell the DDA passed from start to
   // c_end was either visited or skipped (one axis changes per DDA step).
   void count_skipped(const int c_start[3], const int c_end[3], std::int64_t visited) const {
-    std::int64_t crossed = 1;
-    for (int ax = 0; ax < 3; ++ax) crossed += std::abs(c_end[ax] - c_start[ax]);
     counters_->cells_visited += visited;
-    counters_->cells_skipped += crossed - visited;
+    counters_->cells_skipped += dda::cells_crossed(c_start, c_end) - visited;
   }
   void finish(const IndexRay& r, double t, Hit* hit) const {
     hit->t = t;
@@ -427,7 +410,7 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
     // The macro-cell past the exit face; on the other axes where the ray is.
     for (int ax = 0; ax < 3; ++ax) {
       if (ax == axis) continue;
-      const int mp = cell_at(r, ax, t, false, 0, cells_[ax] - 1) / K;
+      const int mp = dda::cell_at(r, ax, t, false, 0, cells_[ax] - 1) / K;
       m[ax] = std::clamp(mp, std::max(m[ax] - d + 1, 0), std::min(m[ax] + d - 1, macros[ax] - 1));
     }
     m[axis] += step[axis] > 0 ? d : -d;
@@ -437,7 +420,7 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
     for (int ax = 0; ax < 3; ++ax) {
       const int lo = m[ax] * K, hi = std::min(lo + K, cells_[ax]) - 1;
       if (ax == axis) c[ax] = step[ax] > 0 ? lo : hi;
-      else c[ax] = cell_at(r, ax, t, false, lo, hi);
+      else c[ax] = dda::cell_at(r, ax, t, false, lo, hi);
     }
   }
   return true;
@@ -458,25 +441,12 @@ bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_en
     // are >= 0, so shifts, not divisions.
     const unsigned shift = level + 2;
     const int size = RangeTree::kBrick << level;
-    int lo[3];
-    int axis = -1;
-    double t = kInf;
+    int lo[3], hi[3];
     for (int ax = 0; ax < 3; ++ax) {
       lo[ax] = static_cast<int>((static_cast<unsigned>(c[ax]) >> shift) << shift);
-      if (step[ax] == 0) continue;
-      const int bound = step[ax] > 0 ? std::min(lo[ax] + size, cells_[ax]) : lo[ax];
-      const double ta = (bound - r.a[ax]) * r.inv[ax];
-      if (ta < t) {
-        t = ta;
-        axis = ax;
-      }
+      hi[ax] = std::min(lo[ax] + size, cells_[ax]);
     }
-    if (axis < 0 || t >= t_end) return false;
-    const int next = step[axis] > 0 ? std::min(lo[axis] + size, cells_[axis]) : lo[axis] - 1;
-    if (next < 0 || next >= cells_[axis]) return false;
-    *t_in = std::max(*t_in, t);
-    for (int ax = 0; ax < 3; ++ax)
-      c[ax] = ax == axis ? next : cell_at(r, ax, t, false, lo[ax], std::min(lo[ax] + size, cells_[ax]) - 1);
+    if (!dda::leave_box(r, step, lo, hi, cells_, t_end, c, t_in)) return false;
     *brick = brick_of(c);
     level = range_->skip_level_at(*brick);
     if (level == RangeSkip::kKept) return true;
@@ -489,16 +459,14 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
   // Set up the 3D DDA: the start cell (direction-aware floor, clamped) and
   // the cell steps.
   int c[3], step[3];
-  for (int ax = 0; ax < 3; ++ax) {
-    c[ax] = cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
-    step[ax] = r.b[ax] > 0 ? 1 : (r.b[ax] < 0 ? -1 : 0);
-  }
+  dda::steps(r, step);
+  for (int ax = 0; ax < 3; ++ax) c[ax] = dda::cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
   const int c_start[3] = {c[0], c[1], c[2]};
   // Enter the cell at t further along (never behind the start cell: rounding
   // at a face): after the occupied-box clip and at a coverage start depth.
   auto enter_at = [&](double t) {
     for (int ax = 0; ax < 3; ++ax) {
-      c[ax] = cell_at(r, ax, t, false, 0, cells_[ax] - 1);
+      c[ax] = dda::cell_at(r, ax, t, false, 0, cells_[ax] - 1);
       if (step[ax] > 0) c[ax] = std::max(c[ax], c_start[ax]);
       if (step[ax] < 0) c[ax] = std::min(c[ax], c_start[ax]);
     }
@@ -509,13 +477,7 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
   const double t_box_end = t_end;
   auto end_of_ray = [&]() {
     int ce[3];
-    for (int ax = 0; ax < 3; ++ax) {
-      ce[ax] = cell_at(r, ax, t_box_end, true, 0, cells_[ax] - 1);
-      // Never behind the start (rounding at a face).
-      if (step[ax] > 0) ce[ax] = std::max(ce[ax], c_start[ax]);
-      if (step[ax] < 0) ce[ax] = std::min(ce[ax], c_start[ax]);
-      if (step[ax] == 0) ce[ax] = c_start[ax];
-    }
+    dda::end_cell(r, t_box_end, step, c_start, cells_, ce);
     end_at_cell(ce);
     return false;
   };

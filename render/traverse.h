@@ -3,8 +3,8 @@
 //
 // The ray is taken to index space (p(t) = M^-1 (o + t d), |d| = 1 in world,
 // so t stays in world mm), clipped to the grid box [0, n-1]^3 and walked
-// cell by cell with a 3D DDA. Empty macro-cells and cells outside the shell
-// are skipped without sampling. In the other cells the field is sampled
+// cell by cell with a 3D DDA (render/dda.h). Empty macro-cells and cells
+// outside the shell are skipped without sampling. In the other cells the field is sampled
 // where the ray leaves the cell (a bilinear interpolation on the face for
 // trilinear, section 5.2); the first strict sign change of F - iso is
 // refined by bisection and one regula-falsi step (eq. 5.1, 5.2).

@@ -509,8 +509,12 @@ TEST(Mip, IsTheExtremeOverTheFaceCrossings) {
       s.skip = skip;
       const ProjectionResult r = project(g, s, 2);
       // The rays run down the slope: the MIP passes bricks below its max.
-      if (mode == ProjectionMode::Mip) EXPECT_EQ(r.stats.cells_skipped > 0, skip);
-      if (!skip) EXPECT_EQ(r.stats.cells_skipped, 0);
+      if (mode == ProjectionMode::Mip) {
+        EXPECT_EQ(r.stats.cells_skipped > 0, skip);
+      }
+      if (!skip) {
+        EXPECT_EQ(r.stats.cells_skipped, 0);
+      }
       const std::vector<Ray> rays = pixel_rays(cam, w, h);
       for (std::size_t p = 0; p < rays.size(); ++p) {
         const test::IndexLine l = test::index_line(g, rays[p]);
