@@ -13,3 +13,8 @@ option(ISOCAST_PEERS "Build bench/peers (VTK flying edges + Embree)" OFF)
 if(ISOCAST_PEERS)
   add_subdirectory(peers)
 endif()
+
+# The 512x512x1000 CT of bench/inputs.sh (bench_big_ct): a real volume
+# resampled onto a larger grid, written into the scripts' scratch folder.
+add_executable(resample_volume resample_volume.cpp)
+target_link_libraries(resample_volume PRIVATE isocast_io TBB::tbb)

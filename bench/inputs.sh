@@ -6,6 +6,12 @@
 # $tmp/cthead.nhdr (a detached NRRD header naming the CT head's raw
 # big-endian slices, read in place) and $tmp/sphere/sphere.nii.gz (the
 # sphere phantom, 512x512x113, made by ISOCAST).
+#   bench_big_ct RESAMPLE_VOLUME
+# (after bench_inputs) writes $tmp/ct1000.nii, the 512x512x1000 CT: the CT
+# head resampled trilinearly onto 512x512x1000 samples of the same extent
+# (0.499 x 0.499 x 0.224 mm, int16, 524 MB) by RESAMPLE_VOLUME
+# (build/bench/resample_volume, from bench/resample_volume.cpp); a real
+# skull, so a real bone surface at 1500. About 10 s.
 bench_inputs() {
   real=${ISOCAST_REAL_DATA:-../shared/data/real}
   tmp=$(mktemp -d)
@@ -13,4 +19,8 @@ bench_inputs() {
   printf 'NRRD0004\ntype: uint16\ndimension: 3\nsizes: 256 256 113\nspacings: 1 1 2\nendian: big\nencoding: raw\ndata file: %s/cthead-unc/CThead/CThead.%%d 1 113 1\n' \
     "$(cd "$real" && pwd)" > "$tmp/cthead.nhdr"
   "$1" phantom sphere --slices 113 --format nifti --out "$tmp/sphere" >/dev/null
+}
+bench_big_ct() {
+  [ -x "$1" ] || { echo "inputs.sh: $1 not built (cmake --build build --target resample_volume)" >&2; exit 2; }
+  "$1" "$tmp/cthead.nhdr" "$tmp/ct1000.nii" 512 512 1000
 }

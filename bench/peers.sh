@@ -9,7 +9,9 @@
 #     Embree 3 BVH -> the same camera rays): flying edges, BVH build, cast;
 #   depth errors of both against isocast's exact mode (voxels of the
 #     smallest spacing; p99 over pixels both hit; hit/miss disagreements).
-#   bash bench/peers.sh [ISOCAST] [PEERS] [REPEAT] [THREADS] [SIZE]  > table
+#   bash bench/peers.sh [ISOCAST] [PEERS] [REPEAT] [THREADS] [SIZE] [RESAMPLE_VOLUME]  > table
+# The 512x512x1000 CT (bench/inputs.sh, bench_big_ct) is made with
+# RESAMPLE_VOLUME (default build/bench/resample_volume); "-" leaves it out.
 # Writes the CSV to $PEERS_CSV (default peers.csv in the current folder).
 # Needs bench/peers built: scripts/setup.sh --peers. Real data from
 # $ISOCAST_REAL_DATA (default ../shared/data/real), read only.
@@ -19,6 +21,7 @@ peers=${2:-build/bench/peers/peers}
 repeat=${3:-5}
 threads=${4:-2}
 size=${5:-512}
+resample=${6:-build/bench/resample_volume}
 csv=${PEERS_CSV:-peers.csv}
 [ -x "$peers" ] || { echo "peers.sh: $peers not built (scripts/setup.sh --peers)" >&2; exit 2; }
 # The CT head (raw slices, read in place) and the sphere phantom in $tmp.
@@ -31,6 +34,10 @@ scenes=(
   "philips-ct|$real/dcm_qa_ct/In/Philips/S21610/S2010|400|oblique"
   "sphere-512x512x113|$tmp/sphere/sphere.nii.gz|500|perspective"
 )
+if [ "$resample" != - ]; then
+  bench_big_ct "$resample"
+  scenes+=("ct-512x512x1000|$tmp/ct1000.nii|1500|below")
+fi
 field() { python3 -c "import json,sys; j=json.loads(sys.argv[1]); print(eval(sys.argv[2], {}, j))" "$1" "$2"; }
 echo "scene,dims,view,triangles,isocast_frame_ms,isocast_iso_change_ms,isocast_prepare_ms,isocast_p99_vox,isocast_disagree,embree_cast_ms,flying_edges_ms,bvh_ms,peer_iso_change_ms,embree_p99_vox,embree_disagree,exact_hits,frame_ratio,iso_change_ratio" > "$csv"
 printf '%-19s %-12s %9s %9s %8s %8s %9s %9s %9s %9s %9s %9s %7s %7s\n' scene view tris iso_frame iso_chg \

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 #include <type_traits>
 
@@ -768,6 +769,14 @@ bool Traverser::first_hit(const Ray& ray, float iso, const Shell* shell, Hit* hi
   return first_hit(ray, iso, &skip, hit, counters, t0, t1);
 }
 
+// Top down from the tree's root, so an iso change reads only the bounds
+// below nodes that may hold a crossing: each node's bound contains its
+// children's (coarser_bounds), and a bound that holds no widened iso-value
+// contains no child bound that does, so a node whose own bound fails keeps
+// nothing below it (the implicit kd-tree's descent, Wald et al. 2005).
+// Then bottom up, a node is occupied iff a child is (tighter than its own
+// bound), and top down again the skip levels; level 0's are written a
+// level-1 row at a time for the up to 2x2 brick rows below it.
 RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos, const Grid* grid) : tree_(&tree) {
   for (float q : isos) {
     if (!std::isfinite(q)) throw std::invalid_argument("range skip: iso-value must be finite");
@@ -777,74 +786,136 @@ RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos, cons
   std::sort(keys_.begin(), keys_.end());
   keys_.erase(std::unique(keys_.begin(), keys_.end()), keys_.end());
   if (!tree.usable()) return;
-  // Bricks from their bounds; every node above is kept iff a child is
-  // (tighter than the node's own bound).
-  occ_.resize(tree.levels());
-  const std::vector<float>& blo = tree.lo_level(0);
-  const std::vector<float>& bhi = tree.hi_level(0);
-  occ_[0].resize(blo.size());
-  for (std::size_t i = 0; i < blo.size(); ++i) occ_[0][i] = crosses(blo[i], bhi[i]);
-  for (int l = 1; l < tree.levels(); ++l) {
-    occ_[l].assign(tree.lo_level(l).size(), 0);
-    const int cx = tree.nodes(l - 1, 0), cy = tree.nodes(l - 1, 1), cz = tree.nodes(l - 1, 2);
-    for (int k = 0; k < cz; ++k)
-      for (int j = 0; j < cy; ++j)
-        for (int i = 0; i < cx; ++i)
-          if (occ_[l - 1][static_cast<std::size_t>(tree.at(l - 1, i, j, k))])
-            occ_[l][static_cast<std::size_t>(tree.at(l, i / 2, j / 2, k / 2))] = 1;
-  }
-  for (int l = 0; l < tree.levels(); ++l) {
-    index_.push_back({flat_.size(), static_cast<std::size_t>(tree.nodes(l, 0)),
-                      static_cast<std::size_t>(tree.nodes(l, 1))});
-    flat_.insert(flat_.end(), occ_[l].begin(), occ_[l].end());
-  }
-  // Per brick, the level of the largest empty node around it (top down:
-  // a node's is its own level when its parent is kept, else its parent's).
-  {
-    std::vector<std::uint8_t> above;  // the level above's, per node
-    for (int l = tree.levels() - 1; l >= 0; --l) {
-      const int nx = tree.nodes(l, 0), ny = tree.nodes(l, 1), nz = tree.nodes(l, 2);
-      const int px = l + 1 < tree.levels() ? tree.nodes(l + 1, 0) : 0;
-      const int py = l + 1 < tree.levels() ? tree.nodes(l + 1, 1) : 0;
-      std::vector<std::uint8_t> here(occ_[l].size());
-      for (int k = 0; k < nz; ++k)
-        for (int j = 0; j < ny; ++j)
-          for (int i = 0; i < nx; ++i) {
-            const std::size_t at = static_cast<std::size_t>(tree.at(l, i, j, k));
-            std::uint8_t e = kKept;
-            if (!occ_[l][at]) {
-              e = static_cast<std::uint8_t>(l);
-              if (l + 1 < tree.levels()) {
-                const std::uint8_t up =
-                    above[i / 2 + static_cast<std::size_t>(px) * (j / 2 + static_cast<std::size_t>(py) * (k / 2))];
-                if (up != kKept) e = up;
-              }
-            }
-            here[at] = e;
-          }
-      above = std::move(here);
-    }
-    skip_level_ = std::move(above);
-  }
+  const int levels = tree.levels();
+  auto count = [&](int l) {
+    return static_cast<std::size_t>(tree.nodes(l, 0)) * tree.nodes(l, 1) * tree.nodes(l, 2);
+  };
   bx_ = static_cast<std::size_t>(tree.nodes(0, 0));
   by_ = static_cast<std::size_t>(tree.nodes(0, 1));
-  // The box of the kept bricks, in index coordinates.
-  const int bx = tree.nodes(0, 0), by = tree.nodes(0, 1), bz = tree.nodes(0, 2);
-  int lo[3] = {bx, by, bz}, hi[3] = {-1, -1, -1};
-  for (int k = 0; k < bz; ++k)
-    for (int j = 0; j < by; ++j)
-      for (int i = 0; i < bx; ++i) {
-        if (!occ_[0][static_cast<std::size_t>(tree.at(0, i, j, k))]) continue;
-        const int m[3] = {i, j, k};
-        for (int ax = 0; ax < 3; ++ax) {
-          lo[ax] = std::min(lo[ax], m[ax]);
-          hi[ax] = std::max(hi[ax], m[ax]);
+  const std::size_t bz = static_cast<std::size_t>(tree.nodes(0, 2));
+  bricks_ = count(0);
+  // The occupancy of levels 1 and up, in place in flat_.
+  index_.resize(static_cast<std::size_t>(levels));
+  std::size_t above_bricks = 0;
+  for (int l = 1; l < levels; ++l) {
+    index_[l] = {above_bricks, static_cast<std::size_t>(tree.nodes(l, 0)), static_cast<std::size_t>(tree.nodes(l, 1))};
+    above_bricks += count(l);
+  }
+  flat_.assign(above_bricks, 0);
+  auto occ = [&](int l) { return flat_.data() + index_[l].offset; };
+  // Calls f(child index, child i, j, k) for the up to eight children at
+  // level l - 1 of each node at level l for which want(node index) holds.
+  auto children = [&](int l, auto&& want, auto&& f) {
+    const std::size_t nx = tree.nodes(l, 0), ny = tree.nodes(l, 1), nz = tree.nodes(l, 2);
+    const std::size_t cx = tree.nodes(l - 1, 0), cy = tree.nodes(l - 1, 1), cz = tree.nodes(l - 1, 2);
+    for (std::size_t k = 0; k < nz; ++k)
+      for (std::size_t j = 0; j < ny; ++j)
+        for (std::size_t i = 0; i < nx; ++i) {
+          const std::size_t node = i + nx * (j + ny * k);
+          if (!want(node)) continue;
+          for (std::size_t ck = 2 * k; ck < std::min(2 * k + 2, cz); ++ck)
+            for (std::size_t cj = 2 * j; cj < std::min(2 * j + 2, cy); ++cj)
+              for (std::size_t ci = 2 * i; ci < std::min(2 * i + 2, cx); ++ci)
+                f(node, ci + cx * (cj + cy * ck), ci, cj, ck);
+        }
+  };
+  // Candidates: nodes whose own bound and every ancestor's hold a key.
+  std::vector<std::vector<std::uint8_t>> cand(static_cast<std::size_t>(levels));
+  if (levels > 1) {
+    cand[levels - 1].assign(1, crosses(tree.lo_level(levels - 1)[0], tree.hi_level(levels - 1)[0]));
+    for (int l = levels - 2; l >= 1; --l) {
+      cand[l].assign(count(l), 0);
+      const float* lo = tree.lo_level(l).data();
+      const float* hi = tree.hi_level(l).data();
+      const std::uint8_t* up = cand[l + 1].data();
+      children(l + 1, [&](std::size_t n) { return up[n] != 0; },
+               [&](std::size_t, std::size_t c, std::size_t, std::size_t, std::size_t) { cand[l][c] = crosses(lo[c], hi[c]); });
+    }
+  }
+  // The bricks under candidates of level 1 (every brick when the tree has
+  // one level): kept bits, their count, the box, level 1's occupancy.
+  kept_bits_.assign((bricks_ + 63) / 64, 0);
+  const float* blo = tree.lo_level(0).data();
+  const float* bhi = tree.hi_level(0).data();
+  std::size_t box_lo[3] = {bx_, by_, bz}, box_hi[3] = {0, 0, 0};
+  auto brick = [&](std::size_t b, std::size_t i, std::size_t j, std::size_t k) {
+    if (!crosses(blo[b], bhi[b])) return false;
+    kept_bits_[b >> 6] |= std::uint64_t{1} << (b & 63);
+    ++kept_;
+    const std::size_t m[3] = {i, j, k};
+    for (int ax = 0; ax < 3; ++ax) {
+      box_lo[ax] = std::min(box_lo[ax], m[ax]);
+      box_hi[ax] = std::max(box_hi[ax], m[ax] + 1);
+    }
+    return true;
+  };
+  if (levels == 1) {
+    brick(0, 0, 0, 0);
+  } else {
+    std::uint8_t* o1 = occ(1);
+    const std::uint8_t* c1 = cand[1].data();
+    children(1, [&](std::size_t n) { return c1[n] != 0; },
+             [&](std::size_t n, std::size_t b, std::size_t i, std::size_t j, std::size_t k) {
+               if (brick(b, i, j, k)) o1[n] = 1;
+             });
+  }
+  cand.clear();
+  // Occupancy of levels 2 and up: some child occupied.
+  for (int l = 2; l < levels; ++l) {
+    std::uint8_t* o = occ(l);
+    const std::uint8_t* below = occ(l - 1);
+    children(l, [&](std::size_t) { return true; },
+             [&](std::size_t n, std::size_t c, std::size_t, std::size_t, std::size_t) { o[n] |= below[c]; });
+  }
+  // Per node of levels 1 and up, top down: kKept when occupied, else the
+  // level of the largest empty node around it (its own level when its
+  // parent is occupied, else its parent's).
+  std::vector<std::uint8_t> skip_above, here;  // level l + 1's, level l's
+  for (int l = levels - 1; l >= 1; --l) {
+    const std::size_t nx = tree.nodes(l, 0), ny = tree.nodes(l, 1), nz = tree.nodes(l, 2);
+    const std::size_t px = l + 1 < levels ? tree.nodes(l + 1, 0) : 0, py = l + 1 < levels ? tree.nodes(l + 1, 1) : 0;
+    const std::uint8_t* o = occ(l);
+    here.resize(count(l));
+    for (std::size_t k = 0; k < nz; ++k)
+      for (std::size_t j = 0; j < ny; ++j) {
+        const std::size_t row = nx * (j + ny * k);
+        const std::uint8_t* up = l + 1 < levels ? skip_above.data() + px * (j / 2 + py * (k / 2)) : nullptr;
+        for (std::size_t i = 0; i < nx; ++i) {
+          std::uint8_t e = kKept;
+          if (!o[row + i]) {
+            e = static_cast<std::uint8_t>(l);
+            if (up && up[i / 2] != kKept) e = up[i / 2];
+          }
+          here[row + i] = e;
         }
       }
-  empty_ = hi[0] < 0;
+    std::swap(skip_above, here);
+  }
+  // Bricks: each row from its level-1 row (0 under an occupied node), for
+  // the up to 2 x 2 brick rows below it, then the kept bricks.
+  skip_level_ = std::make_unique_for_overwrite<std::uint8_t[]>(bricks_);
+  if (levels == 1) {
+    skip_level_[0] = 0;
+  } else {
+    const std::size_t px = tree.nodes(1, 0), py = tree.nodes(1, 1), pz = tree.nodes(1, 2);
+    std::vector<std::uint8_t> row(bx_);
+    for (std::size_t k2 = 0; k2 < pz; ++k2)
+      for (std::size_t j2 = 0; j2 < py; ++j2) {
+        const std::uint8_t* up = skip_above.data() + px * (j2 + py * k2);
+        for (std::size_t i = 0; i < bx_; ++i) row[i] = up[i / 2] == kKept ? 0 : up[i / 2];
+        for (std::size_t k = 2 * k2; k < std::min(2 * k2 + 2, bz); ++k)
+          for (std::size_t j = 2 * j2; j < std::min(2 * j2 + 2, by_); ++j)
+            std::memcpy(skip_level_.get() + bx_ * (j + by_ * k), row.data(), bx_);
+      }
+  }
+  for (std::size_t w = 0; w < kept_bits_.size(); ++w)
+    for (std::uint64_t bits = kept_bits_[w]; bits != 0; bits &= bits - 1)
+      skip_level_[64 * w + static_cast<std::size_t>(std::countr_zero(bits))] = kKept;
+  // The box of the kept bricks, in index coordinates.
+  empty_ = kept_ == 0;
   for (int ax = 0; ax < 3 && !empty_; ++ax) {
-    lo_[ax] = lo[ax] * RangeTree::kBrick;
-    hi_[ax] = std::min((hi[ax] + 1) * RangeTree::kBrick, tree.cells(ax));
+    lo_[ax] = static_cast<double>(box_lo[ax]) * RangeTree::kBrick;
+    hi_[ax] = std::min(static_cast<int>(box_hi[ax]) * RangeTree::kBrick, tree.cells(ax));
   }
   if (grid && tree.fits(*grid)) build_masks(*grid);
 }
@@ -928,25 +999,18 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
 
 }  // namespace
 
-// The kept bits, their ranks and the unmade slots of the kept bricks' cell
+// The ranks of the kept bits and the unmade slots of the kept bricks' cell
 // masks (made by cell_mask on first use).
 void RangeSkip::build_masks(const Grid& grid) {
   static_assert(RangeTree::kBrick == 4, "a cell mask is the 64 cells of a 4^3 brick");
-  const std::size_t bricks = skip_level_.size();
-  kept_bits_.assign((bricks + 63) / 64, 0);
   block_rank_.assign(kept_bits_.size(), 0);
   std::size_t kept = 0;
   for (std::size_t w = 0; w < kept_bits_.size(); ++w) {
     block_rank_[w] = static_cast<std::uint32_t>(kept);
-    std::uint64_t bits = 0;
-    const std::size_t end = std::min(bricks, 64 * w + 64);
-    for (std::size_t b = 64 * w; b < end; ++b) bits |= static_cast<std::uint64_t>(skip_level_[b] == kKept) << (b & 63);
-    kept_bits_[w] = bits;
-    kept += static_cast<std::size_t>(std::popcount(bits));
+    kept += static_cast<std::size_t>(std::popcount(kept_bits_[w]));
   }
-  kept_ = kept;
-  masks_ = std::make_unique<std::atomic<std::uint64_t>[]>(kept);
-  for (std::size_t i = 0; i < kept; ++i) masks_[i].store(kUnmade, std::memory_order_relaxed);
+  masks_ = std::make_unique<std::atomic<std::uint64_t>[]>(kept_);
+  for (std::size_t i = 0; i < kept_; ++i) masks_[i].store(kUnmade, std::memory_order_relaxed);
   mask_grid_ = &grid;
 }
 

@@ -115,8 +115,10 @@ class ShellSkip {
 // its brick (most kept bricks lie behind the surface and are never
 // entered; making them all up front cost more than the frame saves) and
 // kept in an atomic slot, so threads share it and every frame is the same
-// whichever thread made it. Memory: 8 bytes per kept brick, and a kept bit
-// per brick with a count per 64 bricks for the slot's rank.
+// whichever thread made it. Memory: a skip-level byte and a kept bit per
+// brick, a byte per node above the bricks (about 1/7 byte per brick), and
+// with a grid 8 bytes per kept brick and a count per 64 bricks for the
+// slot's rank.
 class RangeSkip {
  public:
   // Throws std::invalid_argument for a non-finite iso-value. Keeps a
@@ -126,13 +128,17 @@ class RangeSkip {
   bool empty() const { return empty_; }
   const double* lo() const { return lo_; }
   const double* hi() const { return hi_; }
-  // One flat array over all levels (no vector per level, no Level lookup
-  // in the tree: the hierarchical DDA asks this several times per step).
+  // Whether node (i, j, k) of a level holds a kept brick: level 0 from the
+  // kept bits, the levels above from one flat array of bytes.
   bool occupied(int level, int i, int j, int k) const {
+    if (level == 0) return kept(brick_index(i, j, k));
     const LevelIndex& l = index_[static_cast<std::size_t>(level)];
     return flat_[l.offset + static_cast<std::size_t>(i) +
                  l.nx * (static_cast<std::size_t>(j) + l.ny * static_cast<std::size_t>(k))] != 0;
   }
+  bool kept(std::size_t brick) const { return (kept_bits_[brick >> 6] >> (brick & 63)) & 1; }
+  // Kept bricks.
+  std::size_t kept_count() const { return kept_; }
   // Whether a bound [lo, hi] of F may hold a crossing: some widened
   // iso-value strictly inside (NaN bounds hold none).
   bool crosses(float lo, float hi) const {
@@ -153,21 +159,15 @@ class RangeSkip {
     return static_cast<std::size_t>(i) + bx_ * (static_cast<std::size_t>(j) + by_ * static_cast<std::size_t>(k));
   }
   std::uint8_t skip_level_at(std::size_t brick) const { return skip_level_[brick]; }
-  // Calls f(i, j, k) for each kept brick, in brick order: by the kept bits
-  // (64 bricks per word) when the cell masks were made, else by the levels.
+  // Calls f(i, j, k) for each kept brick, in brick order, by the kept bits
+  // (64 bricks per word).
   template <class F>
   void for_each_kept(F&& f) const {
-    auto emit = [&](std::size_t b) {
-      f(static_cast<int>(b % bx_), static_cast<int>(b / bx_ % by_), static_cast<int>(b / (bx_ * by_)));
-    };
-    if (!kept_bits_.empty()) {
-      for (std::size_t w = 0; w < kept_bits_.size(); ++w)
-        for (std::uint64_t bits = kept_bits_[w]; bits != 0; bits &= bits - 1)
-          emit(64 * w + static_cast<std::size_t>(std::countr_zero(bits)));
-      return;
-    }
-    for (std::size_t b = 0; b < skip_level_.size(); ++b)
-      if (skip_level_[b] == kKept) emit(b);
+    for (std::size_t w = 0; w < kept_bits_.size(); ++w)
+      for (std::uint64_t bits = kept_bits_[w]; bits != 0; bits &= bits - 1) {
+        const std::size_t b = 64 * w + static_cast<std::size_t>(std::countr_zero(bits));
+        f(static_cast<int>(b % bx_), static_cast<int>(b / bx_ % by_), static_cast<int>(b / (bx_ * by_)));
+      }
   }
   // The grid the cell masks are made from (null: no masks).
   const Grid* mask_grid() const { return mask_grid_; }
@@ -184,23 +184,26 @@ class RangeSkip {
     }
     return m;
   }
-  // Bytes of the cell masks and their rank index.
+  // Bytes of the cell masks and their rank index (0 without a grid).
   std::size_t mask_bytes() const {
-    return kept_ * sizeof(std::uint64_t) + kept_bits_.size() * sizeof(std::uint64_t) +
-           block_rank_.size() * sizeof(std::uint32_t);
+    return mask_grid_ ? kept_ * sizeof(std::uint64_t) + block_rank_.size() * sizeof(std::uint32_t) : 0;
+  }
+  // Bytes of everything the skip holds: skip levels, kept bits, the levels'
+  // occupancy, the cell masks.
+  std::size_t bytes() const {
+    return bricks_ + kept_bits_.size() * sizeof(std::uint64_t) + flat_.size() + mask_bytes();
   }
 
  private:
   const RangeTree* tree_;
   std::vector<float> keys_;
-  std::vector<std::uint8_t> skip_level_;
-  std::size_t bx_ = 0, by_ = 0;
-  std::vector<std::vector<std::uint8_t>> occ_;
+  std::unique_ptr<std::uint8_t[]> skip_level_;  // per brick
+  std::size_t bricks_ = 0, bx_ = 0, by_ = 0;
   struct LevelIndex {
     std::size_t offset = 0, nx = 0, ny = 0;
   };
-  std::vector<LevelIndex> index_;
-  std::vector<std::uint8_t> flat_;  // occ_ concatenated, level by level
+  std::vector<LevelIndex> index_;   // per level (level 0's unused)
+  std::vector<std::uint8_t> flat_;  // per node of levels 1 and up, level by level: occupied
   void build_masks(const Grid& grid);
   std::uint64_t make_mask(int bi, int bj, int bk) const;
   // The slot of a kept brick: kept bricks before its block of 64, plus
@@ -215,7 +218,7 @@ class RangeSkip {
   }
   static constexpr std::uint64_t kUnmade = ~std::uint64_t{0};
   const Grid* mask_grid_ = nullptr;
-  std::vector<std::uint64_t> kept_bits_;   // per brick: kept
+  std::vector<std::uint64_t> kept_bits_;   // per brick: kept (64 bricks per word)
   std::vector<std::uint32_t> block_rank_;  // per 64 bricks: kept bricks before
   std::size_t kept_ = 0;
   std::unique_ptr<std::atomic<std::uint64_t>[]> masks_;  // per kept brick, in brick order

@@ -475,6 +475,101 @@ TEST(RangeTree, CoverageAndStartDepthsGiveTheWalkedFrame) {
   }
 }
 
+// The skip made top down from the tree's root (level 0 read only below
+// nodes whose own bound holds a key) equals every brick tested: kept bits,
+// each level's occupancy (some brick below kept), the skip levels (the
+// highest empty node around a brick), the kept bricks' order and count and
+// their box, on noise (dense, sparse, with NaN samples, a step, the
+// scattered clusters) of sizes that leave partial nodes on every level
+// and a one-brick grid, for every filter's bounds, over an iso sweep.
+TEST(RangeTree, SkipFromTheRootEqualsEveryBrickTested) {
+  const Grid n = noise(23, 14, 18, 31);
+  std::vector<float> v = n.to_float();
+  for (std::size_t i = 5; i < v.size(); i += 53) v[i] = std::nanf("");
+  // Bricks alternating along i between noise in [0, 1] and in [2, 3], NaN
+  // on the samples they share: a parent's bound holds 1.5, no brick's does.
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<float> u(0, 1);
+  const Grid split = make_grid(26, 9, 11, [&](int i, int, int) {
+    return i % RangeTree::kBrick == 0 ? std::nanf("") : u(rng) + (i / RangeTree::kBrick % 2 ? 2.f : 0.f);
+  });
+  const Grid grids[] = {Grid::make(n.nx, n.ny, n.nz, std::move(v)), sparse_noise(30, 5), step(21),
+                        scattered(37, 9), noise(4, 5, 3, 8), split};
+  int kept_total = 0, empty_nodes_kept_parent = 0;
+  for (const Grid& g : grids)
+    for (const char* name : {"trilinear", "catmull-rom"}) {
+      FilterSpec spec;
+      spec.name = name;
+      const RangeTree tree = RangeTree::build(g, *make_filter(spec));
+      const int levels = tree.levels();
+      const int bx = tree.nodes(0, 0), by = tree.nodes(0, 1), bz = tree.nodes(0, 2);
+      for (const std::vector<float>& isos : std::vector<std::vector<float>>{
+               {-0.9f}, {-0.3f}, {0.f}, {0.45f}, {0.95f}, {-0.5f, 0.5f}, {-3.f}, {50.f}, {1.5f}, {7.f}}) {
+        std::vector<float> keys;
+        for (float q : isos) keys.insert(keys.end(), {std::nextafter(q, -INFINITY), std::nextafter(q, INFINITY)});
+        auto holds = [&](float lo, float hi) {
+          for (float q : keys)
+            if (lo < q && q < hi) return true;
+          return false;
+        };
+        for (const Grid* mask_grid : {static_cast<const Grid*>(nullptr), &g}) {
+          const RangeSkip skip(tree, isos, mask_grid);
+          // Every brick tested; each level's node occupied iff a brick below is kept.
+          std::vector<std::vector<char>> occ(levels);
+          for (int l = 0; l < levels; ++l) occ[l].assign(tree.lo_level(l).size(), 0);
+          std::vector<std::array<int, 3>> kept;
+          int lo[3] = {bx, by, bz}, hi[3] = {-1, -1, -1};
+          for (int k = 0; k < bz; ++k)
+            for (int j = 0; j < by; ++j)
+              for (int i = 0; i < bx; ++i) {
+                if (!holds(tree.lo(0, i, j, k), tree.hi(0, i, j, k))) continue;
+                kept.push_back({i, j, k});
+                const int m[3] = {i, j, k};
+                for (int a = 0; a < 3; ++a) lo[a] = std::min(lo[a], m[a]), hi[a] = std::max(hi[a], m[a]);
+                for (int l = 0; l < levels; ++l) occ[l][tree.at(l, i >> l, j >> l, k >> l)] = 1;
+              }
+          kept_total += static_cast<int>(kept.size());
+          const std::string what = std::string(name) + " iso " + std::to_string(isos[0]);
+          for (int l = 0; l < levels; ++l)
+            for (int k = 0; k < tree.nodes(l, 2); ++k)
+              for (int j = 0; j < tree.nodes(l, 1); ++j)
+                for (int i = 0; i < tree.nodes(l, 0); ++i) {
+                  const bool want = occ[l][tree.at(l, i, j, k)] != 0;
+                  ASSERT_EQ(skip.occupied(l, i, j, k), want) << what << " level " << l << " node " << i << " " << j << " " << k;
+                  // A node whose own bound holds a key with no kept brick below.
+                  empty_nodes_kept_parent += l > 0 && !want && holds(tree.lo(l, i, j, k), tree.hi(l, i, j, k));
+                }
+          for (int k = 0; k < bz; ++k)
+            for (int j = 0; j < by; ++j)
+              for (int i = 0; i < bx; ++i) {
+                int want = RangeSkip::kKept;
+                if (!occ[0][tree.at(0, i, j, k)]) {
+                  want = 0;
+                  while (want + 1 < levels && !occ[want + 1][tree.at(want + 1, i >> (want + 1), j >> (want + 1), k >> (want + 1))])
+                    ++want;
+                }
+                ASSERT_EQ(skip.skip_level(i, j, k), want) << what << " brick " << i << " " << j << " " << k;
+                ASSERT_EQ(skip.kept(skip.brick_index(i, j, k)), want == RangeSkip::kKept);
+              }
+          std::vector<std::array<int, 3>> listed;
+          skip.for_each_kept([&](int i, int j, int k) { listed.push_back({i, j, k}); });
+          EXPECT_EQ(listed, kept) << what;
+          EXPECT_EQ(skip.kept_count(), kept.size()) << what;
+          ASSERT_EQ(skip.empty(), kept.empty()) << what;
+          for (int a = 0; a < 3 && !kept.empty(); ++a) {
+            EXPECT_EQ(skip.lo()[a], lo[a] * RangeTree::kBrick) << what;
+            EXPECT_EQ(skip.hi()[a], std::min((hi[a] + 1) * RangeTree::kBrick, tree.cells(a))) << what;
+          }
+          EXPECT_EQ(skip.mask_grid(), mask_grid);
+        }
+      }
+    }
+  // The sweep keeps bricks, and some nodes' own bounds hold a key that no
+  // brick below holds (the top-down test must look below them).
+  EXPECT_GT(kept_total, 1000);
+  EXPECT_GT(empty_nodes_kept_parent, 10);
+}
+
 TEST(RangeTree, RejectsATreeOfAnotherGridOrFilter) {
   const Grid g = noise(12, 12, 12, 4), other = noise(13, 12, 12, 4);
   const Scene s = scene_for(g, 0.f);
