@@ -7,6 +7,8 @@
 //   build/bench/layers_bench --benchmark_repetitions=5 --benchmark_report_aggregates_only=true
 #include <benchmark/benchmark.h>
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_reduce.h>
 #include <tbb/task_arena.h>
 
 #include <cmath>
@@ -14,10 +16,13 @@
 #include <ctime>
 #include <memory>
 #include <string>
+#include <type_traits>
+#include <vector>
 
 #include "io/load.h"
 #include "render/layers.h"
 #include "render/range_tree.h"
+#include "render/traverse.h"
 #include "render/shell.h"
 #include "samples/phantoms.h"
 
@@ -104,12 +109,57 @@ void BM_TreeBuild(benchmark::State& state) {
   for (auto _ : state) arena.execute([&] { benchmark::DoNotOptimize(RangeTree::build(s.grid, *s.filter)); });
 }
 
+// One pass over the samples at memory bandwidth (their min and max, as the
+// tree's brick fold does, over every thread): the floor the tree build is
+// counted against.
+void BM_SamplePass(benchmark::State& state) {
+  const Setup& s = setup();
+  tbb::task_arena arena(static_cast<int>(state.range(0)));
+  const std::size_t rows = static_cast<std::size_t>(s.grid.ny) * s.grid.nz;
+  for (auto _ : state)
+    arena.execute([&] {
+      s.grid.visit([&](const auto* v) {
+        using T = std::remove_cv_t<std::remove_pointer_t<decltype(v)>>;
+        const T m = tbb::parallel_reduce(
+            tbb::blocked_range<std::size_t>(0, rows, 64), T{},
+            [&](const tbb::blocked_range<std::size_t>& r, T acc) {
+              for (std::size_t row = r.begin(); row != r.end(); ++row)
+                for (int x = 0; x < s.grid.nx; ++x) {
+                  const T y = v[row * s.grid.nx + x];
+                  acc = y > acc ? y : acc;
+                }
+              return acc;
+            },
+            [](T a, T b) { return a > b ? a : b; });
+        benchmark::DoNotOptimize(m);
+      });
+    });
+}
+// The per-iso skip alone (with the trilinear cell masks' slots), the
+// set-up of an iso change before the cast; counters: kept bricks, bytes.
+void BM_RangeSkip(benchmark::State& state) {
+  const Setup& s = setup();
+  const std::vector<float> isos = LayerRenderer::shell_isos(s.scene.tissues[0]);
+  std::size_t kept = 0, bytes = 0;
+  for (auto _ : state) {
+    const RangeSkip skip(*s.tree, isos, &s.grid);
+    kept = skip.kept_count();
+    bytes = skip.bytes();
+  }
+  state.counters["kept_bricks"] = static_cast<double>(kept);
+  state.counters["skip_bytes"] = static_cast<double>(bytes);
+  state.counters["tree_bytes"] = static_cast<double>(s.tree->stats().bytes);
+  state.counters["sample_bytes"] = static_cast<double>(s.tree->stats().sample_bytes);
+}
+
 BENCHMARK(BM_FrameTree)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_FrameTreeOblique)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_FrameShells)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_IsoChangeTree)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_IsoChangeShells)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_TreeBuild)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_SamplePass)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_RangeSkip)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace isocast

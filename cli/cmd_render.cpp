@@ -139,8 +139,12 @@ void run_render(const RenderOptions& opt) {
   const auto t4 = Clock::now();
   if (!opt.stats) return;
   const LayerStats& st = frame.stats;
+  const RangeTreeStats& tree = pipeline.prepare(scene.filter)->tree->stats();
   const nlohmann::json j{{"load_ms", ms(t0, t1)},
                          {"prepare_ms", prepare_ms},
+                         {"tree_bytes", tree.bytes},
+                         {"tree_sample_passes", tree.sample_passes},
+                         {"sample_bytes", tree.sample_bytes},
                          {"scene_ms", ms(t1, t2) - prepare_ms},
                          {"shell_ms", *std::min_element(setup_times.begin(), setup_times.end())},
                          {"iso_change_ms", *std::min_element(iso_times.begin(), iso_times.end())},

@@ -30,6 +30,11 @@ struct RangeTreeStats {
   double build_ms = 0;
   std::int64_t bytes = 0;        // every level's bounds
   std::int64_t sample_bytes = 0; // the grid's samples, for comparison
+  // How many times the build reads the samples from memory: each sample
+  // slab once per brick slab whose k-window holds it (1.25 trilinear, 1.75
+  // with four taps, for many slabs); the rows shared by neighbouring brick
+  // rows come from the cache.
+  double sample_passes = 0;
   int levels = 0;
 };
 

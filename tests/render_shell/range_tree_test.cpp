@@ -132,6 +132,109 @@ TEST(RangeTree, TrilinearBrickBoundIsTheSampleRange) {
       }
 }
 
+// The build (rows folded in the samples' type, then each brick's i-window)
+// gives each brick the bound of every sample of its support window taken
+// one by one, NaN ignored (trilinear: that range; other filters: c +- L^3
+// r, or +- L^3 max|D|, with the margin, rounded outward), and each node
+// above the union of its children, bit for bit: int16 and float samples
+// (NaN, an all-NaN brick), a size that leaves partial bricks and nodes,
+// every filter; and the passes it counts over the samples.
+TEST(RangeTree, BuildEqualsEverySampleOfEachWindow) {
+  std::mt19937 rng(12);
+  std::uniform_int_distribution<int> ui(-2000, 3000);
+  std::uniform_real_distribution<float> uf(-1, 1);
+  const int nx = 22, ny = 15, nz = 19;
+  std::vector<std::int16_t> vi(static_cast<std::size_t>(nx) * ny * nz);
+  for (auto& x : vi) x = static_cast<std::int16_t>(ui(rng));
+  std::vector<float> vf(vi.size());
+  for (std::size_t i = 0; i < vf.size(); ++i) {
+    vf[i] = i % 37 == 3 ? std::nanf("") : uf(rng);
+    const int x = static_cast<int>(i % nx), y = static_cast<int>(i / nx % ny), z = static_cast<int>(i / nx / ny);
+    if (x >= 7 && x <= 13 && y >= 3 && y <= 9 && z >= 11) vf[i] = std::nanf("");  // a brick with no finite sample
+  }
+  const Grid grids[] = {Grid::make_int16(nx, ny, nz, vi), Grid::make(nx, ny, nz, vf)};
+  int empty_bricks = 0;
+  for (const Grid& g : grids)
+    for (const FilterSpec& spec : all_filter_specs()) {
+      const auto filter = make_filter(spec);
+      const RangeTree tree = RangeTree::build(g, *filter);
+      const int taps = filter->taps(), a = taps / 2 - 1, n[3] = {g.nx, g.ny, g.nz};
+      const double L = std::pow(filter->lebesgue_constant(), 3);
+      const bool unity = filter->conditions().reproduces_constants;
+      auto down = [](double x) {
+        float f = static_cast<float>(x);
+        return static_cast<double>(f) > x ? std::nextafter(f, -INFINITY) : f;
+      };
+      auto up = [](double x) {
+        float f = static_cast<float>(x);
+        return static_cast<double>(f) < x ? std::nextafter(f, INFINITY) : f;
+      };
+      for (int k = 0; k < tree.nodes(0, 2); ++k)
+        for (int j = 0; j < tree.nodes(0, 1); ++j)
+          for (int i = 0; i < tree.nodes(0, 0); ++i) {
+            int first[3], last[3];
+            const int m[3] = {i, j, k};
+            for (int ax = 0; ax < 3; ++ax) {
+              const int c0 = m[ax] * RangeTree::kBrick, c1 = std::min((m[ax] + 1) * RangeTree::kBrick, n[ax] - 1) - 1;
+              first[ax] = std::clamp(c0 - a, 0, n[ax] - 1);
+              last[ax] = std::clamp(c1 - a + taps - 1, 0, n[ax] - 1);
+            }
+            float mn = INFINITY, mx = -INFINITY;
+            for (int z = first[2]; z <= last[2]; ++z)
+              for (int y = first[1]; y <= last[1]; ++y)
+                for (int x = first[0]; x <= last[0]; ++x) {
+                  const float v = g.at(x, y, z);
+                  if (v < mn) mn = v;
+                  if (v > mx) mx = v;
+                }
+            float want_lo = mn, want_hi = mx;
+            if (!(mn <= mx)) {
+              ++empty_bricks;
+            } else if (taps != 2 || !unity || filter->lebesgue_constant() != 1.0) {
+              double lo, hi;
+              if (unity) {
+                const double c = 0.5 * (double{mn} + mx), half = 0.5 * (double{mx} - mn);
+                lo = c - L * half;
+                hi = c + L * half;
+              } else {
+                lo = -L * std::max(std::abs(double{mn}), std::abs(double{mx}));
+                hi = -lo;
+              }
+              const double margin = 1e-9 * L * std::max(std::abs(double{mn}), std::abs(double{mx})) + 1e-30;
+              want_lo = down(lo - margin);
+              want_hi = up(hi + margin);
+            }
+            ASSERT_EQ(std::memcmp(&want_lo, &tree.lo_level(0)[tree.at(0, i, j, k)], sizeof(float)), 0)
+                << spec.name << " brick " << i << " " << j << " " << k << ": " << want_lo << " vs " << tree.lo(0, i, j, k);
+            ASSERT_EQ(std::memcmp(&want_hi, &tree.hi_level(0)[tree.at(0, i, j, k)], sizeof(float)), 0)
+                << spec.name << " brick " << i << " " << j << " " << k << ": " << want_hi << " vs " << tree.hi(0, i, j, k);
+          }
+      for (int l = 1; l < tree.levels(); ++l)
+        for (int k = 0; k < tree.nodes(l, 2); ++k)
+          for (int j = 0; j < tree.nodes(l, 1); ++j)
+            for (int i = 0; i < tree.nodes(l, 0); ++i) {
+              float lo = INFINITY, hi = -INFINITY;
+              for (int c = 0; c < 8; ++c) {
+                const int ci = 2 * i + (c & 1), cj = 2 * j + (c >> 1 & 1), ck = 2 * k + (c >> 2);
+                if (ci >= tree.nodes(l - 1, 0) || cj >= tree.nodes(l - 1, 1) || ck >= tree.nodes(l - 1, 2)) continue;
+                lo = std::min(lo, tree.lo(l - 1, ci, cj, ck));
+                hi = std::max(hi, tree.hi(l - 1, ci, cj, ck));
+              }
+              ASSERT_EQ(tree.lo(l, i, j, k), lo) << spec.name << " level " << l;
+              ASSERT_EQ(tree.hi(l, i, j, k), hi) << spec.name << " level " << l;
+            }
+      // Slabs read per brick slab: 5 of 4 (trilinear) or 7 of 4 (four taps), clamped at the ends.
+      double slabs = 0;
+      for (int bk = 0; bk < tree.nodes(0, 2); ++bk) {
+        const int c0 = bk * RangeTree::kBrick, c1 = std::min(c0 + RangeTree::kBrick, nz - 1) - 1;
+        slabs += std::clamp(c1 - a + taps - 1, 0, nz - 1) - std::clamp(c0 - a, 0, nz - 1) + 1;
+      }
+      EXPECT_DOUBLE_EQ(tree.stats().sample_passes, slabs / nz) << spec.name;
+      EXPECT_LE(tree.stats().sample_passes, taps == 2 ? 1.25 : 1.75) << spec.name;
+    }
+  EXPECT_GT(empty_bricks, 0);
+}
+
 // Every cell of the inclusive shell lies in a kept brick and kept nodes up
 // the pyramid, for every filter and several iso-values, including ones equal
 // to samples; the tree stays under 10 % of the samples.
