@@ -9,7 +9,12 @@
 #include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 #include <algorithm>
+#include <cstdint>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -48,12 +53,30 @@ float up(double x) {
   return f;
 }
 
+// Storage for n bounds, first touched by the caller: on Linux advised for
+// transparent huge pages (fresh 4 kB pages cost 2 to 5.4 ms per MB to fault
+// in and clear on the virtual machine measured, docs/bench/README.md; huge
+// pages 0.06 to 0.2), which changes no value.
+void reserve_bounds(std::vector<float>* v, std::size_t n) {
+  v->clear();
+  v->reserve(n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  constexpr std::uintptr_t kPage = 4096;
+  const auto first = (reinterpret_cast<std::uintptr_t>(v->data()) + kPage - 1) & ~(kPage - 1);
+  const auto last = (reinterpret_cast<std::uintptr_t>(v->data() + n)) & ~(kPage - 1);
+  if (n * sizeof(float) >= (std::size_t{2} << 20) && last > first)
+    madvise(reinterpret_cast<void*>(first), last - first, MADV_HUGEPAGE);  // advice only: failure is harmless
+#endif
+}
+
 }  // namespace
 
 void coarser_bounds(const int n[3], const std::vector<float>& lo, const std::vector<float>& hi, int out_n[3],
                     std::vector<float>* out_lo, std::vector<float>* out_hi) {
   for (int ax = 0; ax < 3; ++ax) out_n[ax] = (n[ax] + 1) / 2;
   const std::size_t count = static_cast<std::size_t>(out_n[0]) * out_n[1] * out_n[2];
+  reserve_bounds(out_lo, count);
+  reserve_bounds(out_hi, count);
   out_lo->assign(count, kInfF);
   out_hi->assign(count, -kInfF);
   // Row by row, each fine node folded into its parent in ascending order
@@ -128,6 +151,8 @@ RangeTree RangeTree::build(const Grid& grid, const Filter& filter) {
   Level l0;
   for (int ax = 0; ax < 3; ++ax) l0.n[ax] = b[ax];
   const std::size_t bricks = static_cast<std::size_t>(b[0]) * b[1] * b[2];
+  reserve_bounds(&l0.lo, bricks);
+  reserve_bounds(&l0.hi, bricks);
   l0.lo.resize(bricks);
   l0.hi.resize(bricks);
   const bool trilinear_bound = taps == 2 && t.lebesgue_ == 1.0 && t.unity_;
