@@ -40,8 +40,7 @@ struct RangeTreeStats {
 
 // One level of a min/max pyramid from the level below: node (i, j, k)
 // bounds the up to 2x2x2 children (2i.., 2j.., 2k..) of the n[0] x n[1] x
-// n[2] fine nodes (NaN bounds ignored). Shared by RangeTree and the
-// projections' MacroRange.
+// n[2] fine nodes (NaN bounds ignored).
 void coarser_bounds(const int n[3], const std::vector<float>& lo, const std::vector<float>& hi, int out_n[3],
                     std::vector<float>* out_lo, std::vector<float>* out_hi);
 
