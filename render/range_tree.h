@@ -30,13 +30,17 @@ struct RangeTreeStats {
   double build_ms = 0;
   std::int64_t bytes = 0;        // every level's bounds
   std::int64_t sample_bytes = 0; // the grid's samples, for comparison
+  // How many times the build reads the samples from memory: each sample
+  // slab once per brick slab whose k-window holds it (1.25 trilinear, 1.75
+  // with four taps, for many slabs); the rows shared by neighbouring brick
+  // rows come from the cache.
+  double sample_passes = 0;
   int levels = 0;
 };
 
 // One level of a min/max pyramid from the level below: node (i, j, k)
 // bounds the up to 2x2x2 children (2i.., 2j.., 2k..) of the n[0] x n[1] x
-// n[2] fine nodes (NaN bounds ignored). Shared by RangeTree and the
-// projections' MacroRange.
+// n[2] fine nodes (NaN bounds ignored).
 void coarser_bounds(const int n[3], const std::vector<float>& lo, const std::vector<float>& hi, int out_n[3],
                     std::vector<float>* out_lo, std::vector<float>* out_hi);
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <bit>
 #include <cmath>
+#include <cstring>
 #include <stdexcept>
 #include <type_traits>
 
@@ -10,6 +11,7 @@
 #include <emmintrin.h>
 #endif
 
+#include "render/dda.h"
 #include "render/field.h"
 #include "render/index_ray.h"
 #include "render/shell.h"
@@ -197,7 +199,11 @@ class Walk {
     masked_ = corner_test_ && range.mask_grid() == &grid;
   }
 
-  bool run(const IndexRay& r, double t0, double t1, Hit* hit);
+  bool run(const IndexRay& r, double t0, double t1, Hit* hit) {
+    if constexpr (Sampler::kHasBounds)
+      if (masked_) return walk_cells<true>(r, t0, t1, hit);
+    return walk_cells<false>(r, t0, t1, hit);
+  }
   // No kept brick of the range tree before t (Traverser::first_hit's t_lead).
   Walk& lead(double t) {
     lead_ = t;
@@ -215,21 +221,26 @@ class Walk {
     return shell.cells_x() == cells_[0] && shell.cells_y() == cells_[1] && shell.cells_z() == cells_[2] &&
            n_[0] > 1 && n_[1] > 1 && n_[2] > 1;
   }
+  // The DDA over the cells; Masked: masked_, known when compiled (the
+  // frame's trilinear walk, specialised: no mode tests per step).
+  template <bool Masked>
+  bool walk_cells(const IndexRay& r, double t0, double t1, Hit* hit);
   // Whether cell c may hold a crossing (the shell's per-cell test). The
   // trilinear corner test leaves the corners it read in cv (*read true) for
   // the cell's polynomial.
+  template <bool Masked>
   bool cell_kept(const int c[3], float cv[8], bool* read) const {
+    if constexpr (Masked) {
+      // Cells are >= 0: the cell's place in its brick from the low bits.
+      const unsigned bit = (static_cast<unsigned>(c[0]) & 3u) | (static_cast<unsigned>(c[1]) & 3u) << 2 |
+                           (static_cast<unsigned>(c[2]) & 3u) << 4;
+      if (!((mask_ >> bit) & 1)) return false;
+      sampler_.corners(c, cv);
+      *read = true;
+      return true;
+    }
     if (shell_) return shell_->contains(c[0], c[1], c[2]);
     if constexpr (Sampler::kHasBounds) {
-      if (masked_) {
-        // Cells are >= 0: the cell's place in its brick from the low bits.
-        const unsigned bit = (static_cast<unsigned>(c[0]) & 3u) | (static_cast<unsigned>(c[1]) & 3u) << 2 |
-                             (static_cast<unsigned>(c[2]) & 3u) << 4;
-        if (!((mask_ >> bit) & 1)) return false;
-        sampler_.corners(c, cv);
-        *read = true;
-        return true;
-      }
       if (corner_test_) {
         sampler_.corners(c, cv);
         *read = true;
@@ -267,8 +278,8 @@ class Walk {
     return range_->brick_index(static_cast<unsigned>(c[0]) >> 2, static_cast<unsigned>(c[1]) >> 2,
                                static_cast<unsigned>(c[2]) >> 2);
   }
+  // The shell's macro-cell holding c has no shell cell.
   bool macro_empty(const int c[3]) const {
-    if (range_) return range_->skip_level_at(brick_of(c)) != RangeSkip::kKept;
     constexpr int K = Shell::kMacro;
     return !shell_->macro_occupied(c[0] / K, c[1] / K, c[2] / K);
   }
@@ -278,31 +289,14 @@ class Walk {
     const int bound = step > 0 ? std::min((m + 1) * Shell::kMacro, cells_[ax]) : m * Shell::kMacro;
     return (bound - r.a[ax]) * r.inv[ax];
   }
-  // The cell holding the ray at t, entering (or leaving) along step.
-  // The same as clamp(down ? ceil(p) - 1 : floor(p), lo, hi), without
-  // std::floor / std::ceil (a libm call or a long sequence on baseline
-  // x86-64, no SSE4.1 roundsd: 12 % of a frame): p is first clamped to
-  // [-2^30, 2^30] (int range; cells lie far inside it, so the final clamp
-  // gives the same cell), so truncation toward zero plus one correction is
-  // exact.
-  int cell_at(const IndexRay& r, int ax, double t, bool leaving, int lo, int hi) const {
-    constexpr double kFar = 1 << 30;
-    const double p = std::clamp(r.a[ax] + t * r.b[ax], -kFar, kFar);
-    const bool down = (r.b[ax] < 0) != leaving;
-    int i = static_cast<int>(p);  // toward zero
-    if (down) i -= static_cast<double>(i) >= p;  // ceil(p) - 1
-    else i -= static_cast<double>(i) > p;        // floor(p)
-    return std::clamp(i, lo, hi);
-  }
   bool skip_macros(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
-  bool skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in);
+  bool skip_nodes(const IndexRay& r, const int step[3], double t_end, unsigned level, int c[3], double* t_in,
+                  std::size_t* brick);
   // Counters at the end of a ray: every cell the DDA passed from start to
   // c_end was either visited or skipped (one axis changes per DDA step).
   void count_skipped(const int c_start[3], const int c_end[3], std::int64_t visited) const {
-    std::int64_t crossed = 1;
-    for (int ax = 0; ax < 3; ++ax) crossed += std::abs(c_end[ax] - c_start[ax]);
     counters_->cells_visited += visited;
-    counters_->cells_skipped += crossed - visited;
+    counters_->cells_skipped += dda::cells_crossed(c_start, c_end) - visited;
   }
   void finish(const IndexRay& r, double t, Hit* hit) const {
     hit->t = t;
@@ -417,7 +411,7 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
     // The macro-cell past the exit face; on the other axes where the ray is.
     for (int ax = 0; ax < 3; ++ax) {
       if (ax == axis) continue;
-      const int mp = cell_at(r, ax, t, false, 0, cells_[ax] - 1) / K;
+      const int mp = dda::cell_at(r, ax, t, false, 0, cells_[ax] - 1) / K;
       m[ax] = std::clamp(mp, std::max(m[ax] - d + 1, 0), std::min(m[ax] + d - 1, macros[ax] - 1));
     }
     m[axis] += step[axis] > 0 ? d : -d;
@@ -427,7 +421,7 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
     for (int ax = 0; ax < 3; ++ax) {
       const int lo = m[ax] * K, hi = std::min(lo + K, cells_[ax]) - 1;
       if (ax == axis) c[ax] = step[ax] > 0 ? lo : hi;
-      else c[ax] = cell_at(r, ax, t, false, lo, hi);
+      else c[ax] = dda::cell_at(r, ax, t, false, lo, hi);
     }
   }
   return true;
@@ -435,56 +429,45 @@ bool Walk<Sampler>::skip_macros(const IndexRay& r, const int step[3], double t_e
 
 // Hierarchical empty-space skipping over the range tree (a hierarchical
 // DDA, as NanoVDB's and Open VKL's value-range iterators): from an empty
-// brick, climb to the largest node around it that is empty for the
-// iso-values and leave that node's box in one step. False when the ray
-// ends first; on true, c is the first cell of the kept brick the ray
-// enters and t_in where it does.
+// brick (its skip level `level`), climb to the largest node around it that
+// is empty for the iso-values and leave that node's box in one step. False
+// when the ray ends first; on true, c is the first cell of the kept brick
+// the ray enters, *brick its index and t_in where it does.
 template <class Sampler>
-bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_end, int c[3], double* t_in) {
-  constexpr int K = RangeTree::kBrick;
+bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_end, unsigned level, int c[3],
+                               double* t_in, std::size_t* brick) {
+  static_assert(RangeTree::kBrick == 4);
   for (;;) {
-    const int m[3] = {c[0] / K, c[1] / K, c[2] / K};
-    const int l = range_->skip_level(m[0], m[1], m[2]);
-    if (l == RangeSkip::kKept) return true;
-    int lo[3], hi[3];  // the node's cells [lo, hi)
+    // The node's cells [lo, lo + size) (cut at the grid's last): cells
+    // are >= 0, so shifts, not divisions.
+    const unsigned shift = level + 2;
+    const int size = RangeTree::kBrick << level;
+    int lo[3], hi[3];
     for (int ax = 0; ax < 3; ++ax) {
-      lo[ax] = ((m[ax] >> l) << l) * K;
-      hi[ax] = std::min((((m[ax] >> l) + 1) << l) * K, cells_[ax]);
+      lo[ax] = static_cast<int>((static_cast<unsigned>(c[ax]) >> shift) << shift);
+      hi[ax] = std::min(lo[ax] + size, cells_[ax]);
     }
-    int axis = -1;
-    double t = kInf;
-    for (int ax = 0; ax < 3; ++ax) {
-      if (step[ax] == 0) continue;
-      const double ta = ((step[ax] > 0 ? hi[ax] : lo[ax]) - r.a[ax]) * r.inv[ax];
-      if (ta < t) {
-        t = ta;
-        axis = ax;
-      }
-    }
-    if (axis < 0 || t >= t_end) return false;
-    const int next = step[axis] > 0 ? hi[axis] : lo[axis] - 1;
-    if (next < 0 || next >= cells_[axis]) return false;
-    *t_in = std::max(*t_in, t);
-    for (int ax = 0; ax < 3; ++ax)
-      c[ax] = ax == axis ? next : cell_at(r, ax, t, false, lo[ax], hi[ax] - 1);
+    if (!dda::leave_box(r, step, lo, hi, cells_, t_end, c, t_in)) return false;
+    *brick = brick_of(c);
+    level = range_->skip_level_at(*brick);
+    if (level == RangeSkip::kKept) return true;
   }
 }
 
 template <class Sampler>
-bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hit) {
+template <bool Masked>
+bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, Hit* hit) {
   // Set up the 3D DDA: the start cell (direction-aware floor, clamped) and
   // the cell steps.
   int c[3], step[3];
-  for (int ax = 0; ax < 3; ++ax) {
-    c[ax] = cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
-    step[ax] = r.b[ax] > 0 ? 1 : (r.b[ax] < 0 ? -1 : 0);
-  }
+  dda::steps(r, step);
+  for (int ax = 0; ax < 3; ++ax) c[ax] = dda::cell_at(r, ax, t_start, false, 0, cells_[ax] - 1);
   const int c_start[3] = {c[0], c[1], c[2]};
   // Enter the cell at t further along (never behind the start cell: rounding
   // at a face): after the occupied-box clip and at a coverage start depth.
   auto enter_at = [&](double t) {
     for (int ax = 0; ax < 3; ++ax) {
-      c[ax] = cell_at(r, ax, t, false, 0, cells_[ax] - 1);
+      c[ax] = dda::cell_at(r, ax, t, false, 0, cells_[ax] - 1);
       if (step[ax] > 0) c[ax] = std::max(c[ax], c_start[ax]);
       if (step[ax] < 0) c[ax] = std::min(c[ax], c_start[ax]);
     }
@@ -495,13 +478,7 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   const double t_box_end = t_end;
   auto end_of_ray = [&]() {
     int ce[3];
-    for (int ax = 0; ax < 3; ++ax) {
-      ce[ax] = cell_at(r, ax, t_box_end, true, 0, cells_[ax] - 1);
-      // Never behind the start (rounding at a face).
-      if (step[ax] > 0) ce[ax] = std::max(ce[ax], c_start[ax]);
-      if (step[ax] < 0) ce[ax] = std::min(ce[ax], c_start[ax]);
-      if (step[ax] == 0) ce[ax] = c_start[ax];
-    }
+    dda::end_cell(r, t_box_end, step, c_start, cells_, ce);
     end_at_cell(ce);
     return false;
   };
@@ -554,33 +531,48 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
   // Per axis, t of the next cell face the ray crosses (+inf: never), kept
   // between DDA steps: a step changes one axis' cell, a skip all three.
   double t_face[3];
-  auto face_at = [&](int ax) {
-    return step[ax] == 0 ? kInf : ((step[ax] > 0 ? c[ax] + 1 : c[ax]) - r.a[ax]) * r.inv[ax];
-  };
+  // Per axis: the next face's index is c + face_off; the face a step
+  // crosses is a brick (macro-cell) face when c + unit_off is a multiple
+  // of the brick edge; the DDA steps no further than cell last.
+  int face_off[3], unit_off[3], last[3];
+  for (int ax = 0; ax < 3; ++ax) {
+    face_off[ax] = step[ax] > 0 ? 1 : 0;
+    unit_off[ax] = 1 - face_off[ax];
+    last[ax] = step[ax] > 0 ? cells_[ax] - 1 : 0;
+  }
+  auto face_at = [&](int ax) { return step[ax] == 0 ? kInf : ((c[ax] + face_off[ax]) - r.a[ax]) * r.inv[ax]; };
   for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
   // The empty-space test is needed only where the ray enters a brick
   // (macro-cell): at the start and after a step across a brick face.
   // Both powers of two, and the face index below is >= 0: a mask, no division.
   static_assert((RangeTree::kBrick & (RangeTree::kBrick - 1)) == 0 && (Shell::kMacro & (Shell::kMacro - 1)) == 0);
-  const unsigned unit_mask = (range_ ? RangeTree::kBrick : Shell::kMacro) - 1u;
+  const unsigned unit_mask = (Masked || range_ ? RangeTree::kBrick : Shell::kMacro) - 1u;
   bool new_brick = true;
 
   for (;;) {
-    // Skip empty space: whole macro-cells without shell cells.
-    if (new_brick && skipping()) {
-      if (macro_empty(c)) {
-        if (!(range_ ? skip_nodes(r, step, t_end, c, &t_in) : skip_macros(r, step, t_end, c, &t_in)))
-          return end_of_ray();
+    // Skip empty space: whole bricks (macro-cells) without kept cells.
+    if (new_brick && (Masked || skipping())) {
+      if (Masked || range_) {
+        std::size_t brick = brick_of(c);
+        const unsigned level = range_->skip_level_at(brick);
+        if (level != RangeSkip::kKept) {
+          if (!skip_nodes(r, step, t_end, level, c, &t_in, &brick)) return end_of_ray();
+          have_in = false;
+          for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
+        }
+        if (Masked) {
+          mask_ = range_->cell_mask(brick, static_cast<int>(static_cast<unsigned>(c[0]) >> 2),
+                                    static_cast<int>(static_cast<unsigned>(c[1]) >> 2),
+                                    static_cast<int>(static_cast<unsigned>(c[2]) >> 2));
+        }
+      } else if (macro_empty(c)) {
+        if (!skip_macros(r, step, t_end, c, &t_in)) return end_of_ray();
         have_in = false;
         for (int ax = 0; ax < 3; ++ax) t_face[ax] = face_at(ax);
       }
-      if (masked_) {
-        mask_ = range_->cell_mask(brick_of(c), static_cast<int>(static_cast<unsigned>(c[0]) >> 2),
-                                  static_cast<int>(static_cast<unsigned>(c[1]) >> 2),
-                                  static_cast<int>(static_cast<unsigned>(c[2]) >> 2));
-      }
     }
-    // Exit of this cell: the nearest next cell face (DDA step).
+    // Exit of this cell: the nearest next cell face (DDA step), ties to the
+    // lower axis; none before t_end: the ray ends in this cell.
     int axis = -1;
     double t_out = t_end;
     for (int ax = 0; ax < 3; ++ax) {
@@ -590,11 +582,9 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
       }
     }
     t_out = std::max(t_out, t_in);
-    const bool last_cell =
-        axis < 0 || c[axis] + step[axis] < 0 || c[axis] + step[axis] >= cells_[axis];
     float cv[8];
     bool have_corners = false;
-    if (!cell_kept(c, cv, &have_corners)) {
+    if (!cell_kept<Masked>(c, cv, &have_corners)) {
       // Skip a cell outside the shell: no iso crossing inside it.
       have_in = false;
     } else {
@@ -629,11 +619,13 @@ bool Walk<Sampler>::run(const IndexRay& r, double t_start, double t_end, Hit* hi
       g_in = ga;
       have_in = true;
     }
-    if (last_cell || t_out >= t_end) return end_of_ray();
+    // The last cell: no face before t_end (then t_out >= t_end), or the
+    // grid's last along the ray.
+    if (t_out >= t_end || c[axis] == last[axis]) return end_of_ray();
     // DDA step into the neighbouring cell.
     c[axis] += step[axis];
-    t_face[axis] = face_at(axis);
-    new_brick = (static_cast<unsigned>(step[axis] > 0 ? c[axis] : c[axis] + 1) & unit_mask) == 0;
+    t_face[axis] = ((c[axis] + face_off[axis]) - r.a[axis]) * r.inv[axis];
+    new_brick = (static_cast<unsigned>(c[axis] + unit_off[axis]) & unit_mask) == 0;
     t_in = t_out;
   }
 }
@@ -768,6 +760,14 @@ bool Traverser::first_hit(const Ray& ray, float iso, const Shell* shell, Hit* hi
   return first_hit(ray, iso, &skip, hit, counters, t0, t1);
 }
 
+// Top down from the tree's root, so an iso change reads only the bounds
+// below nodes that may hold a crossing: each node's bound contains its
+// children's (coarser_bounds), and a bound that holds no widened iso-value
+// contains no child bound that does, so a node whose own bound fails keeps
+// nothing below it (the implicit kd-tree's descent, Wald et al. 2005).
+// Then bottom up, a node is occupied iff a child is (tighter than its own
+// bound), and top down again the skip levels; level 0's are written a
+// level-1 row at a time for the up to 2x2 brick rows below it.
 RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos, const Grid* grid) : tree_(&tree) {
   for (float q : isos) {
     if (!std::isfinite(q)) throw std::invalid_argument("range skip: iso-value must be finite");
@@ -777,74 +777,136 @@ RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos, cons
   std::sort(keys_.begin(), keys_.end());
   keys_.erase(std::unique(keys_.begin(), keys_.end()), keys_.end());
   if (!tree.usable()) return;
-  // Bricks from their bounds; every node above is kept iff a child is
-  // (tighter than the node's own bound).
-  occ_.resize(tree.levels());
-  const std::vector<float>& blo = tree.lo_level(0);
-  const std::vector<float>& bhi = tree.hi_level(0);
-  occ_[0].resize(blo.size());
-  for (std::size_t i = 0; i < blo.size(); ++i) occ_[0][i] = crosses(blo[i], bhi[i]);
-  for (int l = 1; l < tree.levels(); ++l) {
-    occ_[l].assign(tree.lo_level(l).size(), 0);
-    const int cx = tree.nodes(l - 1, 0), cy = tree.nodes(l - 1, 1), cz = tree.nodes(l - 1, 2);
-    for (int k = 0; k < cz; ++k)
-      for (int j = 0; j < cy; ++j)
-        for (int i = 0; i < cx; ++i)
-          if (occ_[l - 1][static_cast<std::size_t>(tree.at(l - 1, i, j, k))])
-            occ_[l][static_cast<std::size_t>(tree.at(l, i / 2, j / 2, k / 2))] = 1;
-  }
-  for (int l = 0; l < tree.levels(); ++l) {
-    index_.push_back({flat_.size(), static_cast<std::size_t>(tree.nodes(l, 0)),
-                      static_cast<std::size_t>(tree.nodes(l, 1))});
-    flat_.insert(flat_.end(), occ_[l].begin(), occ_[l].end());
-  }
-  // Per brick, the level of the largest empty node around it (top down:
-  // a node's is its own level when its parent is kept, else its parent's).
-  {
-    std::vector<std::uint8_t> above;  // the level above's, per node
-    for (int l = tree.levels() - 1; l >= 0; --l) {
-      const int nx = tree.nodes(l, 0), ny = tree.nodes(l, 1), nz = tree.nodes(l, 2);
-      const int px = l + 1 < tree.levels() ? tree.nodes(l + 1, 0) : 0;
-      const int py = l + 1 < tree.levels() ? tree.nodes(l + 1, 1) : 0;
-      std::vector<std::uint8_t> here(occ_[l].size());
-      for (int k = 0; k < nz; ++k)
-        for (int j = 0; j < ny; ++j)
-          for (int i = 0; i < nx; ++i) {
-            const std::size_t at = static_cast<std::size_t>(tree.at(l, i, j, k));
-            std::uint8_t e = kKept;
-            if (!occ_[l][at]) {
-              e = static_cast<std::uint8_t>(l);
-              if (l + 1 < tree.levels()) {
-                const std::uint8_t up =
-                    above[i / 2 + static_cast<std::size_t>(px) * (j / 2 + static_cast<std::size_t>(py) * (k / 2))];
-                if (up != kKept) e = up;
-              }
-            }
-            here[at] = e;
-          }
-      above = std::move(here);
-    }
-    skip_level_ = std::move(above);
-  }
+  const int levels = tree.levels();
+  auto count = [&](int l) {
+    return static_cast<std::size_t>(tree.nodes(l, 0)) * tree.nodes(l, 1) * tree.nodes(l, 2);
+  };
   bx_ = static_cast<std::size_t>(tree.nodes(0, 0));
   by_ = static_cast<std::size_t>(tree.nodes(0, 1));
-  // The box of the kept bricks, in index coordinates.
-  const int bx = tree.nodes(0, 0), by = tree.nodes(0, 1), bz = tree.nodes(0, 2);
-  int lo[3] = {bx, by, bz}, hi[3] = {-1, -1, -1};
-  for (int k = 0; k < bz; ++k)
-    for (int j = 0; j < by; ++j)
-      for (int i = 0; i < bx; ++i) {
-        if (!occ_[0][static_cast<std::size_t>(tree.at(0, i, j, k))]) continue;
-        const int m[3] = {i, j, k};
-        for (int ax = 0; ax < 3; ++ax) {
-          lo[ax] = std::min(lo[ax], m[ax]);
-          hi[ax] = std::max(hi[ax], m[ax]);
+  const std::size_t bz = static_cast<std::size_t>(tree.nodes(0, 2));
+  bricks_ = count(0);
+  // The occupancy of levels 1 and up, in place in flat_.
+  index_.resize(static_cast<std::size_t>(levels));
+  std::size_t above_bricks = 0;
+  for (int l = 1; l < levels; ++l) {
+    index_[l] = {above_bricks, static_cast<std::size_t>(tree.nodes(l, 0)), static_cast<std::size_t>(tree.nodes(l, 1))};
+    above_bricks += count(l);
+  }
+  flat_.assign(above_bricks, 0);
+  auto occ = [&](int l) { return flat_.data() + index_[l].offset; };
+  // Calls f(child index, child i, j, k) for the up to eight children at
+  // level l - 1 of each node at level l for which want(node index) holds.
+  auto children = [&](int l, auto&& want, auto&& f) {
+    const std::size_t nx = tree.nodes(l, 0), ny = tree.nodes(l, 1), nz = tree.nodes(l, 2);
+    const std::size_t cx = tree.nodes(l - 1, 0), cy = tree.nodes(l - 1, 1), cz = tree.nodes(l - 1, 2);
+    for (std::size_t k = 0; k < nz; ++k)
+      for (std::size_t j = 0; j < ny; ++j)
+        for (std::size_t i = 0; i < nx; ++i) {
+          const std::size_t node = i + nx * (j + ny * k);
+          if (!want(node)) continue;
+          for (std::size_t ck = 2 * k; ck < std::min(2 * k + 2, cz); ++ck)
+            for (std::size_t cj = 2 * j; cj < std::min(2 * j + 2, cy); ++cj)
+              for (std::size_t ci = 2 * i; ci < std::min(2 * i + 2, cx); ++ci)
+                f(node, ci + cx * (cj + cy * ck), ci, cj, ck);
+        }
+  };
+  // Candidates: nodes whose own bound and every ancestor's hold a key.
+  std::vector<std::vector<std::uint8_t>> cand(static_cast<std::size_t>(levels));
+  if (levels > 1) {
+    cand[levels - 1].assign(1, crosses(tree.lo_level(levels - 1)[0], tree.hi_level(levels - 1)[0]));
+    for (int l = levels - 2; l >= 1; --l) {
+      cand[l].assign(count(l), 0);
+      const float* lo = tree.lo_level(l).data();
+      const float* hi = tree.hi_level(l).data();
+      const std::uint8_t* up = cand[l + 1].data();
+      children(l + 1, [&](std::size_t n) { return up[n] != 0; },
+               [&](std::size_t, std::size_t c, std::size_t, std::size_t, std::size_t) { cand[l][c] = crosses(lo[c], hi[c]); });
+    }
+  }
+  // The bricks under candidates of level 1 (every brick when the tree has
+  // one level): kept bits, their count, the box, level 1's occupancy.
+  kept_bits_.assign((bricks_ + 63) / 64, 0);
+  const float* blo = tree.lo_level(0).data();
+  const float* bhi = tree.hi_level(0).data();
+  std::size_t box_lo[3] = {bx_, by_, bz}, box_hi[3] = {0, 0, 0};
+  auto brick = [&](std::size_t b, std::size_t i, std::size_t j, std::size_t k) {
+    if (!crosses(blo[b], bhi[b])) return false;
+    kept_bits_[b >> 6] |= std::uint64_t{1} << (b & 63);
+    ++kept_;
+    const std::size_t m[3] = {i, j, k};
+    for (int ax = 0; ax < 3; ++ax) {
+      box_lo[ax] = std::min(box_lo[ax], m[ax]);
+      box_hi[ax] = std::max(box_hi[ax], m[ax] + 1);
+    }
+    return true;
+  };
+  if (levels == 1) {
+    brick(0, 0, 0, 0);
+  } else {
+    std::uint8_t* o1 = occ(1);
+    const std::uint8_t* c1 = cand[1].data();
+    children(1, [&](std::size_t n) { return c1[n] != 0; },
+             [&](std::size_t n, std::size_t b, std::size_t i, std::size_t j, std::size_t k) {
+               if (brick(b, i, j, k)) o1[n] = 1;
+             });
+  }
+  cand.clear();
+  // Occupancy of levels 2 and up: some child occupied.
+  for (int l = 2; l < levels; ++l) {
+    std::uint8_t* o = occ(l);
+    const std::uint8_t* below = occ(l - 1);
+    children(l, [&](std::size_t) { return true; },
+             [&](std::size_t n, std::size_t c, std::size_t, std::size_t, std::size_t) { o[n] |= below[c]; });
+  }
+  // Per node of levels 1 and up, top down: kKept when occupied, else the
+  // level of the largest empty node around it (its own level when its
+  // parent is occupied, else its parent's).
+  std::vector<std::uint8_t> skip_above, here;  // level l + 1's, level l's
+  for (int l = levels - 1; l >= 1; --l) {
+    const std::size_t nx = tree.nodes(l, 0), ny = tree.nodes(l, 1), nz = tree.nodes(l, 2);
+    const std::size_t px = l + 1 < levels ? tree.nodes(l + 1, 0) : 0, py = l + 1 < levels ? tree.nodes(l + 1, 1) : 0;
+    const std::uint8_t* o = occ(l);
+    here.resize(count(l));
+    for (std::size_t k = 0; k < nz; ++k)
+      for (std::size_t j = 0; j < ny; ++j) {
+        const std::size_t row = nx * (j + ny * k);
+        const std::uint8_t* up = l + 1 < levels ? skip_above.data() + px * (j / 2 + py * (k / 2)) : nullptr;
+        for (std::size_t i = 0; i < nx; ++i) {
+          std::uint8_t e = kKept;
+          if (!o[row + i]) {
+            e = static_cast<std::uint8_t>(l);
+            if (up && up[i / 2] != kKept) e = up[i / 2];
+          }
+          here[row + i] = e;
         }
       }
-  empty_ = hi[0] < 0;
+    std::swap(skip_above, here);
+  }
+  // Bricks: each row from its level-1 row (0 under an occupied node), for
+  // the up to 2 x 2 brick rows below it, then the kept bricks.
+  skip_level_ = std::make_unique_for_overwrite<std::uint8_t[]>(bricks_);
+  if (levels == 1) {
+    skip_level_[0] = 0;
+  } else {
+    const std::size_t px = tree.nodes(1, 0), py = tree.nodes(1, 1), pz = tree.nodes(1, 2);
+    std::vector<std::uint8_t> row(bx_);
+    for (std::size_t k2 = 0; k2 < pz; ++k2)
+      for (std::size_t j2 = 0; j2 < py; ++j2) {
+        const std::uint8_t* up = skip_above.data() + px * (j2 + py * k2);
+        for (std::size_t i = 0; i < bx_; ++i) row[i] = up[i / 2] == kKept ? 0 : up[i / 2];
+        for (std::size_t k = 2 * k2; k < std::min(2 * k2 + 2, bz); ++k)
+          for (std::size_t j = 2 * j2; j < std::min(2 * j2 + 2, by_); ++j)
+            std::memcpy(skip_level_.get() + bx_ * (j + by_ * k), row.data(), bx_);
+      }
+  }
+  for (std::size_t w = 0; w < kept_bits_.size(); ++w)
+    for (std::uint64_t bits = kept_bits_[w]; bits != 0; bits &= bits - 1)
+      skip_level_[64 * w + static_cast<std::size_t>(std::countr_zero(bits))] = kKept;
+  // The box of the kept bricks, in index coordinates.
+  empty_ = kept_ == 0;
   for (int ax = 0; ax < 3 && !empty_; ++ax) {
-    lo_[ax] = lo[ax] * RangeTree::kBrick;
-    hi_[ax] = std::min((hi[ax] + 1) * RangeTree::kBrick, tree.cells(ax));
+    lo_[ax] = static_cast<double>(box_lo[ax]) * RangeTree::kBrick;
+    hi_[ax] = std::min(static_cast<int>(box_hi[ax]) * RangeTree::kBrick, tree.cells(ax));
   }
   if (grid && tree.fits(*grid)) build_masks(*grid);
 }
@@ -928,25 +990,18 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
 
 }  // namespace
 
-// The kept bits, their ranks and the unmade slots of the kept bricks' cell
+// The ranks of the kept bits and the unmade slots of the kept bricks' cell
 // masks (made by cell_mask on first use).
 void RangeSkip::build_masks(const Grid& grid) {
   static_assert(RangeTree::kBrick == 4, "a cell mask is the 64 cells of a 4^3 brick");
-  const std::size_t bricks = skip_level_.size();
-  kept_bits_.assign((bricks + 63) / 64, 0);
   block_rank_.assign(kept_bits_.size(), 0);
   std::size_t kept = 0;
   for (std::size_t w = 0; w < kept_bits_.size(); ++w) {
     block_rank_[w] = static_cast<std::uint32_t>(kept);
-    std::uint64_t bits = 0;
-    const std::size_t end = std::min(bricks, 64 * w + 64);
-    for (std::size_t b = 64 * w; b < end; ++b) bits |= static_cast<std::uint64_t>(skip_level_[b] == kKept) << (b & 63);
-    kept_bits_[w] = bits;
-    kept += static_cast<std::size_t>(std::popcount(bits));
+    kept += static_cast<std::size_t>(std::popcount(kept_bits_[w]));
   }
-  kept_ = kept;
-  masks_ = std::make_unique<std::atomic<std::uint64_t>[]>(kept);
-  for (std::size_t i = 0; i < kept; ++i) masks_[i].store(kUnmade, std::memory_order_relaxed);
+  masks_ = std::make_unique<std::atomic<std::uint64_t>[]>(kept_);
+  for (std::size_t i = 0; i < kept_; ++i) masks_[i].store(kUnmade, std::memory_order_relaxed);
   mask_grid_ = &grid;
 }
 
