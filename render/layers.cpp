@@ -27,6 +27,12 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // Image rows per task of the frame's coverage (cast_coverage): 32 bands of
 // a 512-row frame, each clipping every kept brick's rectangle to its rows.
 constexpr int kCoverBandRows = 16;
+// Above this many kept bricks, the coverage rasterises each brick's
+// rectangle as it is listed, on one thread: the lists and bins of the
+// banded path (about 40 bytes per brick) would be fresh memory every
+// frame, which on this kind of machine costs about 2 ms per MB touched,
+// more than the bands save (a 512x512x1000 CT keeps some 300k bricks).
+constexpr std::size_t kCoverDirectBricks = 32768;
 // render()'s tiles: kTile x kTile pixels, one task each.
 constexpr int kTile = 16;
 
@@ -180,6 +186,10 @@ struct LayerRenderer::Impl {
   // walked (no range tree in use for the walk). Rasterised in bands of
   // band_rows image rows, one task each.
   std::vector<float> cast_coverage(std::size_t tissue, int band_rows) const;
+  // The frame's choice of band_rows for cast_coverage (-1: direct).
+  int cover_bands(std::size_t tissue) const {
+    return !ranges.empty() && ranges[tissue].kept_count() > kCoverDirectBricks ? -1 : kCoverBandRows;
+  }
   // Every (pixel, tissue) pair of the tile of kTile x kTile pixels at
   // (x0, y0), into render()'s cleared buffers: walked from its start (cover
   // empty), written as a miss (+inf) or walked from the cover's depth.
@@ -306,7 +316,9 @@ bool LayerRenderer::Impl::clear_pixel(LayerFrame* frame, std::size_t pix, std::s
 // rectangles made in parallel, binned by band on one thread, then
 // rasterised in bands of image rows, one task each, every band clipping
 // its rectangles to its rows: a least depth is a min, so the bits do not
-// depend on the bands, the threads or their order.
+// depend on the bands, the threads or their order. With many kept bricks
+// (band_rows < 0, kCoverDirectBricks) each rectangle is rasterised as its
+// brick is listed instead, with no lists or bins (the same mins).
 std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int band_rows) const {
   if (ranges.empty()) return {};
   const RangeSkip& range = ranges[tissue];
@@ -400,6 +412,24 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     mark(x0, x1, y0, y1, z0, out);
     return true;
   };
+  auto fill = [&](const Rect& q) {
+    for (int y = q.y0; y <= q.y1; ++y) {
+      float* row = lead.data() + static_cast<std::size_t>(y) * w;
+      for (int x = q.x0; x <= q.x1; ++x) row[x] = std::min(row[x], q.z);
+    }
+  };
+  // Direct: each kept brick's rectangle as it is listed (the same mins).
+  if (band_rows < 0) {
+    bool everywhere = false;
+    range.for_each_kept([&](int i, int j, int k) {
+      if (everywhere) return;
+      Rect q;
+      if (!project({i, j, k}, &q)) everywhere = true;
+      else if (q.x0 <= q.x1) fill(q);
+    });
+    if (everywhere) std::fill(lead.begin(), lead.end(), -kNever);
+    return lead;
+  }
   // The kept bricks in brick order (one pass over the kept bits), then
   // their rectangles in parallel, each into its own slot.
   std::vector<std::array<int, 3>> kept;
@@ -431,12 +461,10 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     for (int band = r.begin(); band < r.end(); ++band) {
       const int y_lo = band * rows, y_hi = std::min(y_lo + rows, h) - 1;
       for (std::uint32_t i = first[band]; i < first[band + 1]; ++i) {
-        const Rect q = rects[in_band[i]];  // a copy: the stores below cannot alias it
-        const int y0 = std::max(q.y0, y_lo), y1 = std::min(q.y1, y_hi);
-        for (int y = y0; y <= y1; ++y) {
-          float* row = lead.data() + static_cast<std::size_t>(y) * w;
-          for (int x = q.x0; x <= q.x1; ++x) row[x] = std::min(row[x], q.z);
-        }
+        Rect q = rects[in_band[i]];  // a copy: the stores below cannot alias it
+        q.y0 = std::max(q.y0, y_lo);
+        q.y1 = std::min(q.y1, y_hi);
+        fill(q);
       }
     }
   });
@@ -601,7 +629,7 @@ std::vector<float> LayerRenderer::coverage(std::size_t tissue, int threads, int 
   if (tissue >= impl_->scene.tissues.size())
     throw std::invalid_argument("coverage: no tissue " + std::to_string(tissue));
   std::vector<float> lead;
-  in_arena(threads, [&] { lead = impl_->cast_coverage(tissue, band_rows > 0 ? band_rows : kCoverBandRows); });
+  in_arena(threads, [&] { lead = impl_->cast_coverage(tissue, band_rows != 0 ? band_rows : impl_->cover_bands(tissue)); });
   return lead;
 }
 
@@ -642,7 +670,7 @@ LayerFrame LayerRenderer::render(int threads, bool cull) const {
     // (+inf: never, a miss without a walk; empty: walk every ray).
     std::vector<std::vector<float>> cover(tissues);
     if (cull)
-      tbb::parallel_for(std::size_t{0}, tissues, [&](std::size_t t) { cover[t] = m.cast_coverage(t, kCoverBandRows); });
+      tbb::parallel_for(std::size_t{0}, tissues, [&](std::size_t t) { cover[t] = m.cast_coverage(t, m.cover_bands(t)); });
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, hits.size(), 1), [&](const tbb::blocked_range<std::size_t>& r) {
       for (std::size_t c = r.begin(); c < r.end(); ++c) {
         m.cast_tile(&frame, static_cast<int>(c % tiles_x) * kTile, static_cast<int>(c / tiles_x) * kTile, cover,

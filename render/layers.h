@@ -160,9 +160,10 @@ class LayerRenderer {
   // pixel (row-major), the least depth at which its ray may reach a kept
   // brick of the tissue; +inf: never (a miss without a walk), -inf: from
   // the ray's start. Empty when render() walks every ray (no range tree,
-  // or one the walk does not use). Rasterised in bands of band_rows rows
-  // (<= 0: render()'s), one task each, on `threads` (<= 0: every core):
-  // the same bits for any bands and threads. Throws std::invalid_argument
+  // or one the walk does not use). Rasterised in bands of band_rows rows,
+  // one task each, on `threads` (<= 0: every core), or (band_rows < 0)
+  // brick by brick on one thread; 0: render()'s choice (direct above 32768
+  // kept bricks). The same bits for any of these. Throws std::invalid_argument
   // for a tissue index out of range.
   std::vector<float> coverage(std::size_t tissue, int threads = 0, int band_rows = 0) const;
 

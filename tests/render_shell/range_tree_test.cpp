@@ -639,6 +639,8 @@ TEST(RangeTree, CoverageIsTheSameForAnyBandsAndThreads) {
       for (const int threads : {1, 2})
         for (const int rows : {1, 7, 16, 0, 1000})
           EXPECT_TRUE(same_bits(r.coverage(t, threads, rows), one)) << threads << " threads, " << rows << " rows";
+      // Brick by brick, with no bands (the frame's path for many kept bricks).
+      EXPECT_TRUE(same_bits(r.coverage(t, 1, -1), one));
     }
     EXPECT_THROW(r.coverage(v.tissues.size()), std::invalid_argument);
   }
