@@ -7,17 +7,13 @@
 # pixel's ray, traversal, refinement and gradient; FRAME_COUNT=cast counts
 # only LayerRenderer::Impl::cast*, the measure before branch cover13,
 # which depends on what the compiler inlines), one thread, 512x512, one
-# bone surface, epsilon 0.001 mm. Needs valgrind. Valgrind 3.19 cannot
-# decode the rdtscp that libhwy (pulled in by OpenImageIO) runs at load
-# time, so a one-function stand-in for it is preloaded.
+# bone surface, epsilon 0.001 mm. Needs valgrind (bench/inputs.sh,
+# callgrind_count).
 set -euo pipefail
 base=${1:?base isocast binary}
 new=${2:?new isocast binary}
 source "$(dirname "$0")/inputs.sh"
 bench_inputs "$new"
-printf 'HWY_0 { global: _ZN3hwy8platform15TimerResolutionEv; };\n' > "$tmp/hwy.map"
-printf 'unsigned long long f(void) __asm__("_ZN3hwy8platform15TimerResolutionEv");\nunsigned long long f(void) { return 1; }\n' > "$tmp/hwy.c"
-gcc -shared -fPIC -O2 -o "$tmp/libhwyshim.so" "$tmp/hwy.c" -Wl,--version-script="$tmp/hwy.map"
 O='"projection": "orthographic", "look_at": [0, 0, 0], "height_mm": 300'
 echo "{\"width\": 512, \"height\": 512, \"camera\": {$O, \"position\": [188, -325.5, 136.8], \"up\": [0, 0, 1]}, \"tissues\": [{\"iso\": 400}]}" > "$tmp/oblique.json"
 echo "{\"width\": 512, \"height\": 512, \"camera\": {$O, \"position\": [0, 0, -400], \"up\": [0, 1, 0]}, \"tissues\": [{\"iso\": 1500}]}" > "$tmp/below.json"
@@ -33,15 +29,10 @@ scenes=(
   "philips-ct-oblique|$real/dcm_qa_ct/In/Philips/S21610/S2010|--scene $tmp/philips.json"
   "sphere-512x512x113|$tmp/sphere/sphere.nii.gz|--iso 500"
 )
-# One exact name: a pattern that matches nested functions toggles the
-# collection off inside them.
+# One exact name (bench/inputs.sh, callgrind_count).
 toggle='isocast::LayerRenderer::render(int, bool) const'
 [ "${FRAME_COUNT:-}" = cast ] && toggle='isocast::LayerRenderer::Impl::cast*'
-count() {
-  LD_PRELOAD="$tmp/libhwyshim.so" valgrind --tool=callgrind --dump-instr=no --collect-atstart=no \
-    --toggle-collect="$toggle" --callgrind-out-file="$tmp/cg.out" \
-    "$@" 2>&1 | sed -n 's/.*Collected : \([0-9]*\).*/\1/p'
-}
+count() { callgrind_count "$toggle" "$@"; }
 printf '%-24s %14s %14s %7s\n' scene base_instr new_instr ratio
 for s in "${scenes[@]}"; do
   IFS='|' read -r name input args <<<"$s"

@@ -1,5 +1,7 @@
-# Sourced by the benchmark scripts (bench/iso_change.sh, bench/peers.sh):
-# the inputs of the issue 13 scenes, made in a scratch folder.
+# Sourced by the benchmark scripts (bench/iso_change.sh, bench/peers.sh,
+# bench/frame_instructions.sh, bench/projection_instructions.sh): the
+# inputs of the issue 13 scenes, made in a scratch folder, and
+# callgrind_count (below).
 #   bench_inputs ISOCAST
 # sets $real (real data: $ISOCAST_REAL_DATA, default ../shared/data/real,
 # read only) and $tmp (a scratch folder removed on exit), and writes
@@ -23,4 +25,24 @@ bench_inputs() {
 bench_big_ct() {
   [ -x "$1" ] || { echo "inputs.sh: $1 not built (cmake --build build --target resample_volume)" >&2; exit 2; }
   "$1" "$tmp/cthead.nhdr" "$tmp/ct1000.nii" 512 512 1000
+}
+
+# callgrind_count TOGGLE COMMAND...: the instructions COMMAND executes
+# inside the function TOGGLE (callgrind, repeatable on a loaded machine,
+# unlike wall-clock). Give one exact name: a pattern that also matches a
+# nested function toggles the collection off inside it. Valgrind 3.19
+# cannot decode the rdtscp that libhwy (pulled in by OpenImageIO) runs at
+# load time, so a one-function stand-in for it is preloaded (made once in
+# $tmp). Needs valgrind and bench_inputs first.
+callgrind_count() {
+  local toggle=$1
+  shift
+  if [ ! -f "$tmp/libhwyshim.so" ]; then
+    printf 'HWY_0 { global: _ZN3hwy8platform15TimerResolutionEv; };\n' > "$tmp/hwy.map"
+    printf 'unsigned long long f(void) __asm__("_ZN3hwy8platform15TimerResolutionEv");\nunsigned long long f(void) { return 1; }\n' > "$tmp/hwy.c"
+    gcc -shared -fPIC -O2 -o "$tmp/libhwyshim.so" "$tmp/hwy.c" -Wl,--version-script="$tmp/hwy.map"
+  fi
+  LD_PRELOAD="$tmp/libhwyshim.so" valgrind --tool=callgrind --dump-instr=no --collect-atstart=no \
+    --toggle-collect="$toggle" --callgrind-out-file="$tmp/cg.out" \
+    "$@" 2>&1 | sed -n 's/.*Collected : \([0-9]*\).*/\1/p'
 }

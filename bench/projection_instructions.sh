@@ -7,16 +7,12 @@
 # samples), one thread, not the range tree's build nor the image's
 # encoding. MIP, CVP (bone) and a Catmull-Rom MIP of the head phantom
 # (256x256, oblique), MIP and CVP of the Philips CT (512x512). Needs
-# valgrind; the one-function stand-in for libhwy's rdtscp as in
-# bench/frame_instructions.sh.
+# valgrind (bench/inputs.sh, callgrind_count).
 set -euo pipefail
 base=${1:?base isocast binary}
 new=${2:?new isocast binary}
 source "$(dirname "$0")/inputs.sh"
 bench_inputs "$new"
-printf 'HWY_0 { global: _ZN3hwy8platform15TimerResolutionEv; };\n' > "$tmp/hwy.map"
-printf 'unsigned long long f(void) __asm__("_ZN3hwy8platform15TimerResolutionEv");\nunsigned long long f(void) { return 1; }\n' > "$tmp/hwy.c"
-gcc -shared -fPIC -O2 -o "$tmp/libhwyshim.so" "$tmp/hwy.c" -Wl,--version-script="$tmp/hwy.map"
 C='"camera": {"projection": "orthographic", "look_at": [0, 0, 0], "position": [188, -325.5, 136.8], "up": [0, 0, 1], "height_mm": 300}'
 P='"camera": {"projection": "orthographic", "look_at": [0, 101, 769.5], "position": [188, -224.5, 906.3], "up": [0, 0, 1], "height_mm": 300}'
 echo "{\"mode\": \"mip\", \"width\": 256, \"height\": 256, $C}" > "$tmp/mip.json"
@@ -33,11 +29,7 @@ scenes=(
   "philips-ct-mip|$philips|$tmp/pmip.json"
   "philips-ct-cvp|$philips|$tmp/pcvp.json"
 )
-count() {
-  LD_PRELOAD="$tmp/libhwyshim.so" valgrind --tool=callgrind --dump-instr=no --collect-atstart=no \
-    --toggle-collect='tbb::detail::d1::start_for<*project_rays*>::execute*' --callgrind-out-file="$tmp/cg.out" \
-    "$@" 2>&1 | sed -n 's/.*Collected : \([0-9]*\).*/\1/p'
-}
+count() { callgrind_count 'tbb::detail::d1::start_for<*project_rays*>::execute*' "$@"; }
 printf '%-24s %14s %14s %7s\n' scene base_instr new_instr ratio
 for s in "${scenes[@]}"; do
   IFS='|' read -r name input spec <<<"$s"
