@@ -383,6 +383,13 @@ void initialise_dcmtk() {
   static std::once_flag once;
   std::call_once(once, [] {
     OFLog::configure(OFLogger::FATAL_LOG_LEVEL);
+    // The file meta group is the run of (0002,xxxx) elements, as the
+    // structure pre-scan reads it: by default DCMTK trusts (0002,0000)'s
+    // group length instead and reads elements of other groups inside it as
+    // meta elements, so the two parsers started the dataset (and a deflated
+    // stream) at different bytes and DCMTK allocated a value length the
+    // pre-scan never saw (fuzz_dicom: 1.2 GB from a 4 kB file).
+    dcmIgnoreFileMetaInformationGroupLength.set(OFTrue);
     if (!dcmDataDict.isDictionaryLoaded() && std::filesystem::exists(kDebianDictionary)) {
       DcmDataDictionary& dict = dcmDataDict.wrlock();
       dict.loadDictionary(kDebianDictionary);

@@ -37,6 +37,17 @@ namespace {
 // Real files nest sequences a handful of levels deep (enhanced MR: 4).
 constexpr int kMaxSequenceDepth = 64;
 constexpr std::uint32_t kUndefined = 0xFFFFFFFFu;
+// A deflated dataset may inflate to at most this many times its compressed
+// bytes (plus kInflateAllowedBytes): DCMTK cannot leave a value of a
+// deflated stream on disk, so it allocates every element as it reads it,
+// and deflate reaches 1032:1 on constant bytes (a "deflate bomb"). Real
+// deflated datasets (mostly structured reports) inflate 2-20:1.
+constexpr std::uint64_t kMaxInflateRatio = 128;
+constexpr std::uint64_t kInflateAllowedBytes = 1u << 20;
+
+struct StructureError {
+  std::string what;
+};
 
 // Bytes of a file, or of its inflated deflated dataset, read forwards.
 class ByteSource {
@@ -80,10 +91,13 @@ class FileSource : public ByteSource {
   std::uint64_t size_;
 };
 
-// A raw deflate stream (PS3.5 A.5) after `offset` bytes of a file.
+// A raw deflate stream (PS3.5 A.5) after `offset` bytes of a file of
+// `size` bytes; refuses to inflate past kMaxInflateRatio.
 class InflateSource : public ByteSource {
  public:
-  InflateSource(const std::filesystem::path& p, std::uint64_t offset) : in_(p, std::ios::binary) {
+  InflateSource(const std::filesystem::path& p, std::uint64_t offset, std::uint64_t size)
+      : in_(p, std::ios::binary), compressed_(size - std::min(offset, size)),
+        limit_(kMaxInflateRatio * compressed_ + kInflateAllowedBytes) {
     in_.seekg(static_cast<std::streamoff>(offset));
     ok_ = in_ && inflateInit2(&z_, -MAX_WBITS) == Z_OK;
   }
@@ -92,6 +106,10 @@ class InflateSource : public ByteSource {
   }
   bool read(std::uint8_t* out, std::size_t n) override {
     if (!ok_) return false;
+    if (n > limit_ - std::min(pos, limit_))
+      throw StructureError{"the deflated dataset inflates to more than " + std::to_string(limit_) + " bytes from " +
+                           std::to_string(compressed_) + " (more than " + std::to_string(kMaxInflateRatio) +
+                           ":1): refused as implausible"};
     z_.next_out = out;
     z_.avail_out = static_cast<uInt>(n);
     while (z_.avail_out > 0) {
@@ -132,6 +150,7 @@ class InflateSource : public ByteSource {
   std::ifstream in_;
   z_stream z_{};
   std::uint8_t buf_[16384];
+  std::uint64_t compressed_, limit_;
   bool ok_ = false;
   bool ended_ = false;  // Z_STREAM_END seen
 };
@@ -155,11 +174,6 @@ bool uses_long_length(const char* vr) {
                                            "LT", "PN", "SH", "SL", "SS", "ST", "TM", "UI", "UL", "US"};
   return std::none_of(std::begin(kShort), std::end(kShort), [&](const char* v) { return v[0] == vr[0] && v[1] == vr[1]; });
 }
-
-struct StructureError {
-  std::string what;
-};
-
 
 class StructureWalker {
  public:
@@ -383,7 +397,7 @@ std::string check_open_structure(const InputFile& input, PixelScan* scan) {
     const Syntax syntax = xfer ? syntax_of(*xfer, &deflated) : guess_syntax(file);
     if (scan) scan->syntax = syntax, scan->deflated = deflated;
     if (deflated) {
-      InflateSource inflated(path, file.pos);
+      InflateSource inflated(path, file.pos, input.size());
       StructureWalker(inflated, syntax).elements(std::nullopt, 0, true);
     } else {
       StructureWalker(file, syntax, scan ? &scan->where : nullptr).elements(std::nullopt, 0, true);

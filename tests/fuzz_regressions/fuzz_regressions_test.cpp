@@ -81,6 +81,11 @@ TEST(FuzzRegressions, AcceptedScenesRoundTrip) {
 // oom_deflated: (0002,0010) with the unknown VR "UA", which DCMTK reads with
 // a 4-byte length (775,040,561) and allocated when the header was read; the
 // structure pre-scan took the VR as 2-byte and missed it. Now refused first.
+// oom_meta_group_length: a deflated file whose (0002,0000) group length
+// covers a (0013,0000) element; DCMTK took it for meta information and began
+// inflating after it, the pre-scan before it, and DCMTK allocated a Value
+// Length of 1,212,370,720 the pre-scan never saw. DCMTK now ends the meta
+// group where the pre-scan does (tests/hostile_dicom bounds its heap).
 // zero_pixel_spacing: PixelSpacing "0.9\0<byte>9" reads as 0.9 and 0, so the
 // affine was singular and Volume::validate's std::invalid_argument escaped
 // load_dicom; now a problem of the series, named before decoding.

@@ -354,6 +354,50 @@ TEST_F(HostileDicom, JpegFragmentTruncated) {
   EXPECT_TRUE(has(e, "truncated")) << e;
 }
 
+// fuzz_dicom (CI, stop 22): a deflated file whose (0002,0000) group length
+// also covers an element of group 0013. DCMTK read that element as meta
+// information, the pre-scan as the first dataset element, so the two began
+// inflating at different bytes and DCMTK allocated a Value Length of 1.2 GB
+// the pre-scan never saw. Both now end the meta group at its last (0002,xxxx)
+// element; the input is refused without a large allocation.
+TEST_F(HostileDicom, MetaGroupLengthOverAnotherGroupsElement) {
+  const fs::path input = fs::path(ISOCAST_SOURCE_DIR) / "tests" / "fuzz_regressions" / "inputs" /
+                         "dicom_oom_meta_group_length_4e3609fe.dcm";
+  const std::string e = load_error(read_bytes(input));
+  EXPECT_TRUE(has(e, "cannot be read as DICOM")) << e;
+  // A sound deflated file whose meta group is followed by a group-0013
+  // element that its group length covers: the pre-scan refuses it, and
+  // DCMTK no longer reads that element as meta information.
+  encode_base(EXS_DeflatedLittleEndianExplicit);
+  ASSERT_EQ(load_dicom(file_, {}).value(15, 15, 0), 155.0f);  // the deflated file itself is sound
+  Bytes b = read_bytes(file_);
+  const std::size_t end_of_meta = 132 + 12 + (b[140] | b[141] << 8 | b[142] << 16 | std::size_t(b[143]) << 24);
+  Bytes extra;
+  put_tag(extra, 0x0013, 0x0000), extra.push_back('U'), extra.push_back('L'), put_u16(extra, 4), put_u32(extra, 0);
+  b.insert(b.begin() + static_cast<std::ptrdiff_t>(end_of_meta), extra.begin(), extra.end());
+  set_u32(b, 140, static_cast<std::uint32_t>(end_of_meta + extra.size() - 144));
+  EXPECT_TRUE(has(load_error(b), "cannot be read as DICOM"));
+  dicom::initialise_dcmtk();
+  DcmFileFormat ff;
+  if (ff.loadFile(file_.c_str()).good()) EXPECT_FALSE(ff.getMetaInfo()->tagExists(DcmTagKey(0x0013, 0x0000)));
+}
+
+// A deflated dataset is inflated by DCMTK into memory element by element; a
+// 40 MB value of zeros deflates to about 40 kB. Refused before DCMTK reads
+// it (more than 128:1, io/dicom_structure.cpp kMaxInflateRatio).
+TEST_F(HostileDicom, DeflateBombIsRefusedBeforeInflating) {
+  encode_base(EXS_DeflatedLittleEndianExplicit);
+  edit_file([](DcmDataset& d) {
+    std::vector<Uint8> zeros(40u << 20, 0);
+    ASSERT_TRUE(d.putAndInsertUint8Array(DcmTag(0x0009, 0x1010, EVR_OB), zeros.data(),
+                                         static_cast<unsigned long>(zeros.size())).good());
+  });
+  ASSERT_LT(fs::file_size(file_), 1u << 20);
+  const std::string e = load_error();
+  EXPECT_TRUE(has(e, "the deflated dataset inflates to more than")) << e;
+  EXPECT_TRUE(has(e, ":1): refused as implausible")) << e;
+}
+
 // The pre-scan refuses nothing DCMTK reads: every real DICOM file that
 // DCMTK loads passes check_structure.
 TEST(HostileDicomRealData, EveryReadableRealFilePassesTheStructureCheck) {
