@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "cli/command.h"
+#include "core/memory_policy.h"
 
 namespace isocast::cli {
 namespace {
@@ -33,6 +34,7 @@ int& exit_code() {
 
 int main(int argc, char** argv) {
   using namespace isocast::cli;
+  isocast::keep_freed_frame_memory();  // frames reuse freed buffers (render --repeat, serve)
   CLI::App app{"isocast: iso-surface volume rendering of CT and MR volumes"};
   app.require_subcommand(1);
   app.set_version_flag("--version", "isocast 0.1.0");

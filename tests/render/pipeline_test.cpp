@@ -9,6 +9,9 @@
 #include <memory>
 #include <stdexcept>
 
+#include <sys/resource.h>
+
+#include "core/memory_policy.h"
 #include "render/composite.h"
 #include "render/pipeline.h"
 #include "render/shell.h"
@@ -113,6 +116,36 @@ TEST(Pipeline, ImageIndependentOfThreads) {
   ASSERT_FALSE(one.pixels.empty());
   EXPECT_EQ(one.pixels, two.pixels);
   EXPECT_EQ(a.stats.counters.samples, b.stats.counters.samples);
+}
+
+// core/memory_policy.h: under the process's malloc policy (what `isocast`
+// sets in main), a frame after the first few reuses the freed buffers of
+// the one before instead of faulting in fresh pages (2.3 ms per MB on the
+// machine measured). Counted as minor page faults over five frames of
+// 512x512, two tissues, two layers (about 14 MB of layer buffers each).
+TEST(Pipeline, FramesReuseFreedBuffersUnderTheMemoryPolicy) {
+  if (!keep_freed_frame_memory()) GTEST_SKIP() << "malloc is not glibc's (a sanitizer's), or GLIBC_TUNABLES sets it";
+  const auto grid = blob_grid();
+  Pipeline pipeline(grid);
+  Scene s = scene_of(*grid, 60);
+  s.width = s.height = 512;
+  Image8 image;
+  LayerFrame frame;
+  for (int i = 0; i < 3; ++i) frame = pipeline.render(s, &image, 1);
+  std::size_t frame_bytes = 0;
+  for (const LayerBuffers& b : frame.tissues)
+    frame_bytes += (b.depth.size() + b.normal.size() + b.known_lo.size() + b.known_hi.size()) * sizeof(float) + b.count.size();
+  ASSERT_GT(frame_bytes, 10u << 20);
+  const auto faults = [] {
+    rusage u{};
+    getrusage(RUSAGE_SELF, &u);
+    return u.ru_minflt;
+  };
+  const long before = faults();
+  for (int i = 0; i < 5; ++i) frame = pipeline.render(s, &image, 1);
+  const double per_frame = (faults() - before) / 5.0;
+  const double frame_pages = static_cast<double>(frame_bytes) / 4096;
+  EXPECT_LT(per_frame, frame_pages / 10) << frame_pages << " pages of layer buffers per frame";
 }
 
 }  // namespace
