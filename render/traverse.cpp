@@ -35,6 +35,23 @@ struct CellPoly {
   }
 };
 
+// The cell's trilinear polynomial along a ray, a cubic in s = t - t0 from
+// the local point (x0, y0, z0) at t0 with direction b (Bosma 2000, eq. 2.3):
+// F(s) - iso = k0 + k1 s + k2 s^2 + k3 s^3.
+struct RayCubic {
+  double k0 = 0, k1 = 0, k2 = 0, k3 = 0;
+  RayCubic() = default;
+  RayCubic(const CellPoly& p, double x0, double y0, double z0, const double b[3]) {
+    const double bx = b[0], by = b[1], bz = b[2];
+    k3 = p.kxyz * bx * by * bz;
+    k2 = p.kxy * bx * by + p.kxz * bx * bz + p.kyz * by * bz + p.kxyz * (x0 * by * bz + y0 * bx * bz + z0 * bx * by);
+    k1 = p.kx * bx + p.ky * by + p.kz * bz + p.kxy * (x0 * by + y0 * bx) + p.kxz * (x0 * bz + z0 * bx) +
+         p.kyz * (y0 * bz + z0 * by) + p.kxyz * (x0 * y0 * bz + x0 * z0 * by + y0 * z0 * bx);
+    k0 = p.eval(x0, y0, z0);
+  }
+  double eval(double s) const { return ((k3 * s + k2) * s + k1) * s + k0; }  // Horner
+};
+
 // The signed-sample state machine of the sign rule (traverse.h).
 enum class Feed { None, Bracket, Zero };
 
@@ -322,11 +339,20 @@ double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], d
                              double ga, double tb, double gb) const {
   const Accuracy& acc = opt_.accuracy;
   int done = 0;
+  // Trilinear: the midpoints from the cell's cubic along the ray, set up
+  // once at the bracket's start (a Horner step per bisection instead of the
+  // local point and the trilinear polynomial; the same F to rounding).
+  [[maybe_unused]] const double t0 = ta;
+  [[maybe_unused]] RayCubic cubic;
+  if constexpr (std::is_same_v<Cell, CellPoly>)
+    cubic = RayCubic(p, r.a[0] + t0 * r.b[0] - c[0], r.a[1] + t0 * r.b[1] - c[1], r.a[2] + t0 * r.b[2] - c[2], r.b);
   // Bisection: a fixed count, or until the bracket is shorter than epsilon (eq. 7.5).
   while (done < kMaxRefine &&
          (acc.bisections >= 0 ? done < acc.bisections : (tb - ta) >= acc.epsilon_mm)) {
     const double tm = 0.5 * (ta + tb);
-    const double gm = sample(p, r, tm, c, -1);
+    double gm;
+    if constexpr (std::is_same_v<Cell, CellPoly>) gm = cubic.eval(tm - t0);
+    else gm = sample(p, r, tm, c, -1);
     ++done;
     if (gm == 0) {
       counters_->bisections += done;
@@ -349,16 +375,9 @@ template <class Sampler>
 int Walk<Sampler>::extrema(const CellPoly& p, const IndexRay& r, const int c[3], double t_in,
                            double t_out, double out[2]) const {
   // Cubic along the ray in s = t - t_in: x = x0 + bx s, ... (eq. 2.3).
-  const double x0 = local(r, 0, t_in, c), y0 = local(r, 1, t_in, c), z0 = local(r, 2, t_in, c);
-  const double bx = r.b[0], by = r.b[1], bz = r.b[2];
-  const double c3 = p.kxyz * bx * by * bz;
-  const double c2 = p.kxy * bx * by + p.kxz * bx * bz + p.kyz * by * bz +
-                    p.kxyz * (x0 * by * bz + y0 * bx * bz + z0 * bx * by);
-  const double c1 = p.kx * bx + p.ky * by + p.kz * bz + p.kxy * (x0 * by + y0 * bx) +
-                    p.kxz * (x0 * bz + z0 * bx) + p.kyz * (y0 * bz + z0 * by) +
-                    p.kxyz * (x0 * y0 * bz + x0 * z0 * by + y0 * z0 * bx);
-  // Derivative 3 c3 s^2 + 2 c2 s + c1 = 0 (a quadratic), solved stably.
-  const double qa = 3 * c3, qb = 2 * c2, qc = c1;
+  const RayCubic q(p, local(r, 0, t_in, c), local(r, 1, t_in, c), local(r, 2, t_in, c), r.b);
+  // Derivative 3 k3 s^2 + 2 k2 s + k1 = 0 (a quadratic), solved stably.
+  const double qa = 3 * q.k3, qb = 2 * q.k2, qc = q.k1;
   double roots[2];
   int nr = 0;
   const double scale = std::abs(qa) + std::abs(qb) + std::abs(qc);
