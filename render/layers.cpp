@@ -1,6 +1,7 @@
 #include "render/layers.h"
 
 #include <tbb/blocked_range.h>
+#include <tbb/enumerable_thread_specific.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -28,7 +29,8 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 // a 512-row frame, each clipping every kept brick's rectangle to its rows.
 constexpr int kCoverBandRows = 16;
 // Above this many kept bricks, the coverage rasterises each brick's
-// rectangle as it is listed, on one thread: the lists and bins of the
+// rectangle as it is listed, each thread over its ranges of bricks into an
+// image of its own (their min is the coverage): the lists and bins of the
 // banded path (about 40 bytes per brick) would be fresh memory every
 // frame, which on this kind of machine costs about 2 ms per MB touched,
 // more than the bands save (a 512x512x1000 CT keeps some 300k bricks).
@@ -412,22 +414,43 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     mark(x0, x1, y0, y1, z0, out);
     return true;
   };
-  auto fill = [&](const Rect& q) {
+  auto fill_into = [&](std::vector<float>& out, const Rect& q) {
     for (int y = q.y0; y <= q.y1; ++y) {
-      float* row = lead.data() + static_cast<std::size_t>(y) * w;
+      float* row = out.data() + static_cast<std::size_t>(y) * w;
       for (int x = q.x0; x <= q.x1; ++x) row[x] = std::min(row[x], q.z);
     }
   };
-  // Direct: each kept brick's rectangle as it is listed (the same mins).
+  auto fill = [&](const Rect& q) { fill_into(lead, q); };
+  // Direct: each kept brick's rectangle as it is listed (the same mins),
+  // the bricks split over the threads by ranges of the kept bits, each
+  // thread into its own image of least depths, then their min.
   if (band_rows < 0) {
-    bool everywhere = false;
-    range.for_each_kept([&](int i, int j, int k) {
-      if (everywhere) return;
-      Rect q;
-      if (!project({i, j, k}, &q)) everywhere = true;
-      else if (q.x0 <= q.x1) fill(q);
-    });
-    if (everywhere) std::fill(lead.begin(), lead.end(), -kNever);
+    std::atomic<bool> everywhere{false};
+    tbb::enumerable_thread_specific<std::vector<float>> mine([&] { return std::vector<float>(lead.size(), kNever); });
+    constexpr std::size_t kWordsPerTask = 64;  // 4096 bricks
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, range.kept_words(), kWordsPerTask),
+                      [&](const tbb::blocked_range<std::size_t>& r) {
+                        std::vector<float>& out = mine.local();
+                        range.for_each_kept(
+                            [&](int i, int j, int k) {
+                              if (everywhere.load(std::memory_order_relaxed)) return;
+                              Rect q;
+                              if (!project({i, j, k}, &q)) everywhere.store(true, std::memory_order_relaxed);
+                              else if (q.x0 <= q.x1) fill_into(out, q);
+                            },
+                            r.begin(), r.end());
+                      });
+    if (everywhere.load()) {
+      std::fill(lead.begin(), lead.end(), -kNever);
+      return lead;
+    }
+    bool first = true;
+    for (std::vector<float>& part : mine) {
+      if (first) lead.swap(part);
+      else
+        for (std::size_t p = 0; p < lead.size(); ++p) lead[p] = std::min(lead[p], part[p]);
+      first = false;
+    }
     return lead;
   }
   // The kept bricks in brick order (one pass over the kept bits), then

@@ -953,6 +953,40 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
   const int nx = std::min(B, g.nx - 1 - x0), ny = std::min(B, g.ny - 1 - y0), nz = std::min(B, g.nz - 1 - z0);
   std::uint64_t mask = 0;
 #if defined(__SSE2__)
+  if constexpr (std::is_same_v<T, std::int16_t>) {
+    if (x0 + B < g.nx && y0 + B < g.ny && z0 + B < g.nz) {
+      // int16, a brick inside the grid (no clamped samples): the pairs along
+      // i from two overlapping 4-sample loads of each row (pminsw, pmaxsw),
+      // reduced over j and k as int16, then widened to float once per row of
+      // cells. int16 -> float is exact and monotone, and int16 has no NaN,
+      // so every cell's bound is the float path's.
+      const std::vector<float>& keys = skip.keys();
+      __m128i lo16[S][S], hi16[S][S];  // [z][y], lanes 0-3: cells x0 .. x0 + 3
+      for (int z = 0; z < S; ++z)
+        for (int y = 0; y < S; ++y) {
+          const T* row = v + g.index(x0, y0 + y, z0 + z);
+          const __m128i p = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(row));
+          const __m128i q = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(row + 1));
+          lo16[z][y] = _mm_min_epi16(p, q);
+          hi16[z][y] = _mm_max_epi16(p, q);
+        }
+      auto widen = [](__m128i x) { return _mm_cvtepi32_ps(_mm_srai_epi32(_mm_unpacklo_epi16(x, x), 16)); };
+      for (int z = 0; z < B; ++z)
+        for (int y = 0; y < B; ++y) {
+          const __m128 l = widen(_mm_min_epi16(_mm_min_epi16(lo16[z][y], lo16[z][y + 1]),
+                                               _mm_min_epi16(lo16[z + 1][y], lo16[z + 1][y + 1])));
+          const __m128 h = widen(_mm_max_epi16(_mm_max_epi16(hi16[z][y], hi16[z][y + 1]),
+                                               _mm_max_epi16(hi16[z + 1][y], hi16[z + 1][y + 1])));
+          int in = 0;
+          for (float key : keys) {
+            const __m128 k = _mm_set1_ps(key);
+            in |= _mm_movemask_ps(_mm_and_ps(_mm_cmplt_ps(l, k), _mm_cmplt_ps(k, h)));
+          }
+          mask |= static_cast<std::uint64_t>(in) << (B * (y + B * z));
+        }
+      return mask;
+    }
+  }
   // Four cells along i per vector: minps / maxps are the corner test's step
   // (acc = x < acc ? x : acc, keeping acc for a NaN x), and a cell holds a
   // crossing when some key q has lo < q < hi, which is RangeSkip::crosses

@@ -163,7 +163,14 @@ class RangeSkip {
   // (64 bricks per word).
   template <class F>
   void for_each_kept(F&& f) const {
-    for (std::size_t w = 0; w < kept_bits_.size(); ++w)
+    for_each_kept(f, 0, kept_bits_.size());
+  }
+  // The same over the bricks of the kept bits' words [w0, w1): 64 * w0 to
+  // 64 * w1 - 1, in brick order (tasks over disjoint ranges of bricks).
+  std::size_t kept_words() const { return kept_bits_.size(); }
+  template <class F>
+  void for_each_kept(F&& f, std::size_t w0, std::size_t w1) const {
+    for (std::size_t w = w0; w < w1; ++w)
       for (std::uint64_t bits = kept_bits_[w]; bits != 0; bits &= bits - 1) {
         const std::size_t b = 64 * w + static_cast<std::size_t>(std::countr_zero(bits));
         f(static_cast<int>(b % bx_), static_cast<int>(b / bx_ % by_), static_cast<int>(b / (bx_ * by_)));

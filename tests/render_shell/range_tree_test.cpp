@@ -475,6 +475,48 @@ Scene scene_for(const Grid& g, float iso) {
 // One tree for a sweep of iso-values: each frame equals the frame of the
 // shell path (prebuilt shells, the service's path) for that iso-value, and
 // the same on one thread and two.
+// The cell masks of an int16 grid (the int16 path for bricks inside the
+// grid, the float path for those at its far faces) equal the corner test
+// (TrilinearSampler::bounds, then RangeSkip::crosses) of every cell, with
+// iso-values equal to sample values (ties: a corner on the iso-value).
+TEST(RangeTree, Int16CellMasksEqualTheCornerTest) {
+  const int nx = 23, ny = 14, nz = 18;  // far bricks cut on every axis
+  std::mt19937 rng(7);
+  std::uniform_int_distribution<int> u(-4, 4);
+  std::vector<std::int16_t> v(static_cast<std::size_t>(nx) * ny * nz);
+  for (auto& x : v) x = static_cast<std::int16_t>(u(rng));
+  const Grid grid = Grid::make_int16(nx, ny, nz, v);
+  const RangeTree tree = RangeTree::build(grid, *make_filter("trilinear"));
+  for (const std::vector<float>& isos : {std::vector<float>{0.f}, std::vector<float>{-2.f, 3.f}, std::vector<float>{0.5f}}) {
+    const RangeSkip masked(tree, isos, &grid);
+    int kept_cells = 0, interior_bricks = 0;
+    for (int k = 0; k < tree.nodes(0, 2); ++k)
+      for (int j = 0; j < tree.nodes(0, 1); ++j)
+        for (int i = 0; i < tree.nodes(0, 0); ++i) {
+          if (masked.skip_level(i, j, k) != RangeSkip::kKept) continue;
+          interior_bricks += 4 * i + 4 < nx && 4 * j + 4 < ny && 4 * k + 4 < nz;
+          const std::uint64_t mask = masked.cell_mask(masked.brick_index(i, j, k), i, j, k);
+          for (int bit = 0; bit < 64; ++bit) {
+            const int c[3] = {4 * i + bit % 4, 4 * j + bit / 4 % 4, 4 * k + bit / 16};
+            bool want = false;
+            if (c[0] < nx - 1 && c[1] < ny - 1 && c[2] < nz - 1) {
+              float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+              for (int corner = 0; corner < 8; ++corner) {
+                const float x = grid.at(c[0] + (corner & 1), c[1] + (corner >> 1 & 1), c[2] + (corner >> 2));
+                lo = std::min(lo, x);
+                hi = std::max(hi, x);
+              }
+              want = masked.crosses(lo, hi);
+            }
+            ASSERT_EQ((mask >> bit) & 1, want ? 1u : 0u) << "brick " << i << " " << j << " " << k << " bit " << bit;
+            kept_cells += want;
+          }
+        }
+    EXPECT_GT(interior_bricks, 20);
+    EXPECT_GT(kept_cells, 500);
+  }
+}
+
 TEST(RangeTree, IsoSweepReusesOneTree) {
   const Grid g = sparse_noise(32, 21);
   for (const char* name : {"trilinear", "catmull-rom"}) {
