@@ -3,7 +3,7 @@
 // faulted in again. A 512x512 frame's layer buffers are about 7 MB; fresh
 // pages cost about 2.3 ms per MB to fault in and clear on the 2-core
 // machine measured (docs/bench/README.md), so a frame that gets them fresh
-// costs 1.5 to 10 times one that reuses them. glibc's own adaptive
+// costs 2 to 10 times one that reuses them. glibc's own adaptive
 // threshold reuses them only on some frames (the medians there).
 #pragma once
 
