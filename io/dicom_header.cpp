@@ -73,6 +73,18 @@ constexpr const char* kDebianDictionary = "/usr/share/libdcmtk17/dicom.dic";
 constexpr std::uintmax_t kMaxCompressionRatio = 4096;
 constexpr std::uintmax_t kAlwaysAllowedBytes = 1u << 20;
 
+// The most a transfer syntax's codec can expand its bytes, where the format
+// bounds it: RLE (PS3.5 G.3.1) is PackBits, at most 128 bytes from 2
+// (64:1); lossless JPEG (ITU T.81 process 14) codes every sample with a
+// Huffman code of at least one bit (8 samples, 16 bytes of 16-bit samples,
+// per byte). DCT JPEG, JPEG-LS (run mode) and JPEG 2000 have no useful
+// bound: kMaxCompressionRatio.
+std::uintmax_t max_compression_ratio(const std::string& xfer) {
+  if (xfer == "1.2.840.10008.1.2.5") return 64;
+  if (xfer == "1.2.840.10008.1.2.4.57" || xfer == "1.2.840.10008.1.2.4.70") return 16;
+  return kMaxCompressionRatio;
+}
+
 std::string get_string(DcmItem* item, Tag t) {
   OFString s;
   if (item && item->findAndGetOFStringArray(key(t), s).good()) {
@@ -258,14 +270,16 @@ void check_pixel_length(DcmDataset* ds, FileInfo& f, std::uintmax_t file_size) {
   }
   const std::uintmax_t need = std::uintmax_t(f.rows) * f.columns * (f.bits_allocated / 8) *
                               static_cast<std::uintmax_t>(f.frames);
-  if (DcmXfer(ds->getOriginalXfer()).isEncapsulated()) {
+  const DcmXfer xfer(ds->getOriginalXfer());
+  if (xfer.isEncapsulated()) {
     // Compressed: the exact length is known only after decoding, so bound
     // the decoded size by the file's before any decoder allocates it.
-    if (need > kMaxCompressionRatio * file_size + kAlwaysAllowedBytes)
+    const std::uintmax_t ratio = max_compression_ratio(xfer.getXferID());
+    if (need > ratio * file_size + kAlwaysAllowedBytes)
       f.problem = "Rows x Columns x NumberOfFrames (" + std::to_string(f.rows) + " x " + std::to_string(f.columns) +
                   " x " + std::to_string(f.frames) + ") would decode to " + std::to_string(need) +
-                  " bytes from a file of " + std::to_string(file_size) + " (more than " +
-                  std::to_string(kMaxCompressionRatio) + ":1): refused as implausible";
+                  " bytes from a file of " + std::to_string(file_size) + " (more than " + std::to_string(ratio) +
+                  ":1, " + xfer.getXferName() + "): refused as implausible";
     return;
   }
   const std::uintmax_t have = el->getLengthField();

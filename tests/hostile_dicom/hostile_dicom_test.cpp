@@ -19,6 +19,7 @@
 #include <cstring>
 #include <fstream>
 #include <numeric>
+#include <random>
 
 #include "io/dicom.h"
 #include "io/dicom_file.h"
@@ -257,6 +258,28 @@ TEST_F(HostileDicom, Rows65535Columns65535Compressed) {
   EXPECT_TRUE(has(e, "refused as implausible")) << e;
 }
 
+// RLE is PackBits: a segment's bytes expand at most 64 times, so an RLE
+// file decodes to at most 64 times its size (the general bound for codecs
+// without one is 4096:1). A 17 kB RLE file claiming 4096 x 4096 16-bit
+// samples (32 MiB) is refused before DCMTK's decoder allocates them.
+TEST_F(HostileDicom, RleDecodesToAtMost64TimesTheFile) {
+  encode_base(EXS_RLELossless);
+  edit_file([](DcmDataset& d) {
+    std::vector<Uint8> noise(16384);
+    std::mt19937 rng(3);
+    for (auto& b : noise) b = static_cast<Uint8>(rng());
+    ASSERT_TRUE(d.putAndInsertUint8Array(DcmTag(0x0009, 0x1010, EVR_OB), noise.data(), 16384).good());
+  });
+  ASSERT_EQ(load_dicom(file_, {}).value(15, 15, 0), 155.0f);  // sound with its own Rows and Columns
+  edit_file([](DcmDataset& d) {
+    d.putAndInsertUint16(DCM_Rows, 4096);
+    d.putAndInsertUint16(DCM_Columns, 4096);
+  });
+  const std::string e = load_error();
+  EXPECT_TRUE(has(e, "(4096 x 4096 x 1) would decode to 33554432 bytes")) << e;
+  EXPECT_TRUE(has(e, "(more than 64:1, RLE Lossless): refused as implausible")) << e;
+}
+
 TEST_F(HostileDicom, NumberOfFrames2To31Minus1) {
   fs::copy_file(base_, file_);
   edit_file([](DcmDataset& d) { d.putAndInsertString(DCM_NumberOfFrames, "2147483647"); });
@@ -379,7 +402,9 @@ TEST_F(HostileDicom, MetaGroupLengthOverAnotherGroupsElement) {
   EXPECT_TRUE(has(load_error(b), "cannot be read as DICOM"));
   dicom::initialise_dcmtk();
   DcmFileFormat ff;
-  if (ff.loadFile(file_.c_str()).good()) EXPECT_FALSE(ff.getMetaInfo()->tagExists(DcmTagKey(0x0013, 0x0000)));
+  if (ff.loadFile(file_.c_str()).good()) {
+    EXPECT_FALSE(ff.getMetaInfo()->tagExists(DcmTagKey(0x0013, 0x0000)));
+  }
 }
 
 // A deflated dataset is inflated by DCMTK into memory element by element; a
