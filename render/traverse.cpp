@@ -939,6 +939,20 @@ namespace {
 // accumulator starts at +-inf, so no partial bound is NaN), and min/max
 // that ignore NaN give the same values in any order, so each cell's bound
 // is the corner test's. Cells past the grid's last stay 0.
+#if defined(__SSE2__)
+// The lanes of four cells' bounds [l, h] that hold a crossing: some key q
+// with l < q < h, which is RangeSkip::crosses (the first key above l is
+// below h iff some key lies in between).
+int crossing_lanes(__m128 l, __m128 h, const std::vector<float>& keys) {
+  int in = 0;
+  for (float key : keys) {
+    const __m128 k = _mm_set1_ps(key);
+    in |= _mm_movemask_ps(_mm_and_ps(_mm_cmplt_ps(l, k), _mm_cmplt_ps(k, h)));
+  }
+  return in;
+}
+#endif
+
 template <class T>
 std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, int bi, int bj, int bk) {
   constexpr int B = RangeTree::kBrick, S = B + 1;
@@ -977,20 +991,14 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
                                                _mm_min_epi16(lo16[z + 1][y], lo16[z + 1][y + 1])));
           const __m128 h = widen(_mm_max_epi16(_mm_max_epi16(hi16[z][y], hi16[z][y + 1]),
                                                _mm_max_epi16(hi16[z + 1][y], hi16[z + 1][y + 1])));
-          int in = 0;
-          for (float key : keys) {
-            const __m128 k = _mm_set1_ps(key);
-            in |= _mm_movemask_ps(_mm_and_ps(_mm_cmplt_ps(l, k), _mm_cmplt_ps(k, h)));
-          }
-          mask |= static_cast<std::uint64_t>(in) << (B * (y + B * z));
+          mask |= static_cast<std::uint64_t>(crossing_lanes(l, h, keys)) << (B * (y + B * z));
         }
       return mask;
     }
   }
   // Four cells along i per vector: minps / maxps are the corner test's step
-  // (acc = x < acc ? x : acc, keeping acc for a NaN x), and a cell holds a
-  // crossing when some key q has lo < q < hi, which is RangeSkip::crosses
-  // (the first key above lo is below hi iff some key lies in between).
+  // (acc = x < acc ? x : acc, keeping acc for a NaN x); crossing_lanes the
+  // key test.
   __m128 lx[S][S], hx[S][S];  // [z][y]: the pairs along i
   const __m128 pinf = _mm_set1_ps(inf), minf = _mm_set1_ps(-inf);
   for (int z = 0; z < S; ++z)
@@ -1008,12 +1016,7 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
     for (int y = 0; y < ny; ++y) {
       const __m128 l = _mm_min_ps(_mm_min_ps(lx[z][y], lx[z][y + 1]), _mm_min_ps(lx[z + 1][y], lx[z + 1][y + 1]));
       const __m128 h = _mm_max_ps(_mm_max_ps(hx[z][y], hx[z][y + 1]), _mm_max_ps(hx[z + 1][y], hx[z + 1][y + 1]));
-      int in = 0;
-      for (float key : keys) {
-        const __m128 k = _mm_set1_ps(key);
-        in |= _mm_movemask_ps(_mm_and_ps(_mm_cmplt_ps(l, k), _mm_cmplt_ps(k, h)));
-      }
-      mask |= static_cast<std::uint64_t>(in & lanes) << (B * (y + B * z));
+      mask |= static_cast<std::uint64_t>(crossing_lanes(l, h, keys) & lanes) << (B * (y + B * z));
     }
 #else
   float lx[S][S][B], hx[S][S][B];  // [z][y][cell x]: pairs along i

@@ -122,7 +122,7 @@ TEST(Pipeline, ImageIndependentOfThreads) {
 // sets in main), a frame after the first few reuses the freed buffers of
 // the one before instead of faulting in fresh pages (2.3 ms per MB on the
 // machine measured). Counted as minor page faults over five frames of
-// 512x512, two tissues, two layers (about 14 MB of layer buffers each).
+// 512x512, two tissues, two layers (about 21 MB of layer buffers each).
 TEST(Pipeline, FramesReuseFreedBuffersUnderTheMemoryPolicy) {
   if (!keep_freed_frame_memory()) GTEST_SKIP() << "malloc is not glibc's (a sanitizer's), or GLIBC_TUNABLES sets it";
   const auto grid = blob_grid();
