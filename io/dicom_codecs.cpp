@@ -248,6 +248,33 @@ void check_jpeg_ends(const FileInfo& f, const std::vector<Fragment>& frags, cons
   }
 }
 
+// DCMTK 3.6.7's JPEG decoder (dcmjpeg, DJCodecDecoder::scanJpegDataForBitDepth)
+// walks each fragment's markers to find the frame header's precision, and
+// never moves past a TEM marker (FF 01): a fragment with one before its SOF
+// made the load hang (fuzz_dicom). This takes the same walk (ISO 10918-1
+// B.1.1.4: segments of a 2-byte length after the marker; SOI, EOI, RSTn and
+// reserved markers without) and refuses the fragment when it would.
+void check_jpeg_markers(const FileInfo& f, const std::vector<Fragment>& frags) {
+  for (std::size_t n = 0; n < frags.size(); ++n) {
+    const Uint8* d = frags[n].data;
+    const std::size_t size = frags[n].size;
+    auto length_at = [&](std::size_t o) { return (std::size_t(d[o + 2]) << 8 | d[o + 3]) + 2; };
+    for (std::size_t o = 0; o + 4 < size;) {
+      if (d[o] != 0xFF) break;  // not a marker: DCMTK stops looking
+      const Uint8 m = d[o + 1];
+      const bool sof = (m >= 0xC0 && m <= 0xCF) && m != 0xC4 && m != 0xC8 && m != 0xCC;
+      if (sof) break;
+      if (m == 0x01)
+        throw IoError(f.path.string(), describe_tag(Tag::PixelData) + ": JPEG fragment " + std::to_string(n) +
+                                           " has a TEM marker (FF 01) at byte " + std::to_string(o) +
+                                           " before its frame header (corrupt; the JPEG decoder cannot pass it)");
+      if (m == 0xC4 || m == 0xC8 || m == 0xCC || m >= 0xDA) o += m == 0xFF ? 1 : length_at(o);
+      else if (m >= 0xD0 || (m > 0x02 && m <= 0xBF)) o += 2;  // RSTn, SOI, EOI; reserved
+      else break;  // an invalid marker: DCMTK stops looking
+    }
+  }
+}
+
 // --- Native (or DCMTK-decompressed) pixel data ---------------------------
 
 struct StoredBits {
@@ -342,7 +369,13 @@ void decode_stored(const FileInfo& f, std::span<const std::int64_t> frames,
   if (!can_decode(uid, &name))
     throw IoError(f.path.string(), "transfer syntax " + uid + " (" + name + ") cannot be decoded");
   if (uid == "1.2.840.10008.1.2.5") check_rle(f, fragments_of(f, ds, el));
-  else check_jpeg_ends(f, fragments_of(f, ds, el), name, is_j2k_syntax(uid));
+  else {
+    const std::vector<Fragment> frags = fragments_of(f, ds, el);
+    check_jpeg_ends(f, frags, name, is_j2k_syntax(uid));
+    if (uid == "1.2.840.10008.1.2.4.50" || uid == "1.2.840.10008.1.2.4.51" || uid == "1.2.840.10008.1.2.4.57" ||
+        uid == "1.2.840.10008.1.2.4.70")
+      check_jpeg_markers(f, frags);  // DCMTK's dcmjpeg decodes these
+  }
   if (is_j2k_syntax(uid)) return decode_j2k(f, ds, el, frames, sink);
   // JPEG, JPEG-LS and RLE: DCMTK's registered codecs decompress in place.
   const OFCondition d = ds->chooseRepresentation(EXS_LittleEndianExplicit, nullptr);

@@ -86,6 +86,9 @@ TEST(FuzzRegressions, AcceptedScenesRoundTrip) {
 // inflating after it, the pre-scan before it, and DCMTK allocated a Value
 // Length of 1,212,370,720 the pre-scan never saw. DCMTK now ends the meta
 // group where the pre-scan does (tests/hostile_dicom bounds its heap).
+// timeout_jpeg_tem: a lossless JPEG fragment with a TEM marker (FF 01)
+// before its frame header; DCMTK's decoder looped on it forever. Refused
+// first (io/dicom_codecs.cpp check_jpeg_markers).
 // zero_pixel_spacing: PixelSpacing "0.9\0<byte>9" reads as 0.9 and 0, so the
 // affine was singular and Volume::validate's std::invalid_argument escaped
 // load_dicom; now a problem of the series, named before decoding.

@@ -377,6 +377,25 @@ TEST_F(HostileDicom, JpegFragmentTruncated) {
   EXPECT_TRUE(has(e, "truncated")) << e;
 }
 
+// DCMTK 3.6.7's JPEG decoder never moves past a TEM marker (FF 01) while it
+// looks for the frame header's precision: a fragment with one after SOI
+// hung the load (fuzz_dicom). Refused before DCMTK decodes.
+TEST_F(HostileDicom, JpegTemMarkerBeforeTheFrameHeaderIsRefused) {
+  const DJ_RPLossless lossless(1, 0);
+  encode_base(EXS_JPEGProcess14SV1, &lossless);
+  edit_fragment(1, [](Bytes& frag) {
+    ASSERT_EQ(frag[0], 0xFF);
+    ASSERT_EQ(frag[1], 0xD8);  // SOI
+    const std::uint8_t tem[2] = {0xFF, 0x01};
+    frag.insert(frag.begin() + 2, tem, tem + 2);
+  });
+  const std::string e = load_error();
+  EXPECT_TRUE(has(e, "JPEG fragment 0 has a TEM marker (FF 01) at byte 2 before its frame header")) << e;
+  const fs::path input = fs::path(ISOCAST_SOURCE_DIR) / "tests" / "fuzz_regressions" / "inputs" /
+                         "dicom_timeout_jpeg_tem_70e721a4.dcm";
+  EXPECT_TRUE(has(load_error(read_bytes(input)), "has a TEM marker (FF 01)"));
+}
+
 // fuzz_dicom (CI, stop 22): a deflated file whose (0002,0000) group length
 // also covers an element of group 0013. DCMTK read that element as meta
 // information, the pre-scan as the first dataset element, so the two began
