@@ -95,7 +95,7 @@ class TrilinearSampler {
     off_[2] = grid.nz > 1 ? static_cast<std::int64_t>(grid.nx) * grid.ny : 0;
   }
   // The cell's eight corners: 000, 100, 010, 110, 001, 101, 011, 111 (i fastest).
-  void corners(const int c[3], float cv[8]) const {
+  [[gnu::always_inline]] void corners(const int c[3], float cv[8]) const {
     const T* v = v_ + grid_.index(c[0], c[1], c[2]);
     cv[0] = static_cast<float>(v[0]);
     cv[1] = static_cast<float>(v[off_[0]]);
@@ -456,20 +456,60 @@ template <class Sampler>
 bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_end, unsigned level, int c[3],
                                double* t_in, std::size_t* brick) {
   static_assert(RangeTree::kBrick == 4);
+  // The node n at `level` holding the ray, and per axis the t where the ray
+  // leaves it (+inf: never), as dda::leave_box computes them.
+  int n[3];
+  double t_exit[3];
+  auto node_at = [&](const int cell[3]) {
+    for (int ax = 0; ax < 3; ++ax) n[ax] = static_cast<int>(static_cast<unsigned>(cell[ax]) >> (level + 2));
+  };
+  auto exit_t = [&](int ax) {
+    if (step[ax] == 0) return kInf;
+    const int lo = n[ax] << (level + 2);
+    return ((step[ax] > 0 ? std::min(lo + (RangeTree::kBrick << level), cells_[ax]) : lo) - r.a[ax]) * r.inv[ax];
+  };
+  node_at(c);
+  for (int ax = 0; ax < 3; ++ax) t_exit[ax] = exit_t(ax);
   for (;;) {
-    // The node's cells [lo, lo + size) (cut at the grid's last): cells
-    // are >= 0, so shifts, not divisions.
-    const unsigned shift = level + 2;
-    const int size = RangeTree::kBrick << level;
-    int lo[3], hi[3];
-    for (int ax = 0; ax < 3; ++ax) {
-      lo[ax] = static_cast<int>((static_cast<unsigned>(c[ax]) >> shift) << shift);
-      hi[ax] = std::min(lo[ax] + size, cells_[ax]);
+    // Leave the empty node by its nearest face (ties to the lower axis).
+    int axis = -1;
+    double t = kInf;
+    for (int ax = 0; ax < 3; ++ax)
+      if (t_exit[ax] < t) {
+        t = t_exit[ax];
+        axis = ax;
+      }
+    if (axis < 0 || t >= t_end) return false;
+    const int lo = n[axis] << (level + 2);
+    const int next = step[axis] > 0 ? std::min(lo + (RangeTree::kBrick << level), cells_[axis]) : lo - 1;
+    if (next < 0 || next >= cells_[axis]) return false;
+    *t_in = std::max(*t_in, t);
+    n[axis] += step[axis];
+    // The node past the face: empty at this level, its climb (the same as
+    // any brick's inside it) says how far up the empty space reaches, with
+    // no cell computed; occupied, the cell where the ray enters it.
+    const std::uint8_t climb = range_->climb(level, n[0], n[1], n[2]);
+    if (climb == RangeSkip::kKept) {
+      for (int ax = 0; ax < 3; ++ax) {
+        if (ax == axis) {
+          c[ax] = next;
+          continue;
+        }
+        const int row = n[ax] << (level + 2);
+        c[ax] = dda::cell_at(r, ax, t, false, row, std::min(row + (RangeTree::kBrick << level), cells_[ax]) - 1);
+      }
+      *brick = brick_of(c);
+      level = range_->skip_level_at(*brick);
+      if (level == RangeSkip::kKept) return true;
+      node_at(c);
+      for (int ax = 0; ax < 3; ++ax) t_exit[ax] = exit_t(ax);
+    } else if (climb != level) {
+      for (int ax = 0; ax < 3; ++ax) n[ax] >>= climb - level;
+      level = climb;
+      for (int ax = 0; ax < 3; ++ax) t_exit[ax] = exit_t(ax);
+    } else {
+      t_exit[axis] = exit_t(axis);
     }
-    if (!dda::leave_box(r, step, lo, hi, cells_, t_end, c, t_in)) return false;
-    *brick = brick_of(c);
-    level = range_->skip_level_at(*brick);
-    if (level == RangeSkip::kKept) return true;
   }
 }
 
@@ -899,6 +939,8 @@ RangeSkip::RangeSkip(const RangeTree& tree, const std::vector<float>& isos, cons
           here[row + i] = e;
         }
       }
+    // Level l's occupancy is no longer read: its bytes become the climb.
+    std::memcpy(occ(l), here.data(), here.size());
     std::swap(skip_above, here);
   }
   // Bricks: each row from its level-1 row (0 under an occupied node), for

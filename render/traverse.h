@@ -129,12 +129,18 @@ class RangeSkip {
   const double* lo() const { return lo_; }
   const double* hi() const { return hi_; }
   // Whether node (i, j, k) of a level holds a kept brick: level 0 from the
-  // kept bits, the levels above from one flat array of bytes.
+  // kept bits, the levels above from their climb (one flat array of bytes).
   bool occupied(int level, int i, int j, int k) const {
     if (level == 0) return kept(brick_index(i, j, k));
-    const LevelIndex& l = index_[static_cast<std::size_t>(level)];
+    return climb(static_cast<unsigned>(level), i, j, k) == kKept;
+  }
+  // Node (i, j, k) of a level: kKept when it holds a kept brick, else the
+  // highest level whose node around it is empty (level 0: skip_level).
+  std::uint8_t climb(unsigned level, int i, int j, int k) const {
+    if (level == 0) return skip_level(i, j, k);
+    const LevelIndex& l = index_[level];
     return flat_[l.offset + static_cast<std::size_t>(i) +
-                 l.nx * (static_cast<std::size_t>(j) + l.ny * static_cast<std::size_t>(k))] != 0;
+                 l.nx * (static_cast<std::size_t>(j) + l.ny * static_cast<std::size_t>(k))];
   }
   bool kept(std::size_t brick) const { return (kept_bits_[brick >> 6] >> (brick & 63)) & 1; }
   // Kept bricks.
@@ -210,7 +216,7 @@ class RangeSkip {
     std::size_t offset = 0, nx = 0, ny = 0;
   };
   std::vector<LevelIndex> index_;   // per level (level 0's unused)
-  std::vector<std::uint8_t> flat_;  // per node of levels 1 and up, level by level: occupied
+  std::vector<std::uint8_t> flat_;  // per node of levels 1 and up, level by level: climb()
   void build_masks(const Grid& grid);
   std::uint64_t make_mask(int bi, int bj, int bk) const;
   // The slot of a kept brick: kept bricks before its block of 64, plus
