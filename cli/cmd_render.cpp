@@ -17,6 +17,7 @@
 #include <vector>
 
 #include "cli/command.h"
+#include "core/simd.h"
 #include "cli/inputs.h"
 #include "cli/keep.h"
 #include "io/error.h"
@@ -154,6 +155,7 @@ void run_render(const RenderOptions& opt) {
                          {"composite_ms", *std::min_element(composite_times.begin(), composite_times.end())},
                          {"encode_ms", ms(t3, t4)},
                          {"repeat", opt.repeat},
+                         {"simd", simd::name(simd::active())},
                          {"width", frame.width},
                          {"height", frame.height},
                          {"layers", frame.layers},

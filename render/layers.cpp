@@ -14,6 +14,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "render/coverage_raster.h"
 #include "render/field.h"
 #include "render/filter.h"
 #include "render/gradient.h"
@@ -333,64 +334,37 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
   constexpr float kNever = std::numeric_limits<float>::infinity();
   std::vector<float> lead(static_cast<std::size_t>(w) * h, kNever);
   if (range.empty()) return lead;
-  constexpr double kMarginPx = 0.5, kWidenCells = 1.0;
-  // The pixels whose centre (px + 0.5, py + 0.5) lies in [x0, x1] x [y0, y1]
-  // start no later than depth z (rounded down to a float, less a margin for
-  // the rounding of z itself): a rectangle of pixels, kept for the bands.
-  struct Rect {
-    int x0, x1, y0, y1;
-    float z;
-  };
-  auto mark = [&](double x0, double x1, double y0, double y1, double z, Rect* out) {
-    const double lo_x = std::ceil(std::max(x0 - kMarginPx - 0.5, -1.0));
-    const double hi_x = std::floor(std::min(x1 + kMarginPx - 0.5, static_cast<double>(w)));
-    const double lo_y = std::ceil(std::max(y0 - kMarginPx - 0.5, -1.0));
-    const double hi_y = std::floor(std::min(y1 + kMarginPx - 0.5, static_cast<double>(h)));
-    const int px0 = std::max(static_cast<int>(lo_x), 0), px1 = std::min(static_cast<int>(hi_x), w - 1);
-    const int py0 = std::max(static_cast<int>(lo_y), 0), py1 = std::min(static_cast<int>(hi_y), h - 1);
-    if (px0 > px1 || py0 > py1) return;
-    z -= 1e-6 * (1 + std::abs(z));
-    float zf = static_cast<float>(z);
-    if (zf > z) zf = std::nextafter(zf, -kNever);
-    *out = {px0, px1, py0, py1, zf};
-  };
+  constexpr double kWidenCells = 1.0;
+  using cover::Rect;
+  const cover::Kernels kernel = cover::kernels();
   const bool ortho = camera.spec().projection == Projection::Orthographic;
   // Orthographic: image x, y and depth z = A p + c for index-space p.
-  double ax_[3], ay_[3], az_[3], cx = 0, cy = 0, cz = 0;
+  cover::Ortho view{{0, 0, 0}, {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}}, w, h};
   if (ortho) {
-    cz = camera.image_point(grid.to_world.transform_point({0, 0, 0}), &cx, &cy);
+    view.origin[2] = camera.image_point(grid.to_world.transform_point({0, 0, 0}), &view.origin[0], &view.origin[1]);
     for (int a = 0; a < 3; ++a) {
       Vec3 e{0, 0, 0};
       (a == 0 ? e.x : a == 1 ? e.y : e.z) = 1;
       double x, y;
-      az_[a] = camera.image_point(grid.to_world.transform_point(e), &x, &y) - cz;
-      ax_[a] = x - cx;
-      ay_[a] = y - cy;
+      view.axis[a][2] = camera.image_point(grid.to_world.transform_point(e), &x, &y) - view.origin[2];
+      view.axis[a][0] = x - view.origin[0];
+      view.axis[a][1] = y - view.origin[1];
     }
   }
   constexpr int K = RangeTree::kBrick;
+  const cover::Bricks bricks{K, {tree.cells(0), tree.cells(1), tree.cells(2)}, kWidenCells};
   // A kept brick's rectangle (none: x0 > x1); false when its box reaches
   // the camera's plane (then every pixel is walked from its start).
   auto project = [&](const std::array<int, 3>& m, Rect* out) {
-    *out = {1, 0, 1, 0, kNever};
+    if (ortho) {
+      kernel.ortho_rects(view, bricks, &m, 1, out);
+      return true;
+    }
+    *out = Rect{};
     double lo[3], hi[3];
     for (int a = 0; a < 3; ++a) {
       lo[a] = m[a] * K - kWidenCells;
       hi[a] = std::min((m[a] + 1) * K, tree.cells(a)) + kWidenCells;
-    }
-    if (ortho) {
-      double x = cx, y = cy, z = cz, ex = 0, ey = 0, ez = 0;
-      for (int a = 0; a < 3; ++a) {
-        const double mid = 0.5 * (lo[a] + hi[a]), half = 0.5 * (hi[a] - lo[a]);
-        x += ax_[a] * mid;
-        y += ay_[a] * mid;
-        z += az_[a] * mid;
-        ex += std::abs(ax_[a]) * half;
-        ey += std::abs(ay_[a]) * half;
-        ez += std::abs(az_[a]) * half;
-      }
-      mark(x - ex, x + ex, y - ey, y + ey, z - ez, out);
-      return true;
     }
     double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf, z0 = kInf;
     int behind = 0;
@@ -411,15 +385,10 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     if (behind == 8) return true;  // wholly behind the camera: t < 0 there
     if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1)))
       return false;
-    mark(x0, x1, y0, y1, z0, out);
+    cover::mark(x0, x1, y0, y1, z0, w, h, out);
     return true;
   };
-  auto fill_into = [&](std::vector<float>& out, const Rect& q) {
-    for (int y = q.y0; y <= q.y1; ++y) {
-      float* row = out.data() + static_cast<std::size_t>(y) * w;
-      for (int x = q.x0; x <= q.x1; ++x) row[x] = std::min(row[x], q.z);
-    }
-  };
+  auto fill_into = [&](std::vector<float>& out, const Rect& q) { kernel.fill(out.data(), w, q); };
   auto fill = [&](const Rect& q) { fill_into(lead, q); };
   // Direct: each kept brick's rectangle as it is listed (the same mins),
   // the bricks split over the threads by ranges of the kept bits, each
@@ -431,6 +400,19 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, range.kept_words(), kWordsPerTask),
                       [&](const tbb::blocked_range<std::size_t>& r) {
                         std::vector<float>& out = mine.local();
+                        if (ortho) {
+                          // A word's bricks at a time through the kernels.
+                          std::array<int, 3> m[64];
+                          Rect q[64];
+                          for (std::size_t word = r.begin(); word < r.end(); ++word) {
+                            std::size_t n = 0;
+                            range.for_each_kept([&](int i, int j, int k) { m[n++] = {i, j, k}; }, word, word + 1);
+                            kernel.ortho_rects(view, bricks, m, n, q);
+                            for (std::size_t b = 0; b < n; ++b)
+                              if (q[b].x0 <= q[b].x1) fill_into(out, q[b]);
+                          }
+                          return;
+                        }
                         range.for_each_kept(
                             [&](int i, int j, int k) {
                               if (everywhere.load(std::memory_order_relaxed)) return;
@@ -460,6 +442,10 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
   std::vector<Rect> rects(kept.size());
   std::atomic<bool> everywhere{false};  // a box reaches the camera's plane: walk every pixel
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, kept.size(), 512), [&](const tbb::blocked_range<std::size_t>& r) {
+    if (ortho) {
+      kernel.ortho_rects(view, bricks, kept.data() + r.begin(), r.size(), rects.data() + r.begin());
+      return;
+    }
     for (std::size_t b = r.begin(); b < r.end(); ++b)
       if (!project(kept[b], &rects[b])) everywhere.store(true, std::memory_order_relaxed);
   });

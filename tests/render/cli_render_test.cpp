@@ -68,6 +68,12 @@ TEST(CliRender, WritesPngDepthAndStats) {
   EXPECT_LE(st.at("render_ms").get<double>(), st.at("render_ms_median").get<double>());
   EXPECT_GT(st.at("samples").get<std::int64_t>(), 0);
   EXPECT_GT(st.at("bisections").get<std::int64_t>(), 0);
+  // The kernels' SIMD level, capped by ISOCAST_SIMD (the same image).
+  const std::string simd = st.at("simd").get<std::string>();
+  EXPECT_TRUE(simd == "sse2" || simd == "avx2") << simd;
+  ASSERT_EQ(testing::run("ISOCAST_SIMD=sse2 " + cmd, &out), 0) << out;
+  EXPECT_NE(out.find("\"simd\":\"sse2\""), std::string::npos) << out;
+  EXPECT_EQ(read_png(dir / "a.png").pixels, png.pixels);
   // --iso replaces the tissue's iso-value: nothing above the maximum.
   ASSERT_EQ(testing::run(cmd + " --iso 100000", &out), 0) << out;
   for (float d : read_depth_exr(dir / "a.exr", &w, &h)) EXPECT_TRUE(std::isinf(d));

@@ -13,6 +13,8 @@
 #include <random>
 #include <stdexcept>
 
+#include "core/simd.h"
+#include "render/coverage_raster.h"
 #include "render/field.h"
 #include "render/filter.h"
 #include "render/layers.h"
@@ -686,6 +688,123 @@ TEST(RangeTree, CoverageIsTheSameForAnyBandsAndThreads) {
     }
     EXPECT_THROW(r.coverage(v.tissues.size()), std::invalid_argument);
   }
+}
+
+// The coverage's kernels at every SIMD level the CPU runs give the bits
+// of the baseline (SSE2) ones, and both the plain definitions: the min of
+// a depth into each pixel of a rectangle (spans of 1 to 19 pixels, at the
+// image's right edge, where the AVX2 step has no room for a full vector),
+// and an orthographic box's rectangle (boxes inside, across the edges and
+// far outside the image, and at depths that round to and across zero)
+// against its centre +- extents rounded with std::ceil and std::floor.
+TEST(RangeTree, CoverKernelsAtEverySimdLevelGiveTheDefinitions) {
+  if (simd::detected() < simd::Level::Avx2) GTEST_SKIP() << "this CPU runs only the baseline kernels";
+  const cover::Kernels base = cover::kernels(simd::Level::Sse2), avx2 = cover::kernels(simd::Level::Avx2);
+  std::mt19937 rng(11);
+  for (const int width : {1, 7, 8, 9, 37, 64}) {
+    const int height = 5;
+    std::uniform_int_distribution<int> x_at(0, width - 1), y_at(0, height - 1);
+    std::uniform_real_distribution<float> depth(-50, 50);
+    std::vector<float> image(static_cast<std::size_t>(width) * height);
+    for (float& d : image) d = depth(rng);
+    std::vector<float> want = image, a = image, b = image;
+    for (int n = 0; n < 300; ++n) {
+      cover::Rect q;
+      q.x0 = x_at(rng);
+      q.x1 = std::min(width - 1, q.x0 + std::uniform_int_distribution<int>(0, 18)(rng));
+      if (n % 5 == 0) q.x1 = width - 1;
+      q.y0 = y_at(rng);
+      q.y1 = std::min(height - 1, q.y0 + 2);
+      q.z = n % 7 == 0 ? -0.f : depth(rng);
+      for (int y = q.y0; y <= q.y1; ++y)
+        for (int x = q.x0; x <= q.x1; ++x) want[y * width + x] = std::min(want[y * width + x], q.z);
+      base.fill(a.data(), width, q);
+      avx2.fill(b.data(), width, q);
+    }
+    EXPECT_TRUE(same_bits(a, want)) << width;
+    EXPECT_TRUE(same_bits(b, want)) << width;
+  }
+  // Rectangles: a sheared view of a 40 x 30 image; bricks of 4 cells
+  // widened by one, some cut at the grid's last cell.
+  cover::Ortho view{{3.25, -1.5, 0.0625}, {{1.9, 0.35, -0.6}, {-0.45, 1.7, 0.3}, {0.25, -0.8, 1.1}}, 40, 30};
+  const cover::Bricks bricks{4, {29, 33, 27}, 1.0};
+  std::vector<std::array<int, 3>> m;
+  for (int k = -3; k < 10; ++k)
+    for (int j = -2; j < 10; ++j)
+      for (int i = -4; i < 10; i += 2) m.push_back({i, j, k});
+  m.push_back({1 << 20, 0, 0});
+  m.push_back({0, -(1 << 20), 0});
+  for (const double far : {0.0, -1e12, 1e12}) {
+    view.origin[0] = 3.25 + far;
+    std::vector<cover::Rect> a(m.size()), b(m.size());
+    base.ortho_rects(view, bricks, m.data(), m.size(), a.data());
+    avx2.ortho_rects(view, bricks, m.data(), m.size(), b.data());
+    int inside = 0;
+    for (std::size_t i = 0; i < m.size(); ++i) {
+      EXPECT_EQ(std::memcmp(&a[i], &b[i], sizeof(cover::Rect)), 0) << i;
+      // The definition: centre +- extents, pixel centres within half a pixel.
+      double c[3], e[3] = {0, 0, 0};
+      for (int d = 0; d < 3; ++d) c[d] = view.origin[d];
+      for (int ax = 0; ax < 3; ++ax) {
+        const double lo = m[i][ax] * 4 - 1.0, hi = std::min((m[i][ax] + 1) * 4, bricks.cells[ax]) + 1.0;
+        for (int d = 0; d < 3; ++d) {
+          c[d] += view.axis[ax][d] * (0.5 * (lo + hi));
+          e[d] += std::abs(view.axis[ax][d]) * (0.5 * (hi - lo));
+        }
+      }
+      const double px0 = std::max(std::ceil(c[0] - e[0] - 1.0), 0.0), px1 = std::min(std::floor(c[0] + e[0]), 39.0);
+      const double py0 = std::max(std::ceil(c[1] - e[1] - 1.0), 0.0), py1 = std::min(std::floor(c[1] + e[1]), 29.0);
+      if (px0 > px1 || py0 > py1) {
+        EXPECT_GT(a[i].x0, a[i].x1) << i;
+        continue;
+      }
+      ++inside;
+      EXPECT_EQ(a[i].x0, px0) << i;
+      EXPECT_EQ(a[i].x1, px1) << i;
+      EXPECT_EQ(a[i].y0, py0) << i;
+      EXPECT_EQ(a[i].y1, py1) << i;
+      // The depth: the nearest corner's, less 1e-6 (1 + |z|), the float at
+      // or below it.
+      const double z = (c[2] - e[2]) - 1e-6 * (1 + std::abs(c[2] - e[2]));
+      float zf = static_cast<float>(z);
+      if (zf > z) zf = std::nextafter(zf, -std::numeric_limits<float>::infinity());
+      EXPECT_EQ(std::memcmp(&a[i].z, &zf, sizeof(float)), 0) << i << ": " << a[i].z << " vs " << zf;
+    }
+    if (far == 0) EXPECT_GT(inside, 100);
+    else EXPECT_EQ(inside, 0);
+  }
+}
+
+// The frame, its coverage (bands and brick by brick) and its buffers are
+// the same bits with the AVX2 kernels as with the baseline ones, in
+// orthographic and perspective views, at image widths that are and are not
+// multiples of the vectors' lanes.
+TEST(RangeTree, FramesAreTheSameAtEverySimdLevel) {
+  if (simd::detected() < simd::Level::Avx2) GTEST_SKIP() << "this CPU runs only the baseline kernels";
+  const Grid g = scattered(30, 5);
+  const auto tree = std::make_shared<const RangeTree>(RangeTree::build(g, *make_filter("trilinear")));
+  for (const int width : {37, 64, 131})
+    for (const Projection projection : {Projection::Orthographic, Projection::Perspective}) {
+      Scene v = two_tissues(g, width, 45);
+      v.camera.projection = projection;
+      v.camera.position = v.camera.look_at + Vec3{-31, -52, 23};
+      v.camera.fov_deg = 40;
+      const LayerRenderer r(g, v, tree);
+      LayerFrame fast = r.render(2);
+      std::vector<std::vector<float>> covers;
+      for (std::size_t t = 0; t < v.tissues.size(); ++t)
+        for (const int rows : {16, -1}) covers.push_back(r.coverage(t, 2, rows));
+      const simd::ScopedCap cap(simd::Level::Sse2);
+      const LayerFrame slow = r.render(2);
+      std::size_t at = 0;
+      for (std::size_t t = 0; t < v.tissues.size(); ++t) {
+        for (const int rows : {16, -1}) EXPECT_TRUE(same_bits(r.coverage(t, 2, rows), covers[at++])) << width << " " << rows;
+        EXPECT_TRUE(same_bits(fast.tissues[t].depth, slow.tissues[t].depth)) << width;
+        EXPECT_TRUE(same_bits(fast.tissues[t].normal, slow.tissues[t].normal)) << width;
+        EXPECT_EQ(fast.tissues[t].count, slow.tissues[t].count) << width;
+      }
+      EXPECT_GT(std::count_if(covers[0].begin(), covers[0].end(), [](float z) { return std::isfinite(z); }), 50);
+    }
 }
 
 // The skip made top down from the tree's root (level 0 read only below
