@@ -128,41 +128,80 @@ void fill_sse2(float* image, int width, const Rect& q) {
 // lanes of one vector (no FMA: the target enables AVX2 only, and ISO C++
 // mode contracts nothing, so each lane rounds as the scalar code does);
 // SSE4.1's roundpd for the ceil and floor.
+// The pixel span of [c - e, c + e] per lane, as pixel_span: std::clamp(v,
+// a, b) is min(max(v, a), b) with v kept on ties and NaN, and maxpd /
+// minpd return their second operand then.
+__attribute__((target("avx2"), always_inline)) inline void span_avx2(__m256d c, __m256d e, int size, __m128i* p0,
+                                                                     __m128i* p1) {
+  const __m256d margin = _mm256_set1_pd(kMarginPx), half = _mm256_set1_pd(0.5), top = _mm256_set1_pd(size);
+  __m256d l = _mm256_sub_pd(_mm256_sub_pd(_mm256_sub_pd(c, e), margin), half);
+  l = _mm256_min_pd(_mm256_add_pd(top, _mm256_set1_pd(1.0)), _mm256_max_pd(_mm256_set1_pd(-1.0), l));
+  __m256d h = _mm256_sub_pd(_mm256_add_pd(_mm256_add_pd(c, e), margin), half);
+  h = _mm256_min_pd(top, _mm256_max_pd(_mm256_set1_pd(-2.0), h));
+  *p0 = _mm_max_epi32(_mm256_cvttpd_epi32(_mm256_round_pd(l, _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC)),
+                      _mm_setzero_si128());
+  *p1 = _mm_min_epi32(_mm256_cvttpd_epi32(_mm256_round_pd(h, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC)),
+                      _mm_set1_epi32(size - 1));
+}
+
+// Four bricks a step, one per lane: the same sums in the same order as
+// ortho_rects_sse2 (no FMA: the target enables AVX2 only, and ISO C++
+// mode contracts nothing, so each lane rounds as the scalar code does);
+// SSE4.1's roundpd for the ceil and floor.
 __attribute__((target("avx2"))) void ortho_rects_avx2(const Ortho& view, const Bricks& bricks,
                                                       const std::array<int, 3>* m, std::size_t n, Rect* out) {
-  const __m256d sign = _mm256_set1_pd(-0.0);
-  __m256d axis[3], axis_abs[3];
-  for (int a = 0; a < 3; ++a) {
-    axis[a] = _mm256_setr_pd(view.axis[a][0], view.axis[a][1], view.axis[a][2], 0);
-    axis_abs[a] = _mm256_andnot_pd(sign, axis[a]);
-  }
-  const __m256d origin = _mm256_setr_pd(view.origin[0], view.origin[1], view.origin[2], 0);
-  // x and y: std::clamp(v, a, b) is min(max(v, a), b) with v kept on ties
-  // and NaN; maxpd / minpd return their second operand then.
-  const __m128d half_px = _mm_set1_pd(0.5), margin = _mm_set1_pd(kMarginPx);
-  const __m128d size = _mm_setr_pd(view.width, view.height);
-  const __m128d lo_min = _mm_set1_pd(-1.0), lo_max = _mm_add_pd(size, _mm_set1_pd(1.0)), hi_min = _mm_set1_pd(-2.0);
-  for (std::size_t i = 0; i < n; ++i) {
-    double lo[3], hi[3];
-    brick_box(bricks, m[i], lo, hi);
-    __m256d p = origin, e = _mm256_setzero_pd();
+  const __m256d sign = _mm256_set1_pd(-0.0), half_d = _mm256_set1_pd(0.5), widen = _mm256_set1_pd(bricks.widen);
+  const __m128i edge = _mm_set1_epi32(bricks.edge);
+  for (std::size_t i0 = 0; i0 < n; i0 += 4) {
+    const std::size_t lanes = std::min<std::size_t>(4, n - i0);
+    const std::array<int, 3>* q = m + i0;
+    const std::size_t l1 = lanes > 1 ? 1 : 0, l2 = lanes > 2 ? 2 : 0, l3 = lanes > 3 ? 3 : 0;
+    __m256d mid[3], half[3];
     for (int a = 0; a < 3; ++a) {
-      p = _mm256_add_pd(p, _mm256_mul_pd(axis[a], _mm256_set1_pd(0.5 * (lo[a] + hi[a]))));
-      e = _mm256_add_pd(e, _mm256_mul_pd(axis_abs[a], _mm256_set1_pd(0.5 * (hi[a] - lo[a]))));
+      const __m128i mi = _mm_setr_epi32(q[0][a], q[l1][a], q[l2][a], q[l3][a]);
+      const __m256d lo = _mm256_sub_pd(_mm256_cvtepi32_pd(_mm_mullo_epi32(mi, edge)), widen);
+      const __m128i top = _mm_min_epi32(_mm_mullo_epi32(_mm_add_epi32(mi, _mm_set1_epi32(1)), edge),
+                                        _mm_set1_epi32(bricks.cells[a]));
+      const __m256d hi = _mm256_add_pd(_mm256_cvtepi32_pd(top), widen);
+      mid[a] = _mm256_mul_pd(half_d, _mm256_add_pd(lo, hi));
+      half[a] = _mm256_mul_pd(half_d, _mm256_sub_pd(hi, lo));
     }
-    const __m256d near = _mm256_sub_pd(p, e), far = _mm256_add_pd(p, e);
-    __m128d l = _mm_sub_pd(_mm_sub_pd(_mm256_castpd256_pd128(near), margin), half_px);
-    l = _mm_min_pd(lo_max, _mm_max_pd(lo_min, l));
-    __m128d h = _mm_sub_pd(_mm_add_pd(_mm256_castpd256_pd128(far), margin), half_px);
-    h = _mm_min_pd(size, _mm_max_pd(hi_min, h));
-    const __m128i li = _mm_cvttpd_epi32(_mm_round_pd(l, _MM_FROUND_TO_POS_INF | _MM_FROUND_NO_EXC));
-    const __m128i hi_ = _mm_cvttpd_epi32(_mm_round_pd(h, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC));
-    const int px0 = std::max(_mm_cvtsi128_si32(li), 0), py0 = std::max(_mm_extract_epi32(li, 1), 0);
-    const int px1 = std::min(_mm_cvtsi128_si32(hi_), view.width - 1);
-    const int py1 = std::min(_mm_extract_epi32(hi_, 1), view.height - 1);
-    out[i] = Rect{};
-    if (px0 > px1 || py0 > py1) continue;
-    out[i] = {px0, px1, py0, py1, depth_below(_mm_cvtsd_f64(_mm256_extractf128_pd(near, 1)))};
+    __m256d p[3], e[3];
+    for (int c = 0; c < 3; ++c) {
+      p[c] = _mm256_set1_pd(view.origin[c]);
+      e[c] = _mm256_setzero_pd();
+      for (int a = 0; a < 3; ++a) {
+        const __m256d d = _mm256_set1_pd(view.axis[a][c]);
+        p[c] = _mm256_add_pd(p[c], _mm256_mul_pd(d, mid[a]));
+        e[c] = _mm256_add_pd(e[c], _mm256_mul_pd(_mm256_andnot_pd(sign, d), half[a]));
+      }
+    }
+    __m128i px0, px1, py0, py1;
+    span_avx2(p[0], e[0], view.width, &px0, &px1);
+    span_avx2(p[1], e[1], view.height, &py0, &py1);
+    // depth_below: z - 1e-6 (1 + |z|), to float, one float lower where
+    // that rounded up (float_below on the bits).
+    __m256d z = _mm256_sub_pd(p[2], e[2]);
+    z = _mm256_sub_pd(z, _mm256_mul_pd(_mm256_set1_pd(1e-6), _mm256_add_pd(_mm256_set1_pd(1.0), _mm256_andnot_pd(sign, z))));
+    const __m128 zf = _mm256_cvtpd_ps(z);
+    const __m256i up4 = _mm256_castpd_si256(_mm256_cmp_pd(_mm256_cvtps_pd(zf), z, _CMP_GT_OQ));
+    const __m128i up = _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(up4, _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6)));
+    const __m128i bits = _mm_castps_si128(zf);
+    const __m128i zero = _mm_cmpeq_epi32(bits, _mm_setzero_si128());
+    // bits + 1 for a negative float (or -0), bits - 1 for a positive one
+    // (step -1 and +1), 0x80000001 for +0.
+    const __m128i step = _mm_or_si128(_mm_srai_epi32(bits, 31), _mm_set1_epi32(1));
+    const __m128i moved = _mm_blendv_epi8(_mm_sub_epi32(bits, step), _mm_set1_epi32(static_cast<int>(0x80000001u)), zero);
+    const __m128i below = _mm_blendv_epi8(bits, moved, up);
+    alignas(16) std::int32_t x0[4], x1[4], y0[4], y1[4];
+    alignas(16) float zs[4];
+    _mm_store_si128(reinterpret_cast<__m128i*>(x0), px0);
+    _mm_store_si128(reinterpret_cast<__m128i*>(x1), px1);
+    _mm_store_si128(reinterpret_cast<__m128i*>(y0), py0);
+    _mm_store_si128(reinterpret_cast<__m128i*>(y1), py1);
+    _mm_store_ps(zs, _mm_castsi128_ps(below));
+    for (std::size_t l = 0; l < lanes; ++l)
+      out[i0 + l] = x0[l] > x1[l] || y0[l] > y1[l] ? Rect{} : Rect{x0[l], x1[l], y0[l], y1[l], zs[l]};
   }
 }
 
