@@ -10,6 +10,11 @@
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#endif
+
+#include "core/simd.h"
 
 #include "render/dda.h"
 #include "render/field.h"
@@ -995,8 +1000,55 @@ int crossing_lanes(__m128 l, __m128 h, const std::vector<float>& keys) {
 }
 #endif
 
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+// The int16 path below with AVX2: a z layer's 4 x 4 cells in the 16 lanes
+// of one vector (lanes 4 y + x, as the mask's bits), the pairs along i
+// made per row with SSE2 as below, then reduced over j and k and widened
+// to two vectors of 8 floats. The same integer min / max and the same
+// exact widening, so the same bits.
+__attribute__((target("avx2"))) std::uint64_t brick_mask_int16_avx2(const Grid& g, const std::int16_t* v,
+                                                                   const std::vector<float>& keys, int x0, int y0,
+                                                                   int z0) {
+  constexpr int B = RangeTree::kBrick, S = B + 1;
+  // Per z: rows 0-3 (a) and rows 1-4 (b) of the pairs along i.
+  __m256i lo_a[S], lo_b[S], hi_a[S], hi_b[S];
+  for (int z = 0; z < S; ++z) {
+    __m128i lo[S], hi[S];
+    for (int y = 0; y < S; ++y) {
+      const std::int16_t* row = v + g.index(x0, y0 + y, z0 + z);
+      const __m128i p = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(row));
+      const __m128i q = _mm_loadl_epi64(reinterpret_cast<const __m128i*>(row + 1));
+      lo[y] = _mm_min_epi16(p, q);
+      hi[y] = _mm_max_epi16(p, q);
+    }
+    lo_a[z] = _mm256_set_m128i(_mm_unpacklo_epi64(lo[2], lo[3]), _mm_unpacklo_epi64(lo[0], lo[1]));
+    lo_b[z] = _mm256_set_m128i(_mm_unpacklo_epi64(lo[3], lo[4]), _mm_unpacklo_epi64(lo[1], lo[2]));
+    hi_a[z] = _mm256_set_m128i(_mm_unpacklo_epi64(hi[2], hi[3]), _mm_unpacklo_epi64(hi[0], hi[1]));
+    hi_b[z] = _mm256_set_m128i(_mm_unpacklo_epi64(hi[3], hi[4]), _mm_unpacklo_epi64(hi[1], hi[2]));
+  }
+  std::uint64_t mask = 0;
+  for (int z = 0; z < B; ++z) {
+    const __m256i l = _mm256_min_epi16(_mm256_min_epi16(lo_a[z], lo_b[z]), _mm256_min_epi16(lo_a[z + 1], lo_b[z + 1]));
+    const __m256i h = _mm256_max_epi16(_mm256_max_epi16(hi_a[z], hi_b[z]), _mm256_max_epi16(hi_a[z + 1], hi_b[z + 1]));
+    const __m256 l0 = _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm256_castsi256_si128(l)));
+    const __m256 l1 = _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm256_extracti128_si256(l, 1)));
+    const __m256 h0 = _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm256_castsi256_si128(h)));
+    const __m256 h1 = _mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(_mm256_extracti128_si256(h, 1)));
+    int in = 0;
+    for (float key : keys) {
+      const __m256 k = _mm256_set1_ps(key);
+      in |= _mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(l0, k, _CMP_LT_OQ), _mm256_cmp_ps(k, h0, _CMP_LT_OQ)));
+      in |= _mm256_movemask_ps(_mm256_and_ps(_mm256_cmp_ps(l1, k, _CMP_LT_OQ), _mm256_cmp_ps(k, h1, _CMP_LT_OQ))) << 8;
+    }
+    mask |= static_cast<std::uint64_t>(in) << (B * B * z);
+  }
+  return mask;
+}
+#endif
+
 template <class T>
-std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, int bi, int bj, int bk) {
+std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, int bi, int bj, int bk,
+                              [[maybe_unused]] bool avx2) {
   constexpr int B = RangeTree::kBrick, S = B + 1;
   constexpr float inf = std::numeric_limits<float>::infinity();
   const int x0 = bi * B, y0 = bj * B, z0 = bk * B;
@@ -1011,6 +1063,9 @@ std::uint64_t brick_cell_mask(const Grid& g, const T* v, const RangeSkip& skip, 
 #if defined(__SSE2__)
   if constexpr (std::is_same_v<T, std::int16_t>) {
     if (x0 + B < g.nx && y0 + B < g.ny && z0 + B < g.nz) {
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+      if (avx2) return brick_mask_int16_avx2(g, v, skip.keys(), x0, y0, z0);
+#endif
       // int16, a brick inside the grid (no clamped samples): the pairs along
       // i from two overlapping 4-sample loads of each row (pminsw, pmaxsw),
       // reduced over j and k as int16, then widened to float once per row of
@@ -1101,10 +1156,11 @@ void RangeSkip::build_masks(const Grid& grid) {
   masks_ = std::make_unique<std::atomic<std::uint64_t>[]>(kept_);
   for (std::size_t i = 0; i < kept_; ++i) masks_[i].store(kUnmade, std::memory_order_relaxed);
   mask_grid_ = &grid;
+  avx2_masks_ = simd::active() == simd::Level::Avx2;
 }
 
 std::uint64_t RangeSkip::make_mask(int bi, int bj, int bk) const {
-  return mask_grid_->visit([&](const auto* v) { return brick_cell_mask(*mask_grid_, v, *this, bi, bj, bk); });
+  return mask_grid_->visit([&](const auto* v) { return brick_cell_mask(*mask_grid_, v, *this, bi, bj, bk, avx2_masks_); });
 }
 
 // The walk for one ray: clip to the box, then fixed-step or the DDA with

@@ -231,6 +231,7 @@ class RangeSkip {
   }
   static constexpr std::uint64_t kUnmade = ~std::uint64_t{0};
   const Grid* mask_grid_ = nullptr;
+  bool avx2_masks_ = false;  // simd::active() when the masks' slots were made
   std::vector<std::uint64_t> kept_bits_;   // per brick: kept (64 bricks per word)
   std::vector<std::uint32_t> block_rank_;  // per 64 bricks: kept bricks before
   std::size_t kept_ = 0;

@@ -480,7 +480,8 @@ Scene scene_for(const Grid& g, float iso) {
 // The cell masks of an int16 grid (the int16 path for bricks inside the
 // grid, the float path for those at its far faces) equal the corner test
 // (TrilinearSampler::bounds, then RangeSkip::crosses) of every cell, with
-// iso-values equal to sample values (ties: a corner on the iso-value).
+// iso-values equal to sample values (ties: a corner on the iso-value), at
+// every SIMD level the CPU runs (the int16 path's SSE2 and AVX2 kernels).
 TEST(RangeTree, Int16CellMasksEqualTheCornerTest) {
   const int nx = 23, ny = 14, nz = 18;  // far bricks cut on every axis
   std::mt19937 rng(7);
@@ -489,7 +490,11 @@ TEST(RangeTree, Int16CellMasksEqualTheCornerTest) {
   for (auto& x : v) x = static_cast<std::int16_t>(u(rng));
   const Grid grid = Grid::make_int16(nx, ny, nz, v);
   const RangeTree tree = RangeTree::build(grid, *make_filter("trilinear"));
+  std::vector<simd::Level> levels{simd::Level::Sse2};
+  if (simd::detected() >= simd::Level::Avx2) levels.push_back(simd::Level::Avx2);
+  for (const simd::Level level : levels)
   for (const std::vector<float>& isos : {std::vector<float>{0.f}, std::vector<float>{-2.f, 3.f}, std::vector<float>{0.5f}}) {
+    const simd::ScopedCap cap(level);
     const RangeSkip masked(tree, isos, &grid);
     int kept_cells = 0, interior_bricks = 0;
     for (int k = 0; k < tree.nodes(0, 2); ++k)
