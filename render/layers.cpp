@@ -36,6 +36,11 @@ constexpr int kCoverBandRows = 16;
 // frame, which on this kind of machine costs about 2 ms per MB touched,
 // more than the bands save (a 512x512x1000 CT keeps some 300k bricks).
 constexpr std::size_t kCoverDirectBricks = 32768;
+// Below it too, while the threads' images together stay this small: the
+// banded path's list and bins are made on one thread, about 0.25 ms of a
+// 12 ms frame at 2 threads (the head phantom), and the direct path was
+// 2 to 5 % faster there, the same on the sphere (docs/bench/README.md).
+constexpr std::size_t kCoverDirectImageBytes = std::size_t{32} << 20;
 // render()'s tiles: kTile x kTile pixels, one task each.
 constexpr int kTile = 16;
 
@@ -191,7 +196,10 @@ struct LayerRenderer::Impl {
   std::vector<float> cast_coverage(std::size_t tissue, int band_rows) const;
   // The frame's choice of band_rows for cast_coverage (-1: direct).
   int cover_bands(std::size_t tissue) const {
-    return !ranges.empty() && ranges[tissue].kept_count() > kCoverDirectBricks ? -1 : kCoverBandRows;
+    if (ranges.empty()) return kCoverBandRows;
+    const std::size_t images = static_cast<std::size_t>(std::max(tbb::this_task_arena::max_concurrency(), 1)) *
+                               static_cast<std::size_t>(camera.width()) * camera.height() * sizeof(float);
+    return ranges[tissue].kept_count() > kCoverDirectBricks || images <= kCoverDirectImageBytes ? -1 : kCoverBandRows;
   }
   // Every (pixel, tissue) pair of the tile of kTile x kTile pixels at
   // (x0, y0), into render()'s cleared buffers: walked from its start (cover

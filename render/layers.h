@@ -162,9 +162,10 @@ class LayerRenderer {
   // the ray's start. Empty when render() walks every ray (no range tree,
   // or one the walk does not use). Rasterised in bands of band_rows rows,
   // one task each, on `threads` (<= 0: every core), or (band_rows < 0)
-  // brick by brick on one thread; 0: render()'s choice (direct above 32768
-  // kept bricks). The same bits for any of these. Throws std::invalid_argument
-  // for a tissue index out of range.
+  // brick by brick, each thread into an image of its own; 0: render()'s
+  // choice (direct above 32768 kept bricks, or while the threads' images
+  // together take at most 32 MB). The same bits for any of these. Throws
+  // std::invalid_argument for a tissue index out of range.
   std::vector<float> coverage(std::size_t tissue, int threads = 0, int band_rows = 0) const;
 
   // Casts again the pairs missing_layers(*frame, scene) names, clipped to
