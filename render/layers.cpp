@@ -340,8 +340,9 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     if (tree.cells(ax) != n[ax] - 1) return {};  // Walk does not use the tree then
   const int w = camera.width(), h = camera.height();
   constexpr float kNever = std::numeric_limits<float>::infinity();
-  std::vector<float> lead(static_cast<std::size_t>(w) * h, kNever);
-  if (range.empty()) return lead;
+  const std::size_t pixels = static_cast<std::size_t>(w) * h;
+  if (range.empty()) return std::vector<float>(pixels, kNever);
+  std::vector<float> lead;  // made where each path needs it
   constexpr double kWidenCells = 1.0;
   using cover::Rect;
   const cover::Kernels kernel = cover::kernels();
@@ -403,7 +404,7 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
   // thread into its own image of least depths, then their min.
   if (band_rows < 0) {
     std::atomic<bool> everywhere{false};
-    tbb::enumerable_thread_specific<std::vector<float>> mine([&] { return std::vector<float>(lead.size(), kNever); });
+    tbb::enumerable_thread_specific<std::vector<float>> mine([&] { return std::vector<float>(pixels, kNever); });
     constexpr std::size_t kWordsPerTask = 64;  // 4096 bricks
     tbb::parallel_for(tbb::blocked_range<std::size_t>(0, range.kept_words(), kWordsPerTask),
                       [&](const tbb::blocked_range<std::size_t>& r) {
@@ -430,17 +431,20 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
                             },
                             r.begin(), r.end());
                       });
-    if (everywhere.load()) {
-      std::fill(lead.begin(), lead.end(), -kNever);
-      return lead;
-    }
-    bool first = true;
-    for (std::vector<float>& part : mine) {
-      if (first) lead.swap(part);
-      else
-        for (std::size_t p = 0; p < lead.size(); ++p) lead[p] = std::min(lead[p], part[p]);
-      first = false;
-    }
+    if (everywhere.load()) return std::vector<float>(pixels, -kNever);
+    std::vector<std::vector<float>*> parts;
+    for (std::vector<float>& part : mine) parts.push_back(&part);
+    if (parts.empty()) return std::vector<float>(pixels, kNever);
+    // The first thread's image, then the others' mins, in the same order
+    // for every pixel; over the threads by blocks of pixels.
+    lead.swap(*parts[0]);
+    if (parts.size() > 1)
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels, 16384), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = 1; i < parts.size(); ++i) {
+          const float* part = parts[i]->data();
+          for (std::size_t p = r.begin(); p < r.end(); ++p) lead[p] = std::min(lead[p], part[p]);
+        }
+      });
     return lead;
   }
   // The kept bricks in brick order (one pass over the kept bits), then
@@ -457,10 +461,8 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     for (std::size_t b = r.begin(); b < r.end(); ++b)
       if (!project(kept[b], &rects[b])) everywhere.store(true, std::memory_order_relaxed);
   });
-  if (everywhere.load()) {
-    std::fill(lead.begin(), lead.end(), -kNever);
-    return lead;
-  }
+  if (everywhere.load()) return std::vector<float>(pixels, -kNever);
+  lead.assign(pixels, kNever);
   // The rectangles of each band (a counting sort by the bands they span,
   // brick order kept within a band), so a band reads only its own.
   const int rows = std::max(band_rows, 1), bands = (h + rows - 1) / rows;
