@@ -356,10 +356,20 @@ void PixelCompositor::sort() {
 void PixelCompositor::composite(int x, int y, std::uint8_t* out) {
   count_ = 0;
   const std::size_t pix = static_cast<std::size_t>(y) * frame_.width + x;
+  const bool planes = !scene_.cut_planes.empty();
+  if (!planes) {
+    // No plane: the pixel's layers alone, and no ray for a pixel without
+    // any (the background: most pixels of most frames).
+    add_layers(pix, 0, kInf);
+    if (count_ == 0) {
+      Blend().write(out);
+      return;
+    }
+  }
   const Ray ray = tables_.rays.ray(x, y);
   double t0 = 0, t1 = kInf;
   int plane = -1;
-  if (scene_.cut_planes.empty() || kept_interval(ray, scene_.cut_planes, &t0, &t1, &plane)) {
+  if (planes && kept_interval(ray, scene_.cut_planes, &t0, &t1, &plane)) {
     add_layers(pix, t0, t1);
     double value;
     if (plane >= 0 && scene_.cut_planes[plane].face != CutFace::None && sample_face(ray, t0, &value))
@@ -390,6 +400,10 @@ const Fragment* PixelCompositor::layers(int x, int y, std::size_t* count) {
 void PixelCompositor::composite_ordered(int x, int y, const Fragment* ordered, std::size_t count,
                                         NormalShade* shade, PixelClip* clip, bool fill, std::uint8_t* out) {
   count_ = 0;
+  if (count == 0 && scene_.cut_planes.empty()) {  // the background: no ray needed
+    Blend().write(out);
+    return;
+  }
   const std::size_t pix = static_cast<std::size_t>(y) * frame_.width + x;
   const Ray ray = tables_.rays.ray(x, y);
   double t0 = -kInf, t1 = kInf;
