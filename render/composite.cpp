@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <mutex>
 #include <stdexcept>
@@ -586,11 +587,25 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
 
   const bool prep_used = prep != nullptr;
   if (!prep) {
-    // Directly: rows in parallel, one fragment list per task.
+    // Directly: rows in parallel, one fragment list per task. Without cut
+    // planes a pixel that no visible tissue has a layer at is the
+    // background, copied (composite() would blend nothing into it).
+    std::vector<const std::uint8_t*> counts;
+    if (scene.cut_planes.empty())
+      for (std::size_t t = 0; t < frame.tissues.size(); ++t)
+        if (tables.opacity[t] > 0) counts.push_back(frame.tissues[t].count.data());
+    std::uint8_t background[4];
+    Blend().write(background);
     tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& rows) {
       PixelCompositor px(frame, scene, tables, field_);
       for (int y = rows.begin(); y < rows.end(); ++y)
-        for (int x = 0; x < frame.width; ++x) px.composite(x, y, pixels + 4 * (y * width + x));
+        for (int x = 0; x < frame.width; ++x) {
+          const std::size_t pix = y * width + x;
+          bool empty = scene.cut_planes.empty();
+          for (std::size_t t = 0; t < counts.size() && empty; ++t) empty = counts[t][pix] == 0;
+          if (empty) std::memcpy(pixels + 4 * pix, background, 4);
+          else px.composite(x, y, pixels + 4 * pix);
+        }
     });
   } else {
     // The shading stage is kept for a light composited twice in a row
