@@ -43,6 +43,10 @@ class Camera {
   const Vec3& forward() const { return forward_; }
   const Vec3& right() const { return right_; }
   const Vec3& up() const { return up_; }
+  // image_point's scales: x = (su / half_extent_u() + 0.5) width, y = (0.5 -
+  // sv / half_extent_v()) height, su and sv over the depth (perspective).
+  double half_extent_u() const { return half_extent_u_; }
+  double half_extent_v() const { return half_extent_v_; }
 
  private:
   CameraSpec spec_;

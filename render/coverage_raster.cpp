@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <limits>
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -205,6 +206,67 @@ __attribute__((target("avx2"))) void ortho_rects_avx2(const Ortho& view, const B
   }
 }
 
+// Four corners a vector, each lane the scalar code's sums in its order
+// (Mat4::transform_point, then Camera::image_point); corners not in front
+// of the camera are left out of the mins and maxes as the scalar loop
+// skips them. The mins and maxes may meet +0 and -0 in another order than
+// the scalar loop: mark() rounds both to the same pixel.
+// q . a, the sums in Vec3 dot()'s order.
+__attribute__((target("avx2"), always_inline)) inline __m256d dot_avx2(const __m256d q[3], const double a[3]) {
+  return _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(q[0], _mm256_set1_pd(a[0])), _mm256_mul_pd(q[1], _mm256_set1_pd(a[1]))),
+                       _mm256_mul_pd(q[2], _mm256_set1_pd(a[2])));
+}
+
+__attribute__((target("avx2"))) bool perspective_rect_avx2(const Perspective& v, const Bricks& bricks,
+                                                           const std::array<int, 3>& m, Rect* out) {
+  double lo[3], hi[3];
+  brick_box(bricks, m, lo, hi);
+  const __m256d px = _mm256_setr_pd(lo[0], hi[0], lo[0], hi[0]), py = _mm256_setr_pd(lo[1], lo[1], hi[1], hi[1]);
+  const double* t = v.to_world;
+  const __m256d inf = _mm256_set1_pd(std::numeric_limits<double>::infinity()), ninf = _mm256_sub_pd(_mm256_setzero_pd(), inf);
+  __m256d x_lo = inf, x_hi = ninf, y_lo = inf, y_hi = ninf, z_lo = inf;
+  int behind = 0;
+  for (int half = 0; half < 2; ++half) {
+    const __m256d pz = _mm256_set1_pd(half ? hi[2] : lo[2]);
+    __m256d q[3];
+    for (int r = 0; r < 3; ++r) {
+      __m256d w = _mm256_add_pd(_mm256_mul_pd(_mm256_set1_pd(t[4 * r]), px), _mm256_mul_pd(_mm256_set1_pd(t[4 * r + 1]), py));
+      w = _mm256_add_pd(_mm256_add_pd(w, _mm256_mul_pd(_mm256_set1_pd(t[4 * r + 2]), pz)), _mm256_set1_pd(t[4 * r + 3]));
+      q[r] = _mm256_sub_pd(w, _mm256_set1_pd(v.position[r]));
+    }
+    const __m256d z = dot_avx2(q, v.forward);
+    const __m256d su = _mm256_div_pd(dot_avx2(q, v.right), z), sv = _mm256_div_pd(dot_avx2(q, v.up), z);
+    const __m256d x = _mm256_mul_pd(_mm256_add_pd(_mm256_div_pd(su, _mm256_set1_pd(v.half_u)), _mm256_set1_pd(0.5)),
+                                    _mm256_set1_pd(v.width));
+    const __m256d y = _mm256_mul_pd(_mm256_sub_pd(_mm256_set1_pd(0.5), _mm256_div_pd(sv, _mm256_set1_pd(v.half_v))),
+                                    _mm256_set1_pd(v.height));
+    // In front: z > 0 (false for NaN, as !(z > 0) in the scalar loop).
+    const __m256d front = _mm256_cmp_pd(z, _mm256_setzero_pd(), _CMP_GT_OQ);
+    behind += 4 - __builtin_popcount(static_cast<unsigned>(_mm256_movemask_pd(front)));
+    // std::min(acc, x) keeps acc for a NaN x, as minpd(x, acc) does.
+    x_lo = _mm256_min_pd(_mm256_blendv_pd(inf, x, front), x_lo);
+    x_hi = _mm256_max_pd(_mm256_blendv_pd(ninf, x, front), x_hi);
+    y_lo = _mm256_min_pd(_mm256_blendv_pd(inf, y, front), y_lo);
+    y_hi = _mm256_max_pd(_mm256_blendv_pd(ninf, y, front), y_hi);
+    z_lo = _mm256_min_pd(_mm256_blendv_pd(inf, z, front), z_lo);
+  }
+  *out = Rect{};
+  if (behind == 8) return true;
+  if (behind > 0) return false;
+  alignas(32) double l[5][4];
+  _mm256_store_pd(l[0], x_lo);
+  _mm256_store_pd(l[1], x_hi);
+  _mm256_store_pd(l[2], y_lo);
+  _mm256_store_pd(l[3], y_hi);
+  _mm256_store_pd(l[4], z_lo);
+  auto least = [](const double* a) { return std::min(std::min(a[0], a[1]), std::min(a[2], a[3])); };
+  auto most = [](const double* a) { return std::max(std::max(a[0], a[1]), std::max(a[2], a[3])); };
+  const double x0 = least(l[0]), x1 = most(l[1]), y0 = least(l[2]), y1 = most(l[3]), z0 = least(l[4]);
+  if (!(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1))) return false;
+  mark_rect(x0, x1, y0, y1, z0, v.width, v.height, out);
+  return true;
+}
+
 // Eight pixels a step; a row's last partial step blends the kept lanes
 // into a full load and store when the row has room for it (the other lanes
 // written back unchanged: one task owns the row), else one pixel a step.
@@ -247,10 +309,10 @@ void mark(double x0, double x1, double y0, double y1, double z, int width, int h
 
 Kernels kernels(simd::Level level) {
 #if defined(ISOCAST_COVER_AVX2)
-  if (level == simd::Level::Avx2) return {ortho_rects_avx2, fill_avx2};
+  if (level == simd::Level::Avx2) return {ortho_rects_avx2, perspective_rect_avx2, fill_avx2};
 #endif
   (void)level;
-  return {ortho_rects_sse2, fill_sse2};
+  return {ortho_rects_sse2, nullptr, fill_sse2};
 }
 
 }  // namespace isocast::cover

@@ -32,6 +32,15 @@ struct Ortho {
   int width, height;
 };
 
+// A perspective view of an index-space grid: to_world's rows (3 x 4) and
+// the camera's position, frame and scales (Camera::image_point).
+struct Perspective {
+  double to_world[12];
+  double position[3], forward[3], right[3], up[3];
+  double half_u, half_v;
+  int width, height;
+};
+
 // Bricks of `edge` cells: brick m's box is [m edge - widen, min((m + 1)
 // edge, cells) + widen] on each axis (index space).
 struct Bricks {
@@ -47,6 +56,12 @@ struct Kernels {
   // corner.
   void (*ortho_rects)(const Ortho& view, const Bricks& bricks, const std::array<int, 3>* m, std::size_t n,
                       Rect* out);
+  // The rectangle of one brick's box in a perspective view, its eight
+  // corners projected as Camera::image_point(Mat4::transform_point(p))
+  // does; false when a corner is not in front of the camera while another
+  // is (then every pixel is walked from its start); none when all are
+  // behind it. Null: no kernel at this level (the caller projects).
+  bool (*perspective_rect)(const Perspective& view, const Bricks& bricks, const std::array<int, 3>& m, Rect* out);
   // image[y * width + x] = min(image[...], q.z) over the rectangle's pixels
   // (as std::min(pixel, q.z)).
   void (*fill)(float* image, int width, const Rect& q);

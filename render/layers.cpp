@@ -362,6 +362,19 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
   }
   constexpr int K = RangeTree::kBrick;
   const cover::Bricks bricks{K, {tree.cells(0), tree.cells(1), tree.cells(2)}, kWidenCells};
+  cover::Perspective persp{};
+  if (!ortho) {
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) persp.to_world[4 * r + c] = grid.to_world(r, c);
+    const Vec3* frame[4] = {&camera.spec().position, &camera.forward(), &camera.right(), &camera.up()};
+    double* dst[4] = {persp.position, persp.forward, persp.right, persp.up};
+    for (int f = 0; f < 4; ++f)
+      for (int a = 0; a < 3; ++a) dst[f][a] = (*frame[f])[a];
+    persp.half_u = camera.half_extent_u();
+    persp.half_v = camera.half_extent_v();
+    persp.width = w;
+    persp.height = h;
+  }
   // A kept brick's rectangle (none: x0 > x1); false when its box reaches
   // the camera's plane (then every pixel is walked from its start).
   auto project = [&](const std::array<int, 3>& m, Rect* out) {
@@ -375,6 +388,7 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
       lo[a] = m[a] * K - kWidenCells;
       hi[a] = std::min((m[a] + 1) * K, tree.cells(a)) + kWidenCells;
     }
+    if (kernel.perspective_rect) return kernel.perspective_rect(persp, bricks, m, out);
     double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf, z0 = kInf;
     int behind = 0;
     for (int corner = 0; corner < 8; ++corner) {
