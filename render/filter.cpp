@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <mutex>
 #include <sstream>
 #include <stdexcept>
 #include <utility>
@@ -43,14 +44,19 @@ class PiecewiseFilter : public Filter {
     auto zero = [](const Piece& p) { return std::all_of(p.c.begin(), p.c.end(), [](double c) { return c == 0; }); };
     while (pieces_.size() > 1 && zero(pieces_.back())) pieces_.pop_back();
     radius_ = pieces_.back().hi;
-    lebesgue_ = compute_lebesgue();
   }
 
   std::string name() const override { return name_; }
   double radius() const override { return radius_; }
   int taps() const override { return taps_; }
   FilterConditions conditions() const override { return conditions_; }
-  double lebesgue_constant() const override { return lebesgue_; }
+  // Sampled on first use (8193 weight evaluations): a renderer makes its
+  // filter at every iso change, and only shells and range trees, built per
+  // volume and filter, ask for the constant.
+  double lebesgue_constant() const override {
+    std::call_once(lebesgue_once_, [this] { lebesgue_ = compute_lebesgue(); });
+    return lebesgue_;
+  }
 
   double eval(double x) const override {
     const double u = std::abs(x);
@@ -105,7 +111,9 @@ class PiecewiseFilter : public Filter {
   int taps_;
   std::vector<Piece> pieces_;
   FilterConditions conditions_;
-  double radius_ = 0, lebesgue_ = 0;
+  double radius_ = 0;
+  mutable std::once_flag lebesgue_once_;
+  mutable double lebesgue_ = 0;
 };
 
 constexpr FilterConditions kAllConditions{true, true, true, true, true, true};
