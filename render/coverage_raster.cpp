@@ -97,6 +97,40 @@ void ortho_rects_sse2(const Ortho& view, const Bricks& bricks, const std::array<
   }
 }
 
+// The eight corners one by one: Camera::image_point(Mat4::transform_point(p))
+// written out on the view's numbers, in their order.
+bool perspective_rect_sse2(const Perspective& v, const Bricks& bricks, const std::array<int, 3>& m, Rect* out) {
+  *out = Rect{};
+  double lo[3], hi[3];
+  brick_box(bricks, m, lo, hi);
+  constexpr double inf = std::numeric_limits<double>::infinity();
+  double x0 = inf, x1 = -inf, y0 = inf, y1 = -inf, z0 = inf;
+  int behind = 0;
+  const double* t = v.to_world;
+  for (int corner = 0; corner < 8; ++corner) {
+    const double p[3] = {corner & 1 ? hi[0] : lo[0], corner & 2 ? hi[1] : lo[1], corner & 4 ? hi[2] : lo[2]};
+    double q[3];
+    for (int r = 0; r < 3; ++r) q[r] = (t[4 * r] * p[0] + t[4 * r + 1] * p[1] + t[4 * r + 2] * p[2] + t[4 * r + 3]) - v.position[r];
+    auto dot = [&q](const double* a) { return q[0] * a[0] + q[1] * a[1] + q[2] * a[2]; };
+    const double z = dot(v.forward);
+    if (!(z > 0)) {
+      ++behind;
+      continue;
+    }
+    const double su = dot(v.right) / z, sv = dot(v.up) / z;
+    const double x = (su / v.half_u + 0.5) * v.width, y = (0.5 - sv / v.half_v) * v.height;
+    x0 = std::min(x0, x);
+    x1 = std::max(x1, x);
+    y0 = std::min(y0, y);
+    y1 = std::max(y1, y);
+    z0 = std::min(z0, z);
+  }
+  if (behind == 8) return true;  // wholly behind the camera: t < 0 there
+  if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1))) return false;
+  mark_rect(x0, x1, y0, y1, z0, v.width, v.height, out);
+  return true;
+}
+
 // Four pixels a step (SSE2, baseline x86-64), the last partial step
 // blended as fill_avx2 does; minps(z, pixel) is std::min(pixel, z).
 void fill_sse2(float* image, int width, const Rect& q) {
@@ -312,7 +346,7 @@ Kernels kernels(simd::Level level) {
   if (level == simd::Level::Avx2) return {ortho_rects_avx2, perspective_rect_avx2, fill_avx2};
 #endif
   (void)level;
-  return {ortho_rects_sse2, nullptr, fill_sse2};
+  return {ortho_rects_sse2, perspective_rect_sse2, fill_sse2};
 }
 
 }  // namespace isocast::cover

@@ -60,7 +60,7 @@ struct Kernels {
   // corners projected as Camera::image_point(Mat4::transform_point(p))
   // does; false when a corner is not in front of the camera while another
   // is (then every pixel is walked from its start); none when all are
-  // behind it. Null: no kernel at this level (the caller projects).
+  // behind it.
   bool (*perspective_rect)(const Perspective& view, const Bricks& bricks, const std::array<int, 3>& m, Rect* out);
   // image[y * width + x] = min(image[...], q.z) over the rectangle's pixels
   // (as std::min(pixel, q.z)).

@@ -382,34 +382,7 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
       kernel.ortho_rects(view, bricks, &m, 1, out);
       return true;
     }
-    *out = Rect{};
-    double lo[3], hi[3];
-    for (int a = 0; a < 3; ++a) {
-      lo[a] = m[a] * K - kWidenCells;
-      hi[a] = std::min((m[a] + 1) * K, tree.cells(a)) + kWidenCells;
-    }
-    if (kernel.perspective_rect) return kernel.perspective_rect(persp, bricks, m, out);
-    double x0 = kInf, x1 = -kInf, y0 = kInf, y1 = -kInf, z0 = kInf;
-    int behind = 0;
-    for (int corner = 0; corner < 8; ++corner) {
-      const Vec3 p{corner & 1 ? hi[0] : lo[0], corner & 2 ? hi[1] : lo[1], corner & 4 ? hi[2] : lo[2]};
-      double x, y;
-      const double z = camera.image_point(grid.to_world.transform_point(p), &x, &y);
-      if (!(z > 0)) {
-        ++behind;
-        continue;
-      }
-      x0 = std::min(x0, x);
-      x1 = std::max(x1, x);
-      y0 = std::min(y0, y);
-      y1 = std::max(y1, y);
-      z0 = std::min(z0, z);
-    }
-    if (behind == 8) return true;  // wholly behind the camera: t < 0 there
-    if (behind > 0 || !(std::isfinite(x0) && std::isfinite(x1) && std::isfinite(y0) && std::isfinite(y1)))
-      return false;
-    cover::mark(x0, x1, y0, y1, z0, w, h, out);
-    return true;
+    return kernel.perspective_rect(persp, bricks, m, out);
   };
   auto fill_into = [&](std::vector<float>& out, const Rect& q) { kernel.fill(out.data(), w, q); };
   auto fill = [&](const Rect& q) { fill_into(lead, q); };

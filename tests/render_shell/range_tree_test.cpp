@@ -783,7 +783,7 @@ TEST(RangeTree, CoverKernelsAtEverySimdLevelGiveTheDefinitions) {
 // The frame, its coverage (bands and brick by brick) and its buffers are
 // the same bits with the AVX2 kernels as with the baseline ones, in
 // orthographic and perspective views (the baseline perspective rectangle
-// is its definition: Camera::image_point of each corner), at image widths
+// projects each corner as Camera::image_point does), at image widths
 // that are and are not multiples of the vectors' lanes.
 TEST(RangeTree, FramesAreTheSameAtEverySimdLevel) {
   if (simd::detected() < simd::Level::Avx2) GTEST_SKIP() << "this CPU runs only the baseline kernels";
