@@ -375,15 +375,10 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
     persp.width = w;
     persp.height = h;
   }
-  // A kept brick's rectangle (none: x0 > x1); false when its box reaches
-  // the camera's plane (then every pixel is walked from its start).
-  auto project = [&](const std::array<int, 3>& m, Rect* out) {
-    if (ortho) {
-      kernel.ortho_rects(view, bricks, &m, 1, out);
-      return true;
-    }
-    return kernel.perspective_rect(persp, bricks, m, out);
-  };
+  // A kept brick's rectangle in a perspective view (none: x0 > x1); false
+  // when its box reaches the camera's plane (then every pixel is walked
+  // from its start). Orthographic views take ortho_rects, a batch a call.
+  auto project = [&](const std::array<int, 3>& m, Rect* out) { return kernel.perspective_rect(persp, bricks, m, out); };
   auto fill_into = [&](std::vector<float>& out, const Rect& q) { kernel.fill(out.data(), w, q); };
   auto fill = [&](const Rect& q) { fill_into(lead, q); };
   // Direct: each kept brick's rectangle as it is listed (the same mins),
