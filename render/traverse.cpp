@@ -43,6 +43,24 @@ struct CellPoly {
 // The cell's trilinear polynomial along a ray, a cubic in s = t - t0 from
 // the local point (x0, y0, z0) at t0 with direction b (Bosma 2000, eq. 2.3):
 // F(s) - iso = k0 + k1 s + k2 s^2 + k3 s^3.
+// A choice between two doubles without a branch: (g < 0) == neg, as SSE2
+// masks that stay in the vector registers (the same bits as the branch).
+struct Choice {
+#if defined(__SSE2__)
+  __m128d mask;
+  Choice(bool, double g, bool neg)
+      : mask(_mm_xor_pd(_mm_cmpnlt_sd(_mm_set_sd(g), _mm_setzero_pd()),
+                        neg ? _mm_castsi128_pd(_mm_set1_epi64x(-1)) : _mm_setzero_pd())) {}
+  double pick(double a, double b) const {
+    return _mm_cvtsd_f64(_mm_or_pd(_mm_and_pd(mask, _mm_set_sd(a)), _mm_andnot_pd(mask, _mm_set_sd(b))));
+  }
+#else
+  bool c;
+  Choice(bool same, double, bool) : c(same) {}
+  double pick(double a, double b) const { return c ? a : b; }
+#endif
+};
+
 struct RayCubic {
   double k0 = 0, k1 = 0, k2 = 0, k3 = 0;
   RayCubic() = default;
@@ -344,31 +362,52 @@ double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], d
                              double ga, double tb, double gb) const {
   const Accuracy& acc = opt_.accuracy;
   int done = 0;
-  // Trilinear: the midpoints from the cell's cubic along the ray, set up
-  // once at the bracket's start (a Horner step per bisection instead of the
-  // local point and the trilinear polynomial; the same F to rounding).
-  [[maybe_unused]] const double t0 = ta;
-  [[maybe_unused]] RayCubic cubic;
-  if constexpr (std::is_same_v<Cell, CellPoly>)
-    cubic = RayCubic(p, r.a[0] + t0 * r.b[0] - c[0], r.a[1] + t0 * r.b[1] - c[1], r.a[2] + t0 * r.b[2] - c[2], r.b);
   // Bisection: a fixed count, or until the bracket is shorter than epsilon (eq. 7.5).
-  while (done < kMaxRefine &&
-         (acc.bisections >= 0 ? done < acc.bisections : (tb - ta) >= acc.epsilon_mm)) {
-    const double tm = 0.5 * (ta + tb);
-    double gm;
-    if constexpr (std::is_same_v<Cell, CellPoly>) gm = cubic.eval(tm - t0);
-    else gm = sample(p, r, tm, c, -1);
-    ++done;
-    if (gm == 0) {
-      counters_->bisections += done;
-      return tm;
+  auto more = [&](double lo, double hi) {
+    return done < kMaxRefine && (acc.bisections >= 0 ? done < acc.bisections : (hi - lo) >= acc.epsilon_mm);
+  };
+  if constexpr (std::is_same_v<Cell, CellPoly>) {
+    // Trilinear: the midpoints from the cell's cubic along the ray, set up
+    // once at the bracket's start (a Horner step per bisection instead of the
+    // local point and the trilinear polynomial; the same F to rounding).
+    const double t0 = ta;
+    const RayCubic cubic(p, r.a[0] + t0 * r.b[0] - c[0], r.a[1] + t0 * r.b[1] - c[1], r.a[2] + t0 * r.b[2] - c[2],
+                         r.b);
+    // The side of ta keeps its sign, so a midpoint of that sign moves ta,
+    // another tb. The choice is made with masks, not a branch: it is as
+    // likely one way as the other, and a mispredicted branch per level cost
+    // more than the cubic (CT head: 12 -> 9 ns a bisection).
+    const bool neg_a = ga < 0;
+    while (more(ta, tb)) {
+      const double tm = 0.5 * (ta + tb);
+      const double gm = cubic.eval(tm - t0);
+      ++done;
+      if (gm == 0) {
+        counters_->bisections += done;
+        return tm;
+      }
+      const Choice right((gm < 0) == neg_a, gm, neg_a);
+      ta = right.pick(tm, ta);
+      ga = right.pick(gm, ga);
+      tb = right.pick(tb, tm);
+      gb = right.pick(gb, gm);
     }
-    if ((gm < 0) == (ga < 0)) {
-      ta = tm;
-      ga = gm;
-    } else {
-      tb = tm;
-      gb = gm;
+  } else {
+    while (more(ta, tb)) {
+      const double tm = 0.5 * (ta + tb);
+      const double gm = sample(p, r, tm, c, -1);
+      ++done;
+      if (gm == 0) {
+        counters_->bisections += done;
+        return tm;
+      }
+      if ((gm < 0) == (ga < 0)) {
+        ta = tm;
+        ga = gm;
+      } else {
+        tb = tm;
+        gb = gm;
+      }
     }
   }
   counters_->bisections += done;
