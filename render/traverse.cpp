@@ -374,13 +374,17 @@ double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], d
     const RayCubic cubic(p, r.a[0] + t0 * r.b[0] - c[0], r.a[1] + t0 * r.b[1] - c[1], r.a[2] + t0 * r.b[2] - c[2],
                          r.b);
     // The side of ta keeps its sign, so a midpoint of that sign moves ta,
-    // another tb. The choice is made with masks, not a branch: it is as
-    // likely one way as the other, and a mispredicted branch per level cost
-    // more than the cubic (CT head: 12 -> 9 ns a bisection).
+    // another tb. Two levels at a time: the next level's two possible
+    // midpoints depend only on this bracket, so their cubics are evaluated
+    // beside this level's instead of after it (one level waited ~33 cycles
+    // for the last). The choices are masks, not branches: as likely one way
+    // as the other, a mispredicted branch cost more than the cubic. The
+    // same midpoints, values, choices and stops as one level at a time.
     const bool neg_a = ga < 0;
     while (more(ta, tb)) {
       const double tm = 0.5 * (ta + tb);
-      const double gm = cubic.eval(tm - t0);
+      const double tl = 0.5 * (ta + tm), tr = 0.5 * (tm + tb);
+      const double gm = cubic.eval(tm - t0), gl = cubic.eval(tl - t0), gr = cubic.eval(tr - t0);
       ++done;
       if (gm == 0) {
         counters_->bisections += done;
@@ -391,6 +395,18 @@ double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], d
       ga = right.pick(gm, ga);
       tb = right.pick(tb, tm);
       gb = right.pick(gb, gm);
+      if (!more(ta, tb)) break;
+      const double tn = right.pick(tr, tl), gn = right.pick(gr, gl);
+      ++done;
+      if (gn == 0) {
+        counters_->bisections += done;
+        return tn;
+      }
+      const Choice next((gn < 0) == neg_a, gn, neg_a);
+      ta = next.pick(tn, ta);
+      ga = next.pick(gn, ga);
+      tb = next.pick(tb, tn);
+      gb = next.pick(gb, gn);
     }
   } else {
     while (more(ta, tb)) {

@@ -165,5 +165,43 @@ TEST(CubicRoots, BisectionCountBound) {
   }
 }
 
+TEST(CubicRoots, AMidpointOnTheIsoEndsTheBisectionAtItsLevel) {
+  // F = 100 x along a ray down x through one cell, entering at t = 2 and
+  // leaving at t = 3: the iso-value 100 m / 2^k is met exactly by the
+  // level-k midpoint 2 + m / 2^k (all exact in binary), so the bisection
+  // stops there after k levels, whichever level of a two-level step it is.
+  const Grid g = test::grid_of(2, 2, 2, [](int i, int, int) { return 100.0 * i; });
+  const Ray ray{{-2, 0.5, 0.5}, {1, 0, 0}};
+  struct Case {
+    double iso;
+    int level;
+  };
+  for (const Case c : {Case{50, 1}, Case{25, 2}, Case{75, 2}, Case{12.5, 3}, Case{37.5, 3}, Case{62.5, 3},
+                       Case{87.5, 3}, Case{6.25, 4}, Case{93.75, 4}, Case{100.0 * 11 / 32, 5}}) {
+    for (const bool fixed : {false, true}) {
+      TraversalOptions opt;
+      if (fixed) opt.accuracy.bisections = 8;
+      else opt.accuracy.epsilon_mm = 0.001;
+      const Traverser trav(g, opt);
+      Hit hit;
+      RayCounters counters;
+      ASSERT_TRUE(trav.first_hit(ray, static_cast<float>(c.iso), nullptr, &hit, &counters)) << c.iso;
+      EXPECT_EQ(hit.t, 2 + c.iso / 100) << c.iso;
+      EXPECT_EQ(counters.bisections, c.level) << c.iso << (fixed ? " fixed" : " epsilon");
+    }
+  }
+  // Off the midpoints: the count the stop rule gives (eq. 7.5), odd and even.
+  for (const int n : {1, 2, 3, 4, 5}) {
+    TraversalOptions opt;
+    opt.accuracy.bisections = n;
+    const Traverser trav(g, opt);
+    Hit hit;
+    RayCounters counters;
+    ASSERT_TRUE(trav.first_hit(ray, 30.1f, nullptr, &hit, &counters));
+    EXPECT_EQ(counters.bisections, n);
+    EXPECT_NEAR(hit.t, 2 + static_cast<double>(30.1f) / 100, 1e-12);
+  }
+}
+
 }  // namespace
 }  // namespace isocast
