@@ -381,6 +381,12 @@ double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], d
     // as the other, a mispredicted branch cost more than the cubic. The
     // same midpoints, values, choices and stops as one level at a time.
     const bool neg_a = ga < 0;
+    auto take = [&](const Choice& right, double tm, double gm) {  // the midpoint replaces one end
+      ta = right.pick(tm, ta);
+      ga = right.pick(gm, ga);
+      tb = right.pick(tb, tm);
+      gb = right.pick(gb, gm);
+    };
     while (more(ta, tb)) {
       const double tm = 0.5 * (ta + tb);
       const double tl = 0.5 * (ta + tm), tr = 0.5 * (tm + tb);
@@ -391,10 +397,7 @@ double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], d
         return tm;
       }
       const Choice right((gm < 0) == neg_a, gm, neg_a);
-      ta = right.pick(tm, ta);
-      ga = right.pick(gm, ga);
-      tb = right.pick(tb, tm);
-      gb = right.pick(gb, gm);
+      take(right, tm, gm);
       if (!more(ta, tb)) break;
       const double tn = right.pick(tr, tl), gn = right.pick(gr, gl);
       ++done;
@@ -402,11 +405,7 @@ double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], d
         counters_->bisections += done;
         return tn;
       }
-      const Choice next((gn < 0) == neg_a, gn, neg_a);
-      ta = next.pick(tn, ta);
-      ga = next.pick(gn, ga);
-      tb = next.pick(tb, tn);
-      gb = next.pick(gb, gn);
+      take(Choice((gn < 0) == neg_a, gn, neg_a), tn, gn);
     }
   } else {
     while (more(ta, tb)) {
