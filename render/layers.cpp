@@ -179,6 +179,10 @@ struct LayerRenderer::Impl {
   // buffers), so they are not emptied again.
   void trace(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
             RayCounters* counters, std::int64_t* hits, double lead = -kInf, bool cleared = false) const;
+  // trace() from the ray's first crossing on (`first`, in its kept
+  // interval [.., t1]): its layer, then the next crossings after it.
+  void trace_from(LayerFrame* frame, std::size_t pix, std::size_t tissue, const Ray& ray, double t1, Hit first,
+                  RayCounters* counters, std::int64_t* hits, double lead) const;
   // What trace() writes for a ray that finds no crossing (its kept interval
   // from the planes only); for pixels cast_coverage() leaves out. With
   // cleared buffers and no plane that is what they hold: nothing is written.
@@ -243,22 +247,27 @@ bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, doub
 void LayerRenderer::Impl::trace(LayerFrame* frame, std::size_t pix, std::size_t tissue,
                                const std::vector<CutPlane>& planes, RayCounters* counters,
                                std::int64_t* hits, double lead, bool cleared) const {
-  LayerBuffers& b = frame->tissues[tissue];
-  const std::size_t pixels = frame->pixels();
-  const int L = frame->layers;
   const Ray ray = camera.ray(static_cast<int>(pix % frame->width), static_cast<int>(pix / frame->width));
   double t0, t1;
   if (!clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1, cleared)) return;
-  double t = t0;
+  Hit first;
+  if (next_crossing(ray, tissue, t0, t1, &first, counters, lead))
+    trace_from(frame, pix, tissue, ray, t1, first, counters, hits, lead);
+}
+
+void LayerRenderer::Impl::trace_from(LayerFrame* frame, std::size_t pix, std::size_t tissue, const Ray& ray,
+                                     double t1, Hit hit, RayCounters* counters, std::int64_t* hits,
+                                     double lead) const {
+  LayerBuffers& b = frame->tissues[tissue];
+  const std::size_t pixels = frame->pixels();
+  const int L = frame->layers;
   for (int l = 0; l < L; ++l) {
-    Hit hit;
-    if (!next_crossing(ray, tissue, t, t1, &hit, counters, lead)) break;
+    if (l > 0 && !next_crossing(ray, tissue, hit.t + advance_mm, t1, &hit, counters, lead)) break;
     ++*hits;
     const std::size_t at = l * pixels + pix;
     b.depth[at] = static_cast<float>(hit.t);
     b.count[pix] = static_cast<std::uint8_t>(l + 1);
     if (l + 1 == L) b.known_hi[pix] = static_cast<float>(hit.t);
-    t = hit.t + advance_mm;
     if (gradient == GradientKind::Surface) continue;  // from depth, afterwards
     // Normal from the volume gradient, only at the hit.
     const Vec3 g = linear_central ? central_gradient_trilinear(grid, hit.index)
@@ -616,13 +625,53 @@ void LayerRenderer::Impl::cast_tile(LayerFrame* frame, int x0, int y0, const std
   // order gives the same frame). A miss without planes writes nothing.
   for (std::size_t t = 0; t < cover.size(); ++t) {
     const float* lead = cover[t].empty() ? nullptr : cover[t].data();
+    // One iso-value through the range tree: the first crossings' brackets
+    // are bisected kDeferred at a time (Traverser::refine; the same hits),
+    // then each pixel goes on from its first crossing.
+    const bool deferred = !ranges.empty() && !scene.tissues[t].has_iso_high;
+    constexpr int kDeferred = 8;
+    Bracket brackets[kDeferred];
+    Hit found[kDeferred];
+    struct Started {
+      std::size_t pix;
+      Ray ray;
+      double t1, lead;
+    } started[kDeferred];
+    int waiting = 0;
+    auto settle = [&] {
+      traverser->refine(brackets, waiting, found, counters);
+      for (int i = 0; i < waiting; ++i)
+        trace_from(frame, started[i].pix, t, started[i].ray, started[i].t1, found[i], counters, hits, started[i].lead);
+      waiting = 0;
+    };
+    const Shell* cells = !ranges.empty() && !shells.empty() ? shells[t].get() : nullptr;
     for (int y = y0; y < y1; ++y)
       for (int x = x0; x < x1; ++x) {
         const std::size_t p = static_cast<std::size_t>(y) * w + x;
-        if (!lead) trace(frame, p, t, planes, counters, hits, -kInf, true);
-        else if (lead[p] != kNoHit) trace(frame, p, t, planes, counters, hits, lead[p], true);
-        else if (!planes.empty()) write_miss(frame, p, t, planes, true);
+        const double start = lead ? lead[p] : -kInf;
+        if (start == kNoHit) {
+          if (!planes.empty()) write_miss(frame, p, t, planes, true);
+          continue;
+        }
+        if (!deferred) {
+          trace(frame, p, t, planes, counters, hits, start, true);
+          continue;
+        }
+        const Ray ray = camera.ray(x, y);
+        double t0, t1;
+        if (!clear_pixel(frame, p, t, planes, &ray, &t0, &t1, true)) continue;
+        Hit hit;
+        Bracket& b = brackets[waiting];
+        if (!traverser->first_hit(ray, scene.tissues[t].iso, ranges[t], cells, &hit, counters, t0, t1, start, &b))
+          continue;
+        if (!b.pending) {
+          trace_from(frame, p, t, ray, t1, hit, counters, hits, start);
+          continue;
+        }
+        started[waiting++] = {p, ray, t1, start};
+        if (waiting == kDeferred) settle();
       }
+    settle();
   }
 }
 

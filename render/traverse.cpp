@@ -249,6 +249,11 @@ class Walk {
     lead_ = t;
     return *this;
   }
+  // Leave a trilinear crossing's bisection to Traverser::refine (Bracket).
+  Walk& defer(Bracket* b) {
+    defer_ = b;
+    return *this;
+  }
 
  private:
   void set_cells(const Grid& grid) {
@@ -338,6 +343,29 @@ class Walk {
     counters_->cells_visited += visited;
     counters_->cells_skipped += dda::cells_crossed(c_start, c_end) - visited;
   }
+  // The trilinear field along the ray inside cell c, in s = t - t0.
+  static RayCubic ray_cubic(const CellPoly& p, const IndexRay& r, const int c[3], double t0) {
+    return RayCubic(p, r.a[0] + t0 * r.b[0] - c[0], r.a[1] + t0 * r.b[1] - c[1], r.a[2] + t0 * r.b[2] - c[2], r.b);
+  }
+  // The bracket [ta, tb] into defer_ instead of refine().
+  void leave(const CellPoly& p, const IndexRay& r, const int c[3], double ta, double ga, double tb, double gb) {
+    const RayCubic q = ray_cubic(p, r, c, ta);
+    Bracket& b = *defer_;
+    b.pending = true;
+    b.k[0] = q.k0;
+    b.k[1] = q.k1;
+    b.k[2] = q.k2;
+    b.k[3] = q.k3;
+    b.t0 = ta;
+    b.ta = ta;
+    b.ga = ga;
+    b.tb = tb;
+    b.gb = gb;
+    for (int ax = 0; ax < 3; ++ax) {
+      b.a[ax] = r.a[ax];
+      b.b[ax] = r.b[ax];
+    }
+  }
   void finish(const IndexRay& r, double t, Hit* hit) const {
     hit->t = t;
     hit->index = {r.a[0] + t * r.b[0], r.a[1] + t * r.b[1], r.a[2] + t * r.b[2]};
@@ -352,82 +380,95 @@ class Walk {
   bool masked_ = false;
   std::uint64_t mask_ = 0;  // masked_: the cell mask of the brick the walk is in
   double lead_ = -kInf;
+  Bracket* defer_ = nullptr;
   const Sampler& sampler_;
   RayCounters* counters_;
   int n_[3], cells_[3];
 };
+
+// The stop rule of the bisection: a fixed count, or until the bracket is
+// shorter than epsilon (eq. 7.5).
+inline bool bisect_more(const Accuracy& acc, int done, double ta, double tb) {
+  return done < kMaxRefine && (acc.bisections >= 0 ? done < acc.bisections : (tb - ta) >= acc.epsilon_mm);
+}
+
+// Regula falsi after the bisection (eq. 5.1, 5.2): f = (iso - D1) / (D2 - D1), depth = k1 + (k2 - k1) f.
+inline double falsi(double ta, double ga, double tb, double gb) { return ta + (tb - ta) * (ga / (ga - gb)); }
+
+// The trilinear bisection of [ta, tb] on the cell's cubic along the ray
+// (in s = t - t0), then regula falsi; *done: the bisections made.
+double bisect_cubic(const RayCubic& cubic, double t0, double ta, double ga, double tb, double gb, const Accuracy& acc,
+                    int* done_out) {
+  int done = 0;
+  // The side of ta keeps its sign, so a midpoint of that sign moves ta,
+  // another tb. Two levels at a time: the next level's two possible
+  // midpoints depend only on this bracket, so their cubics are evaluated
+  // beside this level's instead of after it (one level waited ~33 cycles
+  // for the last). The choices are masks, not branches: as likely one way
+  // as the other, a mispredicted branch cost more than the cubic. The
+  // same midpoints, values, choices and stops as one level at a time.
+  const bool neg_a = ga < 0;
+  auto take = [&](const Choice& right, double tm, double gm) {  // the midpoint replaces one end
+    ta = right.pick(tm, ta);
+    ga = right.pick(gm, ga);
+    tb = right.pick(tb, tm);
+    gb = right.pick(gb, gm);
+  };
+  while (bisect_more(acc, done, ta, tb)) {
+    const double tm = 0.5 * (ta + tb);
+    const double tl = 0.5 * (ta + tm), tr = 0.5 * (tm + tb);
+    const double gm = cubic.eval(tm - t0), gl = cubic.eval(tl - t0), gr = cubic.eval(tr - t0);
+    ++done;
+    if (gm == 0) {
+      *done_out = done;
+      return tm;
+    }
+    const Choice right((gm < 0) == neg_a, gm, neg_a);
+    take(right, tm, gm);
+    if (!bisect_more(acc, done, ta, tb)) break;
+    const double tn = right.pick(tr, tl), gn = right.pick(gr, gl);
+    ++done;
+    if (gn == 0) {
+      *done_out = done;
+      return tn;
+    }
+    take(Choice((gn < 0) == neg_a, gn, neg_a), tn, gn);
+  }
+  *done_out = done;
+  return falsi(ta, ga, tb, gb);
+}
 
 template <class Sampler>
 double Walk<Sampler>::refine(const Cell& p, const IndexRay& r, const int c[3], double ta,
                              double ga, double tb, double gb) const {
   const Accuracy& acc = opt_.accuracy;
   int done = 0;
-  // Bisection: a fixed count, or until the bracket is shorter than epsilon (eq. 7.5).
-  auto more = [&](double lo, double hi) {
-    return done < kMaxRefine && (acc.bisections >= 0 ? done < acc.bisections : (hi - lo) >= acc.epsilon_mm);
-  };
   if constexpr (std::is_same_v<Cell, CellPoly>) {
     // Trilinear: the midpoints from the cell's cubic along the ray, set up
     // once at the bracket's start (a Horner step per bisection instead of the
     // local point and the trilinear polynomial; the same F to rounding).
-    const double t0 = ta;
-    const RayCubic cubic(p, r.a[0] + t0 * r.b[0] - c[0], r.a[1] + t0 * r.b[1] - c[1], r.a[2] + t0 * r.b[2] - c[2],
-                         r.b);
-    // The side of ta keeps its sign, so a midpoint of that sign moves ta,
-    // another tb. Two levels at a time: the next level's two possible
-    // midpoints depend only on this bracket, so their cubics are evaluated
-    // beside this level's instead of after it (one level waited ~33 cycles
-    // for the last). The choices are masks, not branches: as likely one way
-    // as the other, a mispredicted branch cost more than the cubic. The
-    // same midpoints, values, choices and stops as one level at a time.
-    const bool neg_a = ga < 0;
-    auto take = [&](const Choice& right, double tm, double gm) {  // the midpoint replaces one end
-      ta = right.pick(tm, ta);
-      ga = right.pick(gm, ga);
-      tb = right.pick(tb, tm);
-      gb = right.pick(gb, gm);
-    };
-    while (more(ta, tb)) {
-      const double tm = 0.5 * (ta + tb);
-      const double tl = 0.5 * (ta + tm), tr = 0.5 * (tm + tb);
-      const double gm = cubic.eval(tm - t0), gl = cubic.eval(tl - t0), gr = cubic.eval(tr - t0);
-      ++done;
-      if (gm == 0) {
-        counters_->bisections += done;
-        return tm;
-      }
-      const Choice right((gm < 0) == neg_a, gm, neg_a);
-      take(right, tm, gm);
-      if (!more(ta, tb)) break;
-      const double tn = right.pick(tr, tl), gn = right.pick(gr, gl);
-      ++done;
-      if (gn == 0) {
-        counters_->bisections += done;
-        return tn;
-      }
-      take(Choice((gn < 0) == neg_a, gn, neg_a), tn, gn);
+    const double t = bisect_cubic(ray_cubic(p, r, c, ta), ta, ta, ga, tb, gb, acc, &done);
+    counters_->bisections += done;
+    return t;
+  }
+  while (bisect_more(acc, done, ta, tb)) {
+    const double tm = 0.5 * (ta + tb);
+    const double gm = sample(p, r, tm, c, -1);
+    ++done;
+    if (gm == 0) {
+      counters_->bisections += done;
+      return tm;
     }
-  } else {
-    while (more(ta, tb)) {
-      const double tm = 0.5 * (ta + tb);
-      const double gm = sample(p, r, tm, c, -1);
-      ++done;
-      if (gm == 0) {
-        counters_->bisections += done;
-        return tm;
-      }
-      if ((gm < 0) == (ga < 0)) {
-        ta = tm;
-        ga = gm;
-      } else {
-        tb = tm;
-        gb = gm;
-      }
+    if ((gm < 0) == (ga < 0)) {
+      ta = tm;
+      ga = gm;
+    } else {
+      tb = tm;
+      gb = gm;
     }
   }
   counters_->bisections += done;
-  // Regula falsi (eq. 5.1, 5.2): f = (iso - D1) / (D2 - D1), depth = k1 + (k2 - k1) f.
-  return ta + (tb - ta) * (ga / (ga - gb));
+  return falsi(ta, ga, tb, gb);
 }
 
 template <class Sampler>
@@ -728,7 +769,14 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
         ++counters_->samples;
         switch (sign.feed(pts[i], g)) {
           case Feed::Zero: return hit_at(sign.zero_t);
-          case Feed::Bracket: return hit_at(refine(p, r, c, ta, ga, pts[i], g));
+          case Feed::Bracket:
+            if constexpr (std::is_same_v<Cell, CellPoly>)
+              if (defer_) {
+                end_at_cell(c);
+                leave(p, r, c, ta, ga, pts[i], g);
+                return true;
+              }
+            return hit_at(refine(p, r, c, ta, ga, pts[i], g));
           case Feed::None: break;
         }
         ta = pts[i];
@@ -1221,7 +1269,7 @@ std::uint64_t RangeSkip::make_mask(int bi, int bj, int bk) const {
 // the sampler of the traverser's filter; `skip...` are the Walk's.
 template <class... Skip>
 bool Traverser::walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters, double t0, double t1,
-                     double t_lead, const Skip&... skip) const {
+                     double t_lead, Bracket* defer, const Skip&... skip) const {
   RayCounters scratch;
   if (!counters) counters = &scratch;
   const IndexRay r = to_index_ray(grid_, ray);
@@ -1237,18 +1285,140 @@ bool Traverser::walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters,
   return grid_.visit([&](const auto* samples) {
     using T = std::remove_cv_t<std::remove_pointer_t<decltype(samples)>>;
     const TrilinearSampler<T> sampler(grid_, iso);
-    return Walk<TrilinearSampler<T>>(grid_, options_, skip..., sampler, counters).lead(t_lead).run(r, lo, hi, hit);
+    return Walk<TrilinearSampler<T>>(grid_, options_, skip..., sampler, counters)
+        .lead(t_lead)
+        .defer(defer)
+        .run(r, lo, hi, hit);
   });
 }
 
 bool Traverser::first_hit(const Ray& ray, float iso, const RangeSkip& range, const Shell* cells, Hit* hit,
-                          RayCounters* counters, double t0, double t1, double t_lead) const {
-  return walk(ray, iso, hit, counters, t0, t1, t_lead, range, cells);
+                          RayCounters* counters, double t0, double t1, double t_lead, Bracket* defer) const {
+  if (defer) defer->pending = false;
+  return walk(ray, iso, hit, counters, t0, t1, t_lead, defer, range, cells);
 }
 
 bool Traverser::first_hit(const Ray& ray, float iso, const ShellSkip* shell, Hit* hit,
                           RayCounters* counters, double t0, double t1) const {
-  return walk(ray, iso, hit, counters, t0, t1, -kInf, shell);
+  return walk(ray, iso, hit, counters, t0, t1, -kInf, nullptr, shell);
+}
+
+namespace {
+
+#if defined(__SSE2__)
+// kVectors x 2 brackets bisected side by side in SSE2 lanes: per lane the
+// operations of refine()'s trilinear loop in its order (so its bits), one
+// level a step; a lane stops where refine() would (the stop rule, or a
+// midpoint on the iso) and then only rides along.
+constexpr int kVectors = 4, kLanes = 2 * kVectors;
+
+void refine_lanes(const Bracket* const* br, int n, const Accuracy& acc, double* t_hit, std::int64_t* bisections) {
+  __m128d k0[kVectors], k1[kVectors], k2[kVectors], k3[kVectors], t0[kVectors];
+  __m128d ta[kVectors], ga[kVectors], tb[kVectors], gb[kVectors], neg[kVectors];
+  __m128d done[kVectors], act[kVectors], zero[kVectors], root[kVectors];
+  const __m128d ones = _mm_castsi128_pd(_mm_set1_epi64x(-1)), half = _mm_set1_pd(0.5), one = _mm_set1_pd(1.0);
+  const __m128d eps = _mm_set1_pd(acc.epsilon_mm), cap = _mm_set1_pd(kMaxRefine);
+  const __m128d count = _mm_set1_pd(acc.bisections);
+  const bool fixed = acc.bisections >= 0;
+  for (int v = 0; v < kVectors; ++v) {
+    // Lanes past n repeat the first bracket, inactive from the start.
+    const Bracket& p = *br[std::min(2 * v, n - 1)];
+    const Bracket& q = *br[std::min(2 * v + 1, n - 1)];
+    k0[v] = _mm_set_pd(q.k[0], p.k[0]);
+    k1[v] = _mm_set_pd(q.k[1], p.k[1]);
+    k2[v] = _mm_set_pd(q.k[2], p.k[2]);
+    k3[v] = _mm_set_pd(q.k[3], p.k[3]);
+    t0[v] = _mm_set_pd(q.t0, p.t0);
+    ta[v] = _mm_set_pd(q.ta, p.ta);
+    ga[v] = _mm_set_pd(q.ga, p.ga);
+    tb[v] = _mm_set_pd(q.tb, p.tb);
+    gb[v] = _mm_set_pd(q.gb, p.gb);
+    neg[v] = _mm_cmplt_pd(ga[v], _mm_setzero_pd());
+    done[v] = _mm_setzero_pd();
+    act[v] = _mm_castsi128_pd(_mm_set_epi64x(2 * v + 1 < n ? -1 : 0, 2 * v < n ? -1 : 0));
+    zero[v] = _mm_setzero_pd();
+    root[v] = _mm_setzero_pd();
+  }
+  for (;;) {
+    int any = 0;
+    for (int v = 0; v < kVectors; ++v) {
+      // refine()'s stop rule before each level.
+      const __m128d more = _mm_and_pd(_mm_cmplt_pd(done[v], cap), fixed ? _mm_cmplt_pd(done[v], count)
+                                                                         : _mm_cmpge_pd(_mm_sub_pd(tb[v], ta[v]), eps));
+      act[v] = _mm_and_pd(act[v], more);
+      any |= _mm_movemask_pd(act[v]);
+    }
+    if (!any) break;
+    for (int v = 0; v < kVectors; ++v) {
+      const __m128d tm = _mm_mul_pd(half, _mm_add_pd(ta[v], tb[v]));
+      const __m128d s = _mm_sub_pd(tm, t0[v]);
+      const __m128d gm = _mm_add_pd(
+          _mm_mul_pd(_mm_add_pd(_mm_mul_pd(_mm_add_pd(_mm_mul_pd(k3[v], s), k2[v]), s), k1[v]), s), k0[v]);
+      done[v] = _mm_add_pd(done[v], _mm_and_pd(act[v], one));
+      const __m128d z = _mm_and_pd(act[v], _mm_cmpeq_pd(gm, _mm_setzero_pd()));
+      root[v] = _mm_or_pd(_mm_and_pd(z, tm), _mm_andnot_pd(z, root[v]));
+      zero[v] = _mm_or_pd(zero[v], z);
+      act[v] = _mm_andnot_pd(z, act[v]);
+      // (gm < 0) == (ga < 0): the midpoint replaces ta, else tb.
+      const __m128d right = _mm_xor_pd(_mm_xor_pd(_mm_cmplt_pd(gm, _mm_setzero_pd()), neg[v]), ones);
+      const __m128d ma = _mm_and_pd(act[v], right), mb = _mm_andnot_pd(right, act[v]);
+      ta[v] = _mm_or_pd(_mm_and_pd(ma, tm), _mm_andnot_pd(ma, ta[v]));
+      ga[v] = _mm_or_pd(_mm_and_pd(ma, gm), _mm_andnot_pd(ma, ga[v]));
+      tb[v] = _mm_or_pd(_mm_and_pd(mb, tm), _mm_andnot_pd(mb, tb[v]));
+      gb[v] = _mm_or_pd(_mm_and_pd(mb, gm), _mm_andnot_pd(mb, gb[v]));
+    }
+  }
+  double lane_ta[kLanes], lane_ga[kLanes], lane_tb[kLanes], lane_gb[kLanes], lane_done[kLanes], lane_root[kLanes];
+  double lane_zero[kLanes];
+  for (int v = 0; v < kVectors; ++v) {
+    _mm_storeu_pd(lane_ta + 2 * v, ta[v]);
+    _mm_storeu_pd(lane_ga + 2 * v, ga[v]);
+    _mm_storeu_pd(lane_tb + 2 * v, tb[v]);
+    _mm_storeu_pd(lane_gb + 2 * v, gb[v]);
+    _mm_storeu_pd(lane_done + 2 * v, done[v]);
+    _mm_storeu_pd(lane_root + 2 * v, root[v]);
+    _mm_storeu_pd(lane_zero + 2 * v, zero[v]);
+  }
+  for (int l = 0; l < n; ++l) {
+    t_hit[l] = std::bit_cast<std::uint64_t>(lane_zero[l]) != 0 ? lane_root[l]
+                                                                : falsi(lane_ta[l], lane_ga[l], lane_tb[l], lane_gb[l]);
+    *bisections += static_cast<std::int64_t>(lane_done[l]);
+  }
+}
+#endif
+
+}  // namespace
+
+void Traverser::refine(const Bracket* brackets, int n, Hit* hits, RayCounters* counters) const {
+  RayCounters scratch;
+  if (!counters) counters = &scratch;
+  const Accuracy& acc = options_.accuracy;
+  auto finish = [&](const Bracket& b, double t, Hit* hit) {
+    hit->t = t;
+    hit->index = {b.a[0] + t * b.b[0], b.a[1] + t * b.b[1], b.a[2] + t * b.b[2]};
+  };
+#if defined(__SSE2__)
+  const Bracket* lane[kLanes];
+  double t[kLanes];
+  for (int i = 0; i < n; i += kLanes) {
+    const int m = std::min(kLanes, n - i);
+    for (int l = 0; l < m; ++l) lane[l] = &brackets[i + l];
+    refine_lanes(lane, m, acc, t, &counters->bisections);
+    for (int l = 0; l < m; ++l) finish(brackets[i + l], t[l], &hits[i + l]);
+  }
+#else
+  for (int i = 0; i < n; ++i) {
+    const Bracket& b = brackets[i];
+    RayCubic q;
+    q.k0 = b.k[0];
+    q.k1 = b.k[1];
+    q.k2 = b.k[2];
+    q.k3 = b.k[3];
+    int done = 0;
+    finish(b, bisect_cubic(q, b.t0, b.ta, b.ga, b.tb, b.gb, acc, &done), &hits[i]);
+    counters->bisections += done;
+  }
+#endif
 }
 
 }  // namespace isocast

@@ -240,6 +240,17 @@ class RangeSkip {
   double lo_[3] = {0, 0, 0}, hi_[3] = {0, 0, 0};
 };
 
+// A crossing found by the trilinear walk and left unrefined (first_hit's
+// `defer`), for Traverser::refine to bisect several side by side: one
+// ray's bisection is a chain of dependent cubics (~20 cycles a level),
+// while the chains of different rays are independent.
+struct Bracket {
+  bool pending = false;   // set by first_hit: the hit is this bracket's root
+  double k[4] = {};       // the field along the ray in the cell, k0 + k1 s + k2 s^2 + k3 s^3, s = t - t0
+  double t0 = 0, ta = 0, ga = 0, tb = 0, gb = 0;  // the bracket and its values (F - iso)
+  double a[3] = {}, b[3] = {};                    // the index ray (the hit point is a + t b)
+};
+
 class Traverser {
  public:
   // field: the reconstruction to sample; null means trilinear, which uses a
@@ -272,10 +283,17 @@ class Traverser {
   // bound, as the frame's coverage gives it); the walk takes its start
   // sample as without it, then leaves the cells before t_lead unwalked (the
   // same hit; the same counters).
+  // defer: where the trilinear walk may leave its crossing unrefined
+  // (defer->pending, *hit untouched; the true result is the same) for
+  // refine(); null refines at once.
   bool first_hit(const Ray& ray, float iso, const RangeSkip& range, const Shell* cells, Hit* hit,
                  RayCounters* counters, double t0 = 0,
                  double t1 = std::numeric_limits<double>::infinity(),
-                 double t_lead = -std::numeric_limits<double>::infinity()) const;
+                 double t_lead = -std::numeric_limits<double>::infinity(), Bracket* defer = nullptr) const;
+  // The hits of n deferred brackets, several bisected side by side: the
+  // same midpoints, choices, stops and bits as first_hit without `defer`;
+  // their bisections added to counters.
+  void refine(const Bracket* brackets, int n, Hit* hits, RayCounters* counters) const;
 
   const Grid& grid() const { return grid_; }
   const TraversalOptions& options() const { return options_; }
@@ -285,7 +303,7 @@ class Traverser {
  private:
   template <class... Skip>
   bool walk(const Ray& ray, float iso, Hit* hit, RayCounters* counters, double t0, double t1, double t_lead,
-            const Skip&... skip) const;
+            Bracket* defer, const Skip&... skip) const;
 
   const Grid& grid_;
   TraversalOptions options_;

@@ -372,6 +372,91 @@ TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
       }
 }
 
+// The frame's deferred refinement (Bracket, Traverser::refine): every ray's
+// hit, bisected with up to seven others in SIMD lanes, equals its direct
+// first_hit bit for bit (t and point), as do the counters, for every stop
+// rule (epsilon, fixed counts incl. 0, exact mode), batches of 1 to 13
+// (lanes left empty), the walks with and without the cell masks, and a
+// linear field whose midpoints land on the iso-value at levels 1 to 5.
+// F = 12.5 x: along x, 12.5 (i + m / 2^k) is met exactly by a level-k midpoint.
+Grid linear_x() {
+  return make_grid(9, 8, 7, [](int i, int, int) { return 12.5f * i; });
+}
+
+TEST(RangeTree, DeferredBracketsGiveTheDirectHits) {
+  struct Case {
+    Grid grid;
+    std::vector<float> isos;
+  };
+  const Case cases[] = {{noise(13, 12, 11, 5), {0.1f, -0.4f}},
+                        {sparse_noise(28, 9), {0.1f}},
+                        {step(24), {50.f, 99.f}},
+                        {thin(25), {50.f}},
+                        {linear_x(), {25.f, 34.375f, 45.3125f, 12.890625f, 81.25f, 30.1f}}};
+  Accuracy eps3, eps5, none, five, twelve;
+  eps3.epsilon_mm = 1e-3;
+  eps5.epsilon_mm = 1e-5;
+  none.bisections = 0;
+  five.bisections = 5;
+  twelve.bisections = 12;
+  constexpr double kFar = std::numeric_limits<double>::infinity();
+  int pending = 0, roots_at_midpoints = 0;
+  for (const Case& cs : cases)
+    for (const Accuracy& acc : {eps3, eps5, none, five, twelve})
+      for (const bool exact : {false, true}) {
+        const Grid& g = cs.grid;
+        TraversalOptions opt;
+        opt.exact = exact;
+        opt.accuracy = acc;
+        const Traverser tr(g, opt);
+        const RangeTree tree = RangeTree::build(g, *make_filter("trilinear"));
+        std::vector<Ray> rays = rays_through(g, 150, 23);
+        for (int j = 0; j < 7; ++j) rays.push_back({{-3.0, 1.5 + 0.5 * j, 2.5}, {1, 0, 0}});  // down x
+        for (const float iso : cs.isos)
+          for (const bool masks : {false, true}) {
+            const RangeSkip range = masks ? RangeSkip(tree, {iso}, &g) : RangeSkip(tree, {iso});
+            for (const int batch : {1, 3, 8, 13}) {
+              std::vector<Bracket> brackets;
+              std::vector<Hit> direct_hits;
+              RayCounters direct, deferred;
+              for (const Ray& ray : rays) {
+                Hit h, d;
+                Bracket b;
+                const bool hit = tr.first_hit(ray, iso, range, nullptr, &h, &direct);
+                ASSERT_EQ(tr.first_hit(ray, iso, range, nullptr, &d, &deferred, 0, kFar, -kFar, &b), hit);
+                if (!hit) continue;
+                if (!b.pending) {  // a sample on the iso-value: no bracket to refine
+                  EXPECT_EQ(std::memcmp(&h, &d, sizeof(Hit)), 0);
+                  continue;
+                }
+                brackets.push_back(b);
+                direct_hits.push_back(h);
+              }
+              pending += static_cast<int>(brackets.size());
+              for (std::size_t i = 0; i < brackets.size(); i += batch) {
+                const int n = static_cast<int>(std::min<std::size_t>(batch, brackets.size() - i));
+                std::vector<Hit> hits(n);
+                tr.refine(&brackets[i], n, hits.data(), &deferred);
+                for (int l = 0; l < n; ++l) {
+                  const Hit& want = direct_hits[i + l];
+                  EXPECT_EQ(std::memcmp(&hits[l].t, &want.t, sizeof(double)), 0)
+                      << hits[l].t << " " << want.t << " iso " << iso << " batch " << batch;
+                  EXPECT_EQ(std::memcmp(&hits[l].index, &want.index, sizeof(Vec3)), 0);
+                  const Vec3 p = want.index;
+                  if (&cs == &cases[4] && 12.5 * p.x == iso) ++roots_at_midpoints;
+                }
+              }
+              EXPECT_EQ(deferred.bisections, direct.bisections) << "iso " << iso << " batch " << batch;
+              EXPECT_EQ(deferred.samples, direct.samples);
+              EXPECT_EQ(deferred.cells_visited, direct.cells_visited);
+              EXPECT_EQ(deferred.cells_skipped, direct.cells_skipped);
+            }
+          }
+      }
+  EXPECT_GT(pending, 20000);
+  EXPECT_GT(roots_at_midpoints, 100);
+}
+
 // The traversal's per-brick shortcut: each brick's precomputed skip level
 // is the level the climb over occupied() reaches; and the per-cell corner
 // test keeps the cells the shell keeps: with two skips for different
