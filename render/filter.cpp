@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <map>
 #include <mutex>
 #include <sstream>
 #include <stdexcept>
@@ -50,11 +51,11 @@ class PiecewiseFilter : public Filter {
   double radius() const override { return radius_; }
   int taps() const override { return taps_; }
   FilterConditions conditions() const override { return conditions_; }
-  // Sampled on first use (8193 weight evaluations): a renderer makes its
-  // filter at every iso change, and only shells and range trees, built per
-  // volume and filter, ask for the constant.
+  // Sampled once per kernel in the process (8193 weight evaluations, ~0.1
+  // ms): a renderer makes its filter at every iso change and checks the
+  // range tree against it, so the constant is kept by the kernel's pieces.
   double lebesgue_constant() const override {
-    std::call_once(lebesgue_once_, [this] { lebesgue_ = compute_lebesgue(); });
+    std::call_once(lebesgue_once_, [this] { lebesgue_ = known_lebesgue(); });
     return lebesgue_;
   }
 
@@ -87,6 +88,25 @@ class PiecewiseFilter : public Filter {
   // kernel with partition of unity; otherwise by dense sampling of x in
   // [0, 1], plus the Lipschitz bound of the sum over half a step (with 50 %
   // slack on the sampled Lipschitz constant) so it is never underestimated.
+  // compute_lebesgue() of the first filter with this kernel (what it
+  // depends on: the taps, the pieces, whether constants are reproduced).
+  double known_lebesgue() const {
+    std::vector<double> key{static_cast<double>(taps_), conditions_.reproduces_constants ? 1.0 : 0.0};
+    for (const Piece& p : pieces_) {
+      key.push_back(p.lo);
+      key.push_back(p.hi);
+      key.insert(key.end(), p.c.begin(), p.c.end());
+    }
+    if (!std::all_of(key.begin(), key.end(), [](double v) { return std::isfinite(v); })) return compute_lebesgue();
+    static std::mutex mutex;
+    static std::map<std::vector<double>, double> known;
+    const std::lock_guard<std::mutex> lock(mutex);
+    const auto it = known.find(key);
+    if (it != known.end()) return it->second;
+    const double value = compute_lebesgue();
+    known.emplace(std::move(key), value);
+    return value;
+  }
   double compute_lebesgue() const {
     constexpr int kSteps = 8192;
     double max_sum = 0, max_slope = 0, min_h = 0;

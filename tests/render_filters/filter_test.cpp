@@ -188,6 +188,17 @@ TEST(Filter, LebesgueConstant) {
   const double cr = make_filter("catmull-rom")->lebesgue_constant();
   EXPECT_GE(cr, 1.25);
   EXPECT_LT(cr, 1.25 + 1e-3);
+  // Kept per kernel (filter.cpp samples each kernel once per process), not
+  // per filter object or tap count: in any order, the same kernel gives the
+  // same constant and another kernel of four taps its own.
+  const double mitchell = make_filter(FilterSpec{"cubic", 1.0 / 3, 1.0 / 3, {}})->lebesgue_constant();
+  EXPECT_GT(mitchell, 1.0);
+  EXPECT_LT(mitchell, cr);
+  for (int round = 0; round < 2; ++round) {
+    EXPECT_EQ(make_filter("cubic-bspline")->lebesgue_constant(), 1.0);
+    EXPECT_EQ(make_filter("catmull-rom")->lebesgue_constant(), cr);
+    EXPECT_EQ(make_filter(FilterSpec{"cubic", 1.0 / 3, 1.0 / 3, {}})->lebesgue_constant(), mitchell);
+  }
   // Never below sum |h(x - n)| at any position.
   std::mt19937 rng(3);
   std::uniform_real_distribution<double> u(0, 1);
