@@ -596,16 +596,39 @@ void Compositor::composite(const LayerFrame& frame, const Scene& scene, Image8* 
         if (tables.opacity[t] > 0) counts.push_back(frame.tissues[t].count.data());
     std::uint8_t background[4];
     Blend().write(background);
+    const bool planes = !scene.cut_planes.empty();
     tbb::parallel_for(tbb::blocked_range<int>(0, frame.height, 4), [&](const tbb::blocked_range<int>& rows) {
       PixelCompositor px(frame, scene, tables, field_);
-      for (int y = rows.begin(); y < rows.end(); ++y)
-        for (int x = 0; x < frame.width; ++x) {
-          const std::size_t pix = y * width + x;
-          bool empty = scene.cut_planes.empty();
-          for (std::size_t t = 0; t < counts.size() && empty; ++t) empty = counts[t][pix] == 0;
+      // Local copies: a store through the image's bytes may alias anything.
+      const std::vector<const std::uint8_t*> count = counts;
+      std::uint8_t eight[32];
+      for (int i = 0; i < 8; ++i) std::memcpy(eight + 4 * i, background, 4);
+      const int w = frame.width;
+      for (int y = rows.begin(); y < rows.end(); ++y) {
+        const std::size_t row = static_cast<std::size_t>(y) * width;
+        for (int x = 0; x < w;) {
+          if (!planes && x + 8 <= w) {
+            // Eight pixels with no layer of a visible tissue at once.
+            std::uint64_t any = 0;
+            for (const std::uint8_t* c : count) {
+              std::uint64_t v;
+              std::memcpy(&v, c + row + x, 8);
+              any |= v;
+            }
+            if (any == 0) {
+              std::memcpy(pixels + 4 * (row + x), eight, 32);
+              x += 8;
+              continue;
+            }
+          }
+          const std::size_t pix = row + x;
+          bool empty = !planes;
+          for (std::size_t t = 0; t < count.size() && empty; ++t) empty = count[t][pix] == 0;
           if (empty) std::memcpy(pixels + 4 * pix, background, 4);
           else px.composite(x, y, pixels + 4 * pix);
+          ++x;
         }
+      }
     });
   } else {
     // The shading stage is kept for a light composited twice in a row
