@@ -273,12 +273,10 @@ class Walk {
   // Whether cell c may hold a crossing (the shell's per-cell test). The
   // trilinear corner test leaves the corners it read in cv (*read true) for
   // the cell's polynomial.
+  // Masked: bit is the cell's place in its brick (mask_bit()).
   template <bool Masked>
-  bool cell_kept(const int c[3], float cv[8], bool* read) const {
+  bool cell_kept(const int c[3], unsigned bit, float cv[8], bool* read) const {
     if constexpr (Masked) {
-      // Cells are >= 0: the cell's place in its brick from the low bits.
-      const unsigned bit = (static_cast<unsigned>(c[0]) & 3u) | (static_cast<unsigned>(c[1]) & 3u) << 2 |
-                           (static_cast<unsigned>(c[2]) & 3u) << 4;
       if (!((mask_ >> bit) & 1)) return false;
       sampler_.corners(c, cv);
       *read = true;
@@ -297,6 +295,11 @@ class Walk {
     return true;
   }
   bool skipping() const { return skip_ || range_; }
+  // Cells are >= 0: the cell's place in its brick from the low bits.
+  static unsigned mask_bit(const int c[3]) {
+    return (static_cast<unsigned>(c[0]) & 3u) | (static_cast<unsigned>(c[1]) & 3u) << 2 |
+           (static_cast<unsigned>(c[2]) & 3u) << 4;
+  }
   // Local coordinate on one axis at t, clamped into the cell.
   double local(const IndexRay& r, int ax, double t, const int c[3]) const {
     return std::clamp(r.a[ax] + t * r.b[ax] - c[ax], 0.0, 1.0);
@@ -707,6 +710,10 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
   static_assert((RangeTree::kBrick & (RangeTree::kBrick - 1)) == 0 && (Shell::kMacro & (Shell::kMacro - 1)) == 0);
   const unsigned unit_mask = (Masked || range_ ? RangeTree::kBrick : Shell::kMacro) - 1u;
   bool new_brick = true;
+  // Masked: the cell's bit in its brick's mask, moved by a step inside the brick.
+  unsigned bit = 0;
+  [[maybe_unused]] unsigned bit_step[3];
+  for (int ax = 0; ax < 3; ++ax) bit_step[ax] = static_cast<unsigned>(step[ax]) << (2 * ax);
 
   for (;;) {
     // Skip empty space: whole bricks (macro-cells) without kept cells.
@@ -723,6 +730,7 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
           mask_ = range_->cell_mask(brick, static_cast<int>(static_cast<unsigned>(c[0]) >> 2),
                                     static_cast<int>(static_cast<unsigned>(c[1]) >> 2),
                                     static_cast<int>(static_cast<unsigned>(c[2]) >> 2));
+          bit = mask_bit(c);
         }
       } else if (macro_empty(c)) {
         if (!skip_macros(r, step, t_end, c, &t_in)) return end_of_ray();
@@ -743,7 +751,7 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
     t_out = std::max(t_out, t_in);
     float cv[8];
     bool have_corners = false;
-    if (!cell_kept<Masked>(c, cv, &have_corners)) {
+    if (!cell_kept<Masked>(c, bit, cv, &have_corners)) {
       // Skip a cell outside the shell: no iso crossing inside it.
       have_in = false;
     } else {
@@ -792,6 +800,7 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
     c[axis] += step[axis];
     t_face[axis] = ((c[axis] + face_off[axis]) - r.a[axis]) * r.inv[axis];
     new_brick = (static_cast<unsigned>(c[axis] + unit_off[axis]) & unit_mask) == 0;
+    if constexpr (Masked) bit += bit_step[axis];  // within the brick (a new one recomputes it)
     t_in = t_out;
   }
 }
