@@ -301,15 +301,16 @@ class Walk {
            (static_cast<unsigned>(c[2]) & 3u) << 4;
   }
   // Local coordinate on one axis at t, clamped into the cell.
+  // (std::clamp's v < lo ? lo : hi < v ? hi : v as max then min: the same
+  // value, NaN and -0 included, in two instructions without branches.)
   double local(const IndexRay& r, int ax, double t, const int c[3]) const {
-    return std::clamp(r.a[ax] + t * r.b[ax] - c[ax], 0.0, 1.0);
+    return std::min(std::max(r.a[ax] + t * r.b[ax] - c[ax], 0.0), 1.0);
   }
   // F - iso at t inside cell c; face_axis >= 0 puts the point exactly on
   // the exit face (a bilinear interpolation on the face, section 5.2).
   double sample(const Cell& p, const IndexRay& r, double t, const int c[3], int face_axis) const {
     double f[3];
-    for (int ax = 0; ax < 3; ++ax) f[ax] = local(r, ax, t, c);
-    if (face_axis >= 0) f[face_axis] = r.b[face_axis] > 0 ? 1.0 : 0.0;
+    for (int ax = 0; ax < 3; ++ax) f[ax] = ax == face_axis ? (r.b[ax] > 0 ? 1.0 : 0.0) : local(r, ax, t, c);
     return sampler_.eval(p, f);
   }
   // Bisection then one regula-falsi step (eq. 5.1, 5.2, 7.5) on a bracket
