@@ -84,10 +84,6 @@ class PiecewiseFilter : public Filter {
   }
 
  private:
-  // Lebesgue constant max_x sum_n |h(x - n)|: 1 exactly for a non-negative
-  // kernel with partition of unity; otherwise by dense sampling of x in
-  // [0, 1], plus the Lipschitz bound of the sum over half a step (with 50 %
-  // slack on the sampled Lipschitz constant) so it is never underestimated.
   // compute_lebesgue() of the first filter with this kernel (what it
   // depends on: the taps, the pieces, whether constants are reproduced).
   double known_lebesgue() const {
@@ -107,6 +103,10 @@ class PiecewiseFilter : public Filter {
     known.emplace(std::move(key), value);
     return value;
   }
+  // Lebesgue constant max_x sum_n |h(x - n)|: 1 exactly for a non-negative
+  // kernel with partition of unity; otherwise by dense sampling of x in
+  // [0, 1], plus the Lipschitz bound of the sum over half a step (with 50 %
+  // slack on the sampled Lipschitz constant) so it is never underestimated.
   double compute_lebesgue() const {
     constexpr int kSteps = 8192;
     double max_sum = 0, max_slope = 0, min_h = 0;

@@ -172,13 +172,26 @@ struct LayerRenderer::Impl {
   void setup_ranges(std::shared_ptr<const RangeTree> shared, std::vector<std::shared_ptr<const Shell>> cells = {});
 
   Vec3 world_normal(const Vec3& g, const Vec3& dir) const;
-  // lead: no kept brick of the tissue before it (cast_coverage).
+  // lead: no kept brick of the tissue before it (cast_coverage). defer:
+  // where a tissue of one iso-value walked through the range tree leaves
+  // its crossing unrefined (defer->pending; Traverser::first_hit).
   bool next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1, Hit* hit,
-                     RayCounters* counters, double lead = -kInf) const;
+                     RayCounters* counters, double lead = -kInf, Bracket* defer = nullptr) const;
+  // A pixel whose first crossing trace() left as a bracket, with what
+  // trace_from() needs once Traverser::refine has made its hit.
+  struct Deferred {
+    Bracket bracket;
+    std::size_t pix = 0;
+    Ray ray;
+    double t1 = 0, lead = 0;
+  };
   // cleared: the pixel's layers already hold no crossing (render()'s fresh
   // buffers), so they are not emptied again.
-  void trace(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
-            RayCounters* counters, std::int64_t* hits, double lead = -kInf, bool cleared = false) const;
+  // With defer, true when the first crossing was left in *defer (then
+  // trace_from() takes the pixel on from its refined hit).
+  bool trace(LayerFrame* frame, std::size_t pix, std::size_t tissue, const std::vector<CutPlane>& planes,
+             RayCounters* counters, std::int64_t* hits, double lead = -kInf, bool cleared = false,
+             Deferred* defer = nullptr) const;
   // trace() from the ray's first crossing on (`first`, in its kept
   // interval [.., t1]): its layer, then the next crossings after it.
   void trace_from(LayerFrame* frame, std::size_t pix, std::size_t tissue, const Ray& ray, double t1, Hit first,
@@ -220,7 +233,7 @@ Vec3 LayerRenderer::Impl::world_normal(const Vec3& g, const Vec3& dir) const {
 
 // The nearest crossing of any of the tissue's iso-values in [t0, t1].
 bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, double t0, double t1,
-                                        Hit* hit, RayCounters* counters, double lead) const {
+                                        Hit* hit, RayCounters* counters, double lead, Bracket* defer) const {
   const ShellSkip* skip = skips.empty() ? nullptr : &skips[tissue];
   const RangeSkip* range = ranges.empty() ? nullptr : &ranges[tissue];
   const Shell* cells = range && !shells.empty() ? shells[tissue].get() : nullptr;
@@ -228,12 +241,15 @@ bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, doub
   // The tissue's iso-values without a heap allocation per ray.
   const Tissue& ts = scene.tissues[tissue];
   const float isos[2] = {ts.iso, ts.iso_high};
+  // Deferred only with one iso-value: two are compared by their refined t.
+  Bracket* leave = range && !ts.has_iso_high ? defer : nullptr;
   for (int q = 0; q < (ts.has_iso_high ? 2 : 1); ++q) {
     const float iso = isos[q];
     Hit h;
     const double end = found ? hit->t : t1;
-    const bool got = range ? traverser->first_hit(ray, iso, *range, cells, &h, counters, t0, end, lead)
+    const bool got = range ? traverser->first_hit(ray, iso, *range, cells, &h, counters, t0, end, lead, leave)
                            : traverser->first_hit(ray, iso, skip, &h, counters, t0, end);
+    if (got && leave && leave->pending) return true;
     if (got && (!found || h.t < hit->t)) {
       *hit = h;
       found = true;
@@ -244,15 +260,25 @@ bool LayerRenderer::Impl::next_crossing(const Ray& ray, std::size_t tissue, doub
 
 // One pixel, one tissue: up to `layers` successive crossings in the part of
 // the ray the planes keep, each next one searched from just past the last.
-void LayerRenderer::Impl::trace(LayerFrame* frame, std::size_t pix, std::size_t tissue,
+bool LayerRenderer::Impl::trace(LayerFrame* frame, std::size_t pix, std::size_t tissue,
                                const std::vector<CutPlane>& planes, RayCounters* counters,
-                               std::int64_t* hits, double lead, bool cleared) const {
+                               std::int64_t* hits, double lead, bool cleared, Deferred* defer) const {
   const Ray ray = camera.ray(static_cast<int>(pix % frame->width), static_cast<int>(pix / frame->width));
   double t0, t1;
-  if (!clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1, cleared)) return;
+  if (!clear_pixel(frame, pix, tissue, planes, &ray, &t0, &t1, cleared)) return false;
   Hit first;
-  if (next_crossing(ray, tissue, t0, t1, &first, counters, lead))
-    trace_from(frame, pix, tissue, ray, t1, first, counters, hits, lead);
+  Bracket* leave = defer ? &defer->bracket : nullptr;
+  if (leave) leave->pending = false;
+  if (!next_crossing(ray, tissue, t0, t1, &first, counters, lead, leave)) return false;
+  if (leave && leave->pending) {
+    defer->pix = pix;
+    defer->ray = ray;
+    defer->t1 = t1;
+    defer->lead = lead;
+    return true;
+  }
+  trace_from(frame, pix, tissue, ray, t1, first, counters, hits, lead);
+  return false;
 }
 
 void LayerRenderer::Impl::trace_from(LayerFrame* frame, std::size_t pix, std::size_t tissue, const Ray& ray,
@@ -625,51 +651,32 @@ void LayerRenderer::Impl::cast_tile(LayerFrame* frame, int x0, int y0, const std
   // order gives the same frame). A miss without planes writes nothing.
   for (std::size_t t = 0; t < cover.size(); ++t) {
     const float* lead = cover[t].empty() ? nullptr : cover[t].data();
-    // One iso-value through the range tree: the first crossings' brackets
-    // are bisected kDeferred at a time (Traverser::refine; the same hits),
-    // then each pixel goes on from its first crossing.
-    const bool deferred = !ranges.empty() && !scene.tissues[t].has_iso_high;
+    // The first crossings left as brackets (one iso-value through the
+    // range tree) are bisected kDeferred at a time (Traverser::refine; the
+    // same hits), then each pixel goes on from its first crossing.
     constexpr int kDeferred = 8;
-    Bracket brackets[kDeferred];
-    Hit found[kDeferred];
-    struct Started {
-      std::size_t pix;
-      Ray ray;
-      double t1, lead;
-    } started[kDeferred];
-    int waiting = 0;
+    Deferred waiting[kDeferred];
+    int n = 0;
     auto settle = [&] {
-      traverser->refine(brackets, waiting, found, counters);
-      for (int i = 0; i < waiting; ++i)
-        trace_from(frame, started[i].pix, t, started[i].ray, started[i].t1, found[i], counters, hits, started[i].lead);
-      waiting = 0;
+      const Bracket* brackets[kDeferred];
+      Hit found[kDeferred];
+      for (int i = 0; i < n; ++i) brackets[i] = &waiting[i].bracket;
+      traverser->refine(brackets, n, found, counters);
+      for (int i = 0; i < n; ++i) {
+        const Deferred& d = waiting[i];
+        trace_from(frame, d.pix, t, d.ray, d.t1, found[i], counters, hits, d.lead);
+      }
+      n = 0;
     };
-    const Shell* cells = !ranges.empty() && !shells.empty() ? shells[t].get() : nullptr;
     for (int y = y0; y < y1; ++y)
       for (int x = x0; x < x1; ++x) {
         const std::size_t p = static_cast<std::size_t>(y) * w + x;
         const double start = lead ? lead[p] : -kInf;
         if (start == kNoHit) {
           if (!planes.empty()) write_miss(frame, p, t, planes, true);
-          continue;
+        } else if (trace(frame, p, t, planes, counters, hits, start, true, &waiting[n]) && ++n == kDeferred) {
+          settle();
         }
-        if (!deferred) {
-          trace(frame, p, t, planes, counters, hits, start, true);
-          continue;
-        }
-        const Ray ray = camera.ray(x, y);
-        double t0, t1;
-        if (!clear_pixel(frame, p, t, planes, &ray, &t0, &t1, true)) continue;
-        Hit hit;
-        Bracket& b = brackets[waiting];
-        if (!traverser->first_hit(ray, scene.tissues[t].iso, ranges[t], cells, &hit, counters, t0, t1, start, &b))
-          continue;
-        if (!b.pending) {
-          trace_from(frame, p, t, ray, t1, hit, counters, hits, start);
-          continue;
-        }
-        started[waiting++] = {p, ray, t1, start};
-        if (waiting == kDeferred) settle();
       }
     settle();
   }

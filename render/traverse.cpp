@@ -40,15 +40,13 @@ struct CellPoly {
   }
 };
 
-// The cell's trilinear polynomial along a ray, a cubic in s = t - t0 from
-// the local point (x0, y0, z0) at t0 with direction b (Bosma 2000, eq. 2.3):
-// F(s) - iso = k0 + k1 s + k2 s^2 + k3 s^3.
-// A choice between two doubles without a branch: (g < 0) == neg, as SSE2
-// masks that stay in the vector registers (the same bits as the branch).
+// The side a bisection's midpoint takes, chosen without a branch: right
+// ((g < 0) == neg, the midpoint replaces the low end) as SSE2 masks that
+// stay in the vector registers (the same bits as the branch).
 struct Choice {
 #if defined(__SSE2__)
   __m128d mask;
-  Choice(bool, double g, bool neg)
+  Choice(double g, bool neg)
       : mask(_mm_xor_pd(_mm_cmpnlt_sd(_mm_set_sd(g), _mm_setzero_pd()),
                         neg ? _mm_castsi128_pd(_mm_set1_epi64x(-1)) : _mm_setzero_pd())) {}
   double pick(double a, double b) const {
@@ -56,10 +54,19 @@ struct Choice {
   }
 #else
   bool c;
-  Choice(bool same, double, bool) : c(same) {}
+  Choice(double g, bool neg) : c((g < 0) == neg) {}
   double pick(double a, double b) const { return c ? a : b; }
 #endif
 };
+
+// The cell's trilinear polynomial along a ray, a cubic in s = t - t0 from
+// the local point (x0, y0, z0) at t0 with direction b (Bosma 2000, eq. 2.3):
+// F(s) - iso = k0 + k1 s + k2 s^2 + k3 s^3.
+// The hit at t on the index ray a + t b.
+inline void hit_on_ray(const double a[3], const double b[3], double t, Hit* hit) {
+  hit->t = t;
+  hit->index = {a[0] + t * b[0], a[1] + t * b[1], a[2] + t * b[2]};
+}
 
 struct RayCubic {
   double k0 = 0, k1 = 0, k2 = 0, k3 = 0;
@@ -370,10 +377,7 @@ class Walk {
       b.b[ax] = r.b[ax];
     }
   }
-  void finish(const IndexRay& r, double t, Hit* hit) const {
-    hit->t = t;
-    hit->index = {r.a[0] + t * r.b[0], r.a[1] + t * r.b[1], r.a[2] + t * r.b[2]};
-  }
+  void finish(const IndexRay& r, double t, Hit* hit) const { hit_on_ray(r.a, r.b, t, hit); }
 
   const Grid& grid_;
   const TraversalOptions& opt_;
@@ -427,7 +431,7 @@ double bisect_cubic(const RayCubic& cubic, double t0, double ta, double ga, doub
       *done_out = done;
       return tm;
     }
-    const Choice right((gm < 0) == neg_a, gm, neg_a);
+    const Choice right(gm, neg_a);
     take(right, tm, gm);
     if (!bisect_more(acc, done, ta, tb)) break;
     const double tn = right.pick(tr, tl), gn = right.pick(gr, gl);
@@ -436,7 +440,7 @@ double bisect_cubic(const RayCubic& cubic, double t0, double ta, double ga, doub
       *done_out = done;
       return tn;
     }
-    take(Choice((gn < 0) == neg_a, gn, neg_a), tn, gn);
+    take(Choice(gn, neg_a), tn, gn);
   }
   *done_out = done;
   return falsi(ta, ga, tb, gb);
@@ -1399,33 +1403,27 @@ void refine_lanes(const Bracket* const* br, int n, const Accuracy& acc, double* 
 
 }  // namespace
 
-void Traverser::refine(const Bracket* brackets, int n, Hit* hits, RayCounters* counters) const {
+void Traverser::refine(const Bracket* const* brackets, int n, Hit* hits, RayCounters* counters) const {
   RayCounters scratch;
   if (!counters) counters = &scratch;
   const Accuracy& acc = options_.accuracy;
-  auto finish = [&](const Bracket& b, double t, Hit* hit) {
-    hit->t = t;
-    hit->index = {b.a[0] + t * b.b[0], b.a[1] + t * b.b[1], b.a[2] + t * b.b[2]};
-  };
 #if defined(__SSE2__)
-  const Bracket* lane[kLanes];
   double t[kLanes];
   for (int i = 0; i < n; i += kLanes) {
     const int m = std::min(kLanes, n - i);
-    for (int l = 0; l < m; ++l) lane[l] = &brackets[i + l];
-    refine_lanes(lane, m, acc, t, &counters->bisections);
-    for (int l = 0; l < m; ++l) finish(brackets[i + l], t[l], &hits[i + l]);
+    refine_lanes(brackets + i, m, acc, t, &counters->bisections);
+    for (int l = 0; l < m; ++l) hit_on_ray(brackets[i + l]->a, brackets[i + l]->b, t[l], &hits[i + l]);
   }
 #else
   for (int i = 0; i < n; ++i) {
-    const Bracket& b = brackets[i];
+    const Bracket& b = *brackets[i];
     RayCubic q;
     q.k0 = b.k[0];
     q.k1 = b.k[1];
     q.k2 = b.k[2];
     q.k3 = b.k[3];
     int done = 0;
-    finish(b, bisect_cubic(q, b.t0, b.ta, b.ga, b.tb, b.gb, acc, &done), &hits[i]);
+    hit_on_ray(b.a, b.b, bisect_cubic(q, b.t0, b.ta, b.ga, b.tb, b.gb, acc, &done), &hits[i]);
     counters->bisections += done;
   }
 #endif

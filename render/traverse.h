@@ -293,7 +293,7 @@ class Traverser {
   // The hits of n deferred brackets, several bisected side by side: the
   // same midpoints, choices, stops and bits as first_hit without `defer`;
   // their bisections added to counters.
-  void refine(const Bracket* brackets, int n, Hit* hits, RayCounters* counters) const;
+  void refine(const Bracket* const* brackets, int n, Hit* hits, RayCounters* counters) const;
 
   const Grid& grid() const { return grid_; }
   const TraversalOptions& options() const { return options_; }

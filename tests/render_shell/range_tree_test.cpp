@@ -436,7 +436,9 @@ TEST(RangeTree, DeferredBracketsGiveTheDirectHits) {
               for (std::size_t i = 0; i < brackets.size(); i += batch) {
                 const int n = static_cast<int>(std::min<std::size_t>(batch, brackets.size() - i));
                 std::vector<Hit> hits(n);
-                tr.refine(&brackets[i], n, hits.data(), &deferred);
+                std::vector<const Bracket*> batch_of(n);
+                for (int l = 0; l < n; ++l) batch_of[l] = &brackets[i + l];
+                tr.refine(batch_of.data(), n, hits.data(), &deferred);
                 for (int l = 0; l < n; ++l) {
                   const Hit& want = direct_hits[i + l];
                   EXPECT_EQ(std::memcmp(&hits[l].t, &want.t, sizeof(double)), 0)
