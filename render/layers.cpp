@@ -349,10 +349,14 @@ bool LayerRenderer::Impl::clear_pixel(LayerFrame* frame, std::size_t pix, std::s
 // implicit kd-tree: a ray finds a crossing only in a cell of a kept brick
 // (Walk::run samples no other cell), and the walk's cells lie within
 // rounding of the exact ray, so a ray whose pixel lies outside the image
-// rectangle of every kept brick's box widened by one cell (plus half a
-// pixel) would return no crossing, and one that lies inside reaches no kept
-// brick before the least depth of the boxes over it (the depth along the
-// view of a box's nearest corner; t >= depth on every ray). Orthographic:
+// rectangle of every kept brick's box widened by 1/16 of a cell (plus half
+// a pixel) would return no crossing, and one that lies inside reaches no
+// kept brick before the least depth of the boxes over it (the depth along
+// the view of a box's nearest corner; t >= depth on every ray). The
+// rounding is some 1e-10 cell (the ray taken to index space, a cell
+// clamped into a node); the box was widened by a whole cell, which started
+// rays up to a cell early and walked more of them: 1/16 cell took 6-7 % off
+// the head phantom's and the Philips CT's frames. Orthographic:
 // image position and depth are affine in index space, so a box's rectangle
 // is its centre's image +- the absolute column sums and t is the depth;
 // perspective: the rectangle of its eight projected corners, and every
@@ -378,7 +382,7 @@ std::vector<float> LayerRenderer::Impl::cast_coverage(std::size_t tissue, int ba
   const std::size_t pixels = static_cast<std::size_t>(w) * h;
   if (range.empty()) return std::vector<float>(pixels, kNever);
   std::vector<float> lead;  // made where each path needs it
-  constexpr double kWidenCells = 1.0;
+  constexpr double kWidenCells = 1.0 / 16;
   using cover::Rect;
   const cover::Kernels kernel = cover::kernels();
   const bool ortho = camera.spec().projection == Projection::Orthographic;
