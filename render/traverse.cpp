@@ -588,36 +588,46 @@ bool Walk<Sampler>::skip_nodes(const IndexRay& r, const int step[3], double t_en
         axis = ax;
       }
     if (axis < 0 || t >= t_end) return false;
-    const int lo = n[axis] << (level + 2);
-    const int next = step[axis] > 0 ? std::min(lo + (RangeTree::kBrick << level), cells_[axis]) : lo - 1;
-    if (next < 0 || next >= cells_[axis]) return false;
-    *t_in = std::max(*t_in, t);
-    n[axis] += step[axis];
-    // The node past the face: empty at this level, its climb (the same as
-    // any brick's inside it) says how far up the empty space reaches, with
-    // no cell computed; occupied, the cell where the ray enters it.
-    const std::uint8_t climb = range_->climb(level, n[0], n[1], n[2]);
-    if (climb == RangeSkip::kKept) {
-      for (int ax = 0; ax < 3; ++ax) {
-        if (ax == axis) {
-          c[ax] = next;
-          continue;
+    // Across the face on axis a, one copy per axis (walk_cells' step_on):
+    // 0 the ray ends, 1 it enters a kept brick, 2 it goes on.
+    auto cross = [&](auto axis_constant) {
+      constexpr int a = decltype(axis_constant)::value;
+      const int lo = n[a] << (level + 2);
+      const int next = step[a] > 0 ? std::min(lo + (RangeTree::kBrick << level), cells_[a]) : lo - 1;
+      if (next < 0 || next >= cells_[a]) return 0;
+      *t_in = std::max(*t_in, t);
+      n[a] += step[a];
+      // The node past the face: empty at this level, its climb (the same as
+      // any brick's inside it) says how far up the empty space reaches, with
+      // no cell computed; occupied, the cell where the ray enters it.
+      const std::uint8_t climb = range_->climb(level, n[0], n[1], n[2]);
+      if (climb == RangeSkip::kKept) {
+        for (int ax = 0; ax < 3; ++ax) {
+          if (ax == a) {
+            c[ax] = next;
+            continue;
+          }
+          const int row = n[ax] << (level + 2);
+          c[ax] = dda::cell_at(r, ax, t, false, row, std::min(row + (RangeTree::kBrick << level), cells_[ax]) - 1);
         }
-        const int row = n[ax] << (level + 2);
-        c[ax] = dda::cell_at(r, ax, t, false, row, std::min(row + (RangeTree::kBrick << level), cells_[ax]) - 1);
+        *brick = brick_of(c);
+        level = range_->skip_level_at(*brick);
+        if (level == RangeSkip::kKept) return 1;
+        node_at(c);
+        for (int ax = 0; ax < 3; ++ax) t_exit[ax] = exit_t(ax);
+      } else if (climb != level) {
+        for (int ax = 0; ax < 3; ++ax) n[ax] >>= climb - level;
+        level = climb;
+        for (int ax = 0; ax < 3; ++ax) t_exit[ax] = exit_t(ax);
+      } else {
+        t_exit[a] = exit_t(a);
       }
-      *brick = brick_of(c);
-      level = range_->skip_level_at(*brick);
-      if (level == RangeSkip::kKept) return true;
-      node_at(c);
-      for (int ax = 0; ax < 3; ++ax) t_exit[ax] = exit_t(ax);
-    } else if (climb != level) {
-      for (int ax = 0; ax < 3; ++ax) n[ax] >>= climb - level;
-      level = climb;
-      for (int ax = 0; ax < 3; ++ax) t_exit[ax] = exit_t(ax);
-    } else {
-      t_exit[axis] = exit_t(axis);
-    }
+      return 2;
+    };
+    const int went = axis == 0   ? cross(std::integral_constant<int, 0>{})
+                     : axis == 1 ? cross(std::integral_constant<int, 1>{})
+                                 : cross(std::integral_constant<int, 2>{});
+    if (went != 2) return went == 1;
   }
 }
 
@@ -800,12 +810,23 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
     }
     // The last cell: no face before t_end (then t_out >= t_end), or the
     // grid's last along the ray.
-    if (t_out >= t_end || c[axis] == last[axis]) return end_of_ray();
-    // DDA step into the neighbouring cell.
-    c[axis] += step[axis];
-    t_face[axis] = ((c[axis] + face_off[axis]) - r.a[axis]) * r.inv[axis];
-    new_brick = (static_cast<unsigned>(c[axis] + unit_off[axis]) & unit_mask) == 0;
-    if constexpr (Masked) bit += bit_step[axis];  // within the brick (a new one recomputes it)
+    if (t_out >= t_end) return end_of_ray();
+    // DDA step into the neighbouring cell, one copy per axis so the
+    // per-axis values stay in registers (an index into them would keep
+    // them in memory, each step's face behind a store).
+    auto step_on = [&](auto axis_constant) {
+      constexpr int a = decltype(axis_constant)::value;
+      if (c[a] == last[a]) return false;
+      c[a] += step[a];
+      t_face[a] = ((c[a] + face_off[a]) - r.a[a]) * r.inv[a];
+      new_brick = (static_cast<unsigned>(c[a] + unit_off[a]) & unit_mask) == 0;
+      if constexpr (Masked) bit += bit_step[a];  // within the brick (a new one recomputes it)
+      return true;
+    };
+    const bool stepped = axis == 0   ? step_on(std::integral_constant<int, 0>{})
+                         : axis == 1 ? step_on(std::integral_constant<int, 1>{})
+                                     : step_on(std::integral_constant<int, 2>{});
+    if (!stepped) return end_of_ray();
     t_in = t_out;
   }
 }
