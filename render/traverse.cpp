@@ -156,6 +156,7 @@ class TrilinearSampler {
     return p;
   }
   double eval(const CellPoly& p, const double f[3]) const { return p.eval(f[0], f[1], f[2]); }
+  double iso() const { return iso_; }
   // The range of the cell's eight corners (NaN corners ignored, as the
   // shell's thresholds ignore them): the shell's trilinear cell bound, the
   // least and greatest non-NaN corner (+inf, -inf when every corner is
@@ -319,6 +320,20 @@ class Walk {
     double f[3];
     for (int ax = 0; ax < 3; ++ax) f[ax] = ax == face_axis ? (r.b[ax] > 0 ? 1.0 : 0.0) : local(r, ax, t, c);
     return sampler_.eval(p, f);
+  }
+  // F - iso at t inside cell c from its eight corners (cv, as corners()
+  // writes them): trilinear interpolation as seven lerps, x then y then z;
+  // face_axis >= 0 puts the point exactly on the exit face, where it is the
+  // bilinear interpolation of the face's four corners (section 5.2).
+  double corner_sample(const float cv[8], const IndexRay& r, double t, const int c[3], int face_axis) const {
+    double f[3];
+    for (int ax = 0; ax < 3; ++ax) f[ax] = ax == face_axis ? (r.b[ax] > 0 ? 1.0 : 0.0) : local(r, ax, t, c);
+    const double v0 = cv[0], v1 = cv[1], v2 = cv[2], v3 = cv[3], v4 = cv[4], v5 = cv[5], v6 = cv[6], v7 = cv[7];
+    const double x00 = v0 + f[0] * (v1 - v0), x10 = v2 + f[0] * (v3 - v2);
+    const double x01 = v4 + f[0] * (v5 - v4), x11 = v6 + f[0] * (v7 - v6);
+    const double y0 = x00 + f[1] * (x10 - x00), y1 = x01 + f[1] * (x11 - x01);
+    if constexpr (Sampler::kHasBounds) return (y0 + f[2] * (y1 - y0)) - sampler_.iso();
+    return 0;
   }
   // Bisection then one regula-falsi step (eq. 5.1, 5.2, 7.5) on a bracket
   // inside one cell.
@@ -769,6 +784,34 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
     if (!cell_kept<Masked>(c, bit, cv, &have_corners)) {
       // Skip a cell outside the shell: no iso crossing inside it.
       have_in = false;
+    } else if (Masked && !opt_.exact) {
+      // The trilinear walk: both samples from the corners the mask test
+      // read, the cell's polynomial made only for a bracket's refinement.
+      ++visited;
+      if (!have_in) {
+        g_in = corner_sample(cv, r, t_in, c, -1);
+        ++counters_->samples;
+        if (sign.feed(t_in, g_in, true) == Feed::Zero) return hit_at(sign.zero_t);
+      }
+      const double g = corner_sample(cv, r, t_out, c, axis >= 0 && t_out < t_end ? axis : -1);
+      ++counters_->samples;
+      switch (sign.feed(t_out, g)) {
+        case Feed::Zero: return hit_at(sign.zero_t);
+        case Feed::Bracket:
+          if constexpr (std::is_same_v<Cell, CellPoly>) {
+            const Cell p = sampler_.load(cv);
+            if (defer_) {
+              end_at_cell(c);
+              leave(p, r, c, t_in, g_in, t_out, g);
+              return true;
+            }
+            return hit_at(refine(p, r, c, t_in, g_in, t_out, g));
+          }
+          break;
+        case Feed::None: break;
+      }
+      g_in = g;
+      have_in = true;
     } else {
       ++visited;
       Cell p;
