@@ -931,7 +931,7 @@ bool fixed_step(const Grid& grid, const T* samples, const TraversalOptions& opt,
 }  // namespace
 
 Traverser::Traverser(const Grid& grid, const TraversalOptions& options, const Field* field)
-    : grid_(grid), options_(options), field_(field) {
+    : grid_(grid), options_(options), field_(field), avx2_(simd::active() == simd::Level::Avx2) {
   // A linear filter takes the specialised trilinear path.
   if (field_ && field_->filter().taps() == 2) field_ = nullptr;
   if (options.exact && field_)
@@ -1384,85 +1384,106 @@ bool Traverser::first_hit(const Ray& ray, float iso, const ShellSkip* shell, Hit
 namespace {
 
 #if defined(__SSE2__)
-// kVectors x 2 brackets bisected side by side in SSE2 lanes: per lane the
-// operations of refine()'s trilinear loop in its order (so its bits), one
-// level a step; a lane stops where refine() would (the stop rule, or a
-// midpoint on the iso) and then only rides along.
-constexpr int kVectors = 4, kLanes = 2 * kVectors;
+// kLanes brackets bisected side by side in vector lanes, W doubles a
+// vector (2: SSE2, baseline; 4: AVX2, chosen at run time): per lane the
+// operations of refine()'s trilinear loop in its order (so its bits, at
+// either width), one level a step; a lane stops where refine() would (the
+// stop rule, or a midpoint on the iso) and then only rides along. GCC's
+// vector types, so one text serves both widths; masks are int64 lanes
+// (-1 true), a choice is (m & a) | (~m & b) on the bits.
+constexpr int kLanes = 8;
 
-void refine_lanes(const Bracket* const* br, int n, const Accuracy& acc, double* t_hit, std::int64_t* bisections) {
-  __m128d k0[kVectors], k1[kVectors], k2[kVectors], k3[kVectors], t0[kVectors];
-  __m128d ta[kVectors], ga[kVectors], tb[kVectors], gb[kVectors], neg[kVectors];
-  __m128d done[kVectors], act[kVectors], zero[kVectors], root[kVectors];
-  const __m128d ones = _mm_castsi128_pd(_mm_set1_epi64x(-1)), half = _mm_set1_pd(0.5), one = _mm_set1_pd(1.0);
-  const __m128d eps = _mm_set1_pd(acc.epsilon_mm), cap = _mm_set1_pd(kMaxRefine);
-  const __m128d count = _mm_set1_pd(acc.bisections);
+// The vectors of W doubles and of W int64 masks (a dependent vector_size
+// is not one in a template: one specialisation per width).
+template <int W>
+struct Lanes;
+template <>
+struct Lanes<2> {
+  typedef double V __attribute__((vector_size(16)));
+  typedef long long M __attribute__((vector_size(16)));
+};
+template <>
+struct Lanes<4> {
+  typedef double V __attribute__((vector_size(32)));
+  typedef long long M __attribute__((vector_size(32)));
+};
+
+template <int W>
+[[gnu::always_inline]] inline void refine_lanes(const Bracket* const* br, int n, const Accuracy& acc,
+                                                double* t_hit, std::int64_t* bisections) {
+  using V = typename Lanes<W>::V;
+  using M = typename Lanes<W>::M;
+  constexpr int kVectors = kLanes / W;
+  V k0[kVectors], k1[kVectors], k2[kVectors], k3[kVectors], t0[kVectors];
+  V ta[kVectors], ga[kVectors], tb[kVectors], gb[kVectors], done[kVectors], root[kVectors];
+  M neg[kVectors], act[kVectors], zero[kVectors];
+  const V half = V{} + 0.5, one = V{} + 1.0, nil = V{};
+  const V eps = V{} + acc.epsilon_mm, cap = V{} + static_cast<double>(kMaxRefine);
+  const V count = V{} + static_cast<double>(acc.bisections);
   const bool fixed = acc.bisections >= 0;
   for (int v = 0; v < kVectors; ++v) {
-    // Lanes past n repeat the first bracket, inactive from the start.
-    const Bracket& p = *br[std::min(2 * v, n - 1)];
-    const Bracket& q = *br[std::min(2 * v + 1, n - 1)];
-    k0[v] = _mm_set_pd(q.k[0], p.k[0]);
-    k1[v] = _mm_set_pd(q.k[1], p.k[1]);
-    k2[v] = _mm_set_pd(q.k[2], p.k[2]);
-    k3[v] = _mm_set_pd(q.k[3], p.k[3]);
-    t0[v] = _mm_set_pd(q.t0, p.t0);
-    ta[v] = _mm_set_pd(q.ta, p.ta);
-    ga[v] = _mm_set_pd(q.ga, p.ga);
-    tb[v] = _mm_set_pd(q.tb, p.tb);
-    gb[v] = _mm_set_pd(q.gb, p.gb);
-    neg[v] = _mm_cmplt_pd(ga[v], _mm_setzero_pd());
-    done[v] = _mm_setzero_pd();
-    act[v] = _mm_castsi128_pd(_mm_set_epi64x(2 * v + 1 < n ? -1 : 0, 2 * v < n ? -1 : 0));
-    zero[v] = _mm_setzero_pd();
-    root[v] = _mm_setzero_pd();
+    for (int l = 0; l < W; ++l) {
+      // Lanes past n repeat the last bracket, inactive from the start.
+      const Bracket& p = *br[std::min(W * v + l, n - 1)];
+      k0[v][l] = p.k[0];
+      k1[v][l] = p.k[1];
+      k2[v][l] = p.k[2];
+      k3[v][l] = p.k[3];
+      t0[v][l] = p.t0;
+      ta[v][l] = p.ta;
+      ga[v][l] = p.ga;
+      tb[v][l] = p.tb;
+      gb[v][l] = p.gb;
+      act[v][l] = W * v + l < n ? -1 : 0;
+    }
+    neg[v] = (M)(ga[v] < nil);
+    done[v] = nil;
+    zero[v] = M{};
+    root[v] = nil;
   }
   for (;;) {
-    int any = 0;
+    long long any = 0;
     for (int v = 0; v < kVectors; ++v) {
       // refine()'s stop rule before each level.
-      const __m128d more = _mm_and_pd(_mm_cmplt_pd(done[v], cap), fixed ? _mm_cmplt_pd(done[v], count)
-                                                                         : _mm_cmpge_pd(_mm_sub_pd(tb[v], ta[v]), eps));
-      act[v] = _mm_and_pd(act[v], more);
-      any |= _mm_movemask_pd(act[v]);
+      const M more = (M)(done[v] < cap) & (fixed ? (M)(done[v] < count) : (M)((tb[v] - ta[v]) >= eps));
+      act[v] &= more;
+      for (int l = 0; l < W; ++l) any |= act[v][l];
     }
     if (!any) break;
     for (int v = 0; v < kVectors; ++v) {
-      const __m128d tm = _mm_mul_pd(half, _mm_add_pd(ta[v], tb[v]));
-      const __m128d s = _mm_sub_pd(tm, t0[v]);
-      const __m128d gm = _mm_add_pd(
-          _mm_mul_pd(_mm_add_pd(_mm_mul_pd(_mm_add_pd(_mm_mul_pd(k3[v], s), k2[v]), s), k1[v]), s), k0[v]);
-      done[v] = _mm_add_pd(done[v], _mm_and_pd(act[v], one));
-      const __m128d z = _mm_and_pd(act[v], _mm_cmpeq_pd(gm, _mm_setzero_pd()));
-      root[v] = _mm_or_pd(_mm_and_pd(z, tm), _mm_andnot_pd(z, root[v]));
-      zero[v] = _mm_or_pd(zero[v], z);
-      act[v] = _mm_andnot_pd(z, act[v]);
+      const V tm = half * (ta[v] + tb[v]);
+      const V s = tm - t0[v];
+      const V gm = ((k3[v] * s + k2[v]) * s + k1[v]) * s + k0[v];
+      done[v] = done[v] + (V)(act[v] & (M)one);
+      const M z = act[v] & (M)(gm == nil);
+      root[v] = (V)((z & (M)tm) | (~z & (M)root[v]));
+      zero[v] |= z;
+      act[v] &= ~z;
       // (gm < 0) == (ga < 0): the midpoint replaces ta, else tb.
-      const __m128d right = _mm_xor_pd(_mm_xor_pd(_mm_cmplt_pd(gm, _mm_setzero_pd()), neg[v]), ones);
-      const __m128d ma = _mm_and_pd(act[v], right), mb = _mm_andnot_pd(right, act[v]);
-      ta[v] = _mm_or_pd(_mm_and_pd(ma, tm), _mm_andnot_pd(ma, ta[v]));
-      ga[v] = _mm_or_pd(_mm_and_pd(ma, gm), _mm_andnot_pd(ma, ga[v]));
-      tb[v] = _mm_or_pd(_mm_and_pd(mb, tm), _mm_andnot_pd(mb, tb[v]));
-      gb[v] = _mm_or_pd(_mm_and_pd(mb, gm), _mm_andnot_pd(mb, gb[v]));
+      const M right = ~((M)(gm < nil) ^ neg[v]);
+      const M ma = act[v] & right, mb = act[v] & ~right;
+      ta[v] = (V)((ma & (M)tm) | (~ma & (M)ta[v]));
+      ga[v] = (V)((ma & (M)gm) | (~ma & (M)ga[v]));
+      tb[v] = (V)((mb & (M)tm) | (~mb & (M)tb[v]));
+      gb[v] = (V)((mb & (M)gm) | (~mb & (M)gb[v]));
     }
   }
-  double lane_ta[kLanes], lane_ga[kLanes], lane_tb[kLanes], lane_gb[kLanes], lane_done[kLanes], lane_root[kLanes];
-  double lane_zero[kLanes];
-  for (int v = 0; v < kVectors; ++v) {
-    _mm_storeu_pd(lane_ta + 2 * v, ta[v]);
-    _mm_storeu_pd(lane_ga + 2 * v, ga[v]);
-    _mm_storeu_pd(lane_tb + 2 * v, tb[v]);
-    _mm_storeu_pd(lane_gb + 2 * v, gb[v]);
-    _mm_storeu_pd(lane_done + 2 * v, done[v]);
-    _mm_storeu_pd(lane_root + 2 * v, root[v]);
-    _mm_storeu_pd(lane_zero + 2 * v, zero[v]);
-  }
   for (int l = 0; l < n; ++l) {
-    t_hit[l] = std::bit_cast<std::uint64_t>(lane_zero[l]) != 0 ? lane_root[l]
-                                                                : falsi(lane_ta[l], lane_ga[l], lane_tb[l], lane_gb[l]);
-    *bisections += static_cast<std::int64_t>(lane_done[l]);
+    const int v = l / W, i = l % W;
+    t_hit[l] = zero[v][i] != 0 ? root[v][i] : falsi(ta[v][i], ga[v][i], tb[v][i], gb[v][i]);
+    *bisections += static_cast<std::int64_t>(done[v][i]);
   }
 }
+
+void refine_lanes_sse2(const Bracket* const* br, int n, const Accuracy& acc, double* t_hit, std::int64_t* bisections) {
+  refine_lanes<2>(br, n, acc, t_hit, bisections);
+}
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+__attribute__((target("avx2"))) void refine_lanes_avx2(const Bracket* const* br, int n, const Accuracy& acc,
+                                                       double* t_hit, std::int64_t* bisections) {
+  refine_lanes<4>(br, n, acc, t_hit, bisections);
+}
+#endif
 #endif
 
 }  // namespace
@@ -1472,10 +1493,14 @@ void Traverser::refine(const Bracket* const* brackets, int n, Hit* hits, RayCoun
   if (!counters) counters = &scratch;
   const Accuracy& acc = options_.accuracy;
 #if defined(__SSE2__)
+  auto lanes = refine_lanes_sse2;
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+  if (avx2_) lanes = refine_lanes_avx2;
+#endif
   double t[kLanes];
   for (int i = 0; i < n; i += kLanes) {
     const int m = std::min(kLanes, n - i);
-    refine_lanes(brackets + i, m, acc, t, &counters->bisections);
+    lanes(brackets + i, m, acc, t, &counters->bisections);
     for (int l = 0; l < m; ++l) hit_on_ray(brackets[i + l]->a, brackets[i + l]->b, t[l], &hits[i + l]);
   }
 #else

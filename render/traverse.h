@@ -308,6 +308,7 @@ class Traverser {
   const Grid& grid_;
   TraversalOptions options_;
   const Field* field_;
+  bool avx2_ = false;  // refine()'s lanes: simd::active() when made
 };
 
 }  // namespace isocast

@@ -373,7 +373,8 @@ TEST(RangeTree, HierarchicalTraversalFindsEveryHit) {
 }
 
 // The frame's deferred refinement (Bracket, Traverser::refine): every ray's
-// hit, bisected with up to seven others in SIMD lanes, equals its direct
+// hit, bisected with up to seven others in SIMD lanes (two a vector with
+// SSE2, four with AVX2: both levels the CPU runs), equals its direct
 // first_hit bit for bit (t and point), as do the counters, for every stop
 // rule (epsilon, fixed counts incl. 0, exact mode), batches of 1 to 13
 // (lanes left empty), the walks with and without the cell masks, and a
@@ -401,6 +402,9 @@ TEST(RangeTree, DeferredBracketsGiveTheDirectHits) {
   twelve.bisections = 12;
   constexpr double kFar = std::numeric_limits<double>::infinity();
   int pending = 0, roots_at_midpoints = 0;
+  std::vector<simd::Level> levels{simd::Level::Sse2};
+  if (simd::detected() >= simd::Level::Avx2) levels.push_back(simd::Level::Avx2);
+  for (const simd::Level level : levels)
   for (const Case& cs : cases)
     for (const Accuracy& acc : {eps3, eps5, none, five, twelve})
       for (const bool exact : {false, true}) {
@@ -408,6 +412,7 @@ TEST(RangeTree, DeferredBracketsGiveTheDirectHits) {
         TraversalOptions opt;
         opt.exact = exact;
         opt.accuracy = acc;
+        const simd::ScopedCap cap(level);  // the Traverser takes its lanes' width when made
         const Traverser tr(g, opt);
         const RangeTree tree = RangeTree::build(g, *make_filter("trilinear"));
         std::vector<Ray> rays = rays_through(g, 150, 23);
@@ -442,13 +447,15 @@ TEST(RangeTree, DeferredBracketsGiveTheDirectHits) {
                 for (int l = 0; l < n; ++l) {
                   const Hit& want = direct_hits[i + l];
                   EXPECT_EQ(std::memcmp(&hits[l].t, &want.t, sizeof(double)), 0)
-                      << hits[l].t << " " << want.t << " iso " << iso << " batch " << batch;
+                      << hits[l].t << " " << want.t << " iso " << iso << " batch " << batch << " "
+                      << simd::name(level);
                   EXPECT_EQ(std::memcmp(&hits[l].index, &want.index, sizeof(Vec3)), 0);
                   const Vec3 p = want.index;
                   if (&cs == &cases[4] && 12.5 * p.x == iso) ++roots_at_midpoints;
                 }
               }
-              EXPECT_EQ(deferred.bisections, direct.bisections) << "iso " << iso << " batch " << batch;
+              EXPECT_EQ(deferred.bisections, direct.bisections)
+                  << "iso " << iso << " batch " << batch << " " << simd::name(level);
               EXPECT_EQ(deferred.samples, direct.samples);
               EXPECT_EQ(deferred.cells_visited, direct.cells_visited);
               EXPECT_EQ(deferred.cells_skipped, direct.cells_skipped);
