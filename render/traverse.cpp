@@ -705,20 +705,43 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
     return true;
   };
   // Sample the start so the sign of a skipped region is known.
-  double g_in = sample(sampler_.load(c), r, t_start, c, -1);
-  ++counters_->samples;
-  sign.feed(t_start, g_in, true);
+  double g_in = 0;
   bool have_in = true;
   double t_in = t_start;
+  const int c_first[3] = {c[0], c[1], c[2]};
+  const double t_first = t_start;
+  auto sample_start = [&] {
+    g_in = sample(sampler_.load(c_first), r, t_first, c_first, -1);
+    ++counters_->samples;
+    sign.feed(t_first, g_in, true);
+  };
   // A start depth from the frame's coverage: no kept brick before lead_, so
   // the walk would only skip up to there; it enters the cell there instead,
-  // as a skip does (the start sample above keeps the sign rule's state).
+  // as a skip does. The start sample then matters only by its sign, and
+  // only if the first sample past the lead is on the iso-value (a later
+  // sign change against it is a zero hit); any other first sample is fed
+  // as a fresh start, which a sign change does not refine. So it is taken
+  // only then (start_waits): the same hits, and no read of the start cell,
+  // which lies in cold memory, for most rays.
+  bool start_waits = false;
   if (range_ && lead_ > t_start) {
     if (lead_ >= t_end) return end_of_ray();
     enter_at(lead_);
     t_in = lead_;
     have_in = false;
+    start_waits = true;
+  } else {
+    sample_start();
   }
+  // Before the first sample past the lead is fed: the start sample, if that
+  // one is on the iso-value (sign 0; NaN too).
+  auto settle_start = [&](double g) {
+    start_waits = false;
+    if (sign_of(g) != 0) return;
+    const double g_first = g_in;
+    sample_start();
+    g_in = g_first;
+  };
 
   // Per axis, t of the next cell face the ray crosses (+inf: never), kept
   // between DDA steps: a step changes one axis' cell, a skip all three.
@@ -791,6 +814,7 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
       if (!have_in) {
         g_in = corner_sample(cv, r, t_in, c, -1);
         ++counters_->samples;
+        if (start_waits) settle_start(g_in);
         if (sign.feed(t_in, g_in, true) == Feed::Zero) return hit_at(sign.zero_t);
       }
       const double g = corner_sample(cv, r, t_out, c, axis >= 0 && t_out < t_end ? axis : -1);
@@ -820,6 +844,7 @@ bool Walk<Sampler>::walk_cells(const IndexRay& r, double t_start, double t_end, 
       if (!have_in) {
         g_in = sample(p, r, t_in, c, -1);
         ++counters_->samples;
+        if (start_waits) settle_start(g_in);
         if (sign.feed(t_in, g_in, true) == Feed::Zero) return hit_at(sign.zero_t);
       }
       // Points to test in this cell: the extrema (exact mode), then the exit face.

@@ -466,6 +466,57 @@ TEST(RangeTree, DeferredBracketsGiveTheDirectHits) {
   EXPECT_GT(roots_at_midpoints, 100);
 }
 
+// A walk started at a coverage depth takes the start sample only when the
+// first sample past that depth has no sign (on the iso-value, or NaN: the
+// sign rule reads the start's sign only then, as a zero hit). Here every
+// ray's first kept cell is entered through a plane of NaN samples (x = 4;
+// NaN corners are ignored by the bounds, so the brick before it is empty
+// and the depth is a valid lead), and a surface elsewhere (y >= 7, x = 1.5)
+// starts the kept bricks' box, so the walk's start (the box's face) has a
+// sign: the hits from the lead equal, bit for bit, the hits of the walk
+// from the start, which samples the start first (dropping the late start
+// sample loses them).
+TEST(RangeTree, StartSampleTakenLateKeepsTheSignRule) {
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  const Grid g = make_grid(12, 10, 6, [&](int i, int j, int k) {
+    if (j >= 7) return i >= 2 ? 1.f : -1.f;
+    if (i < 4) return -1.f;
+    if (i == 4) return nan;
+    if (i == 5) return (j + k) % 2 ? 1.f : -0.5f;
+    return 1.f;
+  });
+  const RangeTree tree = RangeTree::build(g, *make_filter("trilinear"));
+  TraversalOptions opt;
+  const Traverser tr(g, opt);
+  int hits = 0, zero_hits = 0;
+  for (const bool masks : {false, true}) {
+    const RangeSkip range = masks ? RangeSkip(tree, {0.f}, &g) : RangeSkip(tree, {0.f});
+    ASSERT_FALSE(range.occupied(0, 0, 0, 0));  // the NaN plane's brick before it is empty
+    ASSERT_TRUE(range.occupied(0, 1, 0, 0));
+    ASSERT_TRUE(range.occupied(0, 0, 1, 0));  // the other surface: the box starts at x = 0
+    for (int j = 0; j < 9; ++j)
+      for (int k = 0; k < 9; ++k) {
+        const Ray ray{{-3.0, 0.3 + 0.4 * j, 0.2 + 0.6 * k}, {1, 0, 0}};  // y < 4: bricks with j = 0
+        // The kept brick's box (x >= 4) widened by 1/16 cell, as the coverage makes it.
+        const double lead = 3.0 + 4.0 - 1.0 / 16;
+        Hit from_start, from_lead;
+        RayCounters a, b;
+        const bool hit = tr.first_hit(ray, 0.f, range, nullptr, &from_start, &a);
+        ASSERT_EQ(tr.first_hit(ray, 0.f, range, nullptr, &from_lead, &b, 0,
+                               std::numeric_limits<double>::infinity(), lead),
+                  hit);
+        if (!hit) continue;
+        ++hits;
+        EXPECT_EQ(std::memcmp(&from_start.t, &from_lead.t, sizeof(double)), 0) << from_start.t << " " << from_lead.t;
+        EXPECT_EQ(std::memcmp(&from_start.index, &from_lead.index, sizeof(Vec3)), 0);
+        if (from_start.t == 7.0) ++zero_hits;  // at the NaN plane: the start's sign, then no sign, then the other
+        EXPECT_EQ(a.samples, b.samples);  // the start sample is taken in both
+      }
+  }
+  EXPECT_EQ(zero_hits, hits);  // every ray: negative, NaN, then positive
+  EXPECT_EQ(hits, 2 * 81);
+}
+
 // The traversal's per-brick shortcut: each brick's precomputed skip level
 // is the level the climb over occupied() reaches; and the per-cell corner
 // test keeps the cells the shell keeps: with two skips for different
