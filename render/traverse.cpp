@@ -156,7 +156,15 @@ class TrilinearSampler {
     return p;
   }
   double eval(const CellPoly& p, const double f[3]) const { return p.eval(f[0], f[1], f[2]); }
-  double iso() const { return iso_; }
+  // The same point from the eight corners (cv, as corners() writes them):
+  // seven lerps, x then y then z, without the polynomial.
+  double eval(const float cv[8], const double f[3]) const {
+    const double v0 = cv[0], v1 = cv[1], v2 = cv[2], v3 = cv[3], v4 = cv[4], v5 = cv[5], v6 = cv[6], v7 = cv[7];
+    const double x00 = v0 + f[0] * (v1 - v0), x10 = v2 + f[0] * (v3 - v2);
+    const double x01 = v4 + f[0] * (v5 - v4), x11 = v6 + f[0] * (v7 - v6);
+    const double y0 = x00 + f[1] * (x10 - x00), y1 = x01 + f[1] * (x11 - x01);
+    return (y0 + f[2] * (y1 - y0)) - iso_;
+  }
   // The range of the cell's eight corners (NaN corners ignored, as the
   // shell's thresholds ignore them): the shell's trilinear cell bound, the
   // least and greatest non-NaN corner (+inf, -inf when every corner is
@@ -314,26 +322,22 @@ class Walk {
   double local(const IndexRay& r, int ax, double t, const int c[3]) const {
     return std::min(std::max(r.a[ax] + t * r.b[ax] - c[ax], 0.0), 1.0);
   }
-  // F - iso at t inside cell c; face_axis >= 0 puts the point exactly on
-  // the exit face (a bilinear interpolation on the face, section 5.2).
+  // The point at t in cell c's local coordinates; face_axis >= 0 puts it
+  // exactly on the exit face (a bilinear interpolation on the face, section 5.2).
+  void coords(const IndexRay& r, double t, const int c[3], int face_axis, double f[3]) const {
+    for (int ax = 0; ax < 3; ++ax) f[ax] = ax == face_axis ? (r.b[ax] > 0 ? 1.0 : 0.0) : local(r, ax, t, c);
+  }
+  // F - iso at t inside cell c, from its polynomial or (trilinear) from its corners.
   double sample(const Cell& p, const IndexRay& r, double t, const int c[3], int face_axis) const {
     double f[3];
-    for (int ax = 0; ax < 3; ++ax) f[ax] = ax == face_axis ? (r.b[ax] > 0 ? 1.0 : 0.0) : local(r, ax, t, c);
+    coords(r, t, c, face_axis, f);
     return sampler_.eval(p, f);
   }
-  // F - iso at t inside cell c from its eight corners (cv, as corners()
-  // writes them): trilinear interpolation as seven lerps, x then y then z;
-  // face_axis >= 0 puts the point exactly on the exit face, where it is the
-  // bilinear interpolation of the face's four corners (section 5.2).
   double corner_sample(const float cv[8], const IndexRay& r, double t, const int c[3], int face_axis) const {
     double f[3];
-    for (int ax = 0; ax < 3; ++ax) f[ax] = ax == face_axis ? (r.b[ax] > 0 ? 1.0 : 0.0) : local(r, ax, t, c);
-    const double v0 = cv[0], v1 = cv[1], v2 = cv[2], v3 = cv[3], v4 = cv[4], v5 = cv[5], v6 = cv[6], v7 = cv[7];
-    const double x00 = v0 + f[0] * (v1 - v0), x10 = v2 + f[0] * (v3 - v2);
-    const double x01 = v4 + f[0] * (v5 - v4), x11 = v6 + f[0] * (v7 - v6);
-    const double y0 = x00 + f[1] * (x10 - x00), y1 = x01 + f[1] * (x11 - x01);
-    if constexpr (Sampler::kHasBounds) return (y0 + f[2] * (y1 - y0)) - sampler_.iso();
-    return 0;
+    coords(r, t, c, face_axis, f);
+    if constexpr (Sampler::kHasBounds) return sampler_.eval(cv, f);
+    return 0;  // not reached: only the trilinear walk reads corners
   }
   // Bisection then one regula-falsi step (eq. 5.1, 5.2, 7.5) on a bracket
   // inside one cell.
